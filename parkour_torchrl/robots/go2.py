@@ -1,0 +1,84 @@
+"""Unitree Go2: the constants every other part of the library imports.
+
+This module is the single source of truth for the joint order, the default pose,
+the PD gains, the torque and velocity limits, the action scale and the names of
+the bodies the rewards and terminations refer to. Figures come from MuJoCo
+Menagerie's ``unitree_go2`` model (derived from Unitree's URDF) and from Extreme
+Parkour's Go2 configuration.
+
+Joint order (used for actions, observations and model actuators alike)::
+
+    FL_hip, FL_thigh, FL_calf, FR_hip, FR_thigh, FR_calf,
+    RL_hip, RL_thigh, RL_calf, RR_hip, RR_thigh, RR_calf
+
+Extreme Parkour permutes to FR, FL, RR, RL inside its policy; this library does not.
+"""
+
+from __future__ import annotations
+
+LEGS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
+JOINT_TYPES: tuple[str, ...] = ("hip", "thigh", "calf")
+JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{j}_joint" for leg in LEGS for j in JOINT_TYPES)
+NUM_JOINTS: int = len(JOINT_NAMES)  # 12
+
+BASE_BODY: str = "base"
+FOOT_BODIES: tuple[str, ...] = tuple(f"{leg}_foot" for leg in LEGS)
+THIGH_BODIES: tuple[str, ...] = tuple(f"{leg}_thigh" for leg in LEGS)
+CALF_BODIES: tuple[str, ...] = tuple(f"{leg}_calf" for leg in LEGS)
+HIP_BODIES: tuple[str, ...] = tuple(f"{leg}_hip" for leg in LEGS)
+# Bodies whose contact is penalised by the ``collision`` reward (paper Table III:
+# base, thigh, calf; the simplified model has no head).
+COLLISION_BODIES: tuple[str, ...] = (BASE_BODY, *THIGH_BODIES, *CALF_BODIES)
+# Indices, in JOINT_NAMES order, of the hip (abduction) joints: the ``hip_pos`` reward.
+HIP_JOINT_IDS: tuple[int, ...] = tuple(i for i, n in enumerate(JOINT_NAMES) if "_hip_" in n)
+
+# Default pose (EP): hip +-0.1 (left legs +), thigh 0.8 front / 1.0 rear, calf -1.5.
+DEFAULT_JOINT_POS: dict[str, float] = {
+    "FL_hip_joint": 0.1, "FL_thigh_joint": 0.8, "FL_calf_joint": -1.5,
+    "FR_hip_joint": -0.1, "FR_thigh_joint": 0.8, "FR_calf_joint": -1.5,
+    "RL_hip_joint": 0.1, "RL_thigh_joint": 1.0, "RL_calf_joint": -1.5,
+    "RR_hip_joint": -0.1, "RR_thigh_joint": 1.0, "RR_calf_joint": -1.5,
+}
+DEFAULT_JOINT_POS_VEC: tuple[float, ...] = tuple(DEFAULT_JOINT_POS[n] for n in JOINT_NAMES)
+# Base height above the terrain origin at spawn (EP: 0.42 m).
+SPAWN_HEIGHT: float = 0.42
+
+# PD law tau = s_p*Kp*(q_target - q) - s_d*Kd*qdot (EP / RPL Go2).
+KP: float = 40.0
+KD: float = 1.0
+# q_target = q_default + ACTION_SCALE * a, with a clipped to +-ACTION_CLIP (EP).
+ACTION_SCALE: float = 0.25
+ACTION_CLIP: float = 4.8
+
+# Limits per joint type (Menagerie / Unitree URDF).
+TORQUE_LIMIT: dict[str, float] = {"hip": 23.7, "thigh": 23.7, "calf": 45.43}
+VELOCITY_LIMIT: dict[str, float] = {"hip": 30.1, "thigh": 30.1, "calf": 15.7}
+TORQUE_LIMIT_VEC: tuple[float, ...] = tuple(TORQUE_LIMIT[n.split("_")[1]] for n in JOINT_NAMES)
+VELOCITY_LIMIT_VEC: tuple[float, ...] = tuple(VELOCITY_LIMIT[n.split("_")[1]] for n in JOINT_NAMES)
+JOINT_RANGE: dict[str, tuple[float, float]] = {
+    "hip": (-1.0472, 1.0472),
+    "front_thigh": (-1.5708, 3.4907),
+    "rear_thigh": (-0.5236, 4.5379),
+    "calf": (-2.7227, -0.83776),
+}
+
+# Masses (kg): base, and per leg hip, thigh, calf (calf includes the foot).
+BASE_MASS: float = 6.921
+HIP_MASS: float = 0.678
+THIGH_MASS: float = 1.152
+CALF_MASS: float = 0.241
+TOTAL_MASS: float = BASE_MASS + 4 * (HIP_MASS + THIGH_MASS + CALF_MASS)  # 15.205 kg
+
+# Kinematics (m), left/front signs positive.
+HIP_OFFSET: tuple[float, float, float] = (0.1934, 0.0465, 0.0)  # base -> hip joint
+THIGH_OFFSET: tuple[float, float, float] = (0.0, 0.0955, 0.0)  # hip -> thigh joint
+CALF_OFFSET: tuple[float, float, float] = (0.0, 0.0, -0.213)  # thigh -> calf joint
+FOOT_OFFSET: tuple[float, float, float] = (-0.002, 0.0, -0.213)  # calf -> foot centre
+FOOT_RADIUS: float = 0.022
+BASE_HALF_SIZE: tuple[float, float, float] = (0.188, 0.047, 0.057)
+
+# Timing (SPEC section 1).
+SIM_DT: float = 0.005
+DECIMATION: int = 4
+POLICY_DT: float = SIM_DT * DECIMATION  # 0.02 s, 50 Hz
+EPISODE_LENGTH_S: float = 20.0
