@@ -1,0 +1,52 @@
+"""Procedural parkour terrain: tiles of boxes in MuJoCo, height map, goals, curriculum.
+
+A :class:`TerrainGrid` holds ``num_rows`` difficulty levels (``d = row / (rows - 1)``)
+by ``num_cols`` columns of terrain types, tiles of 18 m (x, the course) by 4 m, each
+with a 2.5 m start platform and 8 goals (start, one per obstacle, final). Figures of
+the default :class:`TerrainConfig` (EP = Extreme Parkour, SPEC section 7):
+
+- ``box``: boxes to climb onto and off, 0.12 m (d = 0) to 0.48 m (d = 1); with 10
+  rows, row 5 gives the paper's 0.32 m box.
+- ``step``: EP's steps, three rises up then three down, rise 0.10 m to 0.45 m.
+- ``gap``: gaps across a walkway over a pit (depth u[0.2, 1] m), 0.10 m to 0.80 m.
+- ``hurdle``: hurdles across a corridor, height u[0.10, 0.15] m to u[0.20, 0.40] m.
+- ``pads``: pads over a pit (depth u[0.2, 1] m) on alternating sides, length
+  u[0.9, 1.0] m and flat at d = 0, u[0.6, 0.8] m with edges +-0.25 m at d = 1.
+- ``flat``: no obstacles (the "walking" class of ``grid.is_flat``).
+
+Each simulation carries only its own tile, as a fixed pool of ``grid.pool_size``
+boxes (9 for the default grid, with roughness off), and moves to another tile with
+:meth:`TerrainGrid.write_tile_fields`. Public API::
+
+    from parkour_torchrl.terrain import (
+        TerrainConfig, TerrainGrid, TileLayout, Curriculum, make_box_course, TERRAIN_TYPES,
+    )
+    grid = TerrainGrid(TerrainConfig(), seed=0)
+    spec = go2_spec(); grid.add_to_spec(spec)           # the env's model: robot + pool
+    grid.write_tile_fields(batch, sim_ids, rows, cols)  # per-simulation tile, at reset
+    grid.height_at(xy), grid.edge_at(xy)                # batched torch look-ups
+    curriculum = Curriculum(grid.num_rows, grid.num_cols)
+    course = make_box_course(0.32)                      # the box benchmark, course.box_extent
+
+``python -m parkour_torchrl.terrain.benchmark`` measures what the terrain costs a
+simulation; ``examples/render_terrain.py`` draws the grid.
+"""
+
+from parkour_torchrl.terrain.config import NUM_GOALS, TERRAIN_TYPES, TerrainConfig
+from parkour_torchrl.terrain.course import BoxCourse, make_box_course
+from parkour_torchrl.terrain.curriculum import Curriculum
+from parkour_torchrl.terrain.grid import TILE_FIELDS, TerrainGrid
+from parkour_torchrl.terrain.tiles import TileLayout, make_tile
+
+__all__ = [
+    "TERRAIN_TYPES",
+    "NUM_GOALS",
+    "TILE_FIELDS",
+    "TerrainConfig",
+    "TerrainGrid",
+    "TileLayout",
+    "make_tile",
+    "Curriculum",
+    "BoxCourse",
+    "make_box_course",
+]

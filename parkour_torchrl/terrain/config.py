@@ -1,0 +1,330 @@
+"""Configuration of the procedural parkour terrain.
+
+Every figure of the terrain lives here. Parameters that grow with difficulty are
+*ramps* ``(value at difficulty 0, value at difficulty 1)``, interpolated linearly;
+random parameters are *ranges* ``(low, high)`` drawn uniformly. Where a random
+draw has bounds that move with difficulty, the two bounds are two ramps
+(``*_low`` and ``*_high``). Defaults follow Extreme Parkour (Cheng et al. 2024,
+"EP"), as summarised in SPEC section 7, except for the ``box`` type, which EP
+does not have (see :attr:`TerrainConfig.box_height`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+TERRAIN_TYPES: tuple[str, ...] = ("box", "step", "gap", "hurdle", "pads", "flat")
+"""Terrain types a grid column can hold."""
+
+NUM_GOALS: int = 8
+"""Goals per tile: the start, one per obstacle (6), the final goal."""
+NUM_OBSTACLES: int = NUM_GOALS - 2
+
+Ramp = tuple[float, float]
+Range = tuple[float, float]
+
+
+def lerp(ramp: Ramp, difficulty: float) -> float:
+    """Value of ``ramp`` at ``difficulty`` (linear between its two ends).
+
+    Examples:
+        >>> lerp((0.12, 0.48), 0.5)
+        0.3
+    """
+    return ramp[0] + (ramp[1] - ramp[0]) * difficulty
+
+
+@dataclass
+class TerrainConfig:
+    """A grid of parkour tiles: rows are difficulty levels, columns terrain types.
+
+    Row ``r`` has difficulty ``r / (num_rows - 1)``. Column ``j`` holds the type
+    whose cumulative normalised weight first exceeds ``j / num_cols`` (EP's rule),
+    so the number of columns of each type follows ``weights``. Tile ``(r, c)``
+    covers world ``x`` in ``[r * tile_length, (r + 1) * tile_length]`` and ``y`` in
+    ``[c * tile_width, (c + 1) * tile_width]``; robots walk along ``+x``.
+
+    The default (10 x 10 tiles) suits a small CPU run; :meth:`paper` gives EP's
+    10 x 40 grid. Roughness is off by default (``roughness=0``): with boxes only,
+    it splits every ground slab into ``roughness_patch`` squares of random height
+    in ``u[-roughness, roughness]``, which multiplies the geom pool (0.04 m in
+    0.5 m patches: P = 294 instead of 9, and 6x the CPU time per simulation
+    substep; ``python -m parkour_torchrl.terrain.benchmark``).
+
+    Box heights (the type of the paper's 32 cm real-world test) grow linearly
+    with the row, ``box_height = (0.12, 0.48)``: with 10 rows, row ``r`` gives
+    ``0.12 + 0.04 r`` m, so **row 5 gives the paper's 0.32 m box** and row 9
+    0.48 m.
+
+    Args:
+        num_rows: difficulty levels (>= 1).
+        num_cols: columns (>= 1).
+        types: terrain type of each weight, a subset of :data:`TERRAIN_TYPES`.
+        weights: share of columns per type; non-negative, positive sum.
+        tile_length: tile size along x (m); a multiple of ``horizontal_scale``.
+        tile_width: tile size along y (m); a multiple of ``horizontal_scale``.
+        horizontal_scale: cell size of the height map (m); obstacle edges are
+            snapped to it.
+        roughness: half-range (m) of the random height of ground patches; 0 = off.
+        roughness_patch: side (m) of a roughness patch.
+        platform_length: flat start platform (m).
+        spawn_x: spawn point along x from the tile start (m), on the platform.
+        final_margin: the final goal lies at least this far before the tile end (m).
+        ground_thickness: thickness of ground slabs below ``z = 0`` (m).
+        lateral_offset: obstacle corridors are offset in y by ``u[-o, o]`` (m).
+        box_height: ramp, box height (m) (deterministic, so a row has a known box).
+        box_length: range, box size along x (m).
+        box_width: range, box size along y (m).
+        box_spacing: range, flat ground between boxes (m).
+        step_height: ramp, rise of each step (m); EP's steps climb 3 rises up and
+            3 down.
+        step_length: range, step tread (m), plus the step height (EP).
+        step_half_width: range, half width of the step corridor (m).
+        gap_width: ramp, gap size along x (m).
+        gap_depth: range, depth of the pit under the gaps (m).
+        gap_segment_length: range, walkway between gaps (m), plus the gap width.
+        gap_half_width: range, half width of the walkway (m).
+        hurdle_height_low: ramp, lower bound of the hurdle height (m).
+        hurdle_height_high: ramp, upper bound of the hurdle height (m).
+        hurdle_thickness: ramp, hurdle size along x (m).
+        hurdle_spacing: range, distance between hurdles (m).
+        hurdle_half_width: range, half width of the hurdles (m).
+        pad_length_low: ramp, lower bound of the pad length along x (m).
+        pad_length_high: ramp, upper bound of the pad length along x (m).
+        pad_width: pad size along y (m).
+        pad_thickness: thickness of a pad slab (m).
+        pad_gap_low: ramp, lower bound of the x gap between pads (m; may be
+            negative: pads then overlap in x, as in EP).
+        pad_gap_high: ramp, upper bound of the x gap between pads (m).
+        pad_lateral_low: ramp, lower bound of the alternating lateral offset (m).
+        pad_lateral_high: ramp, upper bound of the alternating lateral offset (m).
+        pad_incline: ramp, height (m) of a pad's raised side edge above its centre
+            (the opposite edge is as much below); the tilt alternates sign.
+        pit_depth: range, depth of the pit under the pads (m).
+        flat_spacing: range, distance between goals on flat tiles (m).
+        edge_threshold: an x-direction height jump above this (m) marks an edge.
+        edge_dilation: the edge mask is dilated by this many cells along x.
+        safety_floor_z: height of the plane that catches robots leaving the tile.
+
+    Examples:
+        >>> cfg = TerrainConfig(num_rows=4, num_cols=6)
+        >>> cfg.column_types()
+        ('box', 'step', 'gap', 'hurdle', 'pads', 'flat')
+        >>> round(cfg.box_height_at(5 / 9), 3)
+        0.32
+    """
+
+    num_rows: int = 10
+    num_cols: int = 10
+    types: tuple[str, ...] = TERRAIN_TYPES
+    weights: tuple[float, ...] = (0.1, 0.1, 0.2, 0.2, 0.2, 0.2)
+    tile_length: float = 18.0
+    tile_width: float = 4.0
+    horizontal_scale: float = 0.05
+    roughness: float = 0.0
+    roughness_patch: float = 0.5
+    platform_length: float = 2.5
+    spawn_x: float = 1.0
+    final_margin: float = 0.5
+    ground_thickness: float = 0.5
+    lateral_offset: float = 0.4
+    # box
+    box_height: Ramp = (0.12, 0.48)
+    box_length: Range = (0.8, 1.2)
+    box_width: Range = (1.0, 1.6)
+    box_spacing: Range = (0.8, 1.2)
+    # step (EP parkour_step)
+    step_height: Ramp = (0.1, 0.45)
+    step_length: Range = (0.3, 1.5)
+    step_half_width: Range = (0.5, 1.0)
+    # gap (EP parkour_gap)
+    gap_width: Ramp = (0.1, 0.8)
+    gap_depth: Range = (0.2, 1.0)
+    gap_segment_length: Range = (0.8, 1.5)
+    gap_half_width: Range = (0.6, 1.2)
+    # hurdle (EP parkour_hurdle)
+    hurdle_height_low: Ramp = (0.1, 0.2)
+    hurdle_height_high: Ramp = (0.15, 0.4)
+    hurdle_thickness: Ramp = (0.1, 0.4)
+    hurdle_spacing: Range = (1.2, 2.2)
+    hurdle_half_width: Range = (0.4, 0.8)
+    # pads (EP parkour)
+    pad_length_low: Ramp = (0.9, 0.6)
+    pad_length_high: Ramp = (1.0, 0.8)
+    pad_width: float = 1.0
+    pad_thickness: float = 0.1
+    pad_gap_low: Ramp = (-0.1, -0.1)
+    pad_gap_high: Ramp = (0.1, 0.4)
+    pad_lateral_low: Ramp = (0.2, 0.2)
+    pad_lateral_high: Ramp = (0.3, 0.4)
+    pad_incline: Ramp = (0.0, 0.25)
+    pit_depth: Range = (0.2, 1.0)
+    # flat
+    flat_spacing: Range = (1.5, 2.4)
+    # edge mask (EP: slope threshold 1.5 x 0.05 m cells, one-cell dilation)
+    edge_threshold: float = 0.075
+    edge_dilation: int = 1
+    safety_floor_z: float = -3.0
+
+    _positive_fields = (
+        "tile_length", "tile_width", "horizontal_scale", "roughness_patch", "platform_length",
+        "spawn_x", "ground_thickness", "pad_width", "pad_thickness", "edge_threshold",
+    )
+    _non_negative_fields = ("roughness", "final_margin", "lateral_offset")
+    _ramp_fields = (
+        "box_height", "step_height", "gap_width", "hurdle_height_low", "hurdle_height_high",
+        "hurdle_thickness", "pad_length_low", "pad_length_high", "pad_lateral_low",
+        "pad_lateral_high", "pad_incline",
+    )
+    _signed_ramp_fields = ("pad_gap_low", "pad_gap_high")
+    _range_fields = (
+        "box_length", "box_width", "box_spacing", "step_length", "step_half_width", "gap_depth",
+        "gap_segment_length", "gap_half_width", "hurdle_spacing", "hurdle_half_width",
+        "pit_depth", "flat_spacing",
+    )
+
+    def __post_init__(self) -> None:
+        self.types = tuple(self.types)
+        self.weights = tuple(float(w) for w in self.weights)
+        for name in ("num_rows", "num_cols"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"TerrainConfig.{name} must be an integer >= 1, got {value!r}")
+        unknown = [t for t in self.types if t not in TERRAIN_TYPES]
+        if unknown or not self.types:
+            raise ValueError(
+                f"TerrainConfig.types has unknown or no types {unknown or list(self.types)!r};"
+                f" allowed: {TERRAIN_TYPES}"
+            )
+        if len(set(self.types)) != len(self.types):
+            raise ValueError(f"TerrainConfig.types must not repeat a type, got {self.types}")
+        if len(self.weights) != len(self.types):
+            raise ValueError(
+                f"TerrainConfig.weights needs one weight per type ({len(self.types)}),"
+                f" got {len(self.weights)}"
+            )
+        if any(not math.isfinite(w) or w < 0 for w in self.weights) or sum(self.weights) <= 0:
+            raise ValueError(
+                f"TerrainConfig.weights must be finite, non-negative and sum to a positive"
+                f" number, got {self.weights}"
+            )
+        for name in self._positive_fields:
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise ValueError(f"TerrainConfig.{name} must be positive, got {value!r}")
+        for name in self._non_negative_fields:
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"TerrainConfig.{name} must be >= 0, got {value!r}")
+        for name in self._ramp_fields + self._signed_ramp_fields + self._range_fields:
+            value = tuple(float(v) for v in getattr(self, name))
+            setattr(self, name, value)
+            if len(value) != 2 or not all(math.isfinite(v) for v in value):
+                raise ValueError(f"TerrainConfig.{name} must be two finite numbers, got {value!r}")
+            if name not in self._signed_ramp_fields and min(value) < 0:
+                raise ValueError(f"TerrainConfig.{name} must not be negative, got {value!r}")
+            if name in self._range_fields and value[0] > value[1]:
+                raise ValueError(f"TerrainConfig.{name} must be (low, high) with low <= high, got {value!r}")
+        if not isinstance(self.edge_dilation, int) or self.edge_dilation < 0:
+            raise ValueError(f"TerrainConfig.edge_dilation must be an integer >= 0, got {self.edge_dilation!r}")
+        for name in ("tile_length", "tile_width", "platform_length"):
+            cells = getattr(self, name) / self.horizontal_scale
+            if abs(cells - round(cells)) > 1e-6:
+                raise ValueError(
+                    f"TerrainConfig.{name} ({getattr(self, name)}) must be a multiple of"
+                    f" horizontal_scale ({self.horizontal_scale})"
+                )
+        if self.spawn_x >= self.platform_length:
+            raise ValueError(
+                f"TerrainConfig.spawn_x ({self.spawn_x}) must lie on the start platform"
+                f" (< platform_length {self.platform_length})"
+            )
+        if self.safety_floor_z >= -max(self.gap_depth[1], self.pit_depth[1], self.ground_thickness):
+            raise ValueError(
+                f"TerrainConfig.safety_floor_z ({self.safety_floor_z}) must lie below the deepest"
+                " pit and the ground slabs"
+            )
+        self._check_fits()
+
+    def _check_fits(self) -> None:
+        """Raise if the worst-case obstacle course of a type overruns the tile."""
+        usable = self.tile_length - self.final_margin
+        n = NUM_OBSTACLES
+        worst = {
+            "box": ("box_length", self.platform_length
+                    + n * (self.box_length[1] + self.box_spacing[1])),
+            "step": ("step_length", self.platform_length
+                     + n * (self.step_length[1] + max(self.step_height))),
+            "gap": ("gap_segment_length", self.platform_length
+                    + n * (self.gap_segment_length[1] + max(self.gap_width))
+                    + max(self.gap_width) / 2),
+            "hurdle": ("hurdle_spacing", self.platform_length + n * self.hurdle_spacing[1]
+                       + max(self.hurdle_thickness)),
+            "pads": ("pad_length_high", self.platform_length
+                     + n * (max(self.pad_length_high) + max(self.pad_gap_high))
+                     + max(self.pad_length_high)),
+            "flat": ("flat_spacing", self.platform_length + n * self.flat_spacing[1]),
+        }
+        for terrain_type in self.types:
+            name, extent = worst[terrain_type]
+            if extent > usable:
+                raise ValueError(
+                    f"TerrainConfig.{name}: the worst-case {terrain_type!r} course is {extent:.2f} m"
+                    f" long, more than tile_length - final_margin = {usable:.2f} m"
+                )
+        half_widths = {
+            "box": self.box_width[1] / 2, "step": self.step_half_width[1],
+            "gap": self.gap_half_width[1], "hurdle": self.hurdle_half_width[1],
+            "pads": max(self.pad_lateral_high) + self.pad_width / 2, "flat": 0.0,
+        }
+        for terrain_type in self.types:
+            reach = half_widths[terrain_type] + (0.0 if terrain_type == "pads" else self.lateral_offset)
+            if reach > self.tile_width / 2:
+                raise ValueError(
+                    f"TerrainConfig.tile_width ({self.tile_width}) is too narrow for the"
+                    f" {terrain_type!r} corridor (needs {2 * reach:.2f} m)"
+                )
+
+    @classmethod
+    def paper(cls, **overrides) -> "TerrainConfig":
+        """EP's grid: 10 difficulty rows by 40 columns (SPEC section 7).
+
+        Examples:
+            >>> TerrainConfig.paper().num_cols
+            40
+        """
+        return cls(**{"num_rows": 10, "num_cols": 40, **overrides})
+
+    def difficulty(self, row: int) -> float:
+        """Difficulty of ``row``: ``row / (num_rows - 1)`` (0 for a single row)."""
+        return row / (self.num_rows - 1) if self.num_rows > 1 else 0.0
+
+    def box_height_at(self, difficulty: float) -> float:
+        """Height (m) of the boxes of a ``box`` tile at ``difficulty``."""
+        return lerp(self.box_height, difficulty)
+
+    def column_types(self) -> tuple[str, ...]:
+        """Terrain type of every column, by EP's cumulative-proportion rule."""
+        total = sum(self.weights)
+        cumulative, acc = [], 0.0
+        for w in self.weights:
+            acc += w / total
+            cumulative.append(acc)
+        # the last type that has columns closes the interval, whatever the rounding
+        last = max(i for i, w in enumerate(self.weights) if w > 0)
+        cumulative[last] = 2.0
+        out = []
+        for j in range(self.num_cols):
+            choice = j / self.num_cols + 1e-3
+            out.append(next(t for t, c, w in zip(self.types, cumulative, self.weights)
+                            if choice < c and w > 0))
+        return tuple(out)
+
+    def replace(self, **changes) -> "TerrainConfig":
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+__all__ = ["TERRAIN_TYPES", "NUM_GOALS", "NUM_OBSTACLES", "TerrainConfig", "lerp"]

@@ -1,0 +1,382 @@
+"""One tile of parkour terrain as a list of boxes, and the generators of each type.
+
+A tile is described in its own frame: ``x`` in ``[0, tile_length]`` along the
+course, ``y`` in ``[0, tile_width]``, ground at ``z = 0``. Everything is a box
+(MuJoCo's cheapest static geom for contact and ray casts); the only rotation used
+is a roll about ``x``, for the tilted stepping pads. The generators snap every
+``x``/``y`` boundary to the height-map cell size, as EP's height-field terrain is,
+so that the height map of a tile is exact away from obstacle edges.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from parkour_torchrl.terrain.config import NUM_GOALS, NUM_OBSTACLES, TerrainConfig, lerp
+
+
+@dataclass
+class TileLayout:
+    """The geometry and goals of one tile, in the tile's own frame.
+
+    Args:
+        terrain_type: the tile's type (for display and bookkeeping).
+        length: tile size along x (m).
+        width: tile size along y (m).
+        centers: (n, 3) box centres (m).
+        half_sizes: (n, 3) box half sizes (m), all positive.
+        rolls: (n,) rotation of each box about the x axis (rad).
+        goals_xy: (8, 2) goals: start, 6 obstacle goals, final.
+        spawn_xy: (2,) spawn point, on the start platform.
+        is_flat: whether the tile is a flat "walking" tile (reward class).
+        params: the figures drawn for this tile (heights, widths), for the record.
+
+    Examples:
+        >>> import numpy as np
+        >>> tile = TileLayout.flat_ground(length=6.0, width=4.0)
+        >>> tile.num_boxes, float(tile.tops().max())
+        (1, 0.0)
+    """
+
+    terrain_type: str
+    length: float
+    width: float
+    centers: np.ndarray
+    half_sizes: np.ndarray
+    rolls: np.ndarray
+    goals_xy: np.ndarray
+    spawn_xy: np.ndarray
+    is_flat: bool = False
+    params: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.centers = np.asarray(self.centers, np.float64).reshape(-1, 3)
+        self.half_sizes = np.asarray(self.half_sizes, np.float64).reshape(-1, 3)
+        self.rolls = np.asarray(self.rolls, np.float64).reshape(-1)
+        self.goals_xy = np.asarray(self.goals_xy, np.float64)
+        self.spawn_xy = np.asarray(self.spawn_xy, np.float64).reshape(2)
+        n = len(self.centers)
+        if self.half_sizes.shape != (n, 3) or self.rolls.shape != (n,):
+            raise ValueError(
+                f"TileLayout: centers {self.centers.shape}, half_sizes {self.half_sizes.shape}"
+                f" and rolls {self.rolls.shape} must describe the same number of boxes"
+            )
+        if n == 0 or (self.half_sizes <= 0).any():
+            raise ValueError("TileLayout.half_sizes must be positive, with at least one box")
+        if self.goals_xy.shape != (NUM_GOALS, 2):
+            raise ValueError(f"TileLayout.goals_xy must have shape ({NUM_GOALS}, 2), got {self.goals_xy.shape}")
+
+    @property
+    def num_boxes(self) -> int:
+        return len(self.centers)
+
+    def quats(self) -> np.ndarray:
+        """(n, 4) box orientations (w, x, y, z): rolls about x."""
+        half = self.rolls / 2
+        return np.stack([np.cos(half), np.sin(half), np.zeros_like(half), np.zeros_like(half)], -1)
+
+    def footprint(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min xy, max xy) over all boxes, tilted boxes' full cross-section included."""
+        c, s = np.abs(np.cos(self.rolls)), np.abs(np.sin(self.rolls))
+        reach_y = self.half_sizes[:, 1] * c + self.half_sizes[:, 2] * s
+        lo = np.stack([self.centers[:, 0] - self.half_sizes[:, 0], self.centers[:, 1] - reach_y], -1)
+        hi = np.stack([self.centers[:, 0] + self.half_sizes[:, 0], self.centers[:, 1] + reach_y], -1)
+        return lo.min(0), hi.max(0)
+
+    def tops(self) -> np.ndarray:
+        """(n,) height of each box's top face centre."""
+        return self.centers[:, 2] + self.half_sizes[:, 2] * np.cos(self.rolls)
+
+    def rasterize(self, horizontal_scale: float) -> np.ndarray:
+        """Ground height at the cell centres of the tile, (length/hs, width/hs).
+
+        A cell's value is the highest surface of any box above its centre (the
+        upper envelope of the box, side faces of tilted boxes included), so a
+        vertical ray cast at a cell centre hits exactly this height.
+        """
+        nx = int(round(self.length / horizontal_scale))
+        ny = int(round(self.width / horizontal_scale))
+        xs = (np.arange(nx) + 0.5) * horizontal_scale
+        ys = (np.arange(ny) + 0.5) * horizontal_scale
+        heights = np.full((nx, ny), -np.inf)
+        for center, half, roll in zip(self.centers, self.half_sizes, self.rolls):
+            in_x = np.abs(xs - center[0]) < half[0]
+            if not in_x.any():
+                continue
+            envelope = _upper_envelope(ys, center[1:], half[1:], roll)
+            heights[in_x] = np.maximum(heights[in_x], envelope[None, :])
+        return heights
+
+    @classmethod
+    def flat_ground(cls, length: float, width: float, thickness: float = 0.5) -> "TileLayout":
+        """A tile of flat ground at ``z = 0`` with goals along its centre line."""
+        goals_x = np.linspace(0.2 * length, length - 0.5, NUM_GOALS)
+        goals = np.stack([goals_x, np.full(NUM_GOALS, width / 2)], -1)
+        return cls(
+            "flat", length, width,
+            centers=[[length / 2, width / 2, -thickness / 2]],
+            half_sizes=[[length / 2, width / 2, thickness / 2]],
+            rolls=[0.0], goals_xy=goals, spawn_xy=[min(1.0, length / 4), width / 2], is_flat=True,
+        )
+
+
+def _upper_envelope(ys: np.ndarray, center_yz: np.ndarray, half_yz: np.ndarray, roll: float) -> np.ndarray:
+    """Height of the top of a box's y-z cross-section (a rotated rectangle) at ``ys``.
+
+    -inf outside the cross-section. The cross-section is convex, so its upper
+    boundary is the highest of its edges above each ``y``.
+    """
+    c, s = math.cos(roll), math.sin(roll)
+    axis_y = np.array([c, s]) * half_yz[0]
+    axis_z = np.array([-s, c]) * half_yz[1]
+    corners = [center_yz + a * axis_y + b * axis_z for a, b in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
+    out = np.full(ys.shape, -np.inf)
+    for k in range(4):
+        p, q = corners[k], corners[(k + 1) % 4]
+        if abs(q[0] - p[0]) < 1e-12:
+            continue
+        lo, hi = min(p[0], q[0]), max(p[0], q[0])
+        inside = (ys > lo) & (ys < hi)
+        z = p[1] + (ys - p[0]) * (q[1] - p[1]) / (q[0] - p[0])
+        out = np.where(inside, np.maximum(out, z), out)
+    return out
+
+
+class _TileBuilder:
+    """Collects boxes in cell units (x, y) and metres (z) for one tile."""
+
+    def __init__(self, cfg: TerrainConfig, rng: np.random.Generator, difficulty: float):
+        self.cfg = cfg
+        self.rng = rng
+        self.d = difficulty
+        self.hs = cfg.horizontal_scale
+        self.nx = int(round(cfg.tile_length / self.hs))
+        self.ny = int(round(cfg.tile_width / self.hs))
+        self.mid = self.ny // 2
+        self.platform = int(round(cfg.platform_length / self.hs))
+        self.centers: list[list[float]] = []
+        self.halves: list[list[float]] = []
+        self.rolls: list[float] = []
+
+    # random draws -----------------------------------------------------------
+    def cells(self, metres: float) -> int:
+        return int(round(metres / self.hs))
+
+    def uniform(self, bounds: tuple[float, float]) -> float:
+        return float(self.rng.uniform(bounds[0], bounds[1]))
+
+    def uniform_cells(self, bounds: tuple[float, float], minimum: int = 1) -> int:
+        return max(minimum, self.cells(self.uniform(bounds)))
+
+    def ramp_range(self, low, high) -> tuple[float, float]:
+        lo, hi = lerp(low, self.d), lerp(high, self.d)
+        return (min(lo, hi), max(lo, hi))
+
+    def lateral(self) -> int:
+        return self.cells(self.uniform((-self.cfg.lateral_offset, self.cfg.lateral_offset)))
+
+    # geometry ---------------------------------------------------------------
+    def slab(self, x0: int, x1: int, y0: int, y1: int, top: float, bottom: float) -> None:
+        """An axis-aligned box over cells [x0, x1) x [y0, y1) from bottom to top."""
+        x0, x1 = max(0, x0), min(self.nx, x1)
+        y0, y1 = max(0, y0), min(self.ny, y1)
+        if x1 <= x0 or y1 <= y0 or top <= bottom:
+            return
+        hs = self.hs
+        self.centers.append([(x0 + x1) * hs / 2, (y0 + y1) * hs / 2, (top + bottom) / 2])
+        self.halves.append([(x1 - x0) * hs / 2, (y1 - y0) * hs / 2, (top - bottom) / 2])
+        self.rolls.append(0.0)
+
+    def ground(self, x0: int, x1: int, y0: int, y1: int, bottom: float) -> None:
+        """Walkable ground at z = 0 (or rough patches around it) over the cells."""
+        cfg = self.cfg
+        if cfg.roughness <= 0:
+            self.slab(x0, x1, y0, y1, 0.0, bottom)
+            return
+        patch = max(1, self.cells(cfg.roughness_patch))
+        for px in range(x0, x1, patch):
+            for py in range(y0, y1, patch):
+                top = self.uniform((-cfg.roughness, cfg.roughness))
+                self.slab(px, min(px + patch, x1), py, min(py + patch, y1), top, bottom)
+
+    def pad(self, x0: int, x1: int, yc: int, top_center: float, incline: float) -> None:
+        """A slab tilted about x whose top face rises by ``incline`` from centre to +y edge."""
+        cfg, hs = self.cfg, self.hs
+        half_w = cfg.pad_width / 2
+        roll = math.atan2(incline, half_w)
+        thickness = cfg.pad_thickness
+        normal = np.array([-math.sin(roll), math.cos(roll)])  # (y, z) of the top normal
+        center_yz = np.array([yc * hs, top_center]) - normal * thickness / 2
+        self.centers.append([(x0 + x1) * hs / 2, center_yz[0], center_yz[1]])
+        self.halves.append([(x1 - x0) * hs / 2, math.hypot(half_w, incline), thickness / 2])
+        self.rolls.append(roll)
+
+    def finish(self, terrain_type: str, goals_cells: list[tuple[float, float]], params: dict,
+               is_flat: bool = False) -> TileLayout:
+        cfg, hs = self.cfg, self.hs
+        goals = np.asarray(goals_cells, np.float64) * hs
+        last = cfg.tile_length - cfg.final_margin
+        goals[:, 0] = np.minimum(goals[:, 0], last)
+        return TileLayout(
+            terrain_type, cfg.tile_length, cfg.tile_width,
+            centers=self.centers, half_sizes=self.halves, rolls=self.rolls, goals_xy=goals,
+            spawn_xy=[cfg.spawn_x, self.mid * hs], is_flat=is_flat, params=params,
+        )
+
+    def start_goal(self) -> tuple[float, float]:
+        return (self.platform - self.cells(0.5), self.mid)
+
+
+def _flat(b: _TileBuilder) -> TileLayout:
+    cfg = b.cfg
+    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
+    goals = [b.start_goal()]
+    x = b.platform
+    for _ in range(NUM_OBSTACLES):
+        step = b.uniform_cells(cfg.flat_spacing)
+        x += step
+        goals.append((x - step / 2, b.mid + b.lateral()))
+    goals.append((x + b.uniform_cells(cfg.flat_spacing), b.mid))
+    return b.finish("flat", goals, {}, is_flat=True)
+
+
+def _hurdle(b: _TileBuilder) -> TileLayout:
+    cfg = b.cfg
+    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
+    half_width = b.uniform_cells(cfg.hurdle_half_width)
+    thickness = max(1, b.cells(lerp(cfg.hurdle_thickness, b.d)))
+    height_range = b.ramp_range(cfg.hurdle_height_low, cfg.hurdle_height_high)
+    goals, heights = [b.start_goal()], []
+    x = b.platform
+    for _ in range(NUM_OBSTACLES):
+        spacing = b.uniform_cells(cfg.hurdle_spacing)
+        offset = b.lateral()
+        x += spacing
+        height = b.uniform(height_range)
+        heights.append(height)
+        yc = b.mid + offset
+        b.slab(x - thickness // 2, x - thickness // 2 + thickness, yc - half_width, yc + half_width,
+               height, -cfg.ground_thickness)
+        goals.append((x - spacing / 2, yc))
+    goals.append((x + b.uniform_cells(cfg.hurdle_spacing), b.mid))
+    return b.finish("hurdle", goals, {"heights": heights, "thickness": thickness * b.hs})
+
+
+def _box(b: _TileBuilder) -> TileLayout:
+    cfg = b.cfg
+    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
+    height = cfg.box_height_at(b.d)
+    goals, extents = [b.start_goal()], []
+    x = b.platform
+    for _ in range(NUM_OBSTACLES):
+        x0 = x + b.uniform_cells(cfg.box_spacing)
+        x1 = x0 + b.uniform_cells(cfg.box_length)
+        width = b.uniform_cells(cfg.box_width)
+        y0 = b.mid + b.lateral() - width // 2
+        b.slab(x0, x1, y0, y0 + width, height, -cfg.ground_thickness)
+        goals.append(((x0 + x1) / 2, y0 + width / 2))
+        extents.append(tuple(v * b.hs for v in (x0, x1, y0, y0 + width)))
+        x = x1
+    goals.append((x + b.uniform_cells(cfg.box_spacing), b.mid))
+    return b.finish("box", goals, {"height": height, "extents": extents})
+
+
+def _step(b: _TileBuilder) -> TileLayout:
+    cfg = b.cfg
+    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
+    rise = lerp(cfg.step_height, b.d)
+    tread = (cfg.step_length[0] + rise, cfg.step_length[1] + rise)
+    half_width = b.uniform_cells(cfg.step_half_width)
+    goals, levels = [b.start_goal()], []
+    x, level = b.platform, 0.0
+    for i in range(NUM_OBSTACLES):
+        length = b.uniform_cells(tread)
+        yc = b.mid + b.lateral()
+        # EP: three rises up, one level tread, then down again
+        if i < NUM_OBSTACLES // 2:
+            level += rise
+        elif i > NUM_OBSTACLES // 2:
+            level -= rise
+        levels.append(level)
+        b.slab(x, x + length, yc - half_width, yc + half_width, level, -cfg.ground_thickness)
+        x += length
+        goals.append((x - length / 2, yc))
+    goals.append((x + b.uniform_cells(tread), b.mid))
+    return b.finish("step", goals, {"rise": rise, "levels": levels})
+
+
+def _gap(b: _TileBuilder) -> TileLayout:
+    cfg = b.cfg
+    depth = b.uniform(cfg.gap_depth)
+    gap = max(1, b.cells(lerp(cfg.gap_width, b.d)))
+    half_width = b.uniform_cells(cfg.gap_half_width)
+    segment = (cfg.gap_segment_length[0] + gap * b.hs, cfg.gap_segment_length[1] + gap * b.hs)
+    b.slab(0, b.nx, 0, b.ny, -depth, -depth - cfg.ground_thickness)  # pit floor
+    b.ground(0, b.platform, 0, b.ny, -depth)
+    goals, gaps = [b.start_goal()], []
+    x = start = b.platform
+    for _ in range(NUM_OBSTACLES):
+        x += b.uniform_cells(segment)
+        yc = b.mid + b.lateral()
+        gap_start = x - gap // 2
+        b.ground(start, gap_start, yc - half_width, yc + half_width, -depth)
+        goals.append(((start + gap_start) / 2, yc))
+        gaps.append((gap_start * b.hs, (gap_start + gap) * b.hs))
+        start = gap_start + gap
+    b.ground(start, b.nx, 0, b.ny, -depth)
+    goals.append((start + b.uniform_cells(cfg.gap_segment_length), b.mid))
+    return b.finish("gap", goals, {"gap_width": gap * b.hs, "depth": depth, "gaps": gaps})
+
+
+def _pads(b: _TileBuilder) -> TileLayout:
+    cfg = b.cfg
+    depth = b.uniform(cfg.pit_depth)
+    b.slab(0, b.nx, 0, b.ny, -depth, -depth - cfg.ground_thickness)  # pit floor
+    b.ground(0, b.platform, 0, b.ny, -depth)
+    length = b.uniform_cells(b.ramp_range(cfg.pad_length_low, cfg.pad_length_high))
+    gap_range = b.ramp_range(cfg.pad_gap_low, cfg.pad_gap_high)
+    lateral_range = b.ramp_range(cfg.pad_lateral_low, cfg.pad_lateral_high)
+    incline = lerp(cfg.pad_incline, b.d)
+    side = 1 if b.rng.integers(0, 2) else -1
+    goals, pads = [b.start_goal()], []
+    x = b.platform
+    for _ in range(NUM_OBSTACLES):
+        x0 = x + b.cells(b.uniform(gap_range))
+        yc = b.mid + side * b.cells(b.uniform(lateral_range))
+        # EP alternates the side and the sense of the tilt, pad after pad
+        b.pad(x0, x0 + length, yc, 0.0, side * incline)
+        goals.append((x0 + length / 2, yc))
+        pads.append((x0 * b.hs, (x0 + length) * b.hs, yc * b.hs, side * incline))
+        x = x0 + length
+        side = -side
+    final = x + max(0, b.cells(b.uniform(gap_range)))
+    b.ground(final, b.nx, 0, b.ny, -depth)
+    goals.append((final + b.uniform_cells((1.0, 2.0)), b.mid))
+    return b.finish("pads", goals, {"length": length * b.hs, "incline": incline, "depth": depth,
+                                    "pads": pads})
+
+
+_GENERATORS = {"box": _box, "step": _step, "gap": _gap, "hurdle": _hurdle, "pads": _pads, "flat": _flat}
+
+
+def make_tile(cfg: TerrainConfig, terrain_type: str, difficulty: float,
+              rng: np.random.Generator) -> TileLayout:
+    """Generate one tile of ``terrain_type`` at ``difficulty`` in [0, 1].
+
+    Examples:
+        >>> import numpy as np
+        >>> tile = make_tile(TerrainConfig(), "box", 5 / 9, np.random.default_rng(0))
+        >>> round(float(tile.tops().max()), 3)
+        0.32
+    """
+    if terrain_type not in _GENERATORS:
+        raise ValueError(f"terrain_type {terrain_type!r} is unknown; allowed: {tuple(_GENERATORS)}")
+    if not 0.0 <= difficulty <= 1.0:
+        raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
+    return _GENERATORS[terrain_type](_TileBuilder(cfg, rng, difficulty))
+
+
+__all__ = ["TileLayout", "make_tile"]

@@ -1,0 +1,73 @@
+import pytest
+
+from parkour_torchrl.terrain import TERRAIN_TYPES, TerrainConfig
+
+
+def test_default_and_paper_grid_sizes():
+    cfg = TerrainConfig()
+    assert (cfg.num_rows, cfg.num_cols) == (10, 10)
+    assert set(cfg.column_types()) == set(TERRAIN_TYPES)
+    paper = TerrainConfig.paper()
+    assert (paper.num_rows, paper.num_cols) == (10, 40)
+    counts = {t: paper.column_types().count(t) for t in TERRAIN_TYPES}
+    # EP's five groups of 0.2 each, with steps and boxes sharing one group
+    assert counts == {"box": 4, "step": 4, "gap": 8, "hurdle": 8, "pads": 8, "flat": 8}
+
+
+def test_columns_follow_weights():
+    cfg = TerrainConfig(num_cols=4, types=("gap", "flat"), weights=(3.0, 1.0))
+    assert cfg.column_types() == ("gap", "gap", "gap", "flat")
+    cfg = TerrainConfig(num_cols=3, types=("box", "hurdle"), weights=(0.0, 1.0))
+    assert cfg.column_types() == ("hurdle",) * 3
+
+
+def test_paper_box_height_is_row_five_of_ten():
+    cfg = TerrainConfig()
+    heights = [round(cfg.box_height_at(cfg.difficulty(r)), 6) for r in range(cfg.num_rows)]
+    assert heights.index(0.32) == 5
+    assert heights[-1] >= 0.45
+    assert heights == sorted(heights)
+
+
+@pytest.mark.parametrize(
+    "changes, field",
+    [
+        ({"types": ("box", "lava")}, "types"),
+        ({"types": ()}, "types"),
+        ({"types": ("box", "box"), "weights": (1, 1)}, "types"),
+        ({"num_rows": 0}, "num_rows"),
+        ({"num_cols": -2}, "num_cols"),
+        ({"num_rows": 2.5}, "num_rows"),
+        ({"weights": (0, 0, 0, 0, 0, 0)}, "weights"),
+        ({"weights": (1, -1, 1, 1, 1, 1)}, "weights"),
+        ({"weights": (1, 1)}, "weights"),
+        ({"tile_length": -18.0}, "tile_length"),
+        ({"tile_width": 0.0}, "tile_width"),
+        ({"horizontal_scale": -0.05}, "horizontal_scale"),
+        ({"tile_length": 18.03}, "tile_length"),
+        ({"roughness": -0.01}, "roughness"),
+        ({"box_height": (-0.1, 0.4)}, "box_height"),
+        ({"box_length": (1.2, 0.8)}, "box_length"),
+        ({"gap_depth": (0.2,)}, "gap_depth"),
+        ({"pad_width": -1.0}, "pad_width"),
+        ({"hurdle_spacing": (3.0, 4.0)}, "hurdle_spacing"),
+        ({"tile_width": 1.0}, "tile_width"),
+        ({"spawn_x": 3.0}, "spawn_x"),
+        ({"edge_dilation": -1}, "edge_dilation"),
+        ({"safety_floor_z": -0.5}, "safety_floor_z"),
+    ],
+)
+def test_bad_configuration_names_the_field(changes, field):
+    with pytest.raises(ValueError, match=field):
+        TerrainConfig(**changes)
+
+
+def test_single_row_has_difficulty_zero():
+    assert TerrainConfig(num_rows=1).difficulty(0) == 0.0
+    assert TerrainConfig(num_rows=3).difficulty(2) == 1.0
+
+
+def test_zero_weight_type_gets_no_column_at_any_grid_size():
+    cfg = TerrainConfig(num_cols=1000, types=("gap", "hurdle", "box"), weights=(0.3, 0.7, 0.0))
+    types = cfg.column_types()
+    assert "box" not in types and abs(types.count("gap") - 300) <= 1

@@ -1,0 +1,175 @@
+"""Every type at difficulty 0 and 1 has the advertised obstacle heights and gaps.
+
+Figures are measured on the built terrain (the height map, which other tests
+tie to MuJoCo ray casts), not read back from the generator's own records.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from parkour_torchrl.terrain import TerrainConfig, TerrainGrid
+from parkour_torchrl.terrain.config import lerp
+
+NUM_SEEDS = 3  # columns of the same type, drawn independently
+
+
+def _grid(terrain_type: str, **changes) -> TerrainGrid:
+    cfg = TerrainConfig(num_rows=2, num_cols=NUM_SEEDS, types=(terrain_type,), weights=(1.0,), **changes)
+    return TerrainGrid(cfg, seed=1)
+
+
+def _profile(grid, row, col, y, x_from, x_to):
+    """Heights at cell centres along x (tile frame) at tile-frame y, and their x."""
+    hs = grid.horizontal_scale
+    i0, i1 = int(x_from / hs), int(np.ceil(x_to / hs))
+    xs = (np.arange(i0, i1) + 0.5) * hs
+    y_cell = (np.floor(y / hs) + 0.5) * hs
+    pts = torch.tensor([[row * grid.cfg.tile_length + x, col * grid.cfg.tile_width + y_cell] for x in xs])
+    return xs, grid.height_at(pts).numpy()
+
+
+def _runs(mask):
+    """(start, length) of the runs of True in a 1-d boolean array."""
+    padded = np.concatenate([[False], mask, [False]]).astype(int)
+    starts = np.flatnonzero(np.diff(padded) == 1)
+    ends = np.flatnonzero(np.diff(padded) == -1)
+    return list(zip(starts, ends - starts))
+
+
+def _local_goals(grid, row, col):
+    g = grid.goals[row, col].numpy().astype(np.float64)
+    g[:, 0] -= row * grid.cfg.tile_length
+    g[:, 1] -= col * grid.cfg.tile_width
+    return g
+
+
+def _tile_heights(grid, row, col):
+    nx = int(round(grid.cfg.tile_length / grid.horizontal_scale))
+    ny = int(round(grid.cfg.tile_width / grid.horizontal_scale))
+    return grid.height_map[row * nx:(row + 1) * nx, col * ny:(col + 1) * ny].numpy()
+
+
+@pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
+def test_box_heights(row, difficulty):
+    grid = _grid("box")
+    expected = lerp(grid.cfg.box_height, difficulty)
+    for col in range(NUM_SEEDS):
+        goals = _local_goals(grid, row, col)
+        np.testing.assert_allclose(goals[1:-1, 2], expected, atol=1e-5)
+        assert _tile_heights(grid, row, col).max() == pytest.approx(expected, abs=1e-5)
+        # the robot climbs up onto every box and down again: ground between boxes
+        xs, h = _profile(grid, row, col, goals[1, 1], goals[0, 0], goals[-1, 0])
+        assert len(_runs(h > expected / 2)) >= 1
+        assert h.min() == pytest.approx(0.0, abs=1e-5)
+    assert expected == pytest.approx(0.12 if difficulty == 0 else 0.48)
+
+
+@pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
+def test_step_rises(row, difficulty):
+    grid = _grid("step")
+    rise = lerp(grid.cfg.step_height, difficulty)
+    for col in range(NUM_SEEDS):
+        goals = _local_goals(grid, row, col)
+        # three rises up, a level tread, three down (EP)
+        np.testing.assert_allclose(goals[1:-1, 2], rise * np.array([1, 2, 3, 3, 2, 1]), atol=1e-5)
+        assert _tile_heights(grid, row, col).max() == pytest.approx(3 * rise, abs=1e-5)
+    assert rise == pytest.approx(0.1 if difficulty == 0 else 0.45)
+
+
+@pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
+def test_gap_widths_and_depth(row, difficulty):
+    grid = _grid("gap")
+    width = lerp(grid.cfg.gap_width, difficulty)
+    hs = grid.horizontal_scale
+    for col in range(NUM_SEEDS):
+        goals = _local_goals(grid, row, col)
+        np.testing.assert_allclose(goals[:, 2], 0.0, atol=1e-5)
+        depth = -_tile_heights(grid, row, col).min()
+        assert grid.cfg.gap_depth[0] <= depth <= grid.cfg.gap_depth[1]
+        # between consecutive walkway goals lies exactly one gap of the advertised width
+        for k in range(1, 6):
+            y = (goals[k, 1] + goals[k + 1, 1]) / 2  # inside both walkways
+            xs, h = _profile(grid, row, col, y, goals[k, 0], goals[k + 1, 0])
+            runs = _runs(h < -0.1)
+            assert len(runs) == 1, (col, k, runs)
+            assert runs[0][1] * hs == pytest.approx(width, abs=1e-6)
+    assert width == pytest.approx(0.1 if difficulty == 0 else 0.8)
+
+
+@pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
+def test_hurdle_heights(row, difficulty):
+    grid = _grid("hurdle")
+    cfg = grid.cfg
+    low, high = lerp(cfg.hurdle_height_low, difficulty), lerp(cfg.hurdle_height_high, difficulty)
+    thickness = lerp(cfg.hurdle_thickness, difficulty)
+    hs = grid.horizontal_scale
+    for col in range(NUM_SEEDS):
+        goals = _local_goals(grid, row, col)
+        np.testing.assert_allclose(goals[:, 2], 0.0, atol=1e-5)  # goals stand between hurdles
+        for k in range(1, 7):
+            xs, h = _profile(grid, row, col, goals[k, 1], goals[k, 0], goals[k + 1, 0])
+            runs = _runs(h > 0.05)
+            assert len(runs) == 1, (col, k, runs)
+            start, length = runs[0]
+            assert length * hs == pytest.approx(thickness, abs=hs / 2 + 1e-6)
+            assert low - 1e-6 <= h[start:start + length].max() <= high + 1e-6
+    assert (low, high) == pytest.approx((0.1, 0.15) if difficulty == 0 else (0.2, 0.4))
+
+
+@pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
+def test_pad_lengths_and_tilt(row, difficulty):
+    grid = _grid("pads")
+    cfg = grid.cfg
+    incline = lerp(cfg.pad_incline, difficulty)
+    length_range = (lerp(cfg.pad_length_low, difficulty), lerp(cfg.pad_length_high, difficulty))
+    hs = grid.horizontal_scale
+    for col in range(NUM_SEEDS):
+        goals = _local_goals(grid, row, col)
+        mid = cfg.tile_width / 2
+        depth = -_tile_heights(grid, row, col).min()
+        assert cfg.pit_depth[0] <= depth <= cfg.pit_depth[1]
+        sides = []
+        for k in range(1, 7):
+            gx, gy, gz = goals[k]
+            assert gz == pytest.approx(0.0, abs=1e-5)
+            side = np.sign(gy - mid)
+            sides.append(side)
+            # the pad's surface rises towards its outer side by `incline` at the edge
+            pts = torch.tensor([[row * cfg.tile_length + gx, col * cfg.tile_width + gy + side * dy]
+                                for dy in (-0.3, 0.3)])
+            lo, hi = grid.height_at(pts).numpy()
+            slope = incline / (cfg.pad_width / 2)
+            assert hi == pytest.approx(slope * 0.3, abs=2e-3)
+            assert lo == pytest.approx(-slope * 0.3, abs=2e-3)
+            # along x on the pad's outer half, out of reach of its neighbours, over the pit
+            xs, h = _profile(grid, row, col, gy + side * 0.45, gx - 1.0, gx + 1.0)
+            (start, length), = [r for r in _runs(h > -0.1) if xs[r[0]] <= gx < xs[r[0]] + r[1] * hs]
+            left, right = gx - (xs[start] - hs / 2), xs[start] + (length - 0.5) * hs - gx
+            # a pad may touch the start or final platform on one side, never on both
+            assert length_range[0] / 2 - hs <= min(left, right) <= length_range[1] / 2 + hs
+        # pads alternate from side to side
+        assert all(a == -b for a, b in zip(sides[:-1], sides[1:]))
+    assert incline == pytest.approx(0.0 if difficulty == 0 else 0.25)
+
+
+@pytest.mark.parametrize("row", [0, 1])
+def test_flat_is_flat(row):
+    grid = _grid("flat")
+    for col in range(NUM_SEEDS):
+        assert np.abs(_tile_heights(grid, row, col)).max() < 1e-6
+        assert bool(grid.is_flat[row, col])
+
+
+def test_only_flat_tiles_are_flat(grid):
+    for c, t in enumerate(grid.col_types):
+        assert bool(grid.is_flat[:, c].all()) == (t == "flat")
+        assert bool(grid.is_flat[:, c].any()) == (t == "flat")
+
+
+def test_roughness_perturbs_the_ground_within_bounds():
+    smooth = _grid("flat")
+    rough = _grid("flat", roughness=0.04, roughness_patch=1.0)
+    h = _tile_heights(rough, 1, 0)
+    assert 0.01 < np.abs(h).max() <= 0.04 + 1e-6
+    assert rough.pool_size > smooth.pool_size == 1
