@@ -82,3 +82,24 @@ SIM_DT: float = 0.005
 DECIMATION: int = 4
 POLICY_DT: float = SIM_DT * DECIMATION  # 0.02 s, 50 Hz
 EPISODE_LENGTH_S: float = 20.0
+
+# --- Figures the MuJoCo model builder (robots/go2_model.py) needs besides the above ---
+# Centres of mass in the link frames (approximately Menagerie's, left/front signs; the
+# builder mirrors y for right legs and x of the hip for rear legs).
+BASE_COM: tuple[float, float, float] = (0.0211, 0.0, -0.0054)
+HIP_COM: tuple[float, float, float] = (-0.0054, 0.0019, 0.0)
+THIGH_COM: tuple[float, float, float] = (-0.0037, -0.0223, -0.0327)
+CALF_COM: tuple[float, float, float] = (0.0055, 0.0, -0.115)
+# Half extents of the box each link's inertia is computed from (a uniform box of the
+# link's mass; the paper's simplified model carries no meshes).
+HIP_INERTIA_HALF_SIZE: tuple[float, float, float] = (0.045, 0.04, 0.04)
+THIGH_INERTIA_HALF_SIZE: tuple[float, float, float] = (0.02, 0.02, 0.11)
+CALF_INERTIA_HALF_SIZE: tuple[float, float, float] = (0.012, 0.012, 0.13)
+# Collision primitives (paper: no hip collisions, one calf segment, no head).
+THIGH_COLLISION_HALF_SIZE: tuple[float, float, float] = (0.017, 0.01225, 0.1065)  # box, centred at z=-0.1065
+CALF_COLLISION_RADIUS: float = 0.012  # capsule from the calf joint towards the foot
+# Reflected rotor inertia on every leg joint (Menagerie: 0.01); it also keeps the
+# light calf stable at dt 0.005 with the explicit PD law.
+JOINT_ARMATURE: float = 0.01
+FOOT_CONTACT_THRESHOLD_N: float = 2.0  # EP: a foot is in contact when |f| > 2 N
+COLLISION_FORCE_THRESHOLD_N: float = 0.1  # paper Table III collision term

@@ -1,0 +1,43 @@
+# The paper / Extreme Parkour setting: 6144 envs on the 10 x 40 grid (SPEC sections 1, 4, 7).
+# Every key except `name` is a ParkourEnv keyword argument:
+#   ParkourEnv(**cfg_without_name, device=..., seed=...)
+name: paper
+num_envs: 6144
+terrain:
+  num_rows: 10
+  num_cols: 40
+  types: [pads, hurdle, flat, step, gap]   # SPEC section 7: weight 0.2 each
+  weights: [0.2, 0.2, 0.2, 0.2, 0.2]
+  tile_length: 18.0
+  tile_width: 4.0
+  horizontal_scale: 0.05
+  roughness: 0.0       # EP: u[0.02, 0.06] m; off here, it multiplies the box pool (see terrain README)
+  seed: 0
+rewards: {}            # paper Table III
+clip_reward_at_zero: true
+randomization:
+  friction: [0.6, 2.0]
+  com_offset: [-0.2, 0.2]
+  added_mass: [0.0, 3.0]
+  kp_strength: [0.8, 1.2]
+  kd_strength: [0.8, 1.2]
+  command_vel: [0.3, 0.8]
+  push_interval_s: 8.0
+  push_vel_xy: 0.5
+curriculum:
+  max_init_level: 5
+  promote_distance_ratio: 0.8
+  demote_distance_ratio: 0.4
+episode_length_s: 20.0
+action_delay: false    # EP switches the one-step delay on after ~8k PPO iterations
+obs_refresh_steps: 5
+goal_reach_radius: 0.2
+goal_reach_delay_s: 0.1
+max_roll: 1.5
+max_pitch: 1.5
+min_base_height: -0.25
+spawn_xy_range: 0.0
+spawn_yaw_range: 0.0
+num_threads: 0
+torch_threads: 1
+backend: mujoco_batch

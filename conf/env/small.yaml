@@ -1,0 +1,44 @@
+# The embedded small CPU default: enough envs on an easy, small grid for a
+# 10-minute PPO run on a few cores to learn to walk forward and climb low obstacles.
+# Every key except `name` is a ParkourEnv keyword argument:
+#   ParkourEnv(**cfg_without_name, device=..., seed=...)
+name: small
+num_envs: 128
+terrain:
+  num_rows: 4          # easy levels only: difficulty row/3
+  num_cols: 6          # one column per type
+  types: [box, step, gap, hurdle, pads, flat]
+  weights: [0.1, 0.1, 0.2, 0.2, 0.2, 0.2]
+  tile_length: 18.0
+  tile_width: 4.0
+  horizontal_scale: 0.05
+  roughness: 0.0
+  seed: 0
+rewards: {}            # paper Table III coefficients; override per term, null drops one
+clip_reward_at_zero: true
+randomization:
+  friction: [0.6, 2.0]
+  com_offset: [-0.05, 0.05]   # narrower than the paper's +-0.2 m for the short run
+  added_mass: [0.0, 3.0]
+  kp_strength: [0.8, 1.2]
+  kd_strength: [0.8, 1.2]
+  command_vel: [0.3, 0.8]
+  push_interval_s: 8.0
+  push_vel_xy: 0.5
+curriculum:
+  max_init_level: 1
+  promote_distance_ratio: 0.8
+  demote_distance_ratio: 0.4
+episode_length_s: 20.0
+action_delay: false
+obs_refresh_steps: 5
+goal_reach_radius: 0.2
+goal_reach_delay_s: 0.1
+max_roll: 1.5
+max_pitch: 1.5
+min_base_height: -0.25
+spawn_xy_range: 0.0
+spawn_yaw_range: 0.0
+num_threads: 0
+torch_threads: 1
+backend: mujoco_batch

@@ -1,0 +1,5 @@
+# Weights & Biases, offline by default (no network): `logger.mode=online` to sync.
+# The CSV log is written as well, next to the W&B run, in the run directory.
+kind: wandb
+mode: offline
+project: parkour_torchrl

@@ -1,0 +1,48 @@
+# Phase 1: the privileged PPO teacher (SPEC section 9; EP's hyperparameters).
+# `python recipes/ppo_teacher.py model=moe` is the small CPU run; `env=paper device=cuda`
+# is paper scale (6144 envs x 24 steps per iteration).
+defaults:
+  - model: moe
+  - env: small
+  - logger: wandb
+  - _self_
+
+seed: 0
+device: cpu
+exp_name: ppo_teacher_${model.name}
+resume: null          # path to a checkpoint (e.g. .../checkpoints/last.pt) to continue from
+noise: true           # paper Table II noise and contact flips on the actor's observations
+torch_threads: 1      # intra-op threads of torch on CPU (the simulation has its own); null: torch's default
+
+algo:
+  max_iterations: 100
+  steps_per_env: 24     # policy steps per env per iteration
+  epochs: 5
+  num_minibatches: 4
+  lr: 2.0e-4
+  adaptive_kl: true
+  target_kl: 0.01
+  min_lr: 1.0e-5
+  max_lr: 1.0e-2
+  gamma: 0.99
+  lmbda: 0.95
+  clip_epsilon: 0.2
+  entropy_coeff: 0.01
+  critic_coeff: 1.0
+  max_grad_norm: 1.0
+  init_action_std: 1.0
+  roa_max_coeff: 0.1
+  roa_start: 2000
+  roa_ramp: 3000
+  history_update_every: 20
+  history_lr: 2.0e-4
+  velocity_lr: 2.0e-4
+
+checkpoint:
+  every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
+
+hydra:
+  run:
+    dir: outputs/ppo_teacher/${model.name}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,114 @@
+"""The :class:`SimBackend` over ``mujoco.batch`` (CPU threads, GIL released while stepping)."""
+
+from __future__ import annotations
+
+import warnings
+
+import mujoco
+import numpy as np
+import torch
+from mujoco import batch as mjbatch
+
+from parkour_torchrl.envs.backends.base import SimBackend
+
+
+def _as_tensor(array: np.ndarray) -> torch.Tensor:
+    """Zero-copy torch view of a batch array (outputs are flagged read-only by numpy)."""
+    with warnings.catch_warnings():
+        # torch warns that the array is not writable; we never write outputs.
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.from_numpy(array)
+
+
+def _ids(env_ids: torch.Tensor) -> np.ndarray:
+    return env_ids.to(device="cpu", dtype=torch.int32).numpy()
+
+
+class MujocoBatchBackend(SimBackend):
+    """``num_envs`` simulations of ``model`` in one :class:`mujoco.batch.Batch`.
+
+    Every tensor is a zero-copy view of the batch's own arrays, so reading the state
+    after :meth:`step` costs no copy and writing ``ctrl`` is the next step's input.
+
+    Args:
+        model: the compiled model (robot + one tile's terrain pool).
+        num_envs: number of simulations.
+        num_threads: C threads stepping them (0: all CPUs).
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.robots.go2_model import build_go2_model
+        >>> from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
+        >>> sim = MujocoBatchBackend(build_go2_model(), num_envs=4, num_threads=1)
+        >>> sim.forward(torch.arange(4))
+        >>> diverged = sim.step(4)
+        >>> sim.qpos.shape, diverged.tolist()
+        (torch.Size([4, 19]), [False, False, False, False])
+    """
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, num_threads: int = 0):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if num_threads < 0:
+            raise ValueError(f"num_threads must be >= 0, got {num_threads}")
+        self.model = model
+        self.num_envs = num_envs
+        self._batch = mjbatch.Batch(model, num_envs, num_threads)
+        self.qpos = _as_tensor(self._batch.bind("qpos"))
+        self.qvel = _as_tensor(self._batch.bind("qvel"))
+        self.ctrl = _as_tensor(self._batch.bind("ctrl"))
+        self.actuator_force = _as_tensor(self._batch.bind("actuator_force"))
+        self.sensordata = _as_tensor(self._batch.bind("sensordata"))
+        self.geom_xpos = _as_tensor(self._batch.bind("geom_xpos"))
+        # MuJoCo warnings (bad qacc/qvel/ctrl, ...) count per simulation; a rise means
+        # MuJoCo reset or zeroed that simulation mid-call, i.e. it diverged.
+        self._warnings = self._batch.warning[:, :, 1]
+        self._warning_total = self._warnings.sum(axis=1)
+        self._fields: dict[str, torch.Tensor] = {}
+
+    @property
+    def native(self) -> mjbatch.Batch:
+        return self._batch
+
+    @property
+    def num_threads(self) -> int:
+        return self._batch.nthread
+
+    def step(self, nstep: int) -> torch.Tensor:
+        failed = np.zeros(self.num_envs, dtype=bool)
+        try:
+            self._batch.step(nstep=nstep)
+        except mjbatch.SimulationError as error:
+            # The failed simulations kept their pre-call state; the others stepped.
+            failed[error.ids] = True
+        total = self._warnings.sum(axis=1)
+        failed |= total != self._warning_total
+        self._warning_total = total
+        # One numpy pass over the contiguous state rows: torch's isfinite on the strided
+        # qpos/qvel views measured ~100x slower here.
+        failed |= ~np.isfinite(self._batch.state).all(axis=1)
+        return torch.from_numpy(failed)
+
+    def reset(self, env_ids: torch.Tensor) -> None:
+        ids = _ids(env_ids)
+        self._batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self._warning_total[ids] = self._warnings[ids].sum(axis=1)
+
+    def forward(self, env_ids: torch.Tensor) -> None:
+        ids = _ids(env_ids)
+        try:
+            self._batch.forward(ids)
+        except mjbatch.SimulationError:
+            pass  # reported by the next step's warnings / non-finite state
+        self._warning_total[ids] = self._warnings[ids].sum(axis=1)
+
+    def model_field(self, name: str) -> torch.Tensor:
+        if name not in self._fields:
+            try:
+                self._fields[name] = torch.from_numpy(self._batch.expand(name))
+            except ValueError as error:
+                raise ValueError(f"model field {name!r} cannot be set per environment: {error}") from None
+        return self._fields[name]
+
+    def refresh_constants(self, env_ids: torch.Tensor) -> None:
+        self._batch.set_const(_ids(env_ids))

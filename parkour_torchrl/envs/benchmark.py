@@ -1,0 +1,113 @@
+"""Env steps per second of :class:`ParkourEnv` against the bound set by the physics alone.
+
+For each batch size the script times ``ParkourEnv.step_and_maybe_reset`` under a
+uniform random policy (so partial resets and curriculum moves are included), then
+steps a bare :class:`mujoco.batch.Batch` of the same ``mj_model``, on the same tiles,
+from the same state, for the same number of substeps in one call (no Python in
+between). The two alternate in short repeats, so that a change in the load of a shared
+machine hits both; it prints both rates (medians over repeats), their ratio, and the
+share of the env's own step time spent inside the physics call (the same trajectory,
+so it does not depend on how closely the bare run's states match the env's).
+
+Run::
+
+    python -m parkour_torchrl.envs.benchmark                 # 64, 256, 1024 envs
+    python -m parkour_torchrl.envs.benchmark --num-envs 256 --steps 50 --repeats 9
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from mujoco import batch as mjbatch
+from tensordict import TensorDictBase
+
+from parkour_torchrl.envs.parkour_env import ParkourEnv
+from parkour_torchrl.robots import go2
+
+
+class _PhysicsClock:
+    """Accumulates the seconds an env spends inside its backend's ``step``."""
+
+    def __init__(self, env: ParkourEnv):
+        self.seconds = 0.0
+        self._step = env.sim.step
+
+        def timed(nstep: int):
+            start = time.perf_counter()
+            try:
+                return self._step(nstep)
+            finally:
+                self.seconds += time.perf_counter() - start
+
+        env.sim.step = timed
+
+
+def time_env(env: ParkourEnv, td: TensorDictBase, steps: int, generator: torch.Generator) -> tuple[float, TensorDictBase]:
+    """Seconds for ``steps`` random-policy steps with auto-reset, continuing from ``td``."""
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    start = time.perf_counter()
+    for _ in range(steps):
+        td.set("action", low + (high - low) * torch.rand(low.shape, generator=generator))
+        _, td = env.step_and_maybe_reset(td)
+    return time.perf_counter() - start, td
+
+
+def time_physics(env: ParkourEnv, steps: int) -> float:
+    """Seconds for a bare batch of the env's model to run the same substeps in one call."""
+    batch = mjbatch.Batch(env.mj_model, env.num_envs, env.sim.num_threads)
+    ids = torch.arange(env.num_envs)
+    env.terrain.write_tile_fields(batch, ids, env.terrain_levels, env.terrain_cols)
+    batch.bind("qpos")[:] = env.sim.qpos.numpy()
+    batch.bind("qvel")[:] = env.sim.qvel.numpy()
+    batch.bind("ctrl")[:] = env.sim.ctrl.numpy()
+    batch.forward()
+    start = time.perf_counter()
+    try:
+        batch.step(nstep=steps * go2.DECIMATION)
+    except mjbatch.SimulationError:
+        pass  # a simulation that fails still cost its time; the rate stays comparable
+    return time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-envs", type=int, nargs="+", default=[64, 256, 1024])
+    parser.add_argument("--steps", type=int, default=25, help="policy steps per repeat")
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--threads", type=int, default=0, help="simulation threads (0: all CPUs)")
+    parser.add_argument("--rows", type=int, default=10, help="terrain rows")
+    parser.add_argument("--cols", type=int, default=10, help="terrain columns")
+    args = parser.parse_args(argv)
+    results = []
+    print(f"{'envs':>6} {'threads':>7} {'env steps/s':>12} {'physics steps/s':>16} {'ratio':>6} {'in-env physics share':>21}")
+    for n in args.num_envs:
+        env = ParkourEnv(num_envs=n, terrain={"num_rows": args.rows, "num_cols": args.cols},
+                         num_threads=args.threads, seed=0)
+        gen = torch.Generator().manual_seed(0)
+        # warm-up into the steady state of falls and partial resets
+        _, td = time_env(env, env.reset(), 50, gen)
+        clock = _PhysicsClock(env)
+        env_times, phys_times, shares = [], [], []
+        for _ in range(args.repeats):
+            clock.seconds = 0.0
+            seconds, td = time_env(env, td, args.steps, gen)
+            env_times.append(seconds)
+            shares.append(clock.seconds / seconds)
+            phys_times.append(time_physics(env, args.steps))
+        env_rate = n * args.steps / statistics.median(env_times)
+        phys_rate = n * args.steps / statistics.median(phys_times)
+        row = {"num_envs": n, "threads": env.sim.num_threads, "env_steps_per_s": env_rate,
+               "physics_steps_per_s": phys_rate, "ratio": env_rate / phys_rate,
+               "physics_share": statistics.median(shares)}
+        results.append(row)
+        print(f"{n:>6} {row['threads']:>7} {env_rate:>12.0f} {phys_rate:>16.0f} {row['ratio']:>6.2f}"
+              f" {row['physics_share']:>21.2f}", flush=True)
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,155 @@
+"""Observation terms: small functions of a :class:`RobotState` and the episode context.
+
+Widths, order and scales come from :mod:`parkour_torchrl.layout`; nothing here
+redefines them. Every function returns float64 tensors; the env casts once.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+from parkour_torchrl import layout
+from parkour_torchrl.envs.state import RobotState, wrap_to_pi
+from parkour_torchrl.robots import go2
+
+
+def foot_contact(foot_force: torch.Tensor, last_contact: torch.Tensor,
+                 threshold: float = go2.FOOT_CONTACT_THRESHOLD_N) -> tuple[torch.Tensor, torch.Tensor]:
+    """EP's filtered foot contact: ``|f| > threshold`` now or at the previous step.
+
+    Args:
+        foot_force: (n, 4, 3) contact force on each foot.
+        last_contact: (n, 4) bool, the raw contact of the previous step.
+        threshold: contact force threshold in newtons.
+
+    Returns:
+        ``(contact, filtered)``: the raw contact (to keep for the next step) and the
+        filtered one the observation and rewards use, both (n, 4) bool.
+
+    Examples:
+        >>> import torch
+        >>> f = torch.tensor([[[0, 0, 5.0], [0, 0, 1.0], [0, 0, 0], [3.0, 0, 0]]])
+        >>> raw, filt = foot_contact(f, torch.tensor([[False, True, False, False]]))
+        >>> raw.tolist(), filt.tolist()
+        ([[True, False, False, True]], [[True, True, False, True]])
+    """
+    contact = foot_force.square().sum(-1) > threshold * threshold
+    return contact, contact | last_contact
+
+
+def proprio_components(state: RobotState, command_vel: torch.Tensor, default_joint_pos: torch.Tensor,
+                       last_action: torch.Tensor, contact_filtered: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The proprioceptive components of SPEC section 3, scaled as ``layout.PROPRIO_SCALES``.
+
+    Args:
+        state: the robot state.
+        command_vel: (n,) forward-velocity command (m/s).
+        default_joint_pos: (12,) default pose.
+        last_action: (n, 12) the previous policy action.
+        contact_filtered: (n, 4) bool filtered foot contact.
+
+    Returns:
+        A dict keyed by ``layout.PROPRIO_KEYS``, each (n, width).
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl import layout
+        >>> from parkour_torchrl.envs.state import RobotState
+        >>> n = 3
+        >>> s = RobotState.from_base(torch.zeros(n, 3), torch.tensor([[1.0, 0, 0, 0]] * n),
+        ...     torch.zeros(n, 3), torch.ones(n, 3), torch.zeros(n, 12), torch.zeros(n, 12),
+        ...     torch.zeros(n, 12), torch.zeros(n, 4, 3), torch.zeros(n, 4, 3), torch.zeros(n, 9, 3))
+        >>> obs = proprio_components(s, torch.full((n,), 0.5), torch.zeros(12), torch.zeros(n, 12),
+        ...                          torch.ones(n, 4, dtype=torch.bool))
+        >>> {k: tuple(v.shape) for k, v in obs.items()} == {k: (n, w) for k, w in layout.PROPRIO_DIMS.items()}
+        True
+        >>> obs["ang_vel"][0].tolist(), obs["command"][0].tolist(), obs["foot_contact"][0].tolist()
+        ([0.25, 0.25, 0.25], [0.0, 0.0, 0.5], [0.5, 0.5, 0.5, 0.5])
+    """
+    s = layout.PROPRIO_SCALES
+    command = torch.zeros_like(state.base_pos)
+    command[:, 2] = command_vel  # EP: two zeros, then the forward velocity
+    return {
+        "ang_vel": state.base_ang_vel * s["ang_vel"],
+        "rotation": torch.stack([state.roll, state.pitch], dim=-1) * s["rotation"],
+        "command": command * s["command"],
+        "joint_pos": (state.joint_pos - default_joint_pos) * s["joint_pos"],
+        "joint_vel": state.joint_vel * s["joint_vel"],
+        "last_action": last_action.to(state.joint_pos.dtype) * s["last_action"],
+        "foot_contact": (contact_filtered.to(state.joint_pos.dtype) - 0.5) * s["foot_contact"],
+    }
+
+
+def concat_proprio(components: dict[str, torch.Tensor]) -> torch.Tensor:
+    """The flat 48-vector, in ``layout.PROPRIO_LAYOUT`` order."""
+    return torch.cat([components[k] for k in layout.PROPRIO_KEYS], dim=-1)
+
+
+def goal_yaws(base_pos: torch.Tensor, goal: torch.Tensor, next_goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """World yaw from the base to the current and to the next goal (each (n,))."""
+    rel = goal[:, :2] - base_pos[:, :2]
+    rel_next = next_goal[:, :2] - base_pos[:, :2]
+    return torch.atan2(rel[:, 1], rel[:, 0]), torch.atan2(rel_next[:, 1], rel_next[:, 0])
+
+
+def heading(yaw: torch.Tensor, target_yaw: torch.Tensor, next_target_yaw: torch.Tensor) -> torch.Tensor:
+    """delta_yaw to the current and next goal, wrapped to [-pi, pi): (n, 2).
+
+    Examples:
+        >>> import torch
+        >>> heading(torch.tensor([0.1]), torch.tensor([0.3]), torch.tensor([3.0])).round(decimals=3)
+        tensor([[0.2000, 2.9000]])
+    """
+    return torch.stack([wrap_to_pi(target_yaw - yaw), wrap_to_pi(next_target_yaw - yaw)], dim=-1)
+
+
+def scandot_offsets(dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """(132, 2) base-frame xy of the scandots, x-major over ``layout.SCANDOTS_X`` x ``layout.SCANDOTS_Y``."""
+    x = torch.tensor(layout.SCANDOTS_X, dtype=dtype)
+    y = torch.tensor(layout.SCANDOTS_Y, dtype=dtype)
+    gx, gy = torch.meshgrid(x, y, indexing="ij")
+    return torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)
+
+
+def scandots(base_pos: torch.Tensor, yaw: torch.Tensor, offsets: torch.Tensor,
+             height_at: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+    """EP's height scan: ``clip(base_z - 0.3 - h, -1, 1)`` at points rotated by yaw only.
+
+    Args:
+        base_pos: (n, 3).
+        yaw: (n,).
+        offsets: (k, 2) base-frame xy of the points (:func:`scandot_offsets`).
+        height_at: ground height look-up, world xy (..., 2) -> (...).
+
+    Returns:
+        (n, k) scan values.
+
+    Examples:
+        >>> import torch
+        >>> flat = lambda xy: torch.zeros(xy.shape[:-1], dtype=xy.dtype)
+        >>> scan = scandots(torch.tensor([[0.0, 0.0, 0.5]]), torch.zeros(1), scandot_offsets(), flat)
+        >>> scan.shape, round(float(scan[0, 0]), 6)
+        (torch.Size([1, 132]), 0.2)
+    """
+    c, s = yaw.cos()[:, None], yaw.sin()[:, None]
+    ox, oy = offsets[:, 0], offsets[:, 1]
+    xy = torch.stack([base_pos[:, :1] + c * ox - s * oy, base_pos[:, 1:2] + s * ox + c * oy], dim=-1)
+    heights = height_at(xy).to(base_pos.dtype)
+    return (base_pos[:, 2:3] - 0.3 - heights).clamp(-1.0, 1.0)
+
+
+def priv_robot(state: RobotState) -> torch.Tensor:
+    """True base-frame linear velocity scaled by ``layout.LIN_VEL_SCALE``, padded with zeros to 9."""
+    out = torch.zeros(state.base_pos.shape[0], layout.PRIV_ROBOT_DIM, dtype=state.base_pos.dtype)
+    out[:, :3] = state.base_lin_vel * layout.LIN_VEL_SCALE
+    return out
+
+
+def priv_phys(com_offset: torch.Tensor, added_mass: torch.Tensor, friction: torch.Tensor,
+              kp_strength: torch.Tensor, kd_strength: torch.Tensor) -> torch.Tensor:
+    """e_phys in ``layout.PRIV_PHYS_LAYOUT`` order: the sampled randomisation values, (n, 29)."""
+    parts = {"com_offset": com_offset, "added_mass": added_mass[:, None], "friction": friction[:, None],
+             "kp_strength": kp_strength, "kd_strength": kd_strength}
+    return torch.cat([parts[name] for name, _ in layout.PRIV_PHYS_LAYOUT], dim=-1)

@@ -1,0 +1,606 @@
+"""ParkourEnv: a batched TorchRL environment of Go2 parkour on MuJoCo.
+
+One Go2 per environment, each on its own terrain tile (a simulation carries only its
+tile's pool of boxes, rewritten when the curriculum moves it), all stepped together by
+a :class:`~parkour_torchrl.envs.backends.base.SimBackend` (``mujoco.batch``: C threads,
+GIL released). The env composes separate parts, each in its own module:
+
+* robot model: :mod:`parkour_torchrl.robots.go2_model` (PD law as MuJoCo actuators);
+* terrain and curriculum: :mod:`parkour_torchrl.terrain`;
+* state: :mod:`.state`; observations: :mod:`.observations`; rewards: :mod:`.rewards`;
+  terminations: :mod:`.terminations`; goals: :mod:`.goals`; randomisation:
+  :mod:`.randomization`.
+
+Observation keys (batch ``[num_envs]``, float32), widths from :mod:`parkour_torchrl.layout`:
+``("proprio", c)`` for each proprio component, ``"heading"`` (2), ``"scandots"`` (132),
+``"priv_phys"`` (29), ``"priv_robot"`` (9), ``("critic", "proprio")`` (48, noise-free),
+``("reward_terms", term)`` (1 each) and ``"episode_distance"`` (1). The env itself adds
+no observation noise: the noise of paper Table II is a transform on the actor's keys,
+which leaves ``("critic", "proprio")`` clean.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from typing import Any, Iterator, Mapping
+
+import mujoco
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from parkour_torchrl import layout
+from parkour_torchrl.envs import observations as obs_fns
+from parkour_torchrl.envs import terminations as term_fns
+from parkour_torchrl.envs.backends.base import SimBackend
+from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
+from parkour_torchrl.envs.goals import GoalTracker
+from parkour_torchrl.envs.randomization import Randomization, RandomizationWriter, sample_randomization
+from parkour_torchrl.envs.rewards import PAPER_REWARD_SCALES, RewardContext, compute_reward_matrix, validate_reward_scales
+from parkour_torchrl.envs.state import StateReader, index_as_slice, yaw_to_quat
+from parkour_torchrl.robots import go2
+from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
+from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
+
+BACKENDS = ("mujoco_batch",)
+_CURRICULUM_KEYS = ("max_init_level", "promote_distance_ratio", "demote_distance_ratio")
+
+
+def _positive(name: str, value: Any, *, integer: bool = False, allow_zero: bool = False) -> Any:
+    ok_type = isinstance(value, int) and not isinstance(value, bool) if integer else isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok_type or not math.isfinite(value) or (value < 0 if allow_zero else value <= 0):
+        kind = "an integer" if integer else "a number"
+        raise ValueError(f"{name} must be {kind} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return value
+
+
+@contextlib.contextmanager
+def _torch_threads(num: int | None) -> Iterator[None]:
+    """Run the block with ``num`` intra-op torch threads, restoring the caller's count.
+
+    The env's tensor ops are tiny (num_envs x 12 or so): intra-op parallelism only adds
+    synchronisation, and with the simulation threads and other processes on the same
+    few cores a parallel region can cost milliseconds (measured: a 256-env step spent
+    ~90 ms outside the physics with 2 torch threads, ~30 ms with 1).
+    """
+    if num is None:
+        yield
+        return
+    previous = torch.get_num_threads()
+    if previous == num:
+        yield
+        return
+    torch.set_num_threads(num)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _make_terrain(terrain: TerrainGrid | Mapping | None, seed: int | None) -> TerrainGrid:
+    if isinstance(terrain, TerrainGrid):
+        return terrain
+    if terrain is None:
+        terrain = {}
+    if not isinstance(terrain, Mapping):
+        raise ValueError(f"terrain must be a TerrainGrid, a dict of TerrainConfig fields or None, got {type(terrain).__name__}")
+    cfg = dict(terrain)
+    terrain_seed = cfg.pop("seed", 0 if seed is None else seed)
+    for key in ("types", "weights"):
+        if key in cfg and cfg[key] is not None:
+            cfg[key] = tuple(cfg[key])
+    try:
+        config = TerrainConfig(**cfg)
+    except TypeError as error:
+        raise ValueError(f"terrain: {error}") from None
+    return TerrainGrid(config, seed=int(terrain_seed))
+
+
+class ParkourEnv(EnvBase):
+    """Go2 parkour, ``num_envs`` environments stepped together on MuJoCo.
+
+    Control at 50 Hz: each step applies joint-position targets ``q_default + 0.25 * a``
+    (``a`` clipped to +-4.8) through the PD law, which MuJoCo evaluates at each of the 4
+    physics substeps of 5 ms. Rewards follow paper Table III, terminations SPEC section
+    1, goals and curriculum SPEC section 7, randomisation paper Table II.
+
+    Args:
+        num_envs: number of environments.
+        terrain: a :class:`TerrainGrid`, or a dict of :class:`TerrainConfig` fields (plus
+            an optional ``seed``), or ``None`` for the default grid.
+        robot_mjcf: an MJCF file of a Go2 instead of the built-in model (see
+            :func:`parkour_torchrl.robots.go2_model.go2_spec`).
+        rewards: coefficients per reward term, merged over
+            :data:`~parkour_torchrl.envs.rewards.PAPER_REWARD_SCALES`; a term set to
+            ``None`` is dropped.
+        clip_reward_at_zero: clip the total reward at 0 from below (EP).
+        randomization: a :class:`Randomization` or a dict of its fields.
+        curriculum: dict with any of ``max_init_level``, ``promote_distance_ratio``,
+            ``demote_distance_ratio``, or ``False`` to keep every env on its initial tile.
+        episode_length_s: time-out (s), a truncation.
+        action_delay: apply the previous step's action (one policy step of delay).
+        obs_refresh_steps: heading and scandots are refreshed every this many steps (EP: 5).
+        goal_reach_radius: a goal is reached within this xy distance (m).
+        goal_reach_delay_s: the next goal activates after the goal has been reached this long.
+        max_roll, max_pitch: terminate beyond these angles (rad).
+        min_base_height: terminate when the base is this far below the tile origin (m, negative).
+        spawn_xy_range: spawn points are jittered by u[-r, r] in x and y (m).
+        spawn_yaw_range: initial yaw u[-r, r] (rad).
+        num_threads: simulation threads (0: all CPUs).
+        torch_threads: intra-op torch threads while the env computes observations and
+            rewards (restored afterwards); ``None`` leaves the caller's setting.
+        backend: simulator backend, one of ``("mujoco_batch",)``.
+        device: where output tensors live (simulation runs on CPU).
+        seed: seed of the env's generator (randomisation, spawn, curriculum).
+
+    Attributes:
+        mj_model: the compiled :class:`mujoco.MjModel` that is stepped.
+        terrain: the :class:`TerrainGrid`.
+        num_diverged: count of diverged or non-finite simulations so far.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = ParkourEnv(num_envs=4, terrain={"num_rows": 2, "num_cols": 6}, num_threads=1, seed=0)
+        >>> td = env.rollout(3)
+        >>> td["next", "proprio", "joint_pos"].shape
+        torch.Size([4, 3, 12])
+        >>> sorted(td["next", "reward_terms"].keys())[:3]
+        ['action_rate', 'ang_vel_xy', 'collision']
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 16,
+        *,
+        terrain: TerrainGrid | Mapping | None = None,
+        robot_mjcf: str | None = None,
+        rewards: Mapping[str, float | None] | None = None,
+        clip_reward_at_zero: bool = True,
+        randomization: Randomization | Mapping | None = None,
+        curriculum: Mapping | bool | None = None,
+        episode_length_s: float = go2.EPISODE_LENGTH_S,
+        action_delay: bool = False,
+        obs_refresh_steps: int = 5,
+        goal_reach_radius: float = 0.2,
+        goal_reach_delay_s: float = 0.1,
+        max_roll: float = term_fns.MAX_ROLL,
+        max_pitch: float = term_fns.MAX_PITCH,
+        min_base_height: float = term_fns.MIN_BASE_HEIGHT,
+        spawn_xy_range: float = 0.0,
+        spawn_yaw_range: float = 0.0,
+        num_threads: int = 0,
+        torch_threads: int | None = 1,
+        backend: str = "mujoco_batch",
+        device: torch.device | str | None = None,
+        seed: int | None = None,
+    ):
+        _positive("num_envs", num_envs, integer=True)
+        _positive("episode_length_s", episode_length_s)
+        _positive("obs_refresh_steps", obs_refresh_steps, integer=True)
+        _positive("goal_reach_radius", goal_reach_radius)
+        _positive("goal_reach_delay_s", goal_reach_delay_s, allow_zero=True)
+        _positive("max_roll", max_roll)
+        _positive("max_pitch", max_pitch)
+        _positive("spawn_xy_range", spawn_xy_range, allow_zero=True)
+        _positive("spawn_yaw_range", spawn_yaw_range, allow_zero=True)
+        _positive("num_threads", num_threads, integer=True, allow_zero=True)
+        if torch_threads is not None:
+            _positive("torch_threads", torch_threads, integer=True)
+        self.torch_threads = torch_threads
+        if not isinstance(min_base_height, (int, float)) or not math.isfinite(min_base_height):
+            raise ValueError(f"min_base_height must be a finite number, got {min_base_height!r}")
+        for name, flag in (("action_delay", action_delay), ("clip_reward_at_zero", clip_reward_at_zero)):
+            if not isinstance(flag, bool):
+                raise ValueError(f"{name} must be a bool, got {flag!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if seed is not None and not isinstance(seed, int):
+            raise ValueError(f"seed must be an int or None, got {seed!r}")
+        super().__init__(device=torch.device("cpu") if device is None else device, batch_size=torch.Size([num_envs]))
+        self.num_envs = num_envs
+
+        scales = dict(PAPER_REWARD_SCALES)
+        if rewards is not None:
+            if not isinstance(rewards, Mapping):
+                raise ValueError(f"rewards must be a dict of term -> coefficient, got {type(rewards).__name__}")
+            for name, value in rewards.items():
+                if value is None:
+                    scales.pop(name, None)
+                else:
+                    scales[name] = value
+        self.reward_scales = validate_reward_scales(scales)
+        self.clip_reward_at_zero = clip_reward_at_zero
+        self.randomization = Randomization.from_dict(randomization)
+        self.dt = go2.POLICY_DT
+        self.max_episode_steps = int(round(episode_length_s / self.dt))
+        self.action_delay = action_delay
+        self.obs_refresh_steps = obs_refresh_steps
+        self.max_roll, self.max_pitch, self.min_base_height = float(max_roll), float(max_pitch), float(min_base_height)
+        self.spawn_xy_range, self.spawn_yaw_range = float(spawn_xy_range), float(spawn_yaw_range)
+
+        self._generator = torch.Generator()
+        self._generator.manual_seed(0 if seed is None else seed)
+
+        # --- model: robot + one tile's pool of terrain boxes --------------------------
+        self.terrain = _make_terrain(terrain, seed)
+        spec = go2_spec(robot_mjcf)
+        self.terrain.add_to_spec(spec)
+        self.mj_model: mujoco.MjModel = spec.compile()
+        self.indices = Go2Indices.from_model(self.mj_model)
+        self.sim: SimBackend = MujocoBatchBackend(self.mj_model, num_envs, num_threads)
+        self._reader = StateReader(self.indices)
+        # TerrainGrid.write_tile_fields resolves the pool's ids by name on every call
+        # (~2 ms); the env resolves them once and writes the same fields itself.
+        self._pool_geoms, self._pool_bvh = self.terrain.pool_ids(self.mj_model)
+        self._tile_fields = {name: self.sim.native.expand(name) for name in TILE_FIELDS}
+        self._randomizer = RandomizationWriter(self.sim, self.indices)
+
+        # --- curriculum -------------------------------------------------------------
+        self.curriculum_enabled = curriculum is not False
+        if curriculum is not None and not isinstance(curriculum, (bool, Mapping)):
+            raise ValueError(f"curriculum must be a dict of {_CURRICULUM_KEYS}, a bool or None, got {curriculum!r}")
+        ccfg = dict(curriculum) if isinstance(curriculum, Mapping) else {}
+        if set(ccfg) - set(_CURRICULUM_KEYS):
+            raise ValueError(f"curriculum: unknown keys {sorted(set(ccfg) - set(_CURRICULUM_KEYS))}; expected some of {_CURRICULUM_KEYS}")
+        self.curriculum = Curriculum(self.terrain.num_rows, self.terrain.num_cols, episode_length_s=float(episode_length_s), **ccfg)
+        rows, cols = self.curriculum.initial_levels(num_envs, self._generator)
+        self._rows, self._cols = rows.long(), cols.long()
+
+        # --- per-env buffers (float64, the simulator's precision) -----------------------
+        n, f64 = num_envs, torch.float64
+        self._default_q = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=f64)
+        self._act_idx = torch.as_tensor(self.indices.actuators, dtype=torch.long)
+        self._act_slice = index_as_slice(self.indices.actuators)
+        self._jnt_slice = index_as_slice(self.indices.joint_qpos)
+        self._goals = GoalTracker(n, NUM_GOALS, goal_reach_radius, int(round(goal_reach_delay_s / self.dt)))
+        self._action = torch.zeros(n, go2.NUM_JOINTS)
+        self._last_action = torch.zeros(n, go2.NUM_JOINTS)
+        self._last_joint_vel = torch.zeros(n, go2.NUM_JOINTS, dtype=f64)
+        self._last_torque = torch.zeros(n, go2.NUM_JOINTS, dtype=f64)
+        self._last_contact = torch.zeros(n, 4, dtype=torch.bool)
+        self._episode_step = torch.zeros(n, dtype=torch.long)
+        self._spawn = torch.zeros(n, 3, dtype=f64)
+        self._command_vel = torch.zeros(n, dtype=f64)
+        self._priv_phys = torch.zeros(n, layout.PRIV_PHYS_DIM)
+        self._is_flat = torch.zeros(n, dtype=torch.bool)
+        self._target_yaw = torch.zeros(n, dtype=f64)
+        self._next_target_yaw = torch.zeros(n, dtype=f64)
+        self._scan_offsets = obs_fns.scandot_offsets()
+        self._global_step = 0
+        self._push_steps = None
+        if self.randomization.push_interval_s is not None:
+            self._push_steps = max(1, int(round(self.randomization.push_interval_s / self.dt)))
+        self.num_diverged = 0
+        self._obs_buf: torch.Tensor | None = None
+
+        self._make_specs()
+        self._make_obs_layout()
+        self._place(torch.arange(n), update_levels=False)
+        self._obs_buf = self._observe_all()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        n = self.batch_size
+        f32 = torch.float32
+
+        def vec(width: int) -> Unbounded:
+            return Unbounded(shape=(*n, width), dtype=f32, device=self.device)
+
+        proprio = Composite({c: vec(w) for c, w in layout.PROPRIO_DIMS.items()}, shape=n, device=self.device)
+        self.observation_spec = Composite(
+            {
+                layout.PROPRIO_KEY: proprio,
+                layout.HEADING_KEY: vec(layout.HEADING_DIM),
+                layout.SCANDOTS_KEY: Bounded(-1.0, 1.0, shape=(*n, layout.SCANDOTS_DIM), dtype=f32, device=self.device),
+                layout.PRIV_PHYS_KEY: vec(layout.PRIV_PHYS_DIM),
+                layout.PRIV_ROBOT_KEY: vec(layout.PRIV_ROBOT_DIM),
+                "critic": Composite({"proprio": vec(layout.PROPRIO_DIM)}, shape=n, device=self.device),
+                layout.REWARD_TERMS_KEY: Composite({t: vec(1) for t in self.reward_scales}, shape=n, device=self.device),
+                "episode_distance": vec(1),
+            },
+            shape=n,
+            device=self.device,
+        )
+        self.action_spec = Bounded(-go2.ACTION_CLIP, go2.ACTION_CLIP, shape=(*n, go2.NUM_JOINTS), dtype=f32, device=self.device)
+        self.reward_spec = Unbounded(shape=(*n, 1), dtype=f32, device=self.device)
+        self.done_spec = Composite(
+            {k: Bounded(0, 1, shape=(*n, 1), dtype=torch.bool, device=self.device) for k in ("done", "terminated", "truncated")},
+            shape=n, device=self.device,
+        )
+
+    # ------------------------------------------------------------------ public info
+    @property
+    def terrain_levels(self) -> torch.Tensor:
+        """(num_envs,) long, the terrain row (difficulty level) of each env."""
+        return self._rows.clone()
+
+    @property
+    def terrain_cols(self) -> torch.Tensor:
+        """(num_envs,) long, the terrain column (type) of each env."""
+        return self._cols.clone()
+
+    @property
+    def goal_index(self) -> torch.Tensor:
+        """(num_envs,) long, the active goal of each env (8 once all are passed)."""
+        return self._goals.goal_index.clone()
+
+    @property
+    def command_vel(self) -> torch.Tensor:
+        """(num_envs,) the forward-velocity command of each env."""
+        return self._command_vel.clone()
+
+    def curriculum_state_dict(self) -> dict:
+        """Levels and curriculum counters, to resume training where it stopped."""
+        return {"rows": self._rows.clone(), "cols": self._cols.clone(), "curriculum": self.curriculum.state_dict(),
+                "num_diverged": self.num_diverged}
+
+    def load_curriculum_state_dict(self, state: Mapping) -> None:
+        """Restore :meth:`curriculum_state_dict`; every env is re-placed on its restored tile.
+
+        Raises:
+            ValueError: if the number of envs or the grid size differ.
+        """
+        rows, cols = torch.as_tensor(state["rows"]).long(), torch.as_tensor(state["cols"]).long()
+        if rows.shape != (self.num_envs,) or cols.shape != (self.num_envs,):
+            raise ValueError(f"curriculum state holds {tuple(rows.shape)} levels; this env has num_envs={self.num_envs}")
+        self.curriculum.load_state_dict(state["curriculum"])
+        if rows.max() >= self.terrain.num_rows or cols.max() >= self.terrain.num_cols:
+            raise ValueError("curriculum state levels lie outside this env's terrain grid")
+        self._rows, self._cols = rows.clone(), cols.clone()
+        self.num_diverged = int(state.get("num_diverged", self.num_diverged))
+        self._place(torch.arange(self.num_envs), update_levels=False)
+        self._obs_buf = self._observe_all()
+
+    # ------------------------------------------------------------------ reset
+    def _place(self, env_ids: torch.Tensor, update_levels: bool) -> None:
+        """Move ``env_ids`` to their (possibly promoted) tiles and re-spawn them."""
+        if env_ids.numel() == 0:
+            return
+        gen = self._generator
+        k = env_ids.numel()
+        if update_levels and self.curriculum_enabled:
+            walked = self._episode_step[env_ids] > 0  # envs reset before moving keep their level
+            if walked.any():
+                moved = env_ids[walked]
+                distance = (self.sim.qpos[moved, :2] - self._spawn[moved, :2]).norm(dim=-1)
+                distance = torch.nan_to_num(distance, nan=0.0)
+                self._rows[moved] = self.curriculum.update(self._rows[moved], distance.float(),
+                                                           self._command_vel[moved].float(), gen)
+        rows, cols = self._rows[env_ids], self._cols[env_ids]
+        self._write_tiles(env_ids, rows, cols)
+        params = sample_randomization(k, self.randomization, gen)
+        self._randomizer.write(env_ids, params)
+        self._command_vel[env_ids] = params["command_vel"]
+        self._priv_phys[env_ids] = params["priv_phys"].float()
+        self._is_flat[env_ids] = self.terrain.is_flat[rows, cols].cpu()
+
+        self.sim.reset(env_ids)
+        origin = self.terrain.origins[rows, cols].to(torch.float64).cpu()
+        spawn = origin.clone()
+        if self.spawn_xy_range > 0:
+            spawn[:, :2] += (2 * torch.rand(k, 2, generator=gen, dtype=torch.float64) - 1) * self.spawn_xy_range
+        yaw = (2 * torch.rand(k, generator=gen, dtype=torch.float64) - 1) * self.spawn_yaw_range
+        i = self.indices
+        qpos = self.sim.qpos
+        qpos[env_ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT], dtype=torch.float64)
+        qpos[env_ids, i.base_qpos + 3 : i.base_qpos + 7] = yaw_to_quat(yaw)
+        if self._jnt_slice is not None:
+            qpos[env_ids, self._jnt_slice] = self._default_q
+        else:
+            qpos[env_ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long)] = self._default_q
+        self.sim.qvel[env_ids] = 0.0
+        if self._act_slice is not None:
+            self.sim.ctrl[env_ids, self._act_slice] = self._default_q
+        else:
+            self.sim.ctrl[env_ids[:, None], self._act_idx] = self._default_q
+        self.sim.forward(env_ids)
+        self._spawn[env_ids] = spawn
+
+        self._goals.reset(env_ids, self.terrain.goals[rows, cols].cpu())
+        self._action[env_ids] = 0.0
+        self._last_action[env_ids] = 0.0
+        self._last_joint_vel[env_ids] = 0.0
+        self._last_torque[env_ids] = 0.0
+        self._last_contact[env_ids] = False
+        self._episode_step[env_ids] = 0
+
+    # The public entry points only wrap TorchRL's own in the torch thread setting, so
+    # that TorchRL's per-step bookkeeping (done checks, the partial-reset merge) runs
+    # single-threaded too; their behaviour is EnvBase's.
+    def step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with _torch_threads(self.torch_threads):
+            return super().step(tensordict)
+
+    def reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        with _torch_threads(self.torch_threads):
+            return super().reset(tensordict, **kwargs)
+
+    def step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
+        with _torch_threads(self.torch_threads):
+            return super().step_and_maybe_reset(tensordict)
+
+    def _write_tiles(self, env_ids: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> None:
+        """Give simulations ``env_ids`` the pool geometry of tiles ``(rows, cols)``.
+
+        The same writes as :meth:`TerrainGrid.write_tile_fields`, with the pool ids
+        resolved once at construction.
+        """
+        values = self.terrain.tile_model_fields(rows, cols)
+        sims = env_ids.numpy()[:, None]
+        for name, target in self._tile_fields.items():
+            slots = self._pool_bvh if name == "bvh_aabb" else self._pool_geoms
+            target[sims, slots[None, :]] = values[name]
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            env_ids = torch.arange(self.num_envs)
+        else:
+            env_ids = reset.reshape(self.num_envs).to("cpu").nonzero().squeeze(-1)
+        self._place(env_ids, update_levels=True)
+        if env_ids.numel() == self.num_envs:
+            self._obs_buf = self._observe_all()
+        else:
+            fresh = self._observe(env_ids)
+            out = self._obs_buf.clone()  # never write into tensors handed out by a previous step
+            out[env_ids] = fresh
+            self._obs_buf = out
+        return self._to_device(self._obs_tensordict(self._obs_buf))
+
+    # ------------------------------------------------------------------ observations
+    def _make_obs_layout(self) -> None:
+        """Every observation entry is a column slice of one (num_envs, D) float32 buffer.
+
+        Packing makes a partial reset one row scatter and one copy instead of one per key;
+        the keys handed out are disjoint views, so a transform writing one in place
+        cannot reach another (the critic's proprio is its own slice).
+        """
+        entries = [((layout.PROPRIO_KEY, c), w) for c, w in layout.PROPRIO_DIMS.items()]
+        entries += [
+            ((layout.HEADING_KEY,), layout.HEADING_DIM),
+            ((layout.SCANDOTS_KEY,), layout.SCANDOTS_DIM),
+            ((layout.PRIV_PHYS_KEY,), layout.PRIV_PHYS_DIM),
+            ((layout.PRIV_ROBOT_KEY,), layout.PRIV_ROBOT_DIM),
+            (tuple(layout.CRITIC_PROPRIO_KEY), layout.PROPRIO_DIM),
+        ]
+        entries += [((layout.REWARD_TERMS_KEY, t), 1) for t in self.reward_scales]
+        entries += [(("episode_distance",), 1)]
+        self._obs_slices: dict[tuple, slice] = {}
+        start = 0
+        for key, width in entries:
+            self._obs_slices[key] = slice(start, start + width)
+            start += width
+        self._obs_width = start
+        proprio = [self._obs_slices[(layout.PROPRIO_KEY, c)] for c in layout.PROPRIO_KEYS]
+        self._proprio_block = slice(proprio[0].start, proprio[-1].stop)  # the components are adjacent, in layout order
+        self._terms_block = slice(self._obs_slices[(layout.REWARD_TERMS_KEY, next(iter(self.reward_scales)))].start,
+                                  self._obs_slices[("episode_distance",)].start) if self.reward_scales else None
+
+    def _obs_tensordict(self, buffer: torch.Tensor) -> TensorDict:
+        """The nested observation TensorDict whose entries are views of ``buffer``."""
+        tree: dict = {}
+        for key, sl in self._obs_slices.items():
+            node = tree
+            for part in key[:-1]:
+                node = node.setdefault(part, {})
+            node[key[-1]] = buffer[:, sl]
+        return TensorDict(tree, batch_size=[buffer.shape[0]])
+
+    def _observe_all(self) -> torch.Tensor:
+        return self._observe(None)
+
+    def _observe(self, env_ids: torch.Tensor | None, *, state=None, contact=None, terms=None,
+                 refresh: bool = True) -> torch.Tensor:
+        """Packed observation rows of ``env_ids`` (None: all), from the current state."""
+        if state is None:
+            state = self._reader.read(self.sim, env_ids)
+        sel = slice(None) if env_ids is None else env_ids
+        if contact is None:
+            contact = obs_fns.foot_contact(state.foot_force, self._last_contact[sel])[1]
+        n = state.base_pos.shape[0]
+        buf = torch.empty(n, self._obs_width)
+        slices = self._obs_slices
+        components = obs_fns.proprio_components(state, self._command_vel[sel], self._default_q, self._last_action[sel], contact)
+        flat = buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]]
+        flat.copy_(obs_fns.concat_proprio(components))
+        buf[:, self._proprio_block] = flat
+        if refresh or self._obs_buf is None:
+            target, nxt = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
+            self._target_yaw[sel], self._next_target_yaw[sel] = target, nxt
+            buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, target, nxt)
+            buf[:, slices[(layout.SCANDOTS_KEY,)]] = obs_fns.scandots(state.base_pos, state.yaw, self._scan_offsets,
+                                                                      self.terrain.height_at)
+        else:  # EP refreshes heading and scandots every obs_refresh_steps steps
+            both = slice(slices[(layout.HEADING_KEY,)].start, slices[(layout.SCANDOTS_KEY,)].stop)
+            buf[:, both] = self._obs_buf[sel, both]
+        buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys[sel]
+        buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = obs_fns.priv_robot(state)
+        if self._terms_block is not None:
+            if terms is None:
+                buf[:, self._terms_block] = 0.0
+            else:
+                buf[:, self._terms_block] = terms  # (n, num_terms) in reward_scales order
+        buf[:, slices[("episode_distance",)]] = (state.base_pos[:, :2] - self._spawn[sel, :2]).norm(dim=-1, keepdim=True)
+        return buf
+
+    def _to_device(self, td: TensorDict) -> TensorDict:
+        return td if self.device == torch.device("cpu") else td.to(self.device, non_blocking=True)
+
+    # ------------------------------------------------------------------ step
+    def _check_action(self, action: torch.Tensor) -> torch.Tensor:
+        spec = self.action_spec
+        if action.shape != spec.shape or action.dtype != spec.dtype:
+            raise ValueError(
+                f"action must match the action spec: shape {tuple(spec.shape)}, dtype {spec.dtype}; "
+                f"got shape {tuple(action.shape)}, dtype {action.dtype}"
+            )
+        return action.to("cpu")
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self._check_action(tensordict.get("action"))
+        bad_action = ~torch.isfinite(action).all(dim=-1)
+        if bad_action.any():
+            # A non-finite action never reaches MuJoCo (it would zero the controls of
+            # that simulation mid-step): the env terminates as if it diverged.
+            action = torch.where(bad_action[:, None], torch.zeros_like(action), action)
+        action = action.clamp(-go2.ACTION_CLIP, go2.ACTION_CLIP)
+        applied = self._action if self.action_delay else action
+        target = self._default_q + go2.ACTION_SCALE * applied.to(torch.float64)
+        if self._act_slice is not None:
+            self.sim.ctrl[:, self._act_slice] = target
+        else:
+            self.sim.ctrl.index_copy_(1, self._act_idx, target)
+
+        diverged = self.sim.step(go2.DECIMATION) | bad_action
+        self._global_step += 1
+        self._episode_step += 1
+
+        state = self._reader.read(self.sim)
+        contact, contact_filtered = obs_fns.foot_contact(state.foot_force, self._last_contact)
+        finished = self._goals.update(state.base_pos)
+        refresh = self._global_step % self.obs_refresh_steps == 0
+        goal = self._goals.current()
+        target_yaw = obs_fns.goal_yaws(state.base_pos, goal, self._goals.next())[0]
+
+        feet_on_edge = self.terrain.edge_at(state.foot_pos[..., :2].float()).cpu()
+        ctx = RewardContext(
+            state=state, action=action, last_action=self._last_action, last_joint_vel=self._last_joint_vel,
+            last_joint_torque=self._last_torque, dt=self.dt, default_joint_pos=self._default_q,
+            is_flat=self._is_flat, command_vel=self._command_vel, goal_pos=goal, target_yaw=target_yaw,
+            contact_filtered=contact_filtered, feet_on_edge=feet_on_edge, terrain_level=self._rows,
+        )
+        reward, terms = compute_reward_matrix(ctx, self.reward_scales, self.clip_reward_at_zero)
+
+        ground_z = self._spawn[:, 2]
+        terminated = term_fns.failure(state, ground_z, self.max_roll, self.max_pitch, self.min_base_height) | diverged
+        truncated = (term_fns.time_out(self._episode_step, self.max_episode_steps) | finished) & ~terminated
+
+        self._last_action = action
+        self._action = action
+        buf = self._observe(None, state=state, contact=contact_filtered, terms=terms, refresh=refresh)
+        if diverged.any():
+            self.num_diverged += int(diverged.sum())
+            reward = torch.where(diverged, torch.zeros_like(reward), reward)
+            buf.nan_to_num_(nan=0.0, posinf=0.0, neginf=0.0)
+        self._obs_buf = buf
+        self._last_joint_vel = state.joint_vel
+        self._last_torque = state.joint_torque.clone()
+        self._last_contact = contact
+
+        if self._push_steps is not None and self._global_step % self._push_steps == 0:
+            v = self.randomization.push_vel_xy
+            push = (2 * torch.rand(self.num_envs, 2, generator=self._generator, dtype=torch.float64) - 1) * v
+            self.sim.qvel[:, self.indices.base_qvel : self.indices.base_qvel + 2] = push
+
+        done = terminated | truncated
+        out = self._obs_tensordict(buf)
+        out.set("reward", reward.float()[:, None])
+        out.set("done", done[:, None])
+        out.set("terminated", terminated[:, None])
+        out.set("truncated", truncated[:, None])
+        return self._to_device(out)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._generator.manual_seed(0 if seed is None else int(seed))

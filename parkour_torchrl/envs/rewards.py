@@ -1,0 +1,239 @@
+"""Reward terms of paper Table III (SPEC section 6), one small named function each.
+
+Each term is a function of a :class:`RewardContext` returning an unscaled (n,) value;
+:func:`compute_rewards` multiplies each by its coefficient and by the policy dt (as EP
+does), sums them and clips the total at 0 (EP's ``only_positive_rewards``). The
+per-term values it returns are the scaled ones, so that they add up to the total
+before clipping.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import torch
+
+from parkour_torchrl.envs.state import RobotState, index_as_slice, wrap_to_pi
+from parkour_torchrl.robots import go2
+
+
+@dataclass
+class RewardContext:
+    """What the reward terms read, batched over ``n`` environments.
+
+    Attributes:
+        state: the robot state after the step.
+        action: (n, 12) this step's action (after clipping).
+        last_action: (n, 12) the previous action.
+        last_joint_vel: (n, 12) joint velocities one policy step earlier.
+        last_joint_torque: (n, 12) joint torques one policy step earlier.
+        dt: the policy step (s).
+        default_joint_pos: (12,).
+        is_flat: (n,) bool, whether the env's tile is a flat "walking" tile.
+        command_vel: (n,) forward-velocity command.
+        goal_pos: (n, 3) the current goal.
+        target_yaw: (n,) world yaw towards the current goal.
+        contact_filtered: (n, 4) bool filtered foot contact.
+        feet_on_edge: (n, 4) bool, the foot stands on an edge cell of the terrain.
+        terrain_level: (n,) long, the env's terrain row.
+        feet_edge_min_level: feet_edge applies only above this level (EP: 3).
+    """
+
+    state: RobotState
+    action: torch.Tensor
+    last_action: torch.Tensor
+    last_joint_vel: torch.Tensor
+    last_joint_torque: torch.Tensor
+    dt: float
+    default_joint_pos: torch.Tensor
+    is_flat: torch.Tensor
+    command_vel: torch.Tensor
+    goal_pos: torch.Tensor
+    target_yaw: torch.Tensor
+    contact_filtered: torch.Tensor
+    feet_on_edge: torch.Tensor
+    terrain_level: torch.Tensor
+    feet_edge_min_level: int = 3
+
+
+def tracking_goal_vel(ctx: RewardContext) -> torch.Tensor:
+    """min(<v_xy, unit vector to goal>, v_cmd) / v_cmd (world frame)."""
+    rel = ctx.goal_pos[:, :2] - ctx.state.base_pos[:, :2]
+    direction = rel / (rel.norm(dim=-1, keepdim=True) + 1e-5)
+    along = (direction * ctx.state.base_lin_vel_world[:, :2]).sum(-1)
+    return torch.minimum(along, ctx.command_vel) / (ctx.command_vel + 1e-5)
+
+
+def tracking_yaw(ctx: RewardContext) -> torch.Tensor:
+    """exp(-|psi_goal - psi|), the yaw error wrapped to [-pi, pi)."""
+    return torch.exp(-wrap_to_pi(ctx.target_yaw - ctx.state.yaw).abs())
+
+
+def lin_vel_z(ctx: RewardContext) -> torch.Tensor:
+    """v_z^2 (base frame), halved on parkour (non-flat) tiles."""
+    value = ctx.state.base_lin_vel[:, 2].square()
+    return torch.where(ctx.is_flat, value, 0.5 * value)
+
+
+def ang_vel_xy(ctx: RewardContext) -> torch.Tensor:
+    """w_x^2 + w_y^2 (base frame)."""
+    return ctx.state.base_ang_vel[:, :2].square().sum(-1)
+
+
+def orientation(ctx: RewardContext) -> torch.Tensor:
+    """g_x^2 + g_y^2 of the projected gravity, on flat tiles only."""
+    value = ctx.state.projected_gravity[:, :2].square().sum(-1)
+    return torch.where(ctx.is_flat, value, torch.zeros_like(value))
+
+
+def dof_acc(ctx: RewardContext) -> torch.Tensor:
+    """sum(((qd_t - qd_{t-1}) / dt)^2)."""
+    return ((ctx.state.joint_vel - ctx.last_joint_vel) / ctx.dt).square().sum(-1)
+
+
+def collision(ctx: RewardContext) -> torch.Tensor:
+    """Number of base/thigh/calf bodies with a contact force above 0.1 N."""
+    threshold = go2.COLLISION_FORCE_THRESHOLD_N**2  # squared: no sqrt per body
+    return (ctx.state.collision_force.square().sum(-1) > threshold).sum(-1).to(ctx.state.base_pos.dtype)
+
+
+def action_rate(ctx: RewardContext) -> torch.Tensor:
+    """||a_t - a_{t-1}||_2."""
+    return (ctx.action - ctx.last_action).to(ctx.state.base_pos.dtype).norm(dim=-1)
+
+
+def delta_torques(ctx: RewardContext) -> torch.Tensor:
+    """sum((tau_t - tau_{t-1})^2)."""
+    return (ctx.state.joint_torque - ctx.last_joint_torque).square().sum(-1)
+
+
+def torques(ctx: RewardContext) -> torch.Tensor:
+    """sum(tau^2)."""
+    return ctx.state.joint_torque.square().sum(-1)
+
+
+_HIPS = index_as_slice(go2.HIP_JOINT_IDS) or list(go2.HIP_JOINT_IDS)  # a view when the hips are evenly spaced
+
+
+def hip_pos(ctx: RewardContext) -> torch.Tensor:
+    """sum over the hip joints of (q - q_default)^2."""
+    return (ctx.state.joint_pos[:, _HIPS] - ctx.default_joint_pos[_HIPS]).square().sum(-1)
+
+
+def dof_error(ctx: RewardContext) -> torch.Tensor:
+    """sum((q - q_default)^2)."""
+    return (ctx.state.joint_pos - ctx.default_joint_pos).square().sum(-1)
+
+
+def feet_stumble(ctx: RewardContext) -> torch.Tensor:
+    """1 if any foot has |f_xy| > 4 |f_z| (it hits a vertical surface), else 0."""
+    force = ctx.state.foot_force
+    return (force[..., :2].square().sum(-1) > 16.0 * force[..., 2].square()).any(-1).to(force.dtype)
+
+
+def feet_edge(ctx: RewardContext) -> torch.Tensor:
+    """Number of feet in contact standing on an edge cell, above ``feet_edge_min_level``."""
+    count = (ctx.contact_filtered & ctx.feet_on_edge).sum(-1).to(ctx.state.base_pos.dtype)
+    return torch.where(ctx.terrain_level > ctx.feet_edge_min_level, count, torch.zeros_like(count))
+
+
+REWARD_TERMS: dict[str, Callable[[RewardContext], torch.Tensor]] = {
+    f.__name__: f
+    for f in (tracking_goal_vel, tracking_yaw, lin_vel_z, ang_vel_xy, orientation, dof_acc, collision,
+              action_rate, delta_torques, torques, hip_pos, dof_error, feet_stumble, feet_edge)
+}
+
+# Paper Table III (lin_vel_z: the paper's -1.5; EP uses -1.0).
+PAPER_REWARD_SCALES: dict[str, float] = {
+    "tracking_goal_vel": 1.5,
+    "tracking_yaw": 0.5,
+    "lin_vel_z": -1.5,
+    "ang_vel_xy": -0.05,
+    "orientation": -1.0,
+    "dof_acc": -2.5e-7,
+    "collision": -10.0,
+    "action_rate": -0.1,
+    "delta_torques": -1.0e-7,
+    "torques": -1.0e-5,
+    "hip_pos": -0.5,
+    "dof_error": -0.04,
+    "feet_stumble": -1.0,
+    "feet_edge": -1.0,
+}
+
+
+def validate_reward_scales(scales: Mapping[str, float]) -> dict[str, float]:
+    """Check that every key names a term and every value is a finite number.
+
+    Raises:
+        ValueError: naming the unknown term or the bad coefficient.
+    """
+    out = {}
+    for name, value in scales.items():
+        if name not in REWARD_TERMS:
+            raise ValueError(f"rewards: unknown term {name!r}; expected some of {sorted(REWARD_TERMS)}")
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"rewards.{name} must be a number, got {value!r}") from None
+        if value != value or abs(value) == float("inf"):
+            raise ValueError(f"rewards.{name} must be finite, got {value}")
+        out[name] = value
+    return out
+
+
+def compute_rewards(ctx: RewardContext, scales: Mapping[str, float],
+                    clip_at_zero: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Total reward and the scaled per-term values.
+
+    Args:
+        ctx: the reward context.
+        scales: coefficient per term; terms not listed are not computed.
+        clip_at_zero: clip the total from below at 0 (EP).
+
+    Returns:
+        ``(total, terms)``: (n,) and a dict of (n,) tensors, term = coefficient * dt * value
+        (views of one (n, num_terms) tensor, in ``scales`` order).
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.envs.state import RobotState
+        >>> n = 2
+        >>> s = RobotState.from_base(torch.zeros(n, 3), torch.tensor([[1.0, 0, 0, 0]] * n),
+        ...     torch.tensor([[0.5, 0, 0]] * n), torch.zeros(n, 3), torch.zeros(n, 12), torch.zeros(n, 12),
+        ...     torch.zeros(n, 12), torch.zeros(n, 4, 3), torch.zeros(n, 4, 3), torch.zeros(n, 9, 3))
+        >>> ctx = RewardContext(s, torch.zeros(n, 12), torch.zeros(n, 12), torch.zeros(n, 12), torch.zeros(n, 12),
+        ...     0.02, torch.zeros(12), torch.ones(n, dtype=torch.bool), torch.full((n,), 0.5),
+        ...     torch.tensor([[5.0, 0, 0]] * n), torch.zeros(n), torch.zeros(n, 4, dtype=torch.bool),
+        ...     torch.zeros(n, 4, dtype=torch.bool), torch.zeros(n, dtype=torch.long))
+        >>> total, terms = compute_rewards(ctx, {"tracking_goal_vel": 1.5})
+        >>> round(float(terms["tracking_goal_vel"][0]), 4)
+        0.03
+    """
+    total, scaled = compute_reward_matrix(ctx, scales, clip_at_zero)
+    return total, {name: scaled[:, k] for k, name in enumerate(scales)}
+
+
+@functools.lru_cache(maxsize=16)
+def _coefficients(named_scales: tuple[tuple[str, float], ...], dt: float, dtype: torch.dtype) -> torch.Tensor:
+    """coefficient * dt per term, built once per configuration."""
+    return torch.tensor([scale * dt for _, scale in named_scales], dtype=dtype)
+
+
+def compute_reward_matrix(ctx: RewardContext, scales: Mapping[str, float],
+                          clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """As :func:`compute_rewards`, with the scaled terms as one (n, num_terms) tensor in ``scales`` order."""
+    dtype = ctx.state.base_pos.dtype
+    names = list(scales)
+    n = ctx.state.base_pos.shape[0]
+    if not names:
+        return torch.zeros(n, dtype=dtype), torch.zeros(n, 0, dtype=dtype)
+    values = torch.stack([REWARD_TERMS[name](ctx) for name in names], dim=-1).to(dtype)
+    scaled = values * _coefficients(tuple((name, float(scales[name])) for name in names), float(ctx.dt), dtype)
+    # one op scales every term, one sums them
+    total = scaled.sum(-1)
+    if clip_at_zero:
+        total = total.clamp_min(0.0)
+    return total, scaled

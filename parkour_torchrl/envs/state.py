@@ -1,0 +1,259 @@
+"""The robot's state as batched torch tensors, read from a :class:`SimBackend`.
+
+Everything downstream (observations, rewards, terminations) is a function of a
+:class:`RobotState`, so it runs unchanged on any backend and can be unit-tested on
+hand-built states. torch has no quaternion helpers, hence the few below (MuJoCo's
+``(w, x, y, z)`` convention).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import torch
+
+from parkour_torchrl.robots import go2
+from parkour_torchrl.robots.go2_model import Go2Indices
+
+
+def index_as_slice(index) -> slice | None:
+    """``index`` (1-D ints) as an equivalent basic slice, or None if it is not an arithmetic run.
+
+    Basic slices give views; advanced indexing on a non-leading dim opens a parallel
+    region per call in ATen, which on a few shared cores costs milliseconds.
+
+    Examples:
+        >>> index_as_slice([4, 7, 10, 13]), index_as_slice([0, 2, 3])
+        (slice(4, 14, 3), None)
+    """
+    values = [int(v) for v in index]
+    if not values:
+        return None
+    if len(values) == 1:
+        return slice(values[0], values[0] + 1, 1)
+    step = values[1] - values[0]
+    if step <= 0 or any(b - a != step for a, b in zip(values, values[1:])):
+        return None
+    return slice(values[0], values[-1] + 1, step)
+
+
+def take(x: torch.Tensor, dim: int, index: torch.Tensor, as_slice: slice | None) -> torch.Tensor:
+    """``x`` indexed along ``dim`` by a basic slice when there is one, else by index_select."""
+    if as_slice is not None:
+        return x[(slice(None),) * dim + (as_slice,)]
+    return x.index_select(dim, index)
+
+
+def quat_rotate_inverse(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
+    """Rotate world-frame ``vec`` (..., 3) into the frame of unit ``quat`` (..., 4) (w, x, y, z).
+
+    Examples:
+        >>> import torch
+        >>> yaw90 = torch.tensor([[0.7071068, 0.0, 0.0, 0.7071068]])
+        >>> quat_rotate_inverse(yaw90, torch.tensor([[1.0, 0.0, 0.0]])).round(decimals=4)
+        tensor([[ 0., -1.,  0.]])
+    """
+    w = quat[..., :1]
+    u = quat[..., 1:]
+    # v' = v (2w^2 - 1) - 2w (u x v) + 2u (u . v): the conjugate rotation.
+    return vec * (2.0 * w * w - 1.0) - 2.0 * w * torch.cross(u, vec, dim=-1) + 2.0 * u * (u * vec).sum(-1, keepdim=True)
+
+
+def quat_to_rpy(quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Roll, pitch, yaw (each (...)) of unit quaternions (..., 4), (w, x, y, z), XYZ Euler angles.
+
+    Examples:
+        >>> import math, torch
+        >>> q = torch.tensor([math.cos(0.25), 0.0, math.sin(0.25), 0.0])  # pitch 0.5 rad
+        >>> [round(float(a), 4) for a in quat_to_rpy(q)]
+        [0.0, 0.5, 0.0]
+    """
+    w, x, y, z = quat.unbind(-1)
+    roll = torch.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = torch.asin((2.0 * (w * y - z * x)).clamp(-1.0, 1.0))
+    yaw = torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def _quat_products_to_matrix() -> tuple[torch.Tensor, torch.Tensor]:
+    """(16, 9) map and (9,) offset taking the outer product q q^T to the rotation matrix."""
+    p = lambda a, b: 4 * a + b  # w, x, y, z = 0, 1, 2, 3
+    m = torch.zeros(16, 9, dtype=torch.float64)
+    for entry, terms in {
+        0: ((2, 2, -2), (3, 3, -2)), 1: ((1, 2, 2), (0, 3, -2)), 2: ((1, 3, 2), (0, 2, 2)),
+        3: ((1, 2, 2), (0, 3, 2)), 4: ((1, 1, -2), (3, 3, -2)), 5: ((2, 3, 2), (0, 1, -2)),
+        6: ((1, 3, 2), (0, 2, -2)), 7: ((2, 3, 2), (0, 1, 2)), 8: ((1, 1, -2), (2, 2, -2)),
+    }.items():
+        for a, b, c in terms:
+            m[p(a, b), entry] = c
+    offset = torch.tensor([1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], dtype=torch.float64)
+    return m, offset
+
+
+_QUAT_TO_MATRIX, _MATRIX_OFFSET = _quat_products_to_matrix()
+
+
+def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) (w, x, y, z).
+
+    One matmul over the quaternion's outer product: a few ops whatever the batch,
+    where building the nine entries one by one would take dozens.
+
+    Examples:
+        >>> import torch
+        >>> yaw90 = torch.tensor([[0.7071068, 0.0, 0.0, 0.7071068]], dtype=torch.float64)
+        >>> (quat_to_matrix(yaw90).round(decimals=4)[0, :, 0] + 0.0).tolist()  # x axis -> world y
+        [0.0, 1.0, 0.0]
+    """
+    outer = (quat[:, :, None] * quat[:, None, :]).reshape(-1, 16)
+    m = _QUAT_TO_MATRIX.to(quat.dtype)
+    return torch.addmm(_MATRIX_OFFSET.to(quat.dtype), outer, m).reshape(-1, 3, 3)
+
+
+def yaw_to_quat(yaw: torch.Tensor) -> torch.Tensor:
+    """Unit quaternions (..., 4) of rotations by ``yaw`` about z."""
+    half = 0.5 * yaw
+    zero = torch.zeros_like(yaw)
+    return torch.stack([half.cos(), zero, zero, half.sin()], dim=-1)
+
+
+def wrap_to_pi(angle: torch.Tensor) -> torch.Tensor:
+    """Angles wrapped to [-pi, pi)."""
+    return torch.remainder(angle + torch.pi, 2.0 * torch.pi) - torch.pi
+
+
+@dataclass
+class RobotState:
+    """Batched state of the Go2s, float64, leading dim ``num_envs``.
+
+    Attributes:
+        base_pos: (n, 3) world position of the base.
+        base_quat: (n, 4) base orientation (w, x, y, z).
+        base_lin_vel_world: (n, 3) base linear velocity, world frame.
+        base_lin_vel: (n, 3) base linear velocity, base frame.
+        base_ang_vel: (n, 3) base angular velocity, base frame.
+        projected_gravity: (n, 3) unit gravity direction in the base frame.
+        roll, pitch, yaw: (n,) base Euler angles.
+        joint_pos, joint_vel, joint_torque: (n, 12) in ``go2.JOINT_NAMES`` order.
+        foot_pos: (n, 4, 3) world position of each foot (``go2.LEGS`` order).
+        foot_force: (n, 4, 3) net contact force on each foot, world frame.
+        collision_force: (n, 9, 3) net contact force on each ``go2.COLLISION_BODIES`` body.
+    """
+
+    base_pos: torch.Tensor
+    base_quat: torch.Tensor
+    base_lin_vel_world: torch.Tensor
+    base_lin_vel: torch.Tensor
+    base_ang_vel: torch.Tensor
+    projected_gravity: torch.Tensor
+    roll: torch.Tensor
+    pitch: torch.Tensor
+    yaw: torch.Tensor
+    joint_pos: torch.Tensor
+    joint_vel: torch.Tensor
+    joint_torque: torch.Tensor
+    foot_pos: torch.Tensor
+    foot_force: torch.Tensor
+    collision_force: torch.Tensor
+
+    @classmethod
+    def from_base(cls, base_pos: torch.Tensor, base_quat: torch.Tensor, base_lin_vel_world: torch.Tensor,
+                  base_ang_vel: torch.Tensor, joint_pos: torch.Tensor, joint_vel: torch.Tensor,
+                  joint_torque: torch.Tensor, foot_pos: torch.Tensor, foot_force: torch.Tensor,
+                  collision_force: torch.Tensor) -> "RobotState":
+        """Build a state from the primary quantities, deriving the frames and angles.
+
+        Examples:
+            >>> import torch
+            >>> n = 2
+            >>> s = RobotState.from_base(torch.zeros(n, 3), torch.tensor([[1.0, 0, 0, 0]] * n),
+            ...     torch.tensor([[1.0, 0, 0]] * n), torch.zeros(n, 3), torch.zeros(n, 12), torch.zeros(n, 12),
+            ...     torch.zeros(n, 12), torch.zeros(n, 4, 3), torch.zeros(n, 4, 3), torch.zeros(n, 9, 3))
+            >>> s.projected_gravity[0].abs().tolist(), s.base_lin_vel[0].tolist()
+            ([0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+        """
+        rot = quat_to_matrix(base_quat)  # world <- base
+        # ZYX Euler angles from the matrix (the same angles as quat_to_rpy).
+        roll = torch.atan2(rot[:, 2, 1], rot[:, 2, 2])
+        pitch = torch.asin((-rot[:, 2, 0]).clamp(-1.0, 1.0))
+        yaw = torch.atan2(rot[:, 1, 0], rot[:, 0, 0])
+        return cls(
+            base_pos=base_pos, base_quat=base_quat, base_lin_vel_world=base_lin_vel_world,
+            # v_base = R^T v_world, as a row vector times R
+            base_lin_vel=torch.bmm(base_lin_vel_world[:, None, :], rot)[:, 0], base_ang_vel=base_ang_vel,
+            projected_gravity=-rot[:, 2, :], roll=roll, pitch=pitch, yaw=yaw,
+            joint_pos=joint_pos, joint_vel=joint_vel, joint_torque=joint_torque, foot_pos=foot_pos,
+            foot_force=foot_force, collision_force=collision_force,
+        )
+
+    def index(self, env_ids: torch.Tensor) -> "RobotState":
+        """The states of a subset of environments."""
+        return RobotState(**{f.name: getattr(self, f.name)[env_ids] for f in fields(self)})
+
+
+class StateReader:
+    """Gathers a :class:`RobotState` from a backend's tensors, with precomputed indices.
+
+    Args:
+        indices: the model's :class:`Go2Indices`.
+    """
+
+    def __init__(self, indices: Go2Indices):
+        self.indices = indices
+        i = indices
+        self._index = {}
+        for name, values in (("joint_qpos", i.joint_qpos), ("joint_qvel", i.joint_qvel), ("actuators", i.actuators),
+                             ("foot_geoms", i.foot_geoms)):
+            self._index[name] = (torch.as_tensor(values, dtype=torch.long), index_as_slice(values))
+        # Contact sensors write (found, fx, fy, fz) blocks: the force is the 3 values after
+        # "found". Blocks laid out evenly are read as a strided view, else gathered.
+        # Several sensors per collision body (a body holding a foot) are summed per body.
+        self._collision_body = torch.as_tensor(i.collision_sensor_body, dtype=torch.long)
+        self._collision_per_body = bool(torch.equal(self._collision_body, torch.arange(len(self._collision_body))))
+        for name, adr in (("foot_force", i.foot_sensor_adr), ("collision_force", i.collision_sensor_adr)):
+            self._index[name] = (torch.as_tensor(adr, dtype=torch.long)[:, None] + torch.arange(1, 4),
+                                 index_as_slice(adr) if index_as_slice(adr) is not None and index_as_slice(adr).step == 4 else None)
+
+    def _take(self, x: torch.Tensor, name: str) -> torch.Tensor:
+        index, as_slice = self._index[name]
+        return take(x, 1, index, as_slice)
+
+    def _forces(self, sensordata: torch.Tensor, name: str) -> torch.Tensor:
+        index, blocks = self._index[name]
+        if blocks is not None:
+            count = index.shape[0]
+            return sensordata[:, blocks.start : blocks.start + 4 * count].unflatten(1, (count, 4))[..., 1:4]
+        return sensordata.index_select(1, index.reshape(-1)).unflatten(1, index.shape)
+
+    def read(self, sim, env_ids: torch.Tensor | None = None) -> RobotState:
+        """Read the current state of ``sim`` (a :class:`SimBackend`), of ``env_ids`` or all envs.
+
+        The simulator's arrays are copied once each (they change at the next step);
+        every field of the state is a view of those private copies.
+        """
+        i = self.indices
+
+        def own(x: torch.Tensor) -> torch.Tensor:
+            return x.clone() if env_ids is None else x[env_ids]
+
+        qpos, qvel, sensors = own(sim.qpos), own(sim.qvel), own(sim.sensordata)
+        return RobotState.from_base(
+            base_pos=qpos[:, i.base_qpos : i.base_qpos + 3],
+            base_quat=qpos[:, i.base_qpos + 3 : i.base_qpos + 7],
+            # MuJoCo's free joint: linear velocity in the world frame, angular in the body frame.
+            base_lin_vel_world=qvel[:, i.base_qvel : i.base_qvel + 3],
+            base_ang_vel=qvel[:, i.base_qvel + 3 : i.base_qvel + 6],
+            joint_pos=self._take(qpos, "joint_qpos"),
+            joint_vel=self._take(qvel, "joint_qvel"),
+            joint_torque=own(self._take(sim.actuator_force, "actuators")),
+            foot_pos=own(self._take(sim.geom_xpos, "foot_geoms")),
+            foot_force=self._forces(sensors, "foot_force"),
+            collision_force=self._collision_forces(sensors),
+        )
+
+    def _collision_forces(self, sensors: torch.Tensor) -> torch.Tensor:
+        forces = self._forces(sensors, "collision_force")
+        if self._collision_per_body:
+            return forces
+        per_body = torch.zeros(forces.shape[0], len(go2.COLLISION_BODIES), 3, dtype=forces.dtype)
+        return per_body.index_add_(1, self._collision_body, forces)

@@ -1,0 +1,109 @@
+"""Learning-curve plots from the CSV scalars a training run writes."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_PANELS: tuple[tuple[str, str], ...] = (
+    ("episode/return", "mean episode return"),
+    ("rollout/reward", "mean reward per step"),
+    ("terrain/mean_level", "mean terrain level"),
+    ("reward_terms/", "reward terms (mean per step)"),
+)
+
+
+def read_scalars(scalars_dir: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Reads every ``<name>.csv`` (``step,value`` lines) under a CSVLogger ``scalars`` directory.
+
+    Returns:
+        ``name -> (n, 2)`` arrays of (step, value), sorted by step; names keep their
+        sub-directories (``"reward_terms/tracking_goal_vel"``).
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> d = pathlib.Path(tempfile.mkdtemp()); (d / "loss").mkdir()
+        >>> _ = (d / "loss" / "total.csv").write_text("0,1.5\\n1,1.0\\n")
+        >>> read_scalars(d)["loss/total"].tolist()
+        [[0.0, 1.5], [1.0, 1.0]]
+    """
+    scalars_dir = Path(scalars_dir)
+    if not scalars_dir.is_dir():
+        raise FileNotFoundError(f"no scalars directory at {scalars_dir}")
+    out = {}
+    for path in sorted(scalars_dir.rglob("*.csv")):
+        rows = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
+        if not rows:
+            continue
+        arr = np.array([[float(s), float(v)] for s, v in rows])
+        arr = arr[np.argsort(arr[:, 0], kind="stable")]
+        out[path.relative_to(scalars_dir).with_suffix("").as_posix()] = arr
+    return out
+
+
+def plot_learning_curves(
+    scalars_dir: str | os.PathLike,
+    out_path: str | os.PathLike,
+    *,
+    panels: Sequence[tuple[str, str]] = DEFAULT_PANELS,
+    title: str | None = None,
+) -> Path:
+    """Writes a PNG with one panel per metric (return, terrain level, reward terms...).
+
+    A panel key ending with ``/`` plots every scalar under that prefix (e.g. each
+    reward term) on one axis. Missing metrics give an empty panel saying so.
+
+    Args:
+        scalars_dir: a CSVLogger ``scalars`` directory (:func:`parkour_torchrl.utils.csv_scalars_dir`).
+        out_path: the PNG to write.
+        panels: ``(metric or prefix/, panel title)`` pairs.
+        title: the figure title.
+
+    Returns:
+        The PNG path.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> d = pathlib.Path(tempfile.mkdtemp()); (d / "episode").mkdir()
+        >>> _ = (d / "episode" / "return.csv").write_text("0,1\\n1,2\\n")
+        >>> plot_learning_curves(d, d / "curves.png").suffix
+        '.png'
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scalars = read_scalars(scalars_dir)
+    n = len(panels)
+    cols = 2 if n > 1 else 1
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.5 * rows), squeeze=False)
+    for ax, (key, panel_title) in zip(axes.flat, panels):
+        names = [k for k in scalars if k.startswith(key)] if key.endswith("/") else [key] * (key in scalars)
+        # tab20: the 14 reward terms of Table III get distinct colours (the default cycle has 10)
+        colours = plt.get_cmap("tab20").colors
+        for i, name in enumerate(names):
+            arr = scalars[name]
+            label = name.removeprefix(key) if key.endswith("/") else None
+            ax.plot(arr[:, 0], arr[:, 1], label=label, color=colours[i % len(colours)])
+        if not names:
+            ax.text(0.5, 0.5, f"no data for {key!r}", ha="center", va="center", transform=ax.transAxes)
+        elif key.endswith("/") and len(names) > 1:
+            ax.legend(fontsize=6, ncol=2)
+        ax.set_title(panel_title)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=100)
+    plt.close(fig)
+    return out_path

@@ -1,0 +1,358 @@
+"""The actor zoo of paper Table I: the MoE actor and four sequential MLP baselines.
+
+Layouts (input 591, output 12, ELU between layers; SPEC.md section 8):
+
+================  ============================================================  =============
+name              hidden layers                                                 total/active
+================  ============================================================  =============
+``moe``           Linear 512, Linear 256, MoE 256->256 (top 4 of 16), Linear 256  1.56M / 0.77M
+``mlp_small``     256, 128, 64                                                  0.19M
+``mlp_medium``    512, 256, 128                                                 0.47M
+``mlp_large``     512, 512, 387                                                 0.77M
+``mlp_xl``        1024, 620, 512                                                1.57M
+================  ============================================================  =============
+
+Each count rounds to the figure of Table I at one decimal of a million.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.modules import MLP
+
+from parkour_torchrl.layout import ACTION_DIM, ACTOR_INPUT_DIM
+from parkour_torchrl.modules.moe import SparseMoE
+
+__all__ = [
+    "ACTOR_NAMES",
+    "MLP_HIDDEN",
+    "MOE_GATES_KEY",
+    "MOE_AUX_LOSS_KEY",
+    "MOE_NOISE_KEY",
+    "MoEActorNet",
+    "MoEActor",
+    "make_actor_net",
+    "make_actor",
+    "count_parameters",
+    "replay_routing_noise",
+]
+
+MLP_HIDDEN: dict[str, tuple[int, ...]] = {
+    "mlp_small": (256, 128, 64),
+    "mlp_medium": (512, 256, 128),
+    "mlp_large": (512, 512, 387),
+    "mlp_xl": (1024, 620, 512),
+}
+ACTOR_NAMES: tuple[str, ...] = ("moe", *MLP_HIDDEN)
+
+MOE_GATES_KEY: tuple[str, str] = ("moe", "gates")
+MOE_AUX_LOSS_KEY: tuple[str, str] = ("moe", "aux_loss")
+MOE_NOISE_KEY: tuple[str, str] = ("moe", "noise")
+
+_MOE_KWARGS = (
+    "num_experts",
+    "top_k",
+    "noisy_gating",
+    "noise_activation",
+    "importance_weight",
+    "load_weight",
+    "noise_epsilon",
+)
+
+
+class MoEActorNet(nn.Module):
+    """The paper's MoE actor: ``Linear 512 - Linear 256 - SparseMoE 256->256 - Linear 256 - out``.
+
+    ELU after every hidden layer (the MoE's output included); the last layer is linear.
+
+    Args:
+        in_features: actor input width (591).
+        out_features: action width (12).
+        hidden: widths of the dense layers before the MoE; the last is the MoE width.
+        post_hidden: width of the dense layer after the MoE.
+        **moe_kwargs: forwarded to :class:`SparseMoE` (``num_experts``, ``top_k``,
+            ``noisy_gating``, ``noise_activation``, ``importance_weight``,
+            ``load_weight``, ``noise_epsilon``).
+
+    ``forward(x, noise=None)`` returns ``(loc, gates, aux_loss, noise)``; see
+    :meth:`SparseMoE.forward` (``noise`` is the routing noise used, zeros when none).
+
+    Examples:
+        >>> import torch
+        >>> net = MoEActorNet()
+        >>> loc, gates, aux_loss, noise = net(torch.randn(3, 591))
+        >>> loc.shape, gates.shape, noise.shape
+        (torch.Size([3, 12]), torch.Size([3, 16]), torch.Size([3, 16]))
+    """
+
+    def __init__(
+        self,
+        in_features: int = ACTOR_INPUT_DIM,
+        out_features: int = ACTION_DIM,
+        hidden: Sequence[int] = (512, 256),
+        post_hidden: int = 256,
+        **moe_kwargs,
+    ) -> None:
+        super().__init__()
+        unknown = set(moe_kwargs) - set(_MOE_KWARGS)
+        if unknown:
+            raise ValueError(f"unknown MoE arguments {sorted(unknown)}; allowed: {_MOE_KWARGS}")
+        if not hidden:
+            raise ValueError("hidden must name at least one layer width before the MoE")
+        self.in_features = in_features
+        self.pre = MLP(
+            in_features=in_features,
+            out_features=hidden[-1],
+            num_cells=list(hidden[:-1]),
+            activation_class=nn.ELU,
+        )
+        self.pre.append(nn.ELU())
+        width = hidden[-1]
+        self.moe = SparseMoE(width, width, **moe_kwargs)
+        self.post = nn.Sequential(
+            nn.ELU(), nn.Linear(width, post_hidden), nn.ELU(), nn.Linear(post_hidden, out_features)
+        )
+
+    def forward(self, x: torch.Tensor, noise: torch.Tensor | None = None):
+        if x.shape[-1] != self.in_features:
+            raise ValueError(f"input width {x.shape[-1]} does not match in_features={self.in_features}")
+        hidden, gates, aux_loss, used_noise = self.moe(self.pre(x), noise=noise, return_noise=True)
+        return self.post(hidden), gates, aux_loss, used_noise
+
+
+def make_actor_net(
+    name: str,
+    in_features: int = ACTOR_INPUT_DIM,
+    out_features: int = ACTION_DIM,
+    **moe_kwargs,
+) -> nn.Module:
+    """Build one actor of the zoo as a plain ``nn.Module``.
+
+    Args:
+        name: one of :data:`ACTOR_NAMES`.
+        in_features: input width.
+        out_features: output width.
+        **moe_kwargs: only for ``"moe"``: the :class:`SparseMoE` arguments, so that a
+            Hydra ``model`` config can be splatted (``make_actor_net(**cfg.model)``).
+            The MLPs accept none (a ValueError names any given), so that a MoE setting
+            never silently does nothing.
+
+    Returns:
+        For ``"moe"`` a :class:`MoEActorNet` (tensor in; ``(loc, gates, aux_loss,
+        noise)`` out); for the MLPs a :class:`torchrl.modules.MLP` (tensor in, tensor
+        out).
+
+    Examples:
+        >>> import torch
+        >>> net = make_actor_net("mlp_large")
+        >>> net(torch.randn(2, 591)).shape
+        torch.Size([2, 12])
+        >>> moe = make_actor_net("moe", top_k=2)
+        >>> moe(torch.randn(2, 591))[0].shape
+        torch.Size([2, 12])
+    """
+    if name == "moe":
+        return MoEActorNet(in_features, out_features, **moe_kwargs)
+    if name in MLP_HIDDEN:
+        if moe_kwargs:
+            raise ValueError(
+                f"actor {name!r} is an MLP and takes no MoE arguments, got {sorted(moe_kwargs)}"
+            )
+        return MLP(
+            in_features=in_features,
+            out_features=out_features,
+            num_cells=list(MLP_HIDDEN[name]),
+            activation_class=nn.ELU,
+        )
+    raise ValueError(f"unknown actor name {name!r}; expected one of {ACTOR_NAMES}")
+
+
+def count_parameters(net: nn.Module) -> tuple[int, int]:
+    """Total parameters and those active for one input (the MoE's top-k experts only).
+
+    Args:
+        net: any module; every :class:`SparseMoE` inside it counts its gating
+            matrices and ``top_k`` of its experts as active.
+
+    Returns:
+        ``(total, active)``.
+
+    Examples:
+        >>> total, active = count_parameters(make_actor_net("moe"))
+        >>> round(total / 1e6, 1), round(active / 1e6, 1)
+        (1.6, 0.8)
+    """
+    total = sum(p.numel() for p in net.parameters())
+    inactive = 0
+    for module in net.modules():
+        if isinstance(module, SparseMoE):
+            moe_total = sum(p.numel() for p in module.parameters(recurse=False))
+            inactive += moe_total - module.active_parameters
+    return total, total - inactive
+
+
+class MoEActor(TensorDictModuleBase):
+    """TensorDict wrapper of :class:`MoEActorNet` that also writes the routing data.
+
+    Reads ``in_keys`` (concatenated along the last dim, in order) and writes:
+
+    - ``out_keys[0]`` (default ``"loc"``): the action mean ``(*batch, out_features)``;
+    - ``("moe", "gates")``: dense gates ``(*batch, num_experts)``, ``top_k`` non-zeros
+      per row summing to one;
+    - ``("moe", "aux_loss")``: the MoE auxiliary loss of this call (one scalar over the
+      whole batch), broadcast to shape ``(*batch,)`` so that it fits the tensordict;
+      every entry holds the same value, so ``.mean()`` recovers the scalar (and its
+      gradient);
+    - ``("moe", "noise")``: the routing noise ``eps`` actually used
+      ``(*batch, num_experts)``: a fresh N(0, 1) sample per call in training mode,
+      zeros in eval mode or without noisy gating.
+
+    Replay: with :attr:`replay_noise` set (see :func:`replay_routing_noise`) the module
+    reads ``("moe", "noise")`` from the input instead of drawing, so that a PPO loss
+    recomputes the gates and log-probabilities of collection exactly. It is off by
+    default on purpose: TorchRL's ``step_mdp`` can carry root keys from one step to
+    the next, so "the key is present" must not mean "reuse it". The noise key is not
+    part of :attr:`in_keys` (the collector must not need it); in replay mode it is
+    read in addition.
+
+    Args:
+        net: the :class:`MoEActorNet`.
+        in_keys: keys of the actor input pieces.
+        out_keys: one key, for the action mean.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> actor = make_actor("moe")
+        >>> td = TensorDict({"actor_input": torch.randn(4, 591)}, batch_size=[4])
+        >>> td = actor(td)
+        >>> td["loc"].shape, td["moe", "gates"].shape, td["moe", "aux_loss"].shape
+        (torch.Size([4, 12]), torch.Size([4, 16]), torch.Size([4]))
+        >>> with replay_routing_noise(actor):
+        ...     replayed = actor(td.exclude("loc").clone())
+        >>> torch.equal(replayed["loc"], td["loc"])
+        True
+    """
+
+    def __init__(
+        self,
+        net: MoEActorNet,
+        in_keys: Sequence[NestedKey] = ("actor_input",),
+        out_keys: Sequence[NestedKey] = ("loc",),
+    ) -> None:
+        super().__init__()
+        in_keys = list(in_keys)
+        out_keys = list(out_keys)
+        if not in_keys:
+            raise ValueError("in_keys must name at least one key")
+        if len(out_keys) != 1:
+            raise ValueError(f"out_keys must be one key (the action mean), got {out_keys}")
+        self.net = net
+        self.in_keys = in_keys
+        self.out_keys = [*out_keys, MOE_GATES_KEY, MOE_AUX_LOSS_KEY, MOE_NOISE_KEY]
+        self.replay_noise = False
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        pieces = [tensordict.get(key) for key in self.in_keys]
+        x = pieces[0] if len(pieces) == 1 else torch.cat(pieces, dim=-1)
+        noise = None
+        if self.replay_noise:
+            if MOE_NOISE_KEY not in tensordict.keys(include_nested=True):
+                raise ValueError(
+                    f"replay_noise is on but the input has no {MOE_NOISE_KEY} entry to replay"
+                )
+            if self.net.moe.noisy_gating:
+                noise = tensordict.get(MOE_NOISE_KEY)
+        loc, gates, aux_loss, used_noise = self.net(x, noise=noise)
+        batch_shape = x.shape[:-1]
+        tensordict.set(self.out_keys[0], loc)
+        tensordict.set(MOE_GATES_KEY, gates)
+        tensordict.set(MOE_AUX_LOSS_KEY, aux_loss.expand(batch_shape))
+        tensordict.set(MOE_NOISE_KEY, used_noise)
+        return tensordict
+
+
+@contextlib.contextmanager
+def replay_routing_noise(module: nn.Module, enabled: bool = True) -> Iterator[nn.Module]:
+    """Within the block, every :class:`MoEActor` inside ``module`` replays the recorded noise.
+
+    Args:
+        module: a :class:`MoEActor` or anything containing one (a ProbabilisticActor,
+            a loss module).
+        enabled: the flag to set within the block.
+
+    Yields:
+        ``module``.
+
+    Raises:
+        ValueError: if ``module`` contains no :class:`MoEActor`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> actor = make_actor("moe")
+        >>> td = actor(TensorDict({"actor_input": torch.randn(2, 591)}, batch_size=[2]))
+        >>> with replay_routing_noise(actor):
+        ...     again = actor(td.clone())
+        >>> torch.equal(again["moe", "gates"], td["moe", "gates"])
+        True
+    """
+    actors = [m for m in module.modules() if isinstance(m, MoEActor)]
+    if not actors:
+        raise ValueError(f"{type(module).__name__} contains no MoEActor whose noise could be replayed")
+    previous = [a.replay_noise for a in actors]
+    for actor in actors:
+        actor.replay_noise = enabled
+    try:
+        yield module
+    finally:
+        for actor, flag in zip(actors, previous):
+            actor.replay_noise = flag
+
+
+def make_actor(
+    name: str,
+    in_keys: Sequence[NestedKey] = ("actor_input",),
+    out_keys: Sequence[NestedKey] = ("loc",),
+    in_features: int = ACTOR_INPUT_DIM,
+    out_features: int = ACTION_DIM,
+    **moe_kwargs,
+) -> TensorDictModuleBase:
+    """Build an actor of the zoo as a TensorDict module writing the action mean.
+
+    Args:
+        name: one of :data:`ACTOR_NAMES`.
+        in_keys: keys read and concatenated in order along the last dim.
+        out_keys: one key, for the action mean.
+        in_features: total width of the concatenated input.
+        out_features: action width.
+        **moe_kwargs: as for :func:`make_actor_net` (``"moe"`` only).
+
+    Returns:
+        For ``"moe"`` a :class:`MoEActor` (also writes ``("moe", "gates")``,
+        ``("moe", "aux_loss")``, ``("moe", "noise")``); for the MLPs a
+        ``TensorDictModule`` over a :class:`torchrl.modules.MLP` (which concatenates
+        its inputs itself) writing only ``out_keys``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> actor = make_actor("mlp_small", in_keys=["a", "b"], in_features=10)
+        >>> td = actor(TensorDict({"a": torch.randn(3, 4), "b": torch.randn(3, 6)}, [3]))
+        >>> td["loc"].shape
+        torch.Size([3, 12])
+    """
+    out_keys = list(out_keys)
+    if len(out_keys) != 1:
+        raise ValueError(f"out_keys must be one key (the action mean), got {out_keys}")
+    net = make_actor_net(name, in_features=in_features, out_features=out_features, **moe_kwargs)
+    if isinstance(net, MoEActorNet):
+        return MoEActor(net, in_keys=in_keys, out_keys=out_keys)
+    return TensorDictModule(net, in_keys=list(in_keys), out_keys=out_keys)

@@ -1,0 +1,382 @@
+"""The phase-1 (privileged) teacher: its observation pipeline, policy and critic.
+
+The actor reads the 591-dim input of the paper (SPEC section 3), assembled from
+TensorDict entries in the order of :data:`parkour_torchrl.layout.ACTOR_INPUT_LAYOUT`::
+
+    actor_proprio (48, noisy) | heading (2) | perception_latent (32, ScandotsEncoder)
+    | phys_latent (20, PhysicsEncoder) | priv_robot (9) | proprio_history (480, noisy)
+
+The noisy proprio vector and its history are produced by env transforms
+(:func:`teacher_env_transforms`): the observation-noise and contact-flip
+transforms first, then torchrl's :class:`~torchrl.envs.CatTensors` and
+:class:`~torchrl.envs.CatFrames`, so the history is noisy as it is on the robot.
+The encoders live inside the policy and train jointly with the actor (as in EP).
+The critic reads noise-free observations only.
+
+:class:`TeacherModel` groups every network of phase 1 (policy, critic, the
+history encoder trained by ROA and the velocity estimator) together with the
+configuration that rebuilds them, so that a checkpoint can recreate the exact
+networks (:meth:`TeacherModel.from_config`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+from tensordict.nn import (
+    AddStateIndependentNormalScale,
+    InteractionType,
+    ProbabilisticTensorDictModule,
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+    TensorDictSequential,
+)
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.envs import CatFrames, CatTensors, Compose, RewardSum, StepCounter, Transform
+from torchrl.modules import IndependentNormal, ValueOperator
+
+from parkour_torchrl import layout
+
+# Keys written by the teacher's transforms and modules (the env's own keys are in
+# parkour_torchrl.layout).
+ACTOR_PROPRIO_KEY: NestedKey = ("actor", "proprio")  # noisy 48-vector
+PROPRIO_HISTORY_KEY: NestedKey = ("actor", "proprio_history")  # noisy 10 x 48, oldest first
+PERCEPTION_LATENT_KEY: NestedKey = "perception_latent"
+PHYS_LATENT_KEY: NestedKey = "phys_latent"
+HISTORY_LATENT_KEY: NestedKey = "history_latent"
+VELOCITY_ESTIMATE_KEY: NestedKey = "velocity_estimate"
+ACTOR_INPUT_KEY: NestedKey = "actor_input"
+CRITIC_INPUT_KEY: NestedKey = ("critic", "input")
+
+# Actor-input components in layout order, mapped to the TensorDict key that holds
+# each of them in phase 1 (the robot latent is the true, scaled base velocity).
+PHASE1_ACTOR_INPUT_KEYS: dict[str, NestedKey] = {
+    "proprio": ACTOR_PROPRIO_KEY,
+    "heading": layout.HEADING_KEY,
+    "perception_latent": PERCEPTION_LATENT_KEY,
+    "phys_latent": PHYS_LATENT_KEY,
+    "robot_latent": layout.PRIV_ROBOT_KEY,
+    "proprio_history": PROPRIO_HISTORY_KEY,
+}
+assert tuple(PHASE1_ACTOR_INPUT_KEYS) == tuple(name for name, _ in layout.ACTOR_INPUT_LAYOUT)
+
+# Noise-free critic observation, with widths (sum 220).
+CRITIC_OBS_LAYOUT: tuple[tuple[NestedKey, int], ...] = (
+    (layout.CRITIC_PROPRIO_KEY, layout.PROPRIO_DIM),
+    (layout.HEADING_KEY, layout.HEADING_DIM),
+    (layout.SCANDOTS_KEY, layout.SCANDOTS_DIM),
+    (layout.PRIV_PHYS_KEY, layout.PRIV_PHYS_DIM),
+    (layout.PRIV_ROBOT_KEY, layout.PRIV_ROBOT_DIM),
+)
+CRITIC_INPUT_DIM: int = sum(w for _, w in CRITIC_OBS_LAYOUT)
+
+
+class Concat(nn.Module):
+    """Concatenates its tensor arguments along the last dimension.
+
+    tensordict has no module that concatenates entries (torchrl's ``CatTensors``
+    is an env transform, not a ``TensorDictModule``), hence this one-liner, used
+    inside :class:`~tensordict.nn.TensorDictModule` to build network inputs.
+
+    Examples:
+        >>> import torch
+        >>> Concat()(torch.zeros(2, 3), torch.ones(2, 1)).shape
+        torch.Size([2, 4])
+    """
+
+    def forward(self, *tensors: torch.Tensor) -> torch.Tensor:
+        return torch.cat(tensors, dim=-1)
+
+
+def teacher_env_transforms(
+    *,
+    noise: bool = True,
+    history_len: int = layout.HISTORY_LEN,
+    episode_stats: bool = True,
+) -> Compose:
+    """The env transforms that produce the teacher's noisy proprio and its history.
+
+    In order: the paper's observation noise on the ``("proprio", c)`` components and
+    the foot-contact flips (both skipped with ``noise=False``), the concatenation of
+    the components into :data:`ACTOR_PROPRIO_KEY` (layout order, components kept
+    for the critic-side consumers), a :class:`~torchrl.envs.CatFrames` history of
+    ``history_len`` noisy vectors at :data:`PROPRIO_HISTORY_KEY` (it includes the
+    current frame and is padded with the reset observation), and, with
+    ``episode_stats``, torchrl's :class:`~torchrl.envs.RewardSum` and
+    :class:`~torchrl.envs.StepCounter` for the episode return and length.
+
+    Args:
+        noise: apply the paper's noise and contact-flip transforms.
+        history_len: number of proprio vectors in the history.
+        episode_stats: append ``RewardSum`` and ``StepCounter``.
+
+    Returns:
+        A :class:`~torchrl.envs.Compose` to wrap a ``ParkourEnv`` with.
+
+    Examples:
+        >>> t = teacher_env_transforms(noise=False)
+        >>> [type(x).__name__ for x in t]
+        ['CatTensors', 'CatFrames', 'RewardSum', 'StepCounter']
+    """
+    if history_len < 1:
+        raise ValueError(f"history_len must be >= 1, got {history_len}")
+    transforms: list[Transform] = []
+    if noise:
+        transforms.extend(_noise_transforms())
+    transforms.append(
+        CatTensors(
+            in_keys=[(layout.PROPRIO_KEY, c) for c in layout.PROPRIO_KEYS],
+            out_key=ACTOR_PROPRIO_KEY,
+            del_keys=False,
+            sort=False,  # keep the layout order, not alphabetical
+        )
+    )
+    transforms.append(
+        CatFrames(N=history_len, dim=-1, in_keys=[ACTOR_PROPRIO_KEY], out_keys=[PROPRIO_HISTORY_KEY])
+    )
+    if episode_stats:
+        transforms.extend([RewardSum(), StepCounter()])
+    return Compose(*transforms)
+
+
+def _noise_transforms() -> list[Transform]:
+    from parkour_torchrl.transforms import FootContactFlip, ObservationNoise
+
+    return [ObservationNoise.paper(), FootContactFlip()]
+
+
+def make_teacher_policy(
+    actor_name: str = "moe",
+    *,
+    init_action_std: float = 1.0,
+    **actor_kwargs: Any,
+) -> ProbabilisticTensorDictSequential:
+    """The phase-1 stochastic policy: encoders, 591-input actor and a Gaussian head.
+
+    Reads the env's ``scandots``, ``priv_phys``, ``priv_robot``, ``heading`` and the
+    transforms' :data:`ACTOR_PROPRIO_KEY` / :data:`PROPRIO_HISTORY_KEY`; writes
+    ``perception_latent``, ``phys_latent``, ``actor_input``, ``loc``, ``scale``,
+    ``action`` and its log-probability (plus the MoE's ``("moe", ...)`` entries).
+    The action std is a learned, state-independent parameter starting at
+    ``init_action_std`` (EP: 1.0).
+
+    Args:
+        actor_name: one of :data:`parkour_torchrl.modules.ACTOR_NAMES`.
+        init_action_std: initial standard deviation of the action distribution.
+        **actor_kwargs: forwarded to :func:`parkour_torchrl.modules.make_actor`
+            (MoE fields: num_experts, top_k, importance_weight, ...).
+
+    Returns:
+        A :class:`~tensordict.nn.ProbabilisticTensorDictSequential`.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> policy = make_teacher_policy("mlp_small")
+        >>> td = policy(example_teacher_observation(batch_size=4))
+        >>> td["action"].shape
+        torch.Size([4, 12])
+    """
+    from parkour_torchrl.modules import PhysicsEncoder, ScandotsEncoder, make_actor
+
+    if not init_action_std > 0:
+        raise ValueError(f"init_action_std must be > 0, got {init_action_std}")
+    scandots_encoder = TensorDictModule(
+        ScandotsEncoder(), in_keys=[layout.SCANDOTS_KEY], out_keys=[PERCEPTION_LATENT_KEY]
+    )
+    physics_encoder = TensorDictModule(
+        PhysicsEncoder(), in_keys=[layout.PRIV_PHYS_KEY], out_keys=[PHYS_LATENT_KEY]
+    )
+    actor_input = TensorDictModule(
+        Concat(), in_keys=list(PHASE1_ACTOR_INPUT_KEYS.values()), out_keys=[ACTOR_INPUT_KEY]
+    )
+    actor = make_actor(actor_name, in_keys=(ACTOR_INPUT_KEY,), out_keys=("loc",), **actor_kwargs)
+    scale = TensorDictModule(
+        AddStateIndependentNormalScale(
+            layout.ACTION_DIM, scale_mapping="exp", init_value=math.log(init_action_std)
+        ),
+        in_keys=["loc"],
+        out_keys=["loc", "scale"],
+    )
+    head = ProbabilisticTensorDictModule(
+        in_keys=["loc", "scale"],
+        out_keys=["action"],
+        distribution_class=IndependentNormal,
+        return_log_prob=True,
+        default_interaction_type=InteractionType.RANDOM,
+    )
+    return ProbabilisticTensorDictSequential(
+        scandots_encoder, physics_encoder, actor_input, actor, scale, head
+    )
+
+
+def make_teacher_critic(hidden: Sequence[int] | None = None) -> TensorDictSequential:
+    """The critic: an MLP (512-256-128) on the noise-free observations.
+
+    Reads :data:`CRITIC_OBS_LAYOUT` (``("critic", "proprio")``, heading, scandots,
+    priv_phys, priv_robot: 220 features) and writes ``state_value``.
+
+    Args:
+        hidden: hidden sizes; ``None`` uses ``make_critic_net``'s default (SPEC: 512-256-128).
+
+    Examples:
+        >>> critic = make_teacher_critic()
+        >>> critic(example_teacher_observation(batch_size=3))["state_value"].shape
+        torch.Size([3, 1])
+    """
+    from parkour_torchrl.modules import make_critic_net
+
+    kwargs = {} if hidden is None else {"hidden": tuple(hidden)}
+    return TensorDictSequential(
+        TensorDictModule(Concat(), in_keys=[k for k, _ in CRITIC_OBS_LAYOUT], out_keys=[CRITIC_INPUT_KEY]),
+        ValueOperator(make_critic_net(CRITIC_INPUT_DIM, **kwargs), in_keys=[CRITIC_INPUT_KEY]),
+    )
+
+
+def make_history_encoder() -> TensorDictModule:
+    """The ROA history encoder: ``proprio_history`` (480) -> ``history_latent`` (20).
+
+    Examples:
+        >>> enc = make_history_encoder()
+        >>> enc(example_teacher_observation(batch_size=2))["history_latent"].shape
+        torch.Size([2, 20])
+    """
+    from parkour_torchrl.modules import HistoryEncoder
+
+    return TensorDictModule(HistoryEncoder(), in_keys=[PROPRIO_HISTORY_KEY], out_keys=[HISTORY_LATENT_KEY])
+
+
+def make_velocity_estimator() -> TensorDictModule:
+    """The velocity estimator: noisy proprio (48) -> ``velocity_estimate`` (3, scaled like ``priv_robot[:3]``).
+
+    Phase 1 trains it (MSE to the true velocity) without using it; phase 2 pads its
+    estimate to the 9-wide robot latent.
+
+    Examples:
+        >>> est = make_velocity_estimator()
+        >>> est(example_teacher_observation(batch_size=2))["velocity_estimate"].shape
+        torch.Size([2, 3])
+    """
+    from parkour_torchrl.modules import VelocityEstimator
+
+    return TensorDictModule(VelocityEstimator(), in_keys=[ACTOR_PROPRIO_KEY], out_keys=[VELOCITY_ESTIMATE_KEY])
+
+
+class TeacherModel(nn.Module):
+    """Every network of phase 1, with the configuration that rebuilds it.
+
+    Attributes:
+        policy: the stochastic policy (:func:`make_teacher_policy`).
+        critic: the value network (:func:`make_teacher_critic`).
+        history_encoder: the ROA history encoder (:func:`make_history_encoder`).
+        velocity_estimator: the velocity estimator (:func:`make_velocity_estimator`).
+        physics_encoder: the policy's privileged-physics encoder (shared with ``policy``).
+        config: the plain-dict configuration accepted by :meth:`from_config`.
+
+    Args:
+        actor_name: one of :data:`parkour_torchrl.modules.ACTOR_NAMES`.
+        init_action_std: initial action standard deviation.
+        **actor_kwargs: forwarded to ``make_actor`` (MoE fields).
+
+    Examples:
+        >>> model = TeacherModel("mlp_small")
+        >>> clone = TeacherModel.from_config(model.config)
+        >>> clone.load_state_dict(model.state_dict())
+        <All keys matched successfully>
+    """
+
+    def __init__(self, actor_name: str = "moe", *, init_action_std: float = 1.0, **actor_kwargs: Any) -> None:
+        super().__init__()
+        self.policy = make_teacher_policy(actor_name, init_action_std=init_action_std, **actor_kwargs)
+        self.critic = make_teacher_critic()
+        self.history_encoder = make_history_encoder()
+        self.velocity_estimator = make_velocity_estimator()
+        self.config: dict[str, Any] = {
+            "actor_name": actor_name,
+            "init_action_std": init_action_std,
+            "actor_kwargs": dict(actor_kwargs),
+        }
+
+    @property
+    def physics_encoder(self) -> TensorDictModule:
+        return self.policy[1]
+
+    @property
+    def actor(self) -> nn.Module:
+        """The actor network module (the MoE / MLP reading ``actor_input``)."""
+        return self.policy[3]
+
+    @property
+    def name(self) -> str:
+        return self.config["actor_name"]
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> TeacherModel:
+        """Rebuilds the networks described by ``config`` (see :attr:`config`)."""
+        missing = {"actor_name", "actor_kwargs"} - set(config)
+        if missing:
+            raise ValueError(f"teacher model config lacks {sorted(missing)}; got keys {sorted(config)}")
+        return cls(
+            config["actor_name"],
+            init_action_std=config.get("init_action_std", 1.0),
+            **dict(config["actor_kwargs"]),
+        )
+
+    @classmethod
+    def from_checkpoint(cls, path, map_location: str | torch.device = "cpu") -> TeacherModel:
+        """Rebuilds the networks recorded in a training checkpoint and loads their weights.
+
+        Args:
+            path: a checkpoint written by the teacher recipe (``checkpoints/last.pt``).
+            map_location: where to put the weights.
+
+        Examples:
+            >>> import tempfile, torch
+            >>> from parkour_torchrl.utils import make_training_checkpoint, save_checkpoint
+            >>> model = TeacherModel("mlp_small")
+            >>> path = save_checkpoint(make_training_checkpoint(iteration=0, model=model, optimizers={}),
+            ...                        tempfile.mkdtemp() + "/last.pt")
+            >>> TeacherModel.from_checkpoint(path).config == model.config
+            True
+        """
+        from parkour_torchrl.utils.checkpoint import load_checkpoint, load_model_state
+
+        checkpoint = load_checkpoint(path)
+        if "model_config" not in checkpoint:
+            raise ValueError(f"checkpoint {path} has no 'model_config' entry to rebuild the networks from")
+        model = cls.from_config(checkpoint["model_config"])
+        load_model_state(model, checkpoint, path=path)
+        return model.to(map_location)
+
+    def actor_critic_parameters(self) -> list[nn.Parameter]:
+        """Parameters trained by the PPO loss (policy incl. encoders, and critic)."""
+        return [*self.policy.parameters(), *self.critic.parameters()]
+
+
+def example_teacher_observation(batch_size: int = 1, device: str | torch.device = "cpu"):
+    """A random TensorDict with every key the teacher's networks read (for docs and tests).
+
+    Examples:
+        >>> example_teacher_observation(2)["actor", "proprio_history"].shape
+        torch.Size([2, 480])
+    """
+    from tensordict import TensorDict
+
+    b = (batch_size,)
+    td = TensorDict(
+        {
+            layout.HEADING_KEY: torch.randn(*b, layout.HEADING_DIM),
+            layout.SCANDOTS_KEY: torch.randn(*b, layout.SCANDOTS_DIM),
+            layout.PRIV_PHYS_KEY: torch.randn(*b, layout.PRIV_PHYS_DIM),
+            layout.PRIV_ROBOT_KEY: torch.randn(*b, layout.PRIV_ROBOT_DIM),
+        },
+        batch_size=b,
+        device=device,
+    )
+    td[layout.CRITIC_PROPRIO_KEY] = torch.randn(*b, layout.PROPRIO_DIM, device=device)
+    td[ACTOR_PROPRIO_KEY] = torch.randn(*b, layout.PROPRIO_DIM, device=device)
+    td[PROPRIO_HISTORY_KEY] = torch.randn(*b, layout.HISTORY_LEN * layout.PROPRIO_DIM, device=device)
+    return td

@@ -1,0 +1,257 @@
+"""The phase-1 PPO loss: torchrl's ClipPPOLoss plus the teacher's auxiliary terms."""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import distributions as D
+from torchrl.objectives import ClipPPOLoss
+
+from parkour_torchrl.modules.teacher import (
+    ACTOR_PROPRIO_KEY,
+    HISTORY_LATENT_KEY,
+    PHYS_LATENT_KEY,
+    VELOCITY_ESTIMATE_KEY,
+)
+from parkour_torchrl.objectives.roa import (
+    ROA_MAX_COEFF,
+    ROA_RAMP_ITERATIONS,
+    ROA_START_ITERATION,
+    roa_coefficient,
+)
+from parkour_torchrl import layout
+
+# EP's PPO hyperparameters (SPEC section 9).
+EP_CLIP_EPSILON: float = 0.2
+EP_ENTROPY_COEFF: float = 0.01
+EP_CRITIC_COEFF: float = 1.0
+VELOCITY_DIM: int = 3  # the velocity part of priv_robot; the rest is zero padding
+
+
+class TeacherPPOLoss(ClipPPOLoss):
+    """Clipped PPO with the teacher's MoE, ROA and velocity-estimator terms.
+
+    On top of :class:`~torchrl.objectives.ClipPPOLoss` (EP's defaults: clip 0.2,
+    value loss L2 with value clipping, critic coefficient 1, entropy 0.01, advantage
+    normalised per minibatch), the output holds:
+
+    * ``loss_moe_aux``: the MoE's load-balancing loss, read from the policy's
+      ``("moe", "aux_loss")`` entry (absent for MLP actors). The policy runs under
+      :func:`parkour_torchrl.modules.replay_routing_noise`, so the gates use the
+      routing noise recorded at collection and the importance ratio of a fresh
+      batch is exactly 1;
+    * ``loss_roa``: ``c(it) * ||z_priv - sg(z_hist)||_2`` with
+      ``c = roa_max_coeff * clip((it - roa_start) / roa_ramp, 0, 1)``, where the
+      iteration is set with :meth:`set_iteration`; ``roa_coeff`` is logged;
+    * ``loss_velocity``: the velocity estimator's MSE to the true velocity
+      (the first three entries of both the estimate and ``priv_robot``);
+    * ``kl``: the analytic KL(behaviour || current) of the Gaussian policy, the
+      signal of :class:`~parkour_torchrl.objectives.AdaptiveKLLearningRate`.
+
+    Sum the ``loss_*`` entries and backpropagate once: the extra terms touch
+    disjoint inputs (the velocity estimator only sees detached data).
+
+    Args:
+        actor_network: the stochastic policy (``make_teacher_policy``).
+        critic_network: the value network (``make_teacher_critic``).
+        history_encoder: module writing ``history_latent``; ``None`` disables ROA.
+        velocity_estimator: module writing ``velocity_estimate``; ``None`` disables it.
+
+    Keyword Args:
+        roa_max_coeff, roa_start, roa_ramp: the ROA schedule (EP 0.1, 2000, 3000).
+        clip_epsilon, entropy_coeff, critic_coeff, loss_critic_type, clip_value,
+        normalize_advantage: as in ``ClipPPOLoss``, with EP's values as defaults.
+        **kwargs: forwarded to ``ClipPPOLoss``.
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.modules.teacher import TeacherModel, example_teacher_observation
+        >>> model = TeacherModel("mlp_small")
+        >>> loss = TeacherPPOLoss(model.policy, model.critic,
+        ...     history_encoder=model.history_encoder, velocity_estimator=model.velocity_estimator)
+        >>> with torch.no_grad():
+        ...     data = model.critic(model.policy(example_teacher_observation(16)))
+        >>> data["advantage"] = torch.randn(16, 1)
+        >>> data["value_target"] = torch.randn(16, 1)
+        >>> out = loss(data)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_critic', 'loss_entropy', 'loss_objective', 'loss_roa', 'loss_velocity']
+    """
+
+    @dataclass
+    class _AcceptedKeys(ClipPPOLoss._AcceptedKeys):
+        """ClipPPOLoss's keys plus the teacher's.
+
+        Attributes:
+            loc, scale: the behaviour policy's Gaussian parameters, stored at collection.
+            moe_aux_loss: the MoE's auxiliary loss written by the policy.
+            phys_latent: the privileged physics latent written by the policy.
+            history_latent: written by the history encoder.
+            velocity_estimate: written by the velocity estimator.
+            velocity_target: the true (scaled) base velocity, padded.
+        """
+
+        loc: NestedKey = "loc"
+        scale: NestedKey = "scale"
+        moe_aux_loss: NestedKey = ("moe", "aux_loss")
+        phys_latent: NestedKey = PHYS_LATENT_KEY
+        history_latent: NestedKey = HISTORY_LATENT_KEY
+        velocity_estimate: NestedKey = VELOCITY_ESTIMATE_KEY
+        velocity_target: NestedKey = layout.PRIV_ROBOT_KEY
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    def __init__(
+        self,
+        actor_network,
+        critic_network,
+        *,
+        history_encoder: TensorDictModule | None = None,
+        velocity_estimator: TensorDictModule | None = None,
+        roa_max_coeff: float = ROA_MAX_COEFF,
+        roa_start: int = ROA_START_ITERATION,
+        roa_ramp: int = ROA_RAMP_ITERATIONS,
+        clip_epsilon: float = EP_CLIP_EPSILON,
+        entropy_coeff: float = EP_ENTROPY_COEFF,
+        critic_coeff: float = EP_CRITIC_COEFF,
+        loss_critic_type: str = "l2",
+        clip_value: bool | float = True,
+        normalize_advantage: bool = True,
+        **kwargs,
+    ) -> None:
+        if roa_max_coeff < 0:
+            raise ValueError(f"roa_max_coeff must be >= 0, got {roa_max_coeff}")
+        # functional=False: the loss trains the policy module itself (no parameter
+        # copies), so the policy, its encoders and the MoE can be checkpointed and
+        # handed to the student as they are.
+        kwargs.setdefault("functional", False)
+        super().__init__(
+            actor_network,
+            critic_network,
+            clip_epsilon=clip_epsilon,
+            entropy_coeff=entropy_coeff,
+            critic_coeff=critic_coeff,
+            loss_critic_type=loss_critic_type,
+            clip_value=clip_value,
+            normalize_advantage=normalize_advantage,
+            **kwargs,
+        )
+        self.history_encoder = history_encoder
+        self.velocity_estimator = velocity_estimator
+        self.roa_max_coeff = roa_max_coeff
+        self.roa_start = roa_start
+        self.roa_ramp = roa_ramp
+        self.register_buffer("iteration", torch.zeros((), dtype=torch.long))
+        self._has_moe = _has_moe(actor_network)
+        self._policy_td: TensorDictBase | None = None
+
+    def set_iteration(self, iteration: int) -> None:
+        """Sets the PPO iteration that the ROA schedule reads."""
+        if iteration < 0:
+            raise ValueError(f"iteration must be >= 0, got {iteration}")
+        self.iteration.fill_(int(iteration))
+
+    @property
+    def roa_coeff(self) -> torch.Tensor:
+        return roa_coefficient(self.iteration, max_coeff=self.roa_max_coeff, start=self.roa_start, ramp=self.roa_ramp)
+
+    @property
+    def out_keys(self) -> list[str]:
+        keys = list(super().out_keys)
+        if getattr(self, "_has_moe", False):
+            keys.append("loss_moe_aux")
+        keys.append("kl")
+        if getattr(self, "history_encoder", None) is not None:
+            keys += ["loss_roa", "roa_coeff"]
+        if getattr(self, "velocity_estimator", None) is not None:
+            keys.append("loss_velocity")
+        return keys
+
+    @out_keys.setter
+    def out_keys(self, values) -> None:
+        self._out_keys = values
+
+    def _get_cur_log_prob(self, tensordict: TensorDictBase, params=None):
+        # ClipPPOLoss runs the policy here on its own shallow copy of the batch; keep
+        # that copy so the extra terms can use the policy's intermediate outputs
+        # (gates, aux loss, privileged latent) without a second forward pass.
+        log_prob, dist, is_composite = super()._get_cur_log_prob(tensordict, params)
+        if params is None:
+            self._policy_td = tensordict
+        return log_prob, dist, is_composite
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with _replay_noise(self.actor_network):
+            td_out = super().forward(tensordict)
+        policy_td, self._policy_td = self._policy_td, None
+        keys = self.tensor_keys
+
+        aux = policy_td.get(keys.moe_aux_loss, None)
+        if aux is not None:
+            td_out.set("loss_moe_aux", aux.mean())
+
+        with torch.no_grad():
+            old_loc = _require(tensordict, keys.loc, "the KL to the behaviour policy")
+            old_scale = _require(tensordict, keys.scale, "the KL to the behaviour policy")
+            old = D.Independent(D.Normal(old_loc, old_scale), 1)
+            new = D.Independent(D.Normal(policy_td.get(keys.loc), policy_td.get(keys.scale)), 1)
+            td_out.set("kl", D.kl_divergence(old, new).mean())
+
+        if self.history_encoder is not None:
+            z_priv = _require(policy_td, keys.phys_latent, "the ROA term (the policy's privileged latent)")
+            with torch.no_grad():
+                z_hist = self.history_encoder(tensordict.select(*self.history_encoder.in_keys)).get(keys.history_latent)
+            coeff = self.roa_coeff.to(z_priv.device)
+            td_out.set("loss_roa", coeff * (z_priv - z_hist).norm(p=2, dim=-1).mean())
+            td_out.set("roa_coeff", coeff)
+
+        if self.velocity_estimator is not None:
+            est = self.velocity_estimator(tensordict.select(*self.velocity_estimator.in_keys)).get(keys.velocity_estimate)
+            target = _require(tensordict, keys.velocity_target, "the velocity estimator's target")
+            td_out.set(
+                "loss_velocity",
+                torch.nn.functional.mse_loss(est[..., :VELOCITY_DIM], target[..., :VELOCITY_DIM].detach()),
+            )
+        return td_out
+
+
+def _require(td: TensorDictBase, key: NestedKey, purpose: str) -> torch.Tensor:
+    value = td.get(key, None)
+    if value is None:
+        raise KeyError(f"{purpose} needs the entry {key!r}, which the batch lacks (set it with loss.set_keys)")
+    return value
+
+
+def _has_moe(policy) -> bool:
+    from parkour_torchrl.modules import MoEActor
+
+    return any(isinstance(m, MoEActor) for m in policy.modules())
+
+
+def _replay_noise(policy) -> contextlib.AbstractContextManager:
+    from parkour_torchrl.modules import replay_routing_noise
+
+    if _has_moe(policy):
+        return replay_routing_noise(policy)
+    return contextlib.nullcontext()  # MLP actors have no routing noise
+
+
+def total_loss(loss_td: TensorDictBase) -> torch.Tensor:
+    """The sum of the ``loss_*`` entries of a loss output (what to backpropagate).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> float(total_loss(TensorDict({"loss_a": torch.tensor(1.0), "loss_b": torch.tensor(2.0), "kl": torch.tensor(5.0)})))
+        3.0
+    """
+    terms = [v for k, v in loss_td.items() if isinstance(k, str) and k.startswith("loss_")]
+    if not terms:
+        raise ValueError(f"no loss_* entry in the loss output; keys are {list(loss_td.keys())}")
+    return torch.stack(terms).sum()

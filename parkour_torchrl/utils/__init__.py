@@ -1,0 +1,44 @@
+"""Checkpointing, logging and metric helpers shared by the recipes."""
+
+from parkour_torchrl.utils.checkpoint import (
+    check_model_matches,
+    load_checkpoint,
+    load_model_state,
+    make_training_checkpoint,
+    restore_random_state,
+    restore_training_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from parkour_torchrl.utils.config import check_positive
+from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, log_metrics, make_loggers
+from parkour_torchrl.utils.metrics import (
+    curriculum_metrics,
+    expert_utilisation,
+    mean_metrics,
+    rollout_metrics,
+    terrain_level_metrics,
+)
+
+__all__ = [
+    "check_model_matches",
+    "check_positive",
+    "close_loggers",
+    "csv_scalars_dir",
+    "curriculum_metrics",
+    "expert_utilisation",
+    "load_checkpoint",
+    "load_model_state",
+    "log_metrics",
+    "make_training_checkpoint",
+    "restore_random_state",
+    "restore_training_checkpoint",
+    "make_loggers",
+    "mean_metrics",
+    "rng_state",
+    "rollout_metrics",
+    "save_checkpoint",
+    "set_rng_state",
+    "terrain_level_metrics",
+]

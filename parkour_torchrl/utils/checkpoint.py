@@ -1,0 +1,276 @@
+"""Checkpoints: atomic writes, RNG state, and model-identity checks.
+
+A training checkpoint is a plain dict saved with :func:`torch.save`. The writer
+goes through a temporary file in the same directory and :func:`os.replace`, so a
+crash mid-write never leaves a truncated ``last.pt`` behind (torch has no atomic
+save of its own).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torchrl.envs import EnvBase
+
+CHECKPOINT_FORMAT_VERSION: int = 1
+
+
+def save_checkpoint(payload: Mapping[str, Any], path: str | os.PathLike) -> Path:
+    """Saves ``payload`` to ``path`` atomically (temporary file + ``os.replace``).
+
+    Args:
+        payload: the checkpoint dict (tensors, state dicts, plain python values).
+        path: the destination; parent directories are created.
+
+    Returns:
+        The destination path.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> d = tempfile.mkdtemp()
+        >>> p = save_checkpoint({"iteration": 3, "w": torch.ones(2)}, f"{d}/ckpt/last.pt")
+        >>> load_checkpoint(p)["iteration"]
+        3
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(dict(payload), f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Loads a checkpoint written by :func:`save_checkpoint`.
+
+    Load on the CPU (the default) to restore a run: ``load_state_dict`` moves
+    weights and optimizer states to the parameters' device, and RNG states must
+    stay CPU byte tensors.
+
+    Raises:
+        FileNotFoundError: naming the missing path.
+
+    Examples:
+        >>> load_checkpoint("/nonexistent/last.pt")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: no checkpoint at /nonexistent/last.pt
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    # weights_only=False: checkpoints hold the config and RNG states (numpy arrays,
+    # python tuples), which the weights-only unpickler rejects. Only load files you wrote.
+    return torch.load(path, map_location=map_location, weights_only=False)
+
+
+def rng_state() -> dict[str, Any]:
+    """The state of python's, numpy's and torch's global generators (CPU and CUDA).
+
+    Examples:
+        >>> s = rng_state(); a = torch.rand(1)
+        >>> set_rng_state(s); bool(torch.rand(1) == a)
+        True
+    """
+    state = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: Mapping[str, Any]) -> None:
+    """Restores the generators saved by :func:`rng_state`."""
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"].cpu())
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
+
+
+def check_model_matches(checkpoint_config: Mapping[str, Any], model_config: Mapping[str, Any], *, path: Any = None) -> None:
+    """Raises if a checkpoint was written for a different model than ``model_config``.
+
+    Both configs are :attr:`parkour_torchrl.modules.teacher.TeacherModel.config`
+    dicts; the actor name and its keyword arguments must agree.
+
+    Raises:
+        ValueError: naming the checkpoint's model and the current one.
+
+    Examples:
+        >>> check_model_matches({"actor_name": "moe", "actor_kwargs": {}}, {"actor_name": "mlp_large", "actor_kwargs": {}})
+        Traceback (most recent call last):
+        ...
+        ValueError: checkpoint holds model 'moe' {} but the current model is 'mlp_large' {}
+    """
+    ckpt = (checkpoint_config.get("actor_name"), dict(checkpoint_config.get("actor_kwargs", {})))
+    cur = (model_config.get("actor_name"), dict(model_config.get("actor_kwargs", {})))
+    if ckpt != cur:
+        where = f" ({path})" if path is not None else ""
+        raise ValueError(
+            f"checkpoint{where} holds model {ckpt[0]!r} {ckpt[1]} but the current model is {cur[0]!r} {cur[1]}"
+        )
+
+
+def load_model_state(model: torch.nn.Module, checkpoint: Mapping[str, Any], *, path: Any = None) -> None:
+    """Loads ``checkpoint["model"]`` into ``model`` after checking they describe the same networks.
+
+    ``model`` must have a ``config`` attribute (as :class:`TeacherModel` does); the
+    checkpoint's ``model_config`` must match it (:func:`check_model_matches`), and
+    the state dict must load strictly.
+
+    Raises:
+        ValueError: the checkpoint is for another model, naming both.
+    """
+    if "model" not in checkpoint or "model_config" not in checkpoint:
+        raise ValueError(f"checkpoint{'' if path is None else f' {path}'} has no 'model'/'model_config' entry")
+    check_model_matches(checkpoint["model_config"], model.config, path=path)
+    try:
+        model.load_state_dict(checkpoint["model"])
+    except RuntimeError as err:
+        raise ValueError(
+            f"checkpoint{'' if path is None else f' {path}'} (model {checkpoint['model_config'].get('actor_name')!r}) "
+            f"does not fit the current model {model.config.get('actor_name')!r}: {err}"
+        ) from err
+
+
+def _unwrap_env(env: Any) -> Any:
+    # A TransformedEnv keeps the curriculum on its base env.
+    while hasattr(env, "base_env"):
+        env = env.base_env
+    return env
+
+
+def _stochastic_transforms(env: Any) -> list:
+    """The noise transforms of a torchrl env (none for other objects)."""
+    if not isinstance(env, (EnvBase, torch.nn.Module)):
+        return []
+    from parkour_torchrl.transforms import stochastic_transforms
+
+    return stochastic_transforms(env)
+
+
+def _noise_generator_states(env: Any, device: torch.device) -> list[torch.Tensor]:
+    return [t.generator(device).get_state() for t in _stochastic_transforms(env)]
+
+
+def make_training_checkpoint(
+    *,
+    iteration: int,
+    model: torch.nn.Module,
+    optimizers: Mapping[str, torch.optim.Optimizer],
+    config: Mapping[str, Any] | None = None,
+    env: Any = None,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Everything needed to continue a run after ``iteration`` (0-based, completed).
+
+    Holds the model's state dict and rebuild config (``model.config``), every
+    optimizer (their param groups carry the adapted learning rate), the env's
+    curriculum (``curriculum_state_dict()``, if it has one) and the random state:
+    the global generators and those of the env's noise transforms.
+
+    Args:
+        iteration: the last completed iteration.
+        model: a module with a ``config`` attribute (e.g. ``TeacherModel``).
+        optimizers: name -> optimizer.
+        config: the run's full configuration (plain dict).
+        env: the (transformed) env, for the curriculum and noise generator states.
+        extra: anything else to store.
+
+    Examples:
+        >>> import torch
+        >>> net = torch.nn.Linear(2, 2); net.config = {"actor_name": "linear", "actor_kwargs": {}}
+        >>> opt = torch.optim.Adam(net.parameters())
+        >>> ckpt = make_training_checkpoint(iteration=4, model=net, optimizers={"main": opt})
+        >>> restore_training_checkpoint(ckpt, model=net, optimizers={"main": opt})
+        5
+        >>> restore_random_state(ckpt)
+    """
+    base = _unwrap_env(env) if env is not None else None
+    payload: dict[str, Any] = {
+        "format_version": CHECKPOINT_FORMAT_VERSION,
+        "iteration": int(iteration),
+        "model": model.state_dict(),
+        "model_config": dict(getattr(model, "config", {})),
+        "optimizers": {name: opt.state_dict() for name, opt in optimizers.items()},
+        "config": dict(config) if config is not None else None,
+        "rng": rng_state(),
+        "curriculum": base.curriculum_state_dict() if hasattr(base, "curriculum_state_dict") else None,
+        "noise_generators": _noise_generator_states(env, getattr(base, "device", torch.device("cpu")))
+        if env is not None
+        else [],
+    }
+    if extra:
+        payload["extra"] = dict(extra)
+    return payload
+
+
+def restore_training_checkpoint(
+    checkpoint: Mapping[str, Any],
+    *,
+    model: torch.nn.Module,
+    optimizers: Mapping[str, torch.optim.Optimizer],
+    env: Any = None,
+    path: Any = None,
+) -> int:
+    """Loads the model, optimizers and curriculum of a checkpoint; returns the iteration to run next.
+
+    The random state is restored separately by :func:`restore_random_state`, to be
+    called once the collector has reset the env: the reset draws random numbers
+    that the uninterrupted run drew before the checkpoint was written.
+
+    The model must match the checkpoint's (:func:`load_model_state` raises a
+    ``ValueError`` naming both otherwise); the optimizers must be the same set.
+
+    Raises:
+        ValueError: on a model or optimizer mismatch.
+    """
+    load_model_state(model, checkpoint, path=path)
+    saved = checkpoint.get("optimizers", {})
+    if set(saved) != set(optimizers):
+        raise ValueError(f"checkpoint has optimizers {sorted(saved)} but the run has {sorted(optimizers)}")
+    for name, opt in optimizers.items():
+        opt.load_state_dict(saved[name])
+    if env is not None:
+        base = _unwrap_env(env)
+        if checkpoint.get("curriculum") is not None and hasattr(base, "load_curriculum_state_dict"):
+            base.load_curriculum_state_dict(checkpoint["curriculum"])
+    return int(checkpoint["iteration"]) + 1
+
+
+def restore_random_state(checkpoint: Mapping[str, Any], env: Any = None) -> None:
+    """Restores the global generators and those of the env's noise transforms from a checkpoint."""
+    if env is not None:
+        states = checkpoint.get("noise_generators") or []
+        base = _unwrap_env(env)
+        device = getattr(base, "device", torch.device("cpu"))
+        if states:
+            transforms = _stochastic_transforms(env)
+            if len(states) != len(transforms):
+                raise ValueError(
+                    f"checkpoint has {len(states)} noise generator states but the env has {len(transforms)} noise transforms"
+                )
+            # Before the global RNG: creating a generator may draw its seed from it.
+            for t, s in zip(transforms, states):
+                t.generator(device).set_state(s.cpu())
+    if "rng" in checkpoint:
+        set_rng_state(checkpoint["rng"])

@@ -1,0 +1,97 @@
+"""Logger construction for the recipes: a CSV log always, W&B (offline by default) on request."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from torchrl.record.loggers import CSVLogger, Logger
+
+LOGGER_KINDS: tuple[str, ...] = ("csv", "wandb")
+WANDB_MODES: tuple[str, ...] = ("offline", "online", "disabled")
+
+
+def make_loggers(
+    kind: str,
+    run_dir: str | os.PathLike,
+    *,
+    exp_name: str = "run",
+    wandb_mode: str = "offline",
+    wandb_project: str | None = "parkour_torchrl",
+    config: Mapping[str, Any] | None = None,
+) -> list[Logger]:
+    """torchrl loggers writing into ``run_dir``: a :class:`CSVLogger` and, for ``"wandb"``, a ``WandbLogger``.
+
+    The CSV is written in both cases (``run_dir/csv/<exp_name>/scalars/<name>.csv``,
+    one ``step,value`` line per call), so that curves can be plotted without W&B.
+    W&B runs offline unless ``wandb_mode="online"``; in offline mode nothing
+    tries to reach the network (``WANDB_MODE=offline`` is set before
+    ``wandb.init``) and the run lands in ``run_dir/wandb``.
+
+    Args:
+        kind: ``"csv"`` or ``"wandb"``.
+        run_dir: the run directory.
+        exp_name: the experiment name.
+        wandb_mode: ``"offline"``, ``"online"`` or ``"disabled"``.
+        wandb_project: the W&B project.
+        config: hyperparameters to record (W&B config / CSV text).
+
+    Returns:
+        The loggers, CSV first.
+
+    Examples:
+        >>> import tempfile
+        >>> loggers = make_loggers("csv", tempfile.mkdtemp(), exp_name="demo")
+        >>> log_metrics(loggers, {"loss": 1.0}, step=0)
+        >>> [type(lg).__name__ for lg in loggers]
+        ['CSVLogger']
+    """
+    if kind not in LOGGER_KINDS:
+        raise ValueError(f"logger kind must be one of {LOGGER_KINDS}, got {kind!r}")
+    if wandb_mode not in WANDB_MODES:
+        raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {wandb_mode!r}")
+    run_dir = Path(run_dir)
+    loggers: list[Logger] = [CSVLogger(exp_name=exp_name, log_dir=str(run_dir / "csv"))]
+    if kind == "wandb":
+        from torchrl.record.loggers.wandb import WandbLogger
+
+        # Set before wandb is initialised so that offline never touches the network.
+        os.environ["WANDB_MODE"] = wandb_mode
+        os.environ.setdefault("WANDB_SILENT", "true")
+        (run_dir / "wandb").mkdir(parents=True, exist_ok=True)
+        loggers.append(
+            WandbLogger(
+                exp_name=exp_name,
+                offline=wandb_mode != "online",
+                save_dir=str(run_dir),
+                project=wandb_project,
+                log_env_packages=False,
+                mode=wandb_mode,
+            )
+        )
+    if config is not None:
+        for lg in loggers:
+            lg.log_hparams(dict(config))
+    return loggers
+
+
+def log_metrics(loggers: Sequence[Logger], metrics: Mapping[str, float], step: int) -> None:
+    """Logs ``metrics`` (name -> scalar) at ``step`` to every logger."""
+    for lg in loggers:
+        lg.log_metrics(dict(metrics), step=step)
+
+
+def csv_scalars_dir(run_dir: str | os.PathLike, exp_name: str = "run") -> Path:
+    """Where :func:`make_loggers` writes the CSV scalars of a run."""
+    return Path(run_dir) / "csv" / exp_name / "scalars"
+
+
+def close_loggers(loggers: Sequence[Logger]) -> None:
+    """Finishes the W&B run (flushing the offline files); the CSV needs nothing."""
+    for lg in loggers:
+        experiment = getattr(lg, "experiment", None)
+        finish = getattr(experiment, "finish", None)
+        if callable(finish):
+            finish()

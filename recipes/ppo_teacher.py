@@ -1,0 +1,167 @@
+"""Phase 1: train the privileged parkour teacher with PPO.
+
+    python recipes/ppo_teacher.py model=moe                       # small CPU run
+    python recipes/ppo_teacher.py model=mlp_large env.num_envs=16 algo.max_iterations=2 logger=csv
+    python recipes/ppo_teacher.py model=moe env=paper device=cuda  # paper scale
+    python recipes/ppo_teacher.py resume=outputs/.../checkpoints/last.pt
+
+The run directory (Hydra's ``hydra.run.dir``) receives ``checkpoints/last.pt`` (every
+iteration) and ``checkpoints/iter_<n>.pt`` (every ``checkpoint.every``), the CSV
+scalars, the W&B offline run and ``learning_curves.png``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+from torchrl.objectives.value import GAE
+from tqdm import tqdm
+
+from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.eval import plot_learning_curves
+from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
+from parkour_torchrl.objectives import (
+    AdaptiveKLLearningRate,
+    HistoryEncoderLoss,
+    TeacherPPOLoss,
+    history_encoder_update,
+    ppo_update,
+)
+from parkour_torchrl.utils import (
+    check_positive,
+    close_loggers,
+    csv_scalars_dir,
+    curriculum_metrics,
+    load_checkpoint,
+    log_metrics,
+    make_loggers,
+    make_training_checkpoint,
+    restore_random_state,
+    restore_training_checkpoint,
+    rollout_metrics,
+    save_checkpoint,
+)
+
+POSITIVE_FIELDS = (
+    "env.num_envs", "algo.max_iterations", "algo.steps_per_env", "algo.epochs",
+    "algo.num_minibatches", "algo.history_update_every", "checkpoint.every", "torch_threads",
+    "model.num_experts", "model.top_k",
+)
+
+
+def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
+    """Runs the PPO teacher described by ``cfg``; returns the per-iteration metrics."""
+    check_positive(cfg, POSITIVE_FIELDS)  # before anything is built
+    run_dir = Path(run_dir)
+    device = torch.device(cfg.device)
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)  # small CPU matmuls lose to thread contention
+    torch.manual_seed(cfg.seed)
+    algo = cfg.algo
+
+    # Networks first: a bad model field fails before the (slow) env is built.
+    model_kwargs = {k: v for k, v in cfg.model.items() if k != "name"}
+    model = TeacherModel(cfg.model.name, init_action_std=algo.init_action_std, **model_kwargs).to(device)
+    env_kwargs = {k: v for k, v in cfg.env.items() if k != "name"}
+    env = TransformedEnv(
+        ParkourEnv(device=device, seed=cfg.seed, **env_kwargs), teacher_env_transforms(noise=cfg.noise)
+    )
+
+    loss = TeacherPPOLoss(
+        model.policy, model.critic,
+        history_encoder=model.history_encoder, velocity_estimator=model.velocity_estimator,
+        roa_max_coeff=algo.roa_max_coeff, roa_start=algo.roa_start, roa_ramp=algo.roa_ramp,
+        clip_epsilon=algo.clip_epsilon, entropy_coeff=algo.entropy_coeff, critic_coeff=algo.critic_coeff,
+    )
+    gae = GAE(gamma=algo.gamma, lmbda=algo.lmbda, value_network=model.critic, average_gae=False)
+    history_loss = HistoryEncoderLoss(model.physics_encoder, model.history_encoder)
+    optimizer = torch.optim.Adam(
+        [{"params": model.actor_critic_parameters()},
+         {"params": model.velocity_estimator.parameters(), "lr": algo.velocity_lr}],
+        lr=algo.lr,
+    )
+    history_optimizer = torch.optim.Adam(model.history_encoder.parameters(), lr=algo.history_lr)
+    optimizers = {"ppo": optimizer, "history": history_optimizer}
+    kl_lr = (
+        AdaptiveKLLearningRate(optimizer, target_kl=algo.target_kl, min_lr=algo.min_lr, max_lr=algo.max_lr,
+                               param_groups=[0])  # the velocity estimator keeps its own lr
+        if algo.adaptive_kl else None
+    )
+
+    start, checkpoint = 0, None
+    if cfg.resume:
+        checkpoint = load_checkpoint(cfg.resume)
+        start = restore_training_checkpoint(checkpoint, model=model, optimizers=optimizers, env=env,
+                                            path=cfg.resume)
+    frames_per_batch = cfg.env.num_envs * algo.steps_per_env
+    remaining = max(algo.max_iterations - start, 0)
+    plain_cfg = OmegaConf.to_container(cfg, resolve=True)
+    loggers = make_loggers(cfg.logger.kind, run_dir, exp_name=cfg.exp_name,
+                           wandb_mode=cfg.logger.mode, wandb_project=cfg.logger.project, config=plain_cfg)
+    history: list[dict[str, float]] = []
+    ckpt_dir = run_dir / "checkpoints"
+    if remaining:
+        collector = Collector(
+            env, model.policy, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * remaining,
+            device=device, auto_register_policy_transforms=False,
+        )
+        if checkpoint is not None:  # after the collector's env reset (see restore_random_state)
+            restore_random_state(checkpoint, env)
+        bar = tqdm(range(start, algo.max_iterations), desc="ppo_teacher", dynamic_ncols=True)
+        t_collect = time.perf_counter()
+        for it, batch in zip(bar, collector):
+            collect_s = time.perf_counter() - t_collect
+            t_train = time.perf_counter()
+            loss.set_iteration(it)
+            with torch.no_grad():
+                gae(batch)
+            flat = batch.reshape(-1)
+            metrics = {f"train/{k}": v for k, v in ppo_update(
+                flat, loss, optimizer, epochs=algo.epochs, num_minibatches=algo.num_minibatches,
+                max_grad_norm=algo.max_grad_norm, kl_lr=kl_lr).items()}
+            if it % algo.history_update_every == 0:
+                metrics.update({f"train/{k}": v for k, v in history_encoder_update(
+                    flat, history_loss, history_optimizer, epochs=algo.epochs,
+                    num_minibatches=algo.num_minibatches, max_grad_norm=algo.max_grad_norm).items()})
+            train_s = time.perf_counter() - t_train
+            metrics.update(rollout_metrics(batch))
+            metrics.update(curriculum_metrics(env))
+            metrics["time/collect_steps_per_s"] = frames_per_batch / collect_s
+            metrics["time/steps_per_s"] = frames_per_batch / (collect_s + train_s)
+            metrics["time/env_steps"] = float(frames_per_batch * (it + 1))
+            log_metrics(loggers, metrics, step=it)
+            history.append(metrics)
+            bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",
+                            ret=f"{metrics.get('episode/return', float('nan')):.2f}",
+                            level=f"{metrics.get('terrain/mean_level', float('nan')):.2f}")
+
+            ckpt = make_training_checkpoint(iteration=it, model=model, optimizers=optimizers,
+                                            config=plain_cfg, env=env)
+            save_checkpoint(ckpt, ckpt_dir / "last.pt")
+            if (it + 1) % cfg.checkpoint.every == 0:
+                save_checkpoint(ckpt, ckpt_dir / f"iter_{it + 1:06d}.pt")
+            t_collect = time.perf_counter()
+        collector.shutdown()
+    close_loggers(loggers)
+    env.close()
+    scalars = csv_scalars_dir(run_dir, cfg.exp_name)
+    if scalars.is_dir():
+        plot_learning_curves(scalars, run_dir / "learning_curves.png", title=f"PPO teacher ({cfg.model.name})")
+    return {"history": history, "run_dir": run_dir, "start_iteration": start}
+
+
+@hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    train(cfg, HydraConfig.get().runtime.output_dir)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,225 @@
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+from parkour_torchrl import layout
+from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.robots import go2
+
+SMALL_GRID = {"num_rows": 3, "num_cols": 6}
+FLAT_GRID = {"num_rows": 2, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
+NO_PUSH = {"push_interval_s": None}
+
+
+def _env(n=4, **kw):
+    kw.setdefault("terrain", SMALL_GRID)
+    kw.setdefault("num_threads", 1)
+    kw.setdefault("seed", 0)
+    return ParkourEnv(num_envs=n, **kw)
+
+
+def _zero_action(env):
+    return TensorDict({"action": torch.zeros(env.num_envs, go2.NUM_JOINTS)}, batch_size=env.batch_size)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return _env(4)
+
+
+def test_specs_pass_check_env_specs_also_breaking_on_both(env):
+    check_env_specs(env, seed=0)
+    check_env_specs(env, seed=0, break_when_any_done="both")
+    obs = env.observation_spec
+    for c, w in layout.PROPRIO_DIMS.items():
+        assert obs[layout.PROPRIO_KEY, c].shape == (4, w)
+    assert obs[layout.CRITIC_PROPRIO_KEY].shape == (4, layout.PROPRIO_DIM)
+    assert obs[layout.SCANDOTS_KEY].shape == (4, layout.SCANDOTS_DIM)
+    assert obs[layout.PRIV_PHYS_KEY].shape == (4, layout.PRIV_PHYS_DIM)
+    assert obs[layout.PRIV_ROBOT_KEY].shape == (4, layout.PRIV_ROBOT_DIM)
+    assert set(obs[layout.REWARD_TERMS_KEY].keys()) == set(env.reward_scales)
+    assert env.mj_model.opt.timestep == go2.SIM_DT and env.dt == pytest.approx(go2.POLICY_DT)
+
+
+def test_critic_proprio_is_the_concatenation_of_the_components(env):
+    td = env.rollout(3)
+    flat = torch.cat([td["next", layout.PROPRIO_KEY, c] for c in layout.PROPRIO_KEYS], dim=-1)
+    torch.testing.assert_close(flat, td["next", *layout.CRITIC_PROPRIO_KEY])
+    assert set(td["next", "proprio", "foot_contact"].unique().tolist()) <= {-0.5, 0.5}
+
+
+def test_reward_terms_add_up_to_reward_and_total_is_clipped_at_zero():
+    env = _env(4, randomization=NO_PUSH, clip_reward_at_zero=False)
+    td = env.rollout(10)
+    terms = torch.stack([td["next", "reward_terms", t] for t in env.reward_scales], 0).sum(0)
+    torch.testing.assert_close(terms, td["next", "reward"], rtol=1e-5, atol=1e-6)
+    clipped = _env(4, randomization=NO_PUSH).rollout(10)
+    assert (clipped["next", "reward"] >= 0).all()
+
+
+def test_standing_still_under_zero_actions_stays_alive_5s_on_flat_ground():
+    # A COM offset of up to 0.2 m (paper Table II) can lift a foot; the rest is randomised.
+    env = _env(2, terrain=FLAT_GRID, randomization={**NO_PUSH, "com_offset": (0.0, 0.0)})
+    env.reset()
+    td = _zero_action(env)
+    for _ in range(int(5.0 / env.dt)):
+        out = env.step(td)["next"]
+        assert not out["done"].any()
+    z = env.sim.qpos[:, 2] - env._spawn[:, 2]
+    assert ((z > 0.2) & (z < 0.36)).all()
+    assert (out["episode_distance"] < 0.1).all()
+    assert out["proprio", "foot_contact"].eq(0.5).all()
+
+
+def test_robot_dropped_upside_down_terminates():
+    env = _env(2, terrain=FLAT_GRID, randomization=NO_PUSH)
+    env.reset()
+    env.sim.qpos[0, 3:7] = torch.tensor([0.0, 1.0, 0.0, 0.0], dtype=torch.float64)  # roll pi
+    out = env.step(_zero_action(env))["next"]
+    assert out["terminated"].squeeze(-1).tolist() == [True, False]
+    assert not out["truncated"].any()
+
+
+def test_goals_advance_when_the_base_is_moved_onto_them():
+    env = _env(1, terrain=FLAT_GRID, randomization=NO_PUSH)
+    env.reset()
+    goals = env.terrain.goals[env.terrain_levels, env.terrain_cols][0].double()
+    for k in range(3):
+        assert env.goal_index.item() == k
+        for _ in range(6):  # 0.1 s on the goal, then the switch
+            env.sim.qpos[0, :2] = goals[k, :2]
+            env.step(_zero_action(env))
+    assert env.goal_index.item() == 3
+    heading = env.rollout(5)["next", "heading"][0, -1]
+    assert heading.abs().max() < math.pi
+
+
+def test_curriculum_promotes_walkers_and_demotes_stayers():
+    env = _env(2, terrain={"num_rows": 4, "num_cols": 6}, randomization=NO_PUSH,
+               curriculum={"max_init_level": 1})
+    env.reset()
+    env.step(_zero_action(env))
+    before = env.terrain_levels
+    env.sim.qpos[0, 0] += 15.0  # far beyond 0.8 * v_cmd * 20 s for v_cmd <= 0.8
+    env.reset(TensorDict({"_reset": torch.ones(2, 1, dtype=torch.bool)}, batch_size=[2]))
+    after = env.terrain_levels
+    assert after[0] == before[0] + 1
+    assert after[1] == max(before[1] - 1, 0)
+    # the env was moved onto its new tile
+    assert torch.allclose(env._spawn[0, :2].float(), env.terrain.origins[after[0], env.terrain_cols[0], :2])
+    state = env.curriculum_state_dict()
+    other = _env(2, terrain={"num_rows": 4, "num_cols": 6}, randomization=NO_PUSH)
+    other.load_curriculum_state_dict(state)
+    assert torch.equal(other.terrain_levels, after)
+
+
+def test_partial_reset_leaves_other_envs_untouched(env):
+    env.reset()
+    for _ in range(3):
+        env.step(env.rand_step(TensorDict(batch_size=env.batch_size)))
+    qpos = env.sim.qpos.clone()
+    mask = torch.tensor([False, True, False, False])[:, None]
+    out = env.reset(TensorDict({"_reset": mask}, batch_size=env.batch_size))
+    assert torch.equal(env.sim.qpos[[0, 2, 3]], qpos[[0, 2, 3]])
+    assert not torch.equal(env.sim.qpos[1], qpos[1])
+    assert (out["proprio", "last_action"][1] == 0).all()
+
+
+def _rollout_states(nan_env: int | None, steps=20):
+    env = _env(3, randomization=NO_PUSH)
+    env.reset()
+    gen = torch.Generator().manual_seed(1)
+    states = []
+    for t in range(steps):
+        action = torch.randn(3, go2.NUM_JOINTS, generator=gen)
+        if nan_env is not None and t == 5:
+            action[nan_env, 3] = float("nan")
+        out = env.step(TensorDict({"action": action}, batch_size=[3]))["next"]
+        states.append(env.sim.qpos.clone())
+        if t == 5 and nan_env is not None:
+            assert out["terminated"].squeeze(-1).tolist() == [i == nan_env for i in range(3)]
+            assert torch.isfinite(out["proprio", "joint_pos"]).all()
+    return torch.stack(states), env
+
+
+def test_nan_action_terminates_its_env_and_leaves_others_bitwise_identical():
+    clean, _ = _rollout_states(None)
+    dirty, env = _rollout_states(1)
+    assert torch.equal(clean[:, [0, 2]], dirty[:, [0, 2]])
+    assert env.num_diverged == 1
+
+
+def test_seeded_rollouts_repeat_exactly():
+    def run(seed):
+        env = _env(3, seed=seed)
+        env.set_seed(seed)
+        torch.manual_seed(seed)
+        return env.rollout(15, break_when_any_done=False)
+
+    a, b, c = run(3), run(3), run(4)
+    assert (a == b).all()
+    assert not torch.equal(a["next", "priv_phys"], c["next", "priv_phys"])
+
+
+def test_priv_phys_reports_the_values_written_to_the_model(env):
+    env.reset()
+    td = env.rollout(1)
+    phys = td["next", layout.PRIV_PHYS_KEY][:, 0]
+    friction = env.sim.model_field("geom_friction")[:, env.indices.foot_geoms[0], 0]
+    torch.testing.assert_close(phys[:, 4].double(), friction, rtol=1e-6, atol=1e-6)
+    mass = env.sim.model_field("body_mass")[:, env.indices.base_body]
+    torch.testing.assert_close(phys[:, 3].double() + go2.BASE_MASS, mass, rtol=1e-6, atol=1e-5)
+    gain = env.sim.model_field("actuator_gainprm")[:, env.indices.actuators, 0]
+    torch.testing.assert_close(phys[:, 5:17].double() * go2.KP, gain, rtol=1e-5, atol=1e-5)
+
+
+def test_wrong_action_shape_or_dtype_raises_naming_the_spec(env):
+    with pytest.raises(ValueError, match=r"shape \(4, 12\), dtype torch.float32"):
+        env.step(TensorDict({"action": torch.zeros(4, 11)}, batch_size=[4]))
+    with pytest.raises(ValueError, match="action spec"):
+        env.step(TensorDict({"action": torch.zeros(4, 12, dtype=torch.float64)}, batch_size=[4]))
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"num_envs": 0}, "num_envs"),
+        ({"episode_length_s": -1.0}, "episode_length_s"),
+        ({"rewards": {"not_a_term": 1.0}}, "not_a_term"),
+        ({"randomization": {"friction": (2.0, 1.0)}}, "randomization.friction"),
+        ({"randomization": {"frction": (1.0, 1.0)}}, "frction"),
+        ({"terrain": {"num_rows": 0}}, "num_rows"),
+        ({"curriculum": {"max_level": 3}}, "max_level"),
+        ({"backend": "warp"}, "backend"),
+        ({"obs_refresh_steps": 0}, "obs_refresh_steps"),
+    ],
+)
+def test_invalid_config_raises_value_error_naming_the_field(kwargs, field):
+    kwargs = {"num_envs": 2, "terrain": SMALL_GRID, **kwargs}
+    with pytest.raises(ValueError, match=field):
+        ParkourEnv(**kwargs)
+
+
+def test_action_delay_applies_the_previous_action():
+    env = _env(2, terrain=FLAT_GRID, randomization=NO_PUSH, action_delay=True)
+    env.reset()
+    default = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=torch.float64)
+    ones = TensorDict({"action": torch.ones(2, go2.NUM_JOINTS)}, batch_size=[2])
+    env.step(ones)
+    torch.testing.assert_close(env.sim.ctrl[:, :12], default.expand(2, -1))  # still the reset's zero action
+    env.step(_zero_action(env))
+    torch.testing.assert_close(env.sim.ctrl[:, :12], (default + go2.ACTION_SCALE).expand(2, -1))
+
+
+def test_pushes_set_the_base_xy_velocity_at_the_interval():
+    env = _env(2, terrain=FLAT_GRID, randomization={"push_interval_s": 0.04, "push_vel_xy": 0.5})
+    env.reset()
+    env.step(_zero_action(env))
+    quiet = env.sim.qvel[:, :2].abs().max().item()
+    env.step(_zero_action(env))  # second step: 0.04 s, the push
+    pushed = env.sim.qvel[:, :2]
+    assert quiet < 0.2 and pushed.abs().max().item() <= 0.5
+    assert not torch.allclose(pushed[0], pushed[1])  # per-env random pushes

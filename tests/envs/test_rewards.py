@@ -1,0 +1,119 @@
+import math
+
+import pytest
+import torch
+
+from parkour_torchrl.envs import rewards as R
+from parkour_torchrl.robots import go2
+
+DT = go2.POLICY_DT
+N = 4
+
+
+def _ctx(state, **kw):
+    base = dict(
+        state=state, action=torch.zeros(N, 12), last_action=torch.zeros(N, 12),
+        last_joint_vel=torch.zeros(N, 12, dtype=torch.float64), last_joint_torque=torch.zeros(N, 12, dtype=torch.float64),
+        dt=DT, default_joint_pos=torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=torch.float64),
+        is_flat=torch.ones(N, dtype=torch.bool), command_vel=torch.full((N,), 0.5, dtype=torch.float64),
+        goal_pos=torch.tensor([[3.0, 0.0, 0.0]] * N, dtype=torch.float64), target_yaw=torch.zeros(N, dtype=torch.float64),
+        contact_filtered=torch.zeros(N, 4, dtype=torch.bool), feet_on_edge=torch.zeros(N, 4, dtype=torch.bool),
+        terrain_level=torch.zeros(N, dtype=torch.long),
+    )
+    base.update(kw)
+    return R.RewardContext(**base)
+
+
+def _default_pose(n=N):
+    return torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=torch.float64).repeat(n, 1)
+
+
+def test_paper_scales_cover_every_term_with_table_iii_signs():
+    assert set(R.PAPER_REWARD_SCALES) == set(R.REWARD_TERMS)
+    positive = {k for k, v in R.PAPER_REWARD_SCALES.items() if v > 0}
+    assert positive == {"tracking_goal_vel", "tracking_yaw"}
+
+
+def test_tracking_goal_vel_saturates_at_command_and_penalises_going_backwards(make_state):
+    v = torch.tensor([[0.25, 0, 0], [1.0, 0, 0], [-0.5, 0, 0], [0, 0.5, 0]], dtype=torch.float64)
+    ctx = _ctx(make_state(lin_vel_world=v, joint_pos=_default_pose()))
+    value = R.tracking_goal_vel(ctx)
+    torch.testing.assert_close(value, torch.tensor([0.5, 1.0, -1.0, 0.0], dtype=torch.float64), atol=1e-4, rtol=0)
+
+
+def test_tracking_yaw_is_one_when_facing_goal_and_wraps(make_state):
+    ctx = _ctx(make_state(yaw=torch.tensor([0.0, 1.0, math.pi - 0.1, -math.pi + 0.1])),
+               target_yaw=torch.tensor([0.0, 0.0, -math.pi + 0.1, math.pi - 0.1], dtype=torch.float64))
+    value = R.tracking_yaw(ctx)
+    torch.testing.assert_close(value, torch.tensor([1.0, math.exp(-1.0), math.exp(-0.2), math.exp(-0.2)],
+                                                   dtype=torch.float64))
+
+
+def test_lin_vel_z_is_halved_off_flat_tiles_and_orientation_only_on_flat(make_state):
+    tilt = torch.tensor([[math.cos(0.2), math.sin(0.2), 0.0, 0.0]] * N, dtype=torch.float64)  # roll 0.4
+    state = make_state(quat=tilt, lin_vel_world=torch.tensor([[0.0, 0.0, 1.0]] * N, dtype=torch.float64))
+    flat = torch.tensor([True, False, True, False])
+    ctx = _ctx(state, is_flat=flat)
+    vz2 = state.base_lin_vel[:, 2].square()
+    torch.testing.assert_close(R.lin_vel_z(ctx), torch.where(flat, vz2, 0.5 * vz2))
+    orient = R.orientation(ctx)
+    assert (orient[~flat] == 0).all()
+    torch.testing.assert_close(orient[flat], torch.full((2,), math.sin(0.4) ** 2, dtype=torch.float64))
+
+
+def test_joint_terms_on_hand_built_errors(make_state):
+    q = _default_pose()
+    q[:, 0] += 0.2  # FL hip
+    q[:, 1] += 0.1  # FL thigh (not a hip)
+    qd = torch.zeros(N, 12, dtype=torch.float64)
+    qd[:, 2] = 0.4
+    tau = torch.full((N, 12), 2.0, dtype=torch.float64)
+    ctx = _ctx(make_state(joint_pos=q, joint_vel=qd, joint_torque=tau),
+               action=torch.ones(N, 12), last_action=torch.zeros(N, 12))
+    torch.testing.assert_close(R.hip_pos(ctx), torch.full((N,), 0.04, dtype=torch.float64))
+    torch.testing.assert_close(R.dof_error(ctx), torch.full((N,), 0.05, dtype=torch.float64))
+    torch.testing.assert_close(R.dof_acc(ctx), torch.full((N,), (0.4 / DT) ** 2, dtype=torch.float64))
+    torch.testing.assert_close(R.torques(ctx), torch.full((N,), 48.0, dtype=torch.float64))
+    torch.testing.assert_close(R.delta_torques(ctx), torch.full((N,), 48.0, dtype=torch.float64))
+    torch.testing.assert_close(R.action_rate(ctx), torch.full((N,), math.sqrt(12.0), dtype=torch.float64))
+
+
+def test_contact_terms_count_bodies_and_feet(make_state):
+    body_force = torch.zeros(N, 9, 3, dtype=torch.float64)
+    body_force[1, 0, 2] = 5.0  # base
+    body_force[1, 3, 0] = 0.2  # a thigh, just over 0.1 N
+    body_force[2, 5, 1] = 0.05  # below threshold
+    foot_force = torch.zeros(N, 4, 3, dtype=torch.float64)
+    foot_force[:, :, 2] = 20.0
+    foot_force[3, 1, 0] = 100.0  # stumbling on a wall
+    on_edge = torch.zeros(N, 4, dtype=torch.bool)
+    on_edge[:, :2] = True
+    ctx = _ctx(make_state(collision_force=body_force, foot_force=foot_force),
+               contact_filtered=torch.tensor([[True, False, True, True]] * N), feet_on_edge=on_edge,
+               terrain_level=torch.tensor([0, 4, 9, 3]))
+    assert R.collision(ctx).tolist() == [0.0, 2.0, 0.0, 0.0]
+    assert R.feet_stumble(ctx).tolist() == [0.0, 0.0, 0.0, 1.0]
+    # one foot in contact on an edge; only above level 3
+    assert R.feet_edge(ctx).tolist() == [0.0, 1.0, 1.0, 0.0]
+
+
+def test_compute_rewards_scales_by_coefficient_and_dt_and_clips_total_at_zero(make_state):
+    state = make_state(lin_vel_world=torch.tensor([[0.5, 0, 0]] * N, dtype=torch.float64), joint_pos=_default_pose())
+    body_force = torch.zeros(N, 9, 3, dtype=torch.float64)
+    body_force[0, 0, 2] = 10.0
+    state.collision_force = body_force
+    scales = {"tracking_goal_vel": 1.5, "collision": -10.0}
+    total, terms = R.compute_rewards(_ctx(state), scales)
+    assert terms["tracking_goal_vel"][1].item() == pytest.approx(1.5 * DT, rel=1e-4)
+    assert terms["collision"][0].item() == pytest.approx(-10.0 * DT)
+    assert total[0].item() == 0.0  # 0.03 - 0.2 < 0, clipped
+    assert total[1].item() == pytest.approx(1.5 * DT, rel=1e-4)
+    unclipped, _ = R.compute_rewards(_ctx(state), scales, clip_at_zero=False)
+    assert unclipped[0].item() == pytest.approx((1.5 - 10.0) * DT, rel=1e-3)
+
+
+def test_bad_reward_config_names_the_field():
+    with pytest.raises(ValueError, match="tracking_goal_speed"):
+        R.validate_reward_scales({"tracking_goal_speed": 1.0})
+    with pytest.raises(ValueError, match="rewards.torques"):
+        R.validate_reward_scales({"torques": "lots"})

@@ -1,0 +1,27 @@
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from parkour_torchrl.modules import ACTOR_NAMES, MoEActor, count_parameters, make_actor, make_actor_net
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf" / "model"
+
+
+def test_one_config_per_actor():
+    assert sorted(p.stem for p in CONF_DIR.glob("*.yaml")) == sorted(ACTOR_NAMES)
+
+
+@pytest.mark.parametrize("name", ACTOR_NAMES)
+def test_config_builds_its_actor(name):
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / f"{name}.yaml"))
+    assert cfg["name"] == name
+    net = make_actor_net(**cfg)
+    assert count_parameters(net) == count_parameters(make_actor_net(name))
+    assert isinstance(make_actor(**cfg), MoEActor) == (name == "moe")
+
+
+def test_moe_config_is_the_paper_setting():
+    cfg = OmegaConf.load(CONF_DIR / "moe.yaml")
+    assert (cfg.num_experts, cfg.top_k, cfg.importance_weight, cfg.load_weight) == (16, 4, 0.1, 0.0)
+    assert cfg.noisy_gating is True and cfg.noise_activation == "softplus"

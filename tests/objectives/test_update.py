@@ -1,0 +1,55 @@
+import pytest
+import torch
+from tensordict import TensorDict
+
+from parkour_torchrl.objectives import (
+    AdaptiveKLLearningRate,
+    HistoryEncoderLoss,
+    TeacherPPOLoss,
+    history_encoder_update,
+    minibatches,
+    ppo_update,
+)
+
+
+def test_minibatches_cover_the_batch_once_per_epoch():
+    td = TensorDict({"x": torch.arange(12)}, [12])
+    mbs = list(minibatches(td, 3, epochs=2))
+    assert len(mbs) == 6 and all(m.shape == (4,) for m in mbs)
+    for epoch in (mbs[:3], mbs[3:]):
+        assert sorted(torch.cat([m["x"] for m in epoch]).tolist()) == list(range(12))
+
+
+@pytest.mark.parametrize("n, k, match", [(10, 3, "divide"), (10, 0, "num_minibatches")])
+def test_minibatches_bad_split(n, k, match):
+    with pytest.raises(ValueError, match=match):
+        list(minibatches(TensorDict({"x": torch.arange(n)}, [n]), k))
+
+
+def test_ppo_update_steps_the_optimizer_and_reports(moe_batch):
+    model, batch = moe_batch
+    model = type(model).from_config(model.config)
+    model.load_state_dict(moe_batch[0].state_dict())
+    loss = TeacherPPOLoss(model.policy, model.critic, history_encoder=model.history_encoder,
+                          velocity_estimator=model.velocity_estimator)
+    opt = torch.optim.Adam([{"params": model.actor_critic_parameters()},
+                            {"params": model.velocity_estimator.parameters()}], lr=2e-4)
+    kl = AdaptiveKLLearningRate(opt, param_groups=[0])
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    stats = ppo_update(batch.reshape(-1), loss, opt, epochs=2, num_minibatches=4, kl_lr=kl)
+    assert stats["first_mean_ratio"] == pytest.approx(1.0, abs=1e-6)
+    for key in ("loss_objective", "loss_critic", "loss_total", "grad_norm", "lr", "kl", "loss_moe_aux"):
+        assert key in stats and torch.isfinite(torch.tensor(stats[key])), key
+    assert stats["lr"] == opt.param_groups[0]["lr"]
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
+
+
+def test_history_encoder_update_changes_only_the_history_encoder(mlp_batch):
+    model, batch = mlp_batch
+    opt = torch.optim.Adam(model.history_encoder.parameters(), lr=1e-3)
+    policy_before = [p.detach().clone() for p in model.policy.parameters()]
+    hist_before = [p.detach().clone() for p in model.history_encoder.parameters()]
+    stats = history_encoder_update(batch.reshape(-1), HistoryEncoderLoss(model.physics_encoder, model.history_encoder), opt)
+    assert stats["loss_history"] > 0
+    assert all(torch.equal(a, b) for a, b in zip(policy_before, model.policy.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(hist_before, model.history_encoder.parameters()))

@@ -1,0 +1,169 @@
+import mujoco
+import numpy as np
+import pytest
+
+from parkour_torchrl.robots import go2
+from parkour_torchrl.robots.go2_model import (
+    ROBOT_CONAFFINITY,
+    ROBOT_CONTYPE,
+    Go2Indices,
+    build_go2_model,
+    go2_spec,
+)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_go2_model()
+
+
+def _stand(model, seconds):
+    """Run the PD law holding the default pose; return (data, max |base xy drift|, heights)."""
+    data = mujoco.MjData(model)
+    idx = Go2Indices.from_model(model)
+    data.qpos[idx.joint_qpos] = go2.DEFAULT_JOINT_POS_VEC
+    data.ctrl[idx.actuators] = go2.DEFAULT_JOINT_POS_VEC
+    heights, drift = [], 0.0
+    for _ in range(int(seconds / model.opt.timestep)):
+        mujoco.mj_step(model, data)
+        heights.append(data.qpos[idx.base_qpos + 2])
+        drift = max(drift, float(np.abs(data.qpos[idx.base_qpos : idx.base_qpos + 2]).max()))
+    return data, drift, np.asarray(heights)
+
+
+def test_total_mass_is_the_go2s(model):
+    assert model.body_subtreemass[model.body(go2.BASE_BODY).id] == pytest.approx(go2.TOTAL_MASS, abs=1e-6)
+    assert abs(go2.TOTAL_MASS - 15.2) < 0.05
+
+
+def test_joints_actuators_and_limits_follow_go2_constants(model):
+    idx = Go2Indices.from_model(model)
+    assert model.opt.timestep == go2.SIM_DT
+    for k, name in enumerate(go2.JOINT_NAMES):
+        joint = model.joint(name)
+        kind = name.split("_")[1]
+        key = kind if kind != "thigh" else ("front_thigh" if name[0] == "F" else "rear_thigh")
+        np.testing.assert_allclose(joint.range, go2.JOINT_RANGE[key])
+        act = idx.actuators[k]
+        assert model.actuator_trnid[act, 0] == joint.id
+        np.testing.assert_allclose(model.actuator_forcerange[act], [-go2.TORQUE_LIMIT_VEC[k], go2.TORQUE_LIMIT_VEC[k]])
+        assert model.actuator_gainprm[act, 0] == go2.KP
+        np.testing.assert_allclose(model.actuator_biasprm[act, :3], [0.0, -go2.KP, -go2.KD])
+
+
+def test_pd_actuator_is_the_spec_pd_law_and_clips_at_torque_limit(model):
+    data = mujoco.MjData(model)
+    idx = Go2Indices.from_model(model)
+    q = np.asarray(go2.DEFAULT_JOINT_POS_VEC)
+    data.qpos[idx.joint_qpos] = q
+    data.qvel[idx.joint_qvel] = 0.3
+    target = q + 0.05
+    target[2] = q[2] + 2.0  # FL calf: 40 * 2 = 80 N m > 45.43, must clip
+    data.ctrl[idx.actuators] = target
+    mujoco.mj_forward(model, data)
+    tau = data.actuator_force[idx.actuators]
+    expected = np.clip(go2.KP * (target - q) - go2.KD * 0.3, -np.asarray(go2.TORQUE_LIMIT_VEC), go2.TORQUE_LIMIT_VEC)
+    np.testing.assert_allclose(tau, expected, atol=1e-9)
+    assert tau[2] == pytest.approx(go2.TORQUE_LIMIT["calf"])
+
+
+def test_only_feet_have_friction_and_robot_never_collides_with_itself(model):
+    idx = Go2Indices.from_model(model)
+    robot = set(idx.robot_bodies.tolist())
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] not in robot:
+            continue
+        assert (model.geom_contype[g], model.geom_conaffinity[g]) == (ROBOT_CONTYPE, ROBOT_CONAFFINITY)
+        assert model.geom_condim[g] == (3 if g in idx.foot_geoms else 1)
+    # No hip collisions in the simplified model.
+    for leg in go2.LEGS:
+        assert model.body_geomnum[model.body(f"{leg}_hip").id] == 0
+
+
+def test_standing_under_pd_settles_without_drift_for_5s(model):
+    data, drift, heights = _stand(model, 5.0)
+    assert np.isfinite(data.qpos).all()
+    final = heights[-1]
+    assert 0.22 < final < 0.36
+    assert np.ptp(heights[-200:]) < 2e-3  # settled: last second is still
+    assert drift < 0.05
+    up = data.xmat[model.body(go2.BASE_BODY).id].reshape(3, 3)[:, 2]
+    assert up[2] > 0.99
+    idx = Go2Indices.from_model(model)
+    foot_fz = np.abs(data.sensordata[idx.foot_sensor_adr + 3])
+    # The four feet carry the robot's weight, read from the contact sensors.
+    assert foot_fz.sum() == pytest.approx(go2.TOTAL_MASS * 9.81, rel=0.05)
+    collision_found = data.sensordata[idx.collision_sensor_adr]
+    assert (collision_found == 0).all()
+
+
+MINIMAL_GO2_MJCF = """
+<mujoco model="user_go2">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="base" pos="0 0 0.4">
+      <freejoint/>
+      <geom type="box" size="0.19 0.05 0.06" mass="7"/>
+      <geom type="sphere" size="0.05" pos="0.25 0 0" contype="0" conaffinity="0" mass="0.1"/>
+      {legs}
+    </body>
+  </worldbody>
+  <actuator><motor joint="FL_hip_joint"/></actuator>
+  <keyframe><key name="home" qpos="{home}" ctrl="0"/></keyframe>
+</mujoco>
+"""
+
+LEG_MJCF = """
+<body name="{leg}_hip" pos="{x} {y} 0">
+  <joint name="{leg}_hip_joint" axis="1 0 0" range="-1 1"/>
+  <geom type="sphere" size="0.03" mass="0.6" contype="0" conaffinity="0"/>
+  <body name="{leg}_thigh" pos="0 {y2} 0">
+    <joint name="{leg}_thigh_joint" axis="0 1 0" range="-1.5 3.4"/>
+    <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.015" mass="1.1"/>
+    <body name="{leg}_calf" pos="0 0 -0.213">
+      <joint name="{leg}_calf_joint" axis="0 1 0" range="-2.7 -0.84"/>
+      <geom type="capsule" fromto="0 0 0 0 0 -0.1" size="0.01" mass="0.1"/>
+      <geom type="capsule" fromto="0 0 -0.1 0 0 -0.19" size="0.01" mass="0.1"/>
+      <geom name="{leg}" type="sphere" size="0.022" pos="0 0 -0.213" mass="0.04"/>
+    </body>
+  </body>
+</body>
+"""
+
+
+def test_user_mjcf_with_the_same_joint_names_is_adopted(tmp_path):
+    legs = "".join(
+        LEG_MJCF.format(leg=leg, x=0.19 if leg[0] == "F" else -0.19, y=0.05 if leg[1] == "L" else -0.05,
+                        y2=0.09 if leg[1] == "L" else -0.09)
+        for leg in go2.LEGS
+    )
+    home = " ".join(["0 0 0.4 1 0 0 0"] + ["0 0.8 -1.5"] * 4)
+    path = tmp_path / "my_go2.xml"
+    path.write_text(MINIMAL_GO2_MJCF.format(legs=legs, home=home))
+    spec = go2_spec(path)
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05])
+    model = spec.compile()
+    idx = Go2Indices.from_model(model)
+    assert model.nu == go2.NUM_JOINTS and model.nkey == 0  # its motor and keyframe were replaced
+    assert [model.actuator(a).name for a in idx.actuators][0] == "FL_hip_motor"
+    assert model.geom(idx.foot_geoms[0]).name == "FL"
+    assert model.geom_condim[idx.foot_geoms[0]] == 3
+    visual = [g for g in range(model.ngeom) if model.geom_bodyid[g] == idx.base_body and model.geom_contype[g] == 0]
+    assert len(visual) == 1  # its non-colliding geom stays non-colliding
+    # The calf holds the foot: its collision sensors watch the calf's other geoms only.
+    calf_sensor = model.sensor("contact_body_FL_calf#1")
+    assert model.sensor_objtype[calf_sensor.id] == mujoco.mjtObj.mjOBJ_GEOM
+    assert idx.collision_sensor_adr.size == 5 + 4 * 2  # base, 4 thighs, 2 geoms per calf
+    data, drift, heights = _stand(model, 1.0)
+    assert np.isfinite(data.qpos).all() and heights[-1] > 0.15
+    assert np.abs(data.sensordata[idx.foot_sensor_adr + 3]).sum() > 50.0  # feet carry it
+    assert (data.sensordata[idx.collision_sensor_adr] == 0).all()  # standing is no collision
+
+
+def test_user_mjcf_missing_joints_raises_naming_them(tmp_path):
+    path = tmp_path / "bad.xml"
+    path.write_text('<mujoco><worldbody><body name="base"><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
+    with pytest.raises(ValueError, match="FL_hip_joint"):
+        go2_spec(path)
+    with pytest.raises(ValueError, match="not a file"):
+        go2_spec(tmp_path / "nope.xml")

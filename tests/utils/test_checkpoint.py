@@ -1,0 +1,108 @@
+import os
+
+import pytest
+import torch
+
+from parkour_torchrl.utils import (
+    check_model_matches,
+    load_checkpoint,
+    make_training_checkpoint,
+    restore_random_state,
+    restore_training_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+
+
+class _Net(torch.nn.Module):
+    def __init__(self, name="moe", width=4):
+        super().__init__()
+        self.lin = torch.nn.Linear(3, width)
+        self.config = {"actor_name": name, "actor_kwargs": {"width": width}}
+
+
+class _Curriculum:
+    def __init__(self):
+        self.levels = torch.tensor([0, 1, 2])
+
+    def curriculum_state_dict(self):
+        return {"levels": self.levels.clone()}
+
+    def load_curriculum_state_dict(self, state):
+        self.levels = state["levels"].clone()
+
+
+def test_save_is_atomic_and_leaves_no_temporary(tmp_path):
+    path = tmp_path / "checkpoints" / "last.pt"
+    save_checkpoint({"iteration": 1}, path)
+    save_checkpoint({"iteration": 2}, path)
+    assert load_checkpoint(path)["iteration"] == 2
+    assert os.listdir(path.parent) == ["last.pt"]
+
+
+def test_failed_save_keeps_the_previous_checkpoint(tmp_path):
+    path = tmp_path / "last.pt"
+    save_checkpoint({"iteration": 1}, path)
+    with pytest.raises(Exception):
+        save_checkpoint({"iteration": 2, "bad": lambda: None}, path)  # lambdas do not pickle
+    assert load_checkpoint(path)["iteration"] == 1
+    assert os.listdir(tmp_path) == ["last.pt"]
+
+
+def test_load_missing_file_names_it(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        load_checkpoint(tmp_path / "nope.pt")
+
+
+def test_training_checkpoint_round_trip(tmp_path):
+    torch.manual_seed(0)
+    net, env = _Net(), _Curriculum()
+    opt = torch.optim.Adam(net.parameters(), lr=3e-4)
+    net.lin(torch.randn(5, 3)).sum().backward()
+    opt.step()
+    opt.param_groups[0]["lr"] = 1.23e-4  # e.g. adapted by the KL rule
+    env.levels = torch.tensor([4, 5, 6])
+    ckpt = make_training_checkpoint(iteration=7, model=net, optimizers={"ppo": opt}, config={"seed": 0}, env=env)
+    save_checkpoint(ckpt, tmp_path / "last.pt")
+    expected_next = torch.rand(3)
+
+    torch.manual_seed(123)
+    net2, env2 = _Net(), _Curriculum()
+    opt2 = torch.optim.Adam(net2.parameters(), lr=3e-4)
+    loaded = load_checkpoint(tmp_path / "last.pt")
+    assert restore_training_checkpoint(loaded, model=net2, optimizers={"ppo": opt2}, env=env2) == 8
+    restore_random_state(loaded, env2)
+    for a, b in zip(net.state_dict().values(), net2.state_dict().values()):
+        assert torch.equal(a, b)
+    assert opt2.param_groups[0]["lr"] == 1.23e-4
+    assert torch.equal(opt2.state_dict()["state"][0]["exp_avg"], opt.state_dict()["state"][0]["exp_avg"])
+    assert env2.levels.tolist() == [4, 5, 6]
+    assert torch.equal(torch.rand(3), expected_next)
+    assert loaded["config"] == {"seed": 0}
+    assert loaded["model_config"] == net.config
+
+
+def test_loading_into_another_model_names_both():
+    ckpt = make_training_checkpoint(iteration=0, model=_Net("moe"), optimizers={})
+    with pytest.raises(ValueError, match="'moe'.*'mlp_large'"):
+        restore_training_checkpoint(ckpt, model=_Net("mlp_large"), optimizers={})
+    with pytest.raises(ValueError, match="width"):  # same name, other kwargs
+        restore_training_checkpoint(ckpt, model=_Net("moe", width=5), optimizers={})
+
+
+def test_check_model_matches_accepts_equal_configs():
+    cfg = {"actor_name": "moe", "actor_kwargs": {"top_k": 4}}
+    check_model_matches(cfg, dict(cfg))
+
+
+def test_rng_state_round_trip():
+    import random
+
+    import numpy as np
+
+    state = rng_state()
+    a = (torch.rand(2), np.random.rand(), random.random())
+    set_rng_state(state)
+    b = (torch.rand(2), np.random.rand(), random.random())
+    assert torch.equal(a[0], b[0]) and a[1:] == b[1:]

@@ -1,0 +1,40 @@
+import pytest
+
+from parkour_torchrl.eval import read_scalars
+from parkour_torchrl.utils import check_positive, close_loggers, csv_scalars_dir, log_metrics, make_loggers
+
+
+def test_csv_logger_writes_one_file_per_metric(tmp_path):
+    loggers = make_loggers("csv", tmp_path, exp_name="run")
+    for step in range(3):
+        log_metrics(loggers, {"train/loss_objective": float(step), "episode/return": 2.0 * step}, step=step)
+    close_loggers(loggers)
+    scalars = read_scalars(csv_scalars_dir(tmp_path, "run"))
+    assert scalars["train/loss_objective"][:, 1].tolist() == [0.0, 1.0, 2.0]
+    assert scalars["episode/return"][:, 0].tolist() == [0.0, 1.0, 2.0]
+
+
+def test_wandb_offline_writes_a_local_run_and_the_csv(tmp_path, monkeypatch):
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    loggers = make_loggers("wandb", tmp_path, exp_name="run", wandb_mode="offline", config={"seed": 0})
+    assert [type(lg).__name__ for lg in loggers] == ["CSVLogger", "WandbLogger"]
+    log_metrics(loggers, {"episode/return": 1.0}, step=0)
+    close_loggers(loggers)
+    assert list((tmp_path / "wandb").glob("offline-run-*"))
+    assert (csv_scalars_dir(tmp_path, "run") / "episode" / "return.csv").read_text().strip() == "0,1.0"
+
+
+@pytest.mark.parametrize("kind, mode, match", [("tensorboard", "offline", "logger kind"), ("wandb", "cloud", "logger.mode")])
+def test_bad_logger_settings_are_named(tmp_path, kind, mode, match):
+    with pytest.raises(ValueError, match=match):
+        make_loggers(kind, tmp_path, wandb_mode=mode)
+
+
+@pytest.mark.parametrize("value", [0, -3, 1.5, "4", True])
+def test_check_positive_names_the_field(value):
+    with pytest.raises(ValueError, match=r"env\.num_envs must be a positive integer"):
+        check_positive({"env": {"num_envs": value}}, ["env.num_envs"])
+
+
+def test_check_positive_skips_absent_fields():
+    check_positive({"model": {"name": "mlp_small"}}, ["model.top_k"])
