@@ -26,10 +26,10 @@ randomization:
   push_interval_s: 8.0
   push_vel_xy: 0.5
 curriculum:
-  max_init_level: 1
+  max_init_level: 0    # everyone starts on the easiest row: any level above 0 was earned
   promote_distance_ratio: 0.8
   demote_distance_ratio: 0.4
-episode_length_s: 20.0
+episode_length_s: 10.0   # paper 20 s; shorter episodes give a short CPU run more curriculum updates
 action_delay: false
 obs_refresh_steps: 5
 goal_reach_radius: 0.2

@@ -43,6 +43,12 @@ ROBOT_CONTYPE: int = 2
 ROBOT_CONAFFINITY: int = 1
 ROBOT_GEOM_PRIORITY: int = 1
 DEFAULT_FOOT_FRICTION: float = 1.0
+# Contact softness of the robot's geoms (they have priority, so theirs is used). With
+# MuJoCo's default (0.02, 1) and pyramidal cones a Go2 foot at friction 2.0 sinks 4 cm
+# into the ground, deep enough for the calves to touch it while standing (a standing
+# "collision"); elliptic cones and a 0.01 s time constant keep it at 2 mm for every
+# friction of the randomisation range, at no measured cost per step.
+ROBOT_SOLREF: tuple[float, float] = (0.01, 1.0)
 
 FOOT_SENSOR_PREFIX = "contact_foot_"
 COLLISION_SENSOR_PREFIX = "contact_body_"
@@ -64,6 +70,7 @@ def _set_robot_collision(geom: mujoco.MjsGeom, *, foot: bool) -> None:
     geom.conaffinity = ROBOT_CONAFFINITY
     geom.priority = ROBOT_GEOM_PRIORITY
     geom.condim = 3 if foot else 1
+    geom.solref = list(ROBOT_SOLREF)
     if foot:
         geom.friction = [DEFAULT_FOOT_FRICTION, 0.005, 0.0001]
 
@@ -277,6 +284,7 @@ def go2_spec(mjcf_path: str | os.PathLike | None = None) -> mujoco.MjSpec:
     """
     spec = _build_own_spec() if mjcf_path is None else _adopt_user_spec(mjcf_path)
     spec.option.timestep = go2.SIM_DT
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # see ROBOT_SOLREF
     _add_pd_actuators(spec)
     _add_contact_sensors(spec)
     return spec
