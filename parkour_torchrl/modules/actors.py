@@ -120,7 +120,9 @@ class MoEActorNet(nn.Module):
             nn.ELU(), nn.Linear(width, post_hidden), nn.ELU(), nn.Linear(post_hidden, out_features)
         )
 
-    def forward(self, x: torch.Tensor, noise: torch.Tensor | None = None):
+    def forward(
+        self, x: torch.Tensor, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         if x.shape[-1] != self.in_features:
             raise ValueError(f"input width {x.shape[-1]} does not match in_features={self.in_features}")
         hidden, gates, aux_loss, used_noise = self.moe(self.pre(x), noise=noise, return_noise=True)

@@ -23,6 +23,7 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
+from torchrl.envs import TensorDictPrimer
 from torchrl.modules import MLP, GRUModule
 
 from parkour_torchrl.layout import (
@@ -372,6 +373,6 @@ class DepthEncoder(TensorDictSequential):
         super().__init__(backbone, gru, head, selected_out_keys=[latent_key, yaw_key, ("next", recurrent_state_key)])
         self.gru_module = gru
 
-    def make_tensordict_primer(self):
+    def make_tensordict_primer(self) -> TensorDictPrimer:
         """The :class:`~torchrl.envs.TensorDictPrimer` that adds the zero GRU state at reset."""
         return self.gru_module.make_tensordict_primer()

@@ -371,7 +371,7 @@ class SparseMoE(nn.Module):
         x: torch.Tensor,
         noise: torch.Tensor | None = None,
         return_noise: bool = False,
-    ):
+    ) -> tuple[torch.Tensor, ...]:
         """Mix the top-k experts of every row of ``x``.
 
         Args:
@@ -420,7 +420,9 @@ class SparseMoE(nn.Module):
         return y, gates, aux_loss
 
 
-def dense_moe_reference(moe: SparseMoE, x: torch.Tensor, noise: torch.Tensor | None = None):
+def dense_moe_reference(
+    moe: SparseMoE, x: torch.Tensor, noise: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Evaluate every expert and mask by the gates: the slow, obviously correct MoE.
 
     Used to check :class:`SparseMoE`'s dispatch (values and gradients); runs
