@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +14,32 @@ DEFAULT_PANELS: tuple[tuple[str, str], ...] = (
     ("terrain/mean_level", "mean terrain level"),
     ("reward_terms/", "reward terms (mean per step)"),
 )
+
+COMPARISON_METRICS: tuple[tuple[str, str], ...] = (
+    ("episode/return", "mean episode return"),
+    ("reward_terms/tracking_goal_vel", "tracking_goal_vel (mean per step)"),
+    ("terrain/mean_level", "mean terrain level"),
+    ("episode/length", "mean episode length (steps)"),
+)
+
+
+def _panel_grid(plt, n: int):
+    cols = 2 if n > 1 else 1
+    rows = (n + cols - 1) // cols
+    return plt.subplots(rows, cols, figsize=(6 * cols, 3.5 * rows), squeeze=False)
+
+
+def _save_figure(plt, fig, axes, n_used: int, out_path: str | os.PathLike, title: str | None) -> Path:
+    for ax in list(axes.flat)[n_used:]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=110)
+    plt.close(fig)
+    return out_path
 
 
 def read_scalars(scalars_dir: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -78,10 +104,7 @@ def plot_learning_curves(
     import matplotlib.pyplot as plt
 
     scalars = read_scalars(scalars_dir)
-    n = len(panels)
-    cols = 2 if n > 1 else 1
-    rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 3.5 * rows), squeeze=False)
+    fig, axes = _panel_grid(plt, len(panels))
     for ax, (key, panel_title) in zip(axes.flat, panels):
         names = [k for k in scalars if k.startswith(key)] if key.endswith("/") else [key] * (key in scalars)
         # tab20: the 14 reward terms of Table III get distinct colours (the default cycle has 10)
@@ -97,13 +120,67 @@ def plot_learning_curves(
         ax.set_title(panel_title)
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[n:]:
-        ax.axis("off")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=100)
-    plt.close(fig)
-    return out_path
+    return _save_figure(plt, fig, axes, len(panels), out_path, title)
+
+
+def plot_run_comparison(
+    runs: Mapping[str, str | os.PathLike],
+    out_path: str | os.PathLike,
+    *,
+    metrics: Sequence[tuple[str, str]] = COMPARISON_METRICS,
+    baselines: Mapping[str, Mapping[str, float]] | None = None,
+    smooth: int = 1,
+    title: str | None = None,
+) -> Path:
+    """Writes a PNG overlaying several runs, one panel per metric.
+
+    Args:
+        runs: ``label -> scalars directory`` of each run (CSVLogger ``scalars`` dirs).
+        out_path: the PNG to write.
+        metrics: ``(metric, panel title)`` pairs.
+        baselines: ``label -> {metric: value}`` drawn as dashed horizontal lines (e.g.
+            the output of ``recipes/random_baseline.py``).
+        smooth: width of a trailing moving average over iterations (1: raw).
+        title: the figure title.
+
+    Returns:
+        The PNG path.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> for run in ("a", "b"):
+        ...     (d / run / "episode").mkdir(parents=True)
+        ...     _ = (d / run / "episode" / "return.csv").write_text("0,1\\n1,2\\n")
+        >>> plot_run_comparison({"a": d / "a", "b": d / "b"}, d / "cmp.png",
+        ...                     baselines={"random": {"episode/return": 0.5}}).name
+        'cmp.png'
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not runs:
+        raise ValueError("runs must name at least one run")
+    if smooth < 1:
+        raise ValueError(f"smooth must be >= 1, got {smooth}")
+    data = {label: read_scalars(path) for label, path in runs.items()}
+    fig, axes = _panel_grid(plt, len(metrics))
+    for ax, (key, panel_title) in zip(axes.flat, metrics):
+        for label, scalars in data.items():
+            if key in scalars:
+                arr = scalars[key]
+                y = np.convolve(arr[:, 1], np.ones(smooth) / smooth, mode="valid") if len(arr) >= smooth else arr[:, 1]
+                ax.plot(arr[len(arr) - len(y):, 0], y, label=label)
+        for label, values in (baselines or {}).items():
+            if key in values:
+                ax.axhline(values[key], linestyle="--", color="grey", label=label)
+        ax.set_title(panel_title)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, f"no data for {key!r}", ha="center", va="center", transform=ax.transAxes)
+    return _save_figure(plt, fig, axes, len(metrics), out_path, title)

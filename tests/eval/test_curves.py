@@ -27,3 +27,23 @@ def test_plot_writes_a_png_with_every_panel(tmp_path):
 def test_missing_scalars_dir_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing"):
         read_scalars(tmp_path / "nothing")
+
+
+def test_comparison_overlays_runs_and_baselines(tmp_path):
+    from parkour_torchrl.eval import plot_run_comparison
+
+    for run in ("moe", "mlp"):
+        _write(tmp_path / run, "episode/return", [(i, float(i)) for i in range(10)])
+    out = plot_run_comparison({"moe": tmp_path / "moe", "mlp": tmp_path / "mlp"}, tmp_path / "cmp.png",
+                              baselines={"random": {"episode/return": 0.5}}, smooth=3)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_comparison_rejects_bad_arguments(tmp_path):
+    from parkour_torchrl.eval import plot_run_comparison
+
+    with pytest.raises(ValueError, match="runs"):
+        plot_run_comparison({}, tmp_path / "x.png")
+    _write(tmp_path / "a", "episode/return", [(0, 1.0)])
+    with pytest.raises(ValueError, match="smooth"):
+        plot_run_comparison({"a": tmp_path / "a"}, tmp_path / "x.png", smooth=0)
