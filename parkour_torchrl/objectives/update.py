@@ -53,6 +53,20 @@ def minibatches(batch: TensorDictBase, num_minibatches: int, epochs: int = 1) ->
             yield batch[idx]
 
 
+def _gradient_step(
+    loss: torch.Tensor, optimizer: torch.optim.Optimizer, params: list[torch.Tensor], max_grad_norm: float | None
+) -> torch.Tensor:
+    """Backward, gradient-norm clip (when ``max_grad_norm`` is set) and step; returns the pre-clip norm."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if max_grad_norm is not None:
+        grad_norm = torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+    else:
+        grad_norm = torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None])
+    optimizer.step()
+    return grad_norm
+
+
 def ppo_update(
     batch: TensorDictBase,
     loss_module: LossModule,
@@ -97,14 +111,7 @@ def ppo_update(
         if kl_lr is not None:
             kl_lr.step(out.get(kl_key))
         loss = total_loss(out)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = (
-            torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
-            if max_grad_norm is not None
-            else torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None])
-        )
-        optimizer.step()
+        grad_norm = _gradient_step(loss, optimizer, params, max_grad_norm)
         row = {k: v.detach() for k, v in out.items() if isinstance(k, str) and v.numel() == 1}
         row["loss_total"] = loss.detach()
         row["grad_norm"] = grad_norm.detach()
@@ -143,10 +150,6 @@ def history_encoder_update(
     stats = []
     for mb in minibatches(batch, num_minibatches, epochs):
         loss = history_loss(mb)["loss_history"]
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
-        optimizer.step()
+        _gradient_step(loss, optimizer, params, max_grad_norm)
         stats.append({"loss_history": loss.detach()})
     return mean_metrics(stats)
