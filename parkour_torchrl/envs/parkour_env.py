@@ -274,6 +274,9 @@ class ParkourEnv(EnvBase):
             self._push_steps = max(1, int(round(self.randomization.push_interval_s / self.dt)))
         self.num_diverged = 0
         self._obs_buf: torch.Tensor | None = None
+        self._handed_out: list | None = None
+        self._merge_source: list | None = None
+        self._done_keys = ("done", "terminated", "truncated")
 
         self._make_specs()
         self._make_obs_layout()
@@ -434,6 +437,8 @@ class ParkourEnv(EnvBase):
             target[sims, slots[None, :]] = values[name]
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        # the views handed out before this reset: the rows it keeps are their values
+        self._merge_source = self._handed_out
         reset = None if tensordict is None else tensordict.get("_reset", None)
         if reset is None:
             env_ids = torch.arange(self.num_envs)
@@ -448,6 +453,47 @@ class ParkourEnv(EnvBase):
             out[env_ids] = fresh
             self._obs_buf = out
         return self._to_device(self._obs_tensordict(self._obs_buf))
+
+    def _reset_proc_data(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        """Merge a partial reset's output into ``tensordict`` without a masked copy of every leaf.
+
+        EnvBase merges with ``where(~_reset, tensordict, reset_output)`` over every leaf
+        (measured ~1.5 ms of a 256-env step, resets following almost every step under a
+        random policy). :meth:`_reset` already returns whole rows whose kept rows are
+        copies of the buffer the input's observations are views of, so when every
+        observation leaf of the input is a view handed out by this env (whatever was
+        written into it in place since), the merge equals a plain update; the done
+        entries and any other leaf are merged as EnvBase does (reset rows cleared, other
+        leaves zero-padded there). Anything else (a replaced observation tensor, an
+        output of another shape) goes through EnvBase's own merge.
+        """
+        source = self._merge_source
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if (source is None or reset is None or reset.shape != (*self.batch_size, 1) or reset.dtype != torch.bool
+                or tensordict.batch_size != self.batch_size):
+            return super()._reset_proc_data(tensordict, tensordict_reset)
+        for key, view in source:
+            if tensordict.get(key, None) is not view:
+                return super()._reset_proc_data(tensordict, tensordict_reset)
+        # leaves only the input holds (e.g. the last action) are zeroed in the reset rows, as EnvBase pads them
+        ours = set(self._obs_slices) | {(k,) for k in self._done_keys} | {("_reset",)}
+        extras = []
+        for key in tensordict.keys(True, True):
+            if (key if isinstance(key, tuple) else (key,)) in ours:
+                continue
+            value = tensordict.get(key)
+            if not isinstance(value, torch.Tensor) or value.shape[:1] != self.batch_size:
+                return super()._reset_proc_data(tensordict, tensordict_reset)
+            extras.append((key, value))
+        tensordict.pop("_reset")
+        keep = ~reset
+        for key in self._done_keys:
+            done = tensordict.get(key, None)
+            tensordict_reset.set(key, done & keep if done is not None else torch.zeros_like(reset))
+        for key, value in extras:
+            mask = keep.reshape(keep.shape[0], *([1] * (value.ndim - 1))).to(value.device)
+            tensordict.set(key, torch.where(mask, value, torch.zeros((), dtype=value.dtype, device=value.device)))
+        return tensordict.update(tensordict_reset)
 
     # ------------------------------------------------------------------ observations
     def _make_obs_layout(self) -> None:
@@ -473,20 +519,49 @@ class ParkourEnv(EnvBase):
             self._obs_slices[key] = slice(start, start + width)
             start += width
         self._obs_width = start
+        self._obs_widths = [sl.stop - sl.start for sl in self._obs_slices.values()]  # adjacent, in order
+        # consecutive keys sharing a parent: (parent key, leaf names), in buffer order
+        self._obs_groups: list[tuple[tuple, list[str]]] = []
+        for key in self._obs_slices:
+            if self._obs_groups and self._obs_groups[-1][0] == key[:-1]:
+                self._obs_groups[-1][1].append(key[-1])
+            else:
+                self._obs_groups.append((key[:-1], [key[-1]]))
+        parents = [prefix for prefix, _ in self._obs_groups if prefix]
+        assert len(parents) == len(set(parents)), "observation keys of one parent must be adjacent in the layout"
         proprio = [self._obs_slices[(layout.PROPRIO_KEY, c)] for c in layout.PROPRIO_KEYS]
         self._proprio_block = slice(proprio[0].start, proprio[-1].stop)  # the components are adjacent, in layout order
         self._terms_block = slice(self._obs_slices[(layout.REWARD_TERMS_KEY, next(iter(self.reward_scales)))].start,
                                   self._obs_slices[("episode_distance",)].start) if self.reward_scales else None
 
     def _obs_tensordict(self, buffer: torch.Tensor) -> TensorDict:
-        """The nested observation TensorDict whose entries are views of ``buffer``."""
-        tree: dict = {}
-        for key, sl in self._obs_slices.items():
-            node = tree
-            for part in key[:-1]:
+        """The nested observation TensorDict whose entries are views of ``buffer``.
+
+        Built twice per step (step and partial reset): one ``split`` makes every view and
+        ``TensorDict._new_unsafe`` (tensordict's own constructor for trusted inputs, as
+        TorchRL uses it) skips re-validating shapes the layout guarantees; together
+        ~2x cheaper than slicing per key into ``TensorDict(dict)`` (~240 -> ~110 us at
+        256 envs).
+        """
+        views = buffer.split(self._obs_widths, dim=1)
+        batch_size = torch.Size([buffer.shape[0]])
+        root: dict = {}
+        position = 0
+        for prefix, names in self._obs_groups:
+            leaves = dict(zip(names, views[position : position + len(names)]))
+            position += len(names)
+            node = root
+            for part in prefix[:-1]:  # the layout nests at most two levels; kept general
                 node = node.setdefault(part, {})
-            node[key[-1]] = buffer[:, sl]
-        return TensorDict(tree, batch_size=[buffer.shape[0]])
+            if prefix:
+                node[prefix[-1]] = TensorDict._new_unsafe(leaves, batch_size=batch_size)
+            else:
+                node.update(leaves)
+        out = TensorDict._new_unsafe(root, batch_size=batch_size)
+        if buffer is self._obs_buf:
+            # remembered so that the next partial reset can tell its input holds these views
+            self._handed_out = list(zip(self._obs_slices, views))
+        return out
 
     def _observe_all(self) -> torch.Tensor:
         return self._observe(None)
@@ -586,7 +661,7 @@ class ParkourEnv(EnvBase):
             buf.nan_to_num_(nan=0.0, posinf=0.0, neginf=0.0)
         self._obs_buf = buf
         self._last_joint_vel = state.joint_vel
-        self._last_torque = state.joint_torque.clone()
+        self._last_torque = state.joint_torque  # the reader's own copy
         self._last_contact = contact
 
         if self._push_steps is not None and self._global_step % self._push_steps == 0:

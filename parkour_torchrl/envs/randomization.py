@@ -141,7 +141,8 @@ class RandomizationWriter:
     The PD law lives in the actuators (see :mod:`parkour_torchrl.robots.go2_model`):
     ``gainprm[0] = s_p*Kp``, ``biasprm[1] = -s_p*Kp``, ``biasprm[2] = -s_d*Kd``.
     Masses and COMs feed ``mj_setConst`` (constraint regularisation, subtree masses),
-    so the writer refreshes the constants of the environments it wrote.
+    so the writer refreshes the constants of the environments whose mass or COM it
+    changed.
 
     Args:
         sim: the backend.
@@ -175,6 +176,15 @@ class RandomizationWriter:
         self._biasprm[ids, self._act, 2] = -kd
         feet_ids = env_ids if isinstance(self._feet, slice) else env_ids[:, None]
         self._friction[feet_ids, self._feet, 0] = params["friction"][:, None]
-        self._mass[env_ids, self._base] = self._base_mass + params["added_mass"]
-        self._ipos[env_ids, self._base] = self._base_ipos + params["com_offset"]
-        self.sim.refresh_constants(env_ids)
+        mass = self._base_mass + params["added_mass"]
+        ipos = self._base_ipos + params["com_offset"]
+        # mj_setConst (~0.5 ms a call, most of a partial reset's MuJoCo time) derives
+        # only mass- and COM-dependent constants: skip it for envs whose mass and COM
+        # are what they already were (fixed ranges), the gains need no refresh.
+        changed = (self._mass[env_ids, self._base] != mass) | (self._ipos[env_ids, self._base] != ipos).any(dim=-1)
+        self._mass[env_ids, self._base] = mass
+        self._ipos[env_ids, self._base] = ipos
+        if bool(changed.all()):
+            self.sim.refresh_constants(env_ids)
+        elif bool(changed.any()):
+            self.sim.refresh_constants(env_ids[changed])

@@ -285,6 +285,17 @@ def go2_spec(mjcf_path: str | os.PathLike | None = None) -> mujoco.MjSpec:
     spec = _build_own_spec() if mjcf_path is None else _adopt_user_spec(mjcf_path)
     spec.option.timestep = go2.SIM_DT
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # see ROBOT_SOLREF
+    # Solver: MuJoCo's defaults (Newton, iterations 100, tolerance 1e-8) are kept on
+    # purpose. Newton converges in 1-2 iterations on these few contacts, so the caps
+    # that locomotion setups use (iterations 4-10, ls_iterations 8-20) never bind:
+    # measured on 256 simulations of random-action states, 2 threads, bare
+    # mujoco.batch, 2026-12-13 (load 2.8-4): default 7.4k/7.0k env steps/s, iterations
+    # 10 + ls 20: 7.5k/6.1k, 4 + 8: 7.3k/5.0k, CG solver: 6.2k/6.6k (two passes each);
+    # pyramidal cones were no faster (7.5k/7.1k) and let the feet sink 4 cm. A single
+    # standing Go2 costs ~17-19 us per mj_step here, about 8 us of it contact and
+    # constraint work, the rest kinematics, collision and sensors; dropping the contact
+    # sensors, the four massless foot bodies or the terrain's safety floor each moved
+    # the bare rate by under 10% (within the noise of the shared machine).
     _add_pd_actuators(spec)
     _add_contact_sensors(spec)
     return spec

@@ -223,3 +223,46 @@ def test_pushes_set_the_base_xy_velocity_at_the_interval():
     pushed = env.sim.qvel[:, :2]
     assert quiet < 0.2 and pushed.abs().max().item() <= 0.5
     assert not torch.allclose(pushed[0], pushed[1])  # per-env random pushes
+
+
+def test_partial_reset_merge_equals_envbase_merge():
+    # ParkourEnv merges a partial reset's output without EnvBase's masked where; the
+    # auto-reset rollout (observations, dones, the zero-padded last action) must be
+    # exactly what EnvBase's own merge gives.
+    from torchrl.envs import EnvBase
+
+    def run(own_merge: bool):
+        env = _env(8)
+        if not own_merge:
+            env._reset_proc_data = lambda td, td_reset: EnvBase._reset_proc_data(env, td, td_reset)
+        gen = torch.Generator().manual_seed(0)
+        td, steps, resets = env.reset(), [], 0
+        for _ in range(70):
+            td.set("action", (2 * torch.rand(8, go2.NUM_JOINTS, generator=gen) - 1) * go2.ACTION_CLIP)
+            td, nxt = env.step_and_maybe_reset(td)
+            resets += int(td["next", "done"].any())
+            steps += [td.clone(), nxt.clone()]
+            td = nxt
+        return steps, resets
+
+    ours, resets = run(True)
+    theirs, _ = run(False)
+    assert resets > 0  # random actions topple robots within the run
+    for a, b in zip(ours, theirs):
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        assert (a == b).all()
+
+
+def test_subtree_masses_follow_the_randomised_base_mass_after_partial_resets():
+    import numpy as np
+
+    env = _env(4, randomization={"added_mass": (0.0, 3.0)})
+    env.reset()
+    env.reset(TensorDict({"_reset": torch.tensor([[True], [False], [True], [False]])}, batch_size=env.batch_size))
+    subtree = env.sim.native.expanded("body_subtreemass")[:, env.indices.base_body]
+    added = env._priv_phys[:, 3].double().numpy()
+    np.testing.assert_allclose(subtree, go2.BASE_MASS + added + (subtree[0] - go2.BASE_MASS - added[0]), rtol=1e-6)
+    fixed = _env(2, randomization={"added_mass": (1.0, 1.0), "com_offset": (0.0, 0.0)})
+    fixed.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=fixed.batch_size))
+    masses = fixed.sim.native.expanded("body_subtreemass")[:, fixed.indices.base_body]
+    assert masses[0] == pytest.approx(masses[1]) and masses[0] == pytest.approx(float(fixed.mj_model.body_subtreemass[fixed.indices.base_body]) + 1.0)
