@@ -6,8 +6,9 @@
   (:class:`~torchrl.envs.ClipTransform`, :class:`DepthContourArtifacts`,
   :class:`DepthCrop`, :class:`DepthRectangleArtifacts`, :class:`DepthGaussianBlur`,
   :class:`DepthResize`, :class:`DepthNormalize`), and :func:`make_depth_pipeline`
-  that composes them; :func:`process_depth_frame` is the deploy pipeline on a
-  numpy frame with OpenCV.
+  that composes them into a :class:`DepthPipeline` (a ``Compose`` that fuses
+  clip+contour+crop and blur+resize when run whole); :func:`process_depth_frame`
+  is the deploy pipeline on a numpy frame with OpenCV.
 - :func:`disable_noise` switches every stochastic transform in a stack off for
   evaluation; :func:`set_noise_seed` seeds them all.
 
@@ -21,6 +22,7 @@ from parkour_torchrl.transforms.depth import (
     DepthCrop,
     DepthGaussianBlur,
     DepthNormalize,
+    DepthPipeline,
     DepthPipelineConfig,
     DepthRectangleArtifacts,
     DepthResize,
@@ -42,6 +44,7 @@ __all__ = [
     "DepthCrop",
     "DepthGaussianBlur",
     "DepthNormalize",
+    "DepthPipeline",
     "DepthPipelineConfig",
     "DepthRectangleArtifacts",
     "DepthResize",

@@ -13,8 +13,11 @@ goes through, in order:
 6. :class:`DepthResize`: to 58 x 87 (H x W) with OpenCV's ``INTER_AREA``;
 7. :class:`DepthNormalize`: (d - mid) / (max - min), i.e. [-0.5, 0.5].
 
-:func:`make_depth_pipeline` assembles them into a ``Compose``; deploy mode skips
-steps 2 and 4 and blurs with a fixed sigma, as the paper does on the robot.
+:func:`make_depth_pipeline` assembles them into a :class:`DepthPipeline`, a
+``Compose`` that runs steps 1-3 and steps 5-6 fused (same random draws, same
+result to float rounding, about half the CPU time of the steps run one by one);
+deploy mode skips steps 2 and 4 and blurs with a fixed sigma, as the paper does
+on the robot.
 :func:`process_depth_frame` is the same deploy pipeline on one numpy frame
 with OpenCV, for the robot side.
 
@@ -45,6 +48,7 @@ __all__ = [
     "DepthCrop",
     "DepthGaussianBlur",
     "DepthNormalize",
+    "DepthPipeline",
     "DepthPipelineConfig",
     "DepthRectangleArtifacts",
     "DepthResize",
@@ -220,27 +224,46 @@ class DepthContourArtifacts(_KeywiseCallMixin, StochasticTransform):
         in_keys, out_keys = _keys_or_default(in_keys, out_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys, seed=seed)
 
+    def _choose_images(self, num_images: int, device: torch.device) -> torch.Tensor | None:
+        """Indices of the images that get contours this call, or ``None`` (the step's only random draw)."""
+        if not self.noise_enabled or self.prob == 0.0:
+            return None
+        chosen = torch.rand(num_images, generator=self.generator(device), device=device)
+        index = (chosen < self.prob).nonzero().squeeze(1)
+        return index if index.numel() > 0 else None
+
+    def _edge_weights(self, images: torch.Tensor) -> torch.Tensor:
+        """``(N, H, W)`` float 1.0 on the pixels of a depth jump above the threshold, else 0.0.
+
+        A float mask rather than a bool one: on CPU, torch's comparisons that
+        produce bools and ``masked_fill``/``where`` with a bool mask run 3-10x
+        slower than the float ops used here.
+        """
+        jump_x = (images[:, :, 1:] - images[:, :, :-1]).abs_()
+        jump_y = (images[:, 1:, :] - images[:, :-1, :]).abs_()
+        # The largest jump to any of the four neighbours: both pixels of a jump belong to the contour.
+        largest = torch.zeros_like(images)
+        largest[:, :, 1:] = jump_x
+        torch.maximum(largest[:, :, :-1], jump_x, out=largest[:, :, :-1])
+        torch.maximum(largest[:, 1:, :], jump_y, out=largest[:, 1:, :])
+        torch.maximum(largest[:, :-1, :], jump_y, out=largest[:, :-1, :])
+        return largest.gt_(self.threshold)
+
+    def _paint(self, images: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        # lerp with weights exactly 0 or 1 returns exactly the input or the fill value.
+        fill = torch.tensor(self.fill_value, dtype=images.dtype, device=images.device)
+        return torch.lerp(images, fill, weights)
+
     def _apply_transform(self, depth: torch.Tensor) -> torch.Tensor:
         _check_image(type(self).__name__, depth)
-        if not self.noise_enabled or self.prob == 0.0:
-            return depth
         height, width = depth.shape[-2:]
         images = depth.reshape(-1, height, width)
-        chosen = torch.rand(images.shape[0], generator=self.generator(depth.device), device=depth.device)
         # Only the chosen images (10 % by default) pay for the gradient.
-        index = (chosen < self.prob).nonzero().squeeze(1)
-        if index.numel() == 0:
+        index = self._choose_images(images.shape[0], depth.device)
+        if index is None:
             return depth
         selected = images.index_select(0, index)
-        jump_x = (selected[:, :, 1:] - selected[:, :, :-1]).abs() > self.threshold
-        jump_y = (selected[:, 1:, :] - selected[:, :-1, :]).abs() > self.threshold
-        # Both pixels of a jump belong to the contour.
-        edge = torch.zeros_like(selected, dtype=torch.bool)
-        edge[:, :, 1:] |= jump_x
-        edge[:, :, :-1] |= jump_x
-        edge[:, 1:, :] |= jump_y
-        edge[:, :-1, :] |= jump_y
-        selected = selected.masked_fill(edge, self.fill_value)
+        selected = self._paint(selected, self._edge_weights(selected))
         if self.inplace:
             return images.index_copy_(0, index, selected).view(depth.shape)
         return images.index_copy(0, index, selected).view(depth.shape)
@@ -347,6 +370,10 @@ def _bernoulli_positions(count: int, prob: float, generator: torch.Generator, de
     return torch.cat(chunks)
 
 
+# Upper bounds (px, of the larger side) of the rectangle size classes painted together.
+_RECTANGLE_SIZE_CLASSES = (2, 4, 7)
+
+
 class DepthRectangleArtifacts(_KeywiseCallMixin, StochasticTransform):
     """Random rectangular holes, as a stereo depth camera produces.
 
@@ -433,12 +460,6 @@ class DepthRectangleArtifacts(_KeywiseCallMixin, StochasticTransform):
         if visible.numel() == 0:
             return out
         image, top, bottom, left, right = (x[visible] for x in (image, top, bottom, left, right))
-        max_h = int((bottom - top).max().item())
-        max_w = int((right - left).max().item())
-        # Paint all rectangles at once: each gets a max_h x max_w grid of pixels,
-        # clamped into the rectangle (the repeats rewrite the same value).
-        rows = torch.minimum(top[:, None] + torch.arange(max_h, device=device), bottom[:, None] - 1)
-        cols = torch.minimum(left[:, None] + torch.arange(max_w, device=device), right[:, None] - 1)
         # Address pixels by storage offset through a flat view of the storage: one
         # index tensor instead of one expanded grid per dimension, and it writes
         # into strided inputs (the crop's view) without a copy, so that inplace
@@ -448,11 +469,27 @@ class DepthRectangleArtifacts(_KeywiseCallMixin, StochasticTransform):
         if out.ndim > 2:
             for index, stride in zip(torch.unravel_index(image, out.shape[:-2]), strides[:-2]):
                 base += index * stride
-        offsets = base[:, None, None] + rows[:, :, None] * strides[-2] + cols[:, None, :] * strides[-1]
         storage_numel = out.untyped_storage().nbytes() // out.element_size()
         flat = out.as_strided((storage_numel,), (1,), 0)
-        flat.index_fill_(0, offsets.reshape(-1), self.fill_value)
+        # Paint the rectangles a size class at a time: each gets a grid of the
+        # largest height x width of its class, clamped into the rectangle (the
+        # repeats rewrite the same pixels). One grid for all would be sized by the
+        # rare 15-px rectangles of the N(3, 3) tail, ~10x the pixels painted.
+        extent = torch.maximum(bottom - top, right - left)
+        classes = torch.bucketize(extent, torch.tensor(_RECTANGLE_SIZE_CLASSES, device=device))
+        for size_class in torch.unique(classes).tolist():
+            members = (classes == size_class).nonzero().squeeze(1)
+            self._paint(flat, base[members], top[members], bottom[members], left[members], right[members], strides)
         return out
+
+    def _paint(self, flat, base, top, bottom, left, right, strides) -> None:
+        device = flat.device
+        max_h = int((bottom - top).max().item())
+        max_w = int((right - left).max().item())
+        rows = torch.minimum(top[:, None] + torch.arange(max_h, device=device), bottom[:, None] - 1)
+        cols = torch.minimum(left[:, None] + torch.arange(max_w, device=device), right[:, None] - 1)
+        offsets = base[:, None, None] + rows[:, :, None] * strides[-2] + cols[:, None, :] * strides[-1]
+        flat.index_fill_(0, offsets.reshape(-1), self.fill_value)
 
     def _transform_image_spec(self, spec: TensorSpec) -> TensorSpec:
         return _spec_with_fill(spec, self.fill_value)
@@ -547,28 +584,45 @@ class DepthGaussianBlur(_KeywiseCallMixin, StochasticTransform):
         in_keys, out_keys = _keys_or_default(in_keys, out_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys, seed=seed)
 
-    def _apply_transform(self, depth: torch.Tensor) -> torch.Tensor:
-        _check_image(type(self).__name__, depth)
-        if self.kernel_size == 1:
-            return depth
-        height, width = depth.shape[-2:]
+    def _check_image_size(self, height: int, width: int) -> None:
         radius = self.kernel_size // 2
         if radius >= height or radius >= width:
             raise ValueError(
                 f"kernel_size={self.kernel_size} is too large for images of {height} x {width} (reflect padding)"
             )
-        images = depth.reshape(-1, height, width)
+
+    def _draw_kernels(self, num_images: int, device: torch.device) -> torch.Tensor | None:
+        """The float64 kernels of the next ``num_images`` images, or ``None`` if this call blurs nothing.
+
+        Shape ``(num_images, kernel_size)``, or ``(1, kernel_size)`` for a fixed
+        sigma. The one place the step draws random numbers, shared with the
+        fused blur + resize of :class:`DepthPipeline` so that both paths use the
+        same sigmas.
+        """
+        if self.kernel_size == 1:
+            return None
         if self.fixed_sigma is not None:
-            sigma = torch.full((1,), self.fixed_sigma, dtype=torch.float64, device=depth.device)
+            sigma = torch.full((1,), self.fixed_sigma, dtype=torch.float64, device=device)
         elif not self.noise_enabled:
-            return depth
+            return None
         else:
             low, high = self.sigma_range
-            u = torch.rand(images.shape[0], generator=self.generator(depth.device), device=depth.device,
-                           dtype=torch.float64)
+            u = torch.rand(num_images, generator=self.generator(device), device=device, dtype=torch.float64)
             sigma = low + (high - low) * u
+        return gaussian_kernel_weights(self.kernel_size, sigma)
+
+    def _apply_transform(self, depth: torch.Tensor) -> torch.Tensor:
+        _check_image(type(self).__name__, depth)
+        if self.kernel_size == 1:
+            return depth
+        height, width = depth.shape[-2:]
+        self._check_image_size(height, width)
+        images = depth.reshape(-1, height, width)
+        kernels = self._draw_kernels(images.shape[0], depth.device)
+        if kernels is None:
+            return depth
         # OpenCV builds the kernel in double and rounds it to the image type.
-        weights = gaussian_kernel_weights(self.kernel_size, sigma).to(depth.dtype)[:, :, None, None]
+        weights = kernels.to(depth.dtype)[:, :, None, None]
         blurred = self._separable_pass(images, weights, dim=-1)
         blurred = self._separable_pass(blurred, weights, dim=-2)
         return blurred.view(depth.shape)
@@ -634,6 +688,74 @@ def area_resize_matrix(in_size: int, out_size: int) -> torch.Tensor:
     return matrix
 
 
+# Output pixels per window of a banded product: ~30 keeps each window's
+# input span near the block period of the paper's sizes (45 -> 29 columns,
+# 52 -> 29 rows) while the products stay large enough to run efficiently.
+_WINDOW_OUTPUTS = 32
+
+
+def _reflect_neighbour_sums(size: int, radius: int) -> torch.Tensor:
+    """``(radius + 1, size, size)`` float64: identity, then for each shift ``s`` the
+    sum of the shifts by ``-s`` and ``+s`` with ``BORDER_REFLECT_101`` borders."""
+    matrices = torch.zeros(radius + 1, size, size, dtype=torch.float64)
+    index = torch.arange(size)
+    matrices[0, index, index] = 1.0
+    ones = torch.ones(size, dtype=torch.float64)
+    for shift in range(1, radius + 1):
+        for source in (index - shift, index + shift):
+            source = source.abs()
+            source = torch.where(source > size - 1, 2 * (size - 1) - source, source)
+            matrices[shift].index_put_((index, source), ones, accumulate=True)
+    return matrices
+
+
+@dataclasses.dataclass(frozen=True)
+class _Window:
+    """Outputs ``[start, stop)`` of a banded product read inputs ``[in_start, in_start + matrices.shape[-1])``."""
+
+    start: int
+    stop: int
+    in_start: int
+    matrices: torch.Tensor  # (terms, stop - start, width)
+
+
+def _banded_windows(matrices: torch.Tensor, outputs_per_window: int, device, dtype) -> list[_Window]:
+    """Splits ``(terms, out, in)`` banded matrices into windows of equal input width."""
+    terms, out_size, in_size = matrices.shape
+    support = (matrices != 0).any(0)
+    count = max(1, round(out_size / outputs_per_window))
+    bounds = [round(i * out_size / count) for i in range(count + 1)]
+    spans = []
+    for start, stop in zip(bounds[:-1], bounds[1:]):
+        used = support[start:stop].any(0).nonzero().squeeze(1)
+        spans.append((start, stop, int(used.min()), int(used.max()) + 1))
+    # One width for all windows (slid inwards at the far border) keeps the products alike.
+    width = max(hi - lo for _, _, lo, hi in spans)
+    windows = []
+    for start, stop, lo, _ in spans:
+        lo = min(lo, in_size - width)
+        block = matrices[:, start:stop, lo : lo + width].to(torch.float32)  # OpenCV stores the weights as float
+        windows.append(_Window(start, stop, lo, block.to(device=device, dtype=dtype).contiguous()))
+    return windows
+
+
+def _window_matrices(window: _Window, taps: torch.Tensor | None) -> torch.Tensor:
+    """The window's ``(outputs, width)`` matrix, shared, or ``(N, outputs, width)``, one per image."""
+    if taps is None:
+        return window.matrices[0]
+    terms = window.matrices.shape[0]
+    # Each image's own matrix: sum_s taps[n, s] * matrices[s].
+    return (taps @ window.matrices.reshape(terms, -1)).view(-1, *window.matrices.shape[1:])
+
+
+def _apply_window(window: _Window, images: torch.Tensor, matrices: torch.Tensor, dim: int) -> torch.Tensor:
+    """One window of the banded product along ``dim`` (-2: rows, -1: columns) of ``(N, H, W)`` images."""
+    source = images.narrow(dim, window.in_start, window.matrices.shape[-1])
+    if matrices.ndim == 2:  # shared by every image: one broadcast product
+        return torch.matmul(matrices, source) if dim == -2 else torch.matmul(source, matrices.T)
+    return torch.bmm(matrices, source) if dim == -2 else torch.bmm(source, matrices.transpose(1, 2))
+
+
 class DepthResize(_KeywiseCallMixin, ApplyOnResetMixin, ObservationTransform):
     """Downsamples depth images with OpenCV's ``INTER_AREA`` (pixel-area averaging).
 
@@ -669,17 +791,52 @@ class DepthResize(_KeywiseCallMixin, ApplyOnResetMixin, ObservationTransform):
         self.width = _check_int("width", width, low=1)
         in_keys, out_keys = _keys_or_default(in_keys, out_keys)
         super().__init__(in_keys=in_keys, out_keys=out_keys)
-        # (in_size, out_size, device, dtype) -> resize matrix; built on first use.
+        # (in_h, in_w, blur radius, device, dtype) -> banded windows; built on first use.
         self.__dict__["_tables"] = {}
 
-    def _matrix(self, in_size: int, out_size: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-        key = (in_size, out_size, str(device), dtype)
-        matrix = self.__dict__["_tables"].get(key)
-        if matrix is None:
-            # OpenCV stores the weights as float.
-            matrix = area_resize_matrix(in_size, out_size).to(torch.float32).to(device=device, dtype=dtype)
-            self.__dict__["_tables"][key] = matrix
-        return matrix
+    def _windows(
+        self, in_h: int, in_w: int, radius: int, device: torch.device, dtype: torch.dtype
+    ) -> tuple[list[_Window], list[_Window]]:
+        key = (in_h, in_w, radius, str(device), dtype)
+        tables = self.__dict__["_tables"].get(key)
+        if tables is None:
+            tables = tuple(
+                _banded_windows(
+                    area_resize_matrix(in_size, out_size) @ _reflect_neighbour_sums(in_size, radius),
+                    _WINDOW_OUTPUTS,
+                    device,
+                    dtype,
+                )
+                for in_size, out_size in ((in_h, self.height), (in_w, self.width))
+            )
+            self.__dict__["_tables"][key] = tables
+        return tables
+
+    def _resample(self, images: torch.Tensor, kernels: torch.Tensor | None = None) -> torch.Tensor:
+        """Area-resizes ``(N, H, W)`` images, optionally blurring each first with its own kernel.
+
+        ``kernels`` (``(N, k)`` or ``(1, k)``, symmetric, as
+        :meth:`DepthGaussianBlur._draw_kernels` returns) folds the separable
+        blur into the resize: per axis the blur is ``sum_s w_s * N_s`` with
+        ``N_s`` the sum of the two reflected shifts by ``s`` pixels, so
+        ``resize(blur(X)) = (sum_s wy_s R_y N_s) X (sum_t wx_t R_x N_t)^T``. The
+        shared ``R N_s`` are banded; both axes are applied as a few products
+        over windows of the band (dense products would be 2-3x the work),
+        per image where a kernel is given.
+        """
+        num_images, in_h, in_w = images.shape
+        radius = 0 if kernels is None else kernels.shape[-1] // 2
+        rows, cols = self._windows(in_h, in_w, radius, images.device, images.dtype)
+        taps = None
+        if kernels is not None:
+            # Centre tap first, then one side (the kernel is symmetric).
+            taps = kernels[:, radius:].to(images.dtype).expand(num_images, radius + 1)
+        # Rows first: 104 -> 58 shrinks more than 135 -> 87, so the second
+        # product runs on fewer rows.
+        parts = [_apply_window(window, images, _window_matrices(window, taps), dim=-2) for window in rows]
+        resized_rows = parts[0] if len(parts) == 1 else torch.cat(parts, dim=-2)
+        parts = [_apply_window(window, resized_rows, _window_matrices(window, taps), dim=-1) for window in cols]
+        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-1)
 
     def _apply_transform(self, depth: torch.Tensor) -> torch.Tensor:
         _check_image(type(self).__name__, depth)
@@ -691,14 +848,8 @@ class DepthResize(_KeywiseCallMixin, ApplyOnResetMixin, ObservationTransform):
             )
         if (in_h, in_w) == (self.height, self.width):
             return depth
-        # Dense matmuls: the matrices are mostly zeros (2-3 taps per row), but one
-        # GEMM per axis is several times faster on CPU than per-tap gathers.
-        images = depth.reshape(-1, in_h, in_w)
-        if in_h != self.height:
-            images = torch.matmul(self._matrix(in_h, self.height, depth.device, depth.dtype), images)
-        if in_w != self.width:
-            images = images.reshape(-1, in_w) @ self._matrix(in_w, self.width, depth.device, depth.dtype).T
-        return images.reshape(*depth.shape[:-2], self.height, self.width)
+        resized = self._resample(depth.reshape(-1, in_h, in_w))
+        return resized.reshape(*depth.shape[:-2], self.height, self.width)
 
     def _transform_image_spec(self, spec: TensorSpec) -> TensorSpec:
         return _spec_through(self, spec)
@@ -771,6 +922,169 @@ class DepthNormalize(ObservationNorm):
             spec = observation_spec[in_key]
             observation_spec[out_key] = Bounded(-0.5, 0.5, shape=spec.shape, dtype=spec.dtype, device=spec.device)
         return observation_spec
+
+
+class DepthPipeline(Compose):
+    """A ``Compose`` of depth steps that runs two sequences of them fused.
+
+    It holds, iterates and applies exactly the steps it is given (so each step
+    can still be taken out and used alone, and iterating over it runs them one
+    by one), except for two patterns, on the same keys:
+
+    - ``ClipTransform``, :class:`DepthContourArtifacts`, :class:`DepthCrop`:
+      only the pixels the crop keeps are clipped (plus a one-pixel margin in
+      the images that get contours), into a contiguous image. Exactly the
+      steps' result, at about a third of their CPU time.
+    - :class:`DepthGaussianBlur`, :class:`DepthResize`: the resize applies
+      the blur folded into its matrices (:meth:`DepthResize._resample`), with
+      the sigmas drawn from the blur's generator as the blur would draw them;
+      equal to the two steps up to float rounding (~1e-7), at under half their
+      CPU time, and the full-resolution blurred image is never written.
+
+    The random streams advance exactly as when the steps run one by one, so a
+    seeded pipeline gives the same artifacts either way.
+
+    Args:
+        *transforms: the steps, in order.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> steps = [DepthGaussianBlur(sigma=1.0), DepthResize(29, 40)]
+        >>> fused = DepthPipeline(*steps)(TensorDict(depth=torch.rand(2, 1, 60, 80)))
+        >>> fused["depth"].shape
+        torch.Size([2, 1, 29, 40])
+    """
+
+    def _run(self, tensordict: TensorDictBase, apply_step, missing_ok: bool = False) -> TensorDictBase:
+        steps = list(self.transforms)
+        index = 0
+        while index < len(steps):
+            step = steps[index]
+            following = steps[index + 1] if index + 1 < len(steps) else None
+            if _clip_contour_crop_fusable(steps, index):
+                tensordict = _clip_contour_crop(*steps[index : index + 3], tensordict, missing_ok)
+                index += 3
+            elif _blur_resize_fusable(step, following):
+                tensordict = _blur_then_resize(step, following, tensordict, missing_ok)
+                index += 2
+            else:
+                tensordict = apply_step(step, tensordict)
+                index += 1
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._run(next_tensordict, lambda step, td: step._call(td))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self._run(tensordict, lambda step, td: step(td))
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._run(next_tensordict, lambda step, td: step._step(tensordict, td))
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        # The steps' own _reset tolerates missing keys (ApplyOnResetMixin): so does the fused pair.
+        return self._run(tensordict_reset, lambda step, td: step._reset(tensordict, td), missing_ok=True)
+
+    def clone(self) -> DepthPipeline:
+        return DepthPipeline(*(step.clone() for step in self.transforms))
+
+
+def _clip_contour_crop_fusable(steps: list, index: int) -> bool:
+    if index + 2 >= len(steps):
+        return False
+    clip, contour, crop = steps[index : index + 3]
+    keys = list(clip.out_keys)
+    return (
+        type(clip) is ClipTransform
+        and type(contour) is DepthContourArtifacts
+        and type(crop) is DepthCrop
+        and list(contour.in_keys) == list(contour.out_keys) == list(crop.in_keys) == list(crop.out_keys) == keys
+        and len(set(map(str, keys))) == len(keys)
+    )
+
+
+def _clip_bounds(clip: ClipTransform, device: torch.device):
+    # ClipTransform keeps its bounds as 0-d tensors, and a tensor clamp is ~3x slower
+    # than a scalar one on CPU; on an accelerator .item() would sync, so keep tensors.
+    bounds = (clip.low, clip.high)
+    if device.type == "cpu":
+        return tuple(None if b is None else b.item() for b in bounds)
+    return tuple(None if b is None else b.to(device) for b in bounds)
+
+
+def _clip_contour_crop(
+    clip: ClipTransform,
+    contour: DepthContourArtifacts,
+    crop: DepthCrop,
+    tensordict: TensorDictBase,
+    missing_ok: bool,
+) -> TensorDictBase:
+    """Clip, contour artifacts and crop, computing only what the crop keeps.
+
+    Clipping is pointwise and a contour pixel depends only on its four
+    neighbours, so clipping the cropped window (plus a one-pixel margin in
+    the images that get contours) gives exactly the steps' result while
+    reading a quarter fewer pixels and writing no full-size image.
+    """
+    for in_key, out_key in zip(clip.in_keys, clip.out_keys):
+        depth = tensordict.get(in_key, None)
+        if depth is None:
+            if missing_ok or clip.missing_tolerance:
+                continue
+            raise KeyError(f"{clip}: {in_key!r} not found in {tensordict}")
+        _check_image(type(contour).__name__, depth)
+        height, width = depth.shape[-2:]
+        cropped = crop._apply_transform(depth)  # a view; checks the margins
+        low, high = _clip_bounds(clip, depth.device)
+        processed = cropped.clamp(low, high).contiguous()
+        images = depth.reshape(-1, height, width)
+        index = contour._choose_images(images.shape[0], depth.device)
+        if index is not None:
+            # The crop window grown by the one pixel the gradient looks at, within the image.
+            top, left = max(crop.top - 1, 0), max(crop.left - 1, 0)
+            bottom, right = min(height - crop.bottom + 1, height), min(width - crop.right + 1, width)
+            window = images[:, top:bottom, left:right].index_select(0, index).clamp_(low, high)
+            weights = contour._edge_weights(window)
+            rows = slice(crop.top - top, crop.top - top + cropped.shape[-2])
+            cols = slice(crop.left - left, crop.left - left + cropped.shape[-1])
+            painted = contour._paint(window[:, rows, cols], weights[:, rows, cols])
+            processed.view(-1, *cropped.shape[-2:]).index_copy_(0, index, painted)
+        tensordict.set(out_key, processed)
+    return tensordict
+
+
+def _blur_resize_fusable(step, following) -> bool:
+    return (
+        type(step) is DepthGaussianBlur
+        and type(following) is DepthResize
+        and list(step.in_keys) == list(step.out_keys) == list(following.in_keys) == list(following.out_keys)
+    )
+
+
+def _blur_then_resize(
+    blur: DepthGaussianBlur, resize: DepthResize, tensordict: TensorDictBase, missing_ok: bool
+) -> TensorDictBase:
+    for key in blur.in_keys:
+        depth = tensordict.get(key, None)
+        if depth is None:
+            if missing_ok or blur.missing_tolerance:
+                continue
+            raise KeyError(f"{blur}: {key!r} not found in {tensordict}")
+        # The checks and the random draws of the two steps, in their order.
+        _check_image(type(blur).__name__, depth)
+        in_h, in_w = depth.shape[-2:]
+        if blur.kernel_size > 1:
+            blur._check_image_size(in_h, in_w)
+        images = depth.reshape(-1, in_h, in_w)
+        kernels = blur._draw_kernels(images.shape[0], depth.device)
+        _check_image(type(resize).__name__, depth)
+        if resize.height > in_h or resize.width > in_w:
+            # Let the resize raise its own error.
+            resize._apply_transform(depth)
+        resized = resize._resample(images, kernels)
+        tensordict.set(key, resized.reshape(*depth.shape[:-2], resize.height, resize.width))
+    return tensordict
 
 
 @dataclasses.dataclass(frozen=True)
@@ -847,7 +1161,7 @@ def make_depth_pipeline(
     seed: int | None = None,
     **overrides,
 ) -> Compose:
-    """The paper's depth pipeline as a TorchRL ``Compose``.
+    """The paper's depth pipeline as a TorchRL ``Compose`` (a :class:`DepthPipeline`).
 
     Train mode: clip, contour artifacts, crop, rectangle artifacts, random blur,
     resize, normalise. Deploy mode: clip, crop, blur with the fixed
@@ -920,7 +1234,7 @@ def make_depth_pipeline(
         steps.append(DepthGaussianBlur(config.blur_kernel_size, sigma, **keys))
     steps.append(DepthResize(config.out_height, config.out_width, **keys))
     steps.append(DepthNormalize(config.min_depth, config.max_depth, **keys))
-    pipeline = Compose(*steps)
+    pipeline = DepthPipeline(*steps)
     if seed is not None:
         set_noise_seed(pipeline, seed)
     return pipeline

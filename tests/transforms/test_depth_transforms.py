@@ -25,7 +25,7 @@ from parkour_torchrl.transforms import (
     make_depth_pipeline,
     process_depth_frame,
 )
-from parkour_torchrl.transforms.depth import _bernoulli_positions
+from parkour_torchrl.transforms.depth import DepthPipeline, _bernoulli_positions
 
 RAW_SHAPE = (1, layout.DEPTH_HEIGHT, layout.DEPTH_WIDTH)
 
@@ -181,6 +181,73 @@ def test_overrides_and_their_validation():
     assert DepthPipelineConfig().resolved_deploy_blur_sigma == pytest.approx(1.05)
 
 
+# --- the fused execution of DepthPipeline -------------------------------------------
+
+
+def _one_by_one(steps, td):
+    for step in steps:
+        td = step(td)
+    return td
+
+
+@pytest.mark.parametrize("mode", ["train", "deploy"])
+def test_pipeline_equals_its_steps_run_one_by_one(mode):
+    depth = _depth((2, 5))
+    pipeline = make_depth_pipeline(mode, seed=3, contour_prob=1.0, artifact_prob=0.01)
+    assert isinstance(pipeline, DepthPipeline) and isinstance(pipeline.clone(), DepthPipeline)
+    fused = pipeline(TensorDict(depth=depth.clone(), batch_size=[2, 5]))["depth"]
+    reference = make_depth_pipeline(mode, seed=3, contour_prob=1.0, artifact_prob=0.01)
+    stepwise = _one_by_one(list(reference), TensorDict(depth=depth.clone(), batch_size=[2, 5]))["depth"]
+    assert fused.shape == stepwise.shape == (2, 5, 1, 58, 87)
+    # Blur folded into the resize only changes the order of the float sums.
+    torch.testing.assert_close(fused, stepwise, atol=2e-6, rtol=0)
+    # Without noise a train pipeline has no blur left to fold: the same ops, bit for bit.
+    with disable_noise(pipeline), disable_noise(reference):
+        fused = pipeline(TensorDict(depth=depth.clone(), batch_size=[2, 5]))["depth"]
+        stepwise = _one_by_one(list(reference), TensorDict(depth=depth.clone(), batch_size=[2, 5]))["depth"]
+    if mode == "train":
+        assert torch.equal(fused, stepwise)
+    else:  # the fixed deploy blur stays on
+        torch.testing.assert_close(fused, stepwise, atol=2e-6, rtol=0)
+
+
+def test_fused_clip_contour_crop_is_exact():
+    # Depth jumps right at the crop border: the contour needs the pixels just outside it.
+    depth = _depth((12,))
+    depth[..., :, 18:21] = 0.3
+    depth[..., 103:106, :] = 2.9
+    steps = make_depth_pipeline("train", seed=0, contour_prob=0.5)[:3]
+    reference = make_depth_pipeline("train", seed=0, contour_prob=0.5)[:3]
+    fused = DepthPipeline(*steps)(_td(depth.clone()))["depth"]
+    stepwise = _one_by_one(list(reference), _td(depth.clone()))["depth"]
+    assert fused.shape == (12, 1, 104, 135) and fused.is_contiguous()
+    assert torch.equal(fused, stepwise)
+    assert (fused == 3.0).flatten(1).any(1).any() and not torch.equal(fused, depth[..., :104, 20:155].clamp(0.15, 3.0))
+
+
+def test_fused_blur_resize_matches_opencv_per_image():
+    images = _depth((5,))[:, 0].clamp(0.15, 3.0).contiguous()
+    blur = DepthGaussianBlur(sigma=(0.1, 2.0), seed=0)
+    out = DepthPipeline(blur, DepthResize())(TensorDict(depth=images))["depth"]
+    blur.set_seed(0)
+    sigmas = 0.1 + 1.9 * torch.rand(5, generator=blur.generator("cpu"), dtype=torch.float64)
+    for image, result, sigma in zip(images.numpy(), out.numpy(), sigmas.tolist()):
+        blurred = cv2.GaussianBlur(image, (3, 3), sigma)
+        expected = cv2.resize(blurred, (87, 58), interpolation=cv2.INTER_AREA)
+        np.testing.assert_allclose(result, expected, rtol=0, atol=3e-6)
+
+
+def test_fused_steps_report_missing_keys_and_bad_sizes():
+    with pytest.raises(KeyError, match="depth"):
+        DepthPipeline(DepthGaussianBlur(), DepthResize())(TensorDict(other=torch.zeros(1, 104, 135)))
+    with pytest.raises(KeyError, match="depth"):
+        make_depth_pipeline("train")(TensorDict(other=torch.zeros(1, 120, 160)))
+    with pytest.raises(ValueError, match="only downsamples"):
+        DepthPipeline(DepthGaussianBlur(), DepthResize())(TensorDict(depth=torch.zeros(1, 40, 50)))
+    with pytest.raises(ValueError, match="left"):
+        make_depth_pipeline("train", crop_left=156)(TensorDict(depth=torch.zeros(1, 120, 160)))
+
+
 # --- each step alone ---------------------------------------------------------------
 
 
@@ -257,6 +324,26 @@ def test_rectangle_artifact_starts_and_sizes():
         image, pixel = divmod(start, 60 * 70)
         row, col = divmod(pixel, 70)
         expected[image, 0, max(row - 1, 0) : row + 2, max(col - 2, 0) : col + 3] = 3.0
+    assert torch.equal(out, expected)
+
+
+def test_rectangles_of_mixed_sizes_are_painted_exactly():
+    # The paper's N(3, 3) sizes (rectangles are painted a size class at a time):
+    # replay the draws and paint each rectangle by hand.
+    step = DepthRectangleArtifacts(prob=3e-3, seed=1)
+    out = step(_td(torch.ones(3, 1, 60, 70)))["depth"]
+    step.set_seed(1)
+    generator = step.generator("cpu")
+    starts = _bernoulli_positions(out.numel(), 3e-3, generator, torch.device("cpu"))
+    sizes = torch.round(3.0 + 3.0 * torch.randn(2, starts.numel(), generator=generator, dtype=torch.float64))
+    heights, widths = sizes.clamp_min(0).long().tolist()
+    assert len(set(heights)) > 4  # several size classes
+    expected = torch.ones(3, 1, 60, 70)
+    for start, h, w in zip(starts.tolist(), heights, widths):
+        image, pixel = divmod(start, 60 * 70)
+        row, col = divmod(pixel, 70)
+        top, left = max(row - h // 2, 0), max(col - w // 2, 0)
+        expected[image, 0, top : max(row - h // 2 + h, 0), left : max(col - w // 2 + w, 0)] = 3.0
     assert torch.equal(out, expected)
 
 
