@@ -274,8 +274,8 @@ class ParkourEnv(EnvBase):
             self._push_steps = max(1, int(round(self.randomization.push_interval_s / self.dt)))
         self.num_diverged = 0
         self._obs_buf: torch.Tensor | None = None
-        self._handed_out: list | None = None
-        self._merge_source: list | None = None
+        self._handed_out: dict | None = None
+        self._merge_source: dict | None = None
         self._done_keys = ("done", "terminated", "truncated")
 
         self._make_specs()
@@ -402,12 +402,11 @@ class ParkourEnv(EnvBase):
         self._spawn[env_ids] = spawn
 
         self._goals.reset(env_ids, self.terrain.goals[rows, cols].cpu())
-        self._action[env_ids] = 0.0
-        self._last_action[env_ids] = 0.0
-        self._last_joint_vel[env_ids] = 0.0
-        self._last_torque[env_ids] = 0.0
-        self._last_contact[env_ids] = False
-        self._episode_step[env_ids] = 0
+        # index_fill_: a scalar written through x[ids] = 0 goes through index_put_'s
+        # broadcasting path, about twice the cost
+        for buffer in (self._action, self._last_action, self._last_joint_vel, self._last_torque, self._last_contact,
+                       self._episode_step):
+            buffer.index_fill_(0, env_ids, 0)
 
     # The public entry points only wrap TorchRL's own in the torch thread setting, so
     # that TorchRL's per-step bookkeeping (done checks, the partial-reset merge) runs
@@ -472,19 +471,25 @@ class ParkourEnv(EnvBase):
         if (source is None or reset is None or reset.shape != (*self.batch_size, 1) or reset.dtype != torch.bool
                 or tensordict.batch_size != self.batch_size):
             return super()._reset_proc_data(tensordict, tensordict_reset)
-        for key, view in source:
-            if tensordict.get(key, None) is not view:
-                return super()._reset_proc_data(tensordict, tensordict_reset)
-        # leaves only the input holds (e.g. the last action) are zeroed in the reset rows, as EnvBase pads them
-        ours = set(self._obs_slices) | {(k,) for k in self._done_keys} | {("_reset",)}
+        # one pass over the input's leaves (a nested get per handed-out key cost ~50 us more):
+        # every handed-out view must be there, unchanged in identity; leaves only the
+        # input holds (e.g. the last action) are zeroed in the reset rows, as EnvBase pads them
+        ours = self._merged_keys
         extras = []
-        for key in tensordict.keys(True, True):
-            if (key if isinstance(key, tuple) else (key,)) in ours:
-                continue
-            value = tensordict.get(key)
-            if not isinstance(value, torch.Tensor) or value.shape[:1] != self.batch_size:
-                return super()._reset_proc_data(tensordict, tensordict_reset)
-            extras.append((key, value))
+        seen = 0
+        for key, value in tensordict.items(True, True):
+            key_tuple = key if isinstance(key, tuple) else (key,)
+            view = source.get(key_tuple)
+            if view is not None:
+                if value is not view:
+                    return super()._reset_proc_data(tensordict, tensordict_reset)
+                seen += 1
+            elif key_tuple not in ours:
+                if not isinstance(value, torch.Tensor) or value.shape[:1] != self.batch_size:
+                    return super()._reset_proc_data(tensordict, tensordict_reset)
+                extras.append((key, value))
+        if seen != len(source):
+            return super()._reset_proc_data(tensordict, tensordict_reset)
         tensordict.pop("_reset")
         keep = ~reset
         for key in self._done_keys:
@@ -531,11 +536,16 @@ class ParkourEnv(EnvBase):
         assert len(parents) == len(set(parents)), "observation keys of one parent must be adjacent in the layout"
         proprio = [self._obs_slices[(layout.PROPRIO_KEY, c)] for c in layout.PROPRIO_KEYS]
         self._proprio_block = slice(proprio[0].start, proprio[-1].stop)  # the components are adjacent, in layout order
+        # the keys _reset_proc_data merges itself (built once, it runs every partial reset)
+        self._merged_keys = set(self._obs_slices) | {(k,) for k in self._done_keys} | {("_reset",)}
         self._terms_block = slice(self._obs_slices[(layout.REWARD_TERMS_KEY, next(iter(self.reward_scales)))].start,
                                   self._obs_slices[("episode_distance",)].start) if self.reward_scales else None
 
-    def _obs_tensordict(self, buffer: torch.Tensor) -> TensorDict:
+    def _obs_tensordict(self, buffer: torch.Tensor, extra: Mapping[str, torch.Tensor] | None = None) -> TensorDict:
         """The nested observation TensorDict whose entries are views of ``buffer``.
+
+        ``extra`` root leaves (the step's reward and done flags, batch-shaped) join the
+        same constructor call instead of one validated ``set`` each.
 
         Built twice per step (step and partial reset): one ``split`` makes every view and
         ``TensorDict._new_unsafe`` (tensordict's own constructor for trusted inputs, as
@@ -557,18 +567,24 @@ class ParkourEnv(EnvBase):
                 node[prefix[-1]] = TensorDict._new_unsafe(leaves, batch_size=batch_size)
             else:
                 node.update(leaves)
+        if extra is not None:
+            root.update(extra)
         out = TensorDict._new_unsafe(root, batch_size=batch_size)
         if buffer is self._obs_buf:
             # remembered so that the next partial reset can tell its input holds these views
-            self._handed_out = list(zip(self._obs_slices, views))
+            self._handed_out = dict(zip(self._obs_slices, views))
         return out
 
     def _observe_all(self) -> torch.Tensor:
         return self._observe(None)
 
     def _observe(self, env_ids: torch.Tensor | None, *, state=None, contact=None, terms=None,
-                 refresh: bool = True) -> torch.Tensor:
-        """Packed observation rows of ``env_ids`` (None: all), from the current state."""
+                 goal_yaws: tuple[torch.Tensor, torch.Tensor] | None = None, refresh: bool = True) -> torch.Tensor:
+        """Packed observation rows of ``env_ids`` (None: all), from the current state.
+
+        ``state``, ``contact``, ``terms`` and ``goal_yaws`` (world yaw to the current and
+        next goal) are what the step already computed for all envs; None computes them.
+        """
         if state is None:
             state = self._reader.read(self.sim, env_ids)
         sel = slice(None) if env_ids is None else env_ids
@@ -582,7 +598,9 @@ class ParkourEnv(EnvBase):
         flat.copy_(obs_fns.concat_proprio(components))
         buf[:, self._proprio_block] = flat
         if refresh or self._obs_buf is None:
-            target, nxt = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
+            if goal_yaws is None:
+                goal_yaws = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
+            target, nxt = goal_yaws
             self._target_yaw[sel], self._next_target_yaw[sel] = target, nxt
             buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, target, nxt)
             buf[:, slices[(layout.SCANDOTS_KEY,)]] = obs_fns.scandots(state.base_pos, state.yaw, self._scan_offsets,
@@ -637,7 +655,8 @@ class ParkourEnv(EnvBase):
         finished = self._goals.update(state.base_pos)
         refresh = self._global_step % self.obs_refresh_steps == 0
         goal = self._goals.current()
-        target_yaw = obs_fns.goal_yaws(state.base_pos, goal, self._goals.next())[0]
+        yaws = obs_fns.goal_yaws(state.base_pos, goal, self._goals.next())
+        target_yaw = yaws[0]
 
         feet_on_edge = self.terrain.edge_at(state.foot_pos[..., :2].float()).cpu()
         ctx = RewardContext(
@@ -654,7 +673,7 @@ class ParkourEnv(EnvBase):
 
         self._last_action = action
         self._action = action
-        buf = self._observe(None, state=state, contact=contact_filtered, terms=terms, refresh=refresh)
+        buf = self._observe(None, state=state, contact=contact_filtered, terms=terms, goal_yaws=yaws, refresh=refresh)
         if diverged.any():
             self.num_diverged += int(diverged.sum())
             reward = torch.where(diverged, torch.zeros_like(reward), reward)
@@ -670,11 +689,8 @@ class ParkourEnv(EnvBase):
             self.sim.qvel[:, self.indices.base_qvel : self.indices.base_qvel + 2] = push
 
         done = terminated | truncated
-        out = self._obs_tensordict(buf)
-        out.set("reward", reward.float()[:, None])
-        out.set("done", done[:, None])
-        out.set("terminated", terminated[:, None])
-        out.set("truncated", truncated[:, None])
+        out = self._obs_tensordict(buf, {"reward": reward.float()[:, None], "done": done[:, None],
+                                         "terminated": terminated[:, None], "truncated": truncated[:, None]})
         return self._to_device(out)
 
     def _set_seed(self, seed: int | None) -> None:

@@ -8,6 +8,7 @@ values are what ``priv_phys`` reports.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass, fields
 
 import torch
@@ -99,9 +100,14 @@ _SAMPLED: tuple[tuple[str, int], ...] = (*layout.PRIV_PHYS_LAYOUT, ("command_vel
 
 
 def _bounds(cfg: Randomization) -> tuple[torch.Tensor, torch.Tensor]:
+    return _bounds_of(tuple(tuple(getattr(cfg, name)) for name, _ in _SAMPLED))
+
+
+@functools.lru_cache(maxsize=16)
+def _bounds_of(ranges: tuple[tuple[float, float], ...]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-column low and high bounds, built once per set of ranges (read-only: they are shared)."""
     lo, hi = [], []
-    for name, width in _SAMPLED:
-        low, high = getattr(cfg, name)
+    for (low, high), (_, width) in zip(ranges, _SAMPLED):
         lo += [low] * width
         hi += [high] * width
     return torch.tensor(lo, dtype=torch.float64), torch.tensor(hi, dtype=torch.float64)

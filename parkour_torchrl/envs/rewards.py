@@ -15,7 +15,7 @@ from typing import Callable, Mapping
 
 import torch
 
-from parkour_torchrl.envs.state import RobotState, index_as_slice, wrap_to_pi
+from parkour_torchrl.envs.state import RobotState, index_as_slice, squared_norm, wrap_to_pi
 from parkour_torchrl.robots import go2
 
 
@@ -96,7 +96,7 @@ def dof_acc(ctx: RewardContext) -> torch.Tensor:
 def collision(ctx: RewardContext) -> torch.Tensor:
     """Number of base/thigh/calf bodies with a contact force above 0.1 N."""
     threshold = go2.COLLISION_FORCE_THRESHOLD_N**2  # squared: no sqrt per body
-    return (ctx.state.collision_force.square().sum(-1) > threshold).sum(-1).to(ctx.state.base_pos.dtype)
+    return (squared_norm(ctx.state.collision_force) > threshold).sum(-1).to(ctx.state.base_pos.dtype)
 
 
 def action_rate(ctx: RewardContext) -> torch.Tensor:
@@ -130,7 +130,7 @@ def dof_error(ctx: RewardContext) -> torch.Tensor:
 def feet_stumble(ctx: RewardContext) -> torch.Tensor:
     """1 if any foot has |f_xy| > 4 |f_z| (it hits a vertical surface), else 0."""
     force = ctx.state.foot_force
-    return (force[..., :2].square().sum(-1) > 16.0 * force[..., 2].square()).any(-1).to(force.dtype)
+    return (squared_norm(force[..., :2]) > 16.0 * force[..., 2].square()).any(-1).to(force.dtype)
 
 
 def feet_edge(ctx: RewardContext) -> torch.Tensor:

@@ -266,3 +266,38 @@ def test_subtree_masses_follow_the_randomised_base_mass_after_partial_resets():
     fixed.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=fixed.batch_size))
     masses = fixed.sim.native.expanded("body_subtreemass")[:, fixed.indices.base_body]
     assert masses[0] == pytest.approx(masses[1]) and masses[0] == pytest.approx(float(fixed.mj_model.body_subtreemass[fixed.indices.base_body]) + 1.0)
+
+
+@pytest.mark.parametrize("change", ["replace", "drop"])
+def test_partial_reset_merge_of_a_changed_input_equals_envbase_merge(change):
+    # When an observation leaf of the input is not the view the env handed out (a
+    # transform replaced or dropped it), the env must merge as EnvBase does: the kept
+    # rows come from the input, not from the env's own buffer.
+    from torchrl.envs import EnvBase
+    from torchrl.envs.utils import step_mdp
+
+    def run(own_merge: bool):
+        env = _env(8)
+        if not own_merge:
+            env._reset_proc_data = lambda td, td_reset: EnvBase._reset_proc_data(env, td, td_reset)
+        gen = torch.Generator().manual_seed(0)
+        td, outputs, resets = env.reset(), [], 0
+        for _ in range(60):
+            td.set("action", (2 * torch.rand(8, go2.NUM_JOINTS, generator=gen) - 1) * go2.ACTION_CLIP)
+            td = env.step(td)
+            nxt = step_mdp(td, keep_other=True, exclude_action=False)
+            if change == "replace":
+                nxt.set(layout.HEADING_KEY, nxt.get(layout.HEADING_KEY) + 1.0)
+            else:
+                nxt.exclude(layout.PRIV_ROBOT_KEY, inplace=True)
+            resets += int(nxt["done"].any())
+            td = env.maybe_reset(nxt)
+            outputs.append(td.clone())
+        return outputs, resets
+
+    ours, resets = run(True)
+    theirs, _ = run(False)
+    assert resets > 0
+    for a, b in zip(ours, theirs):
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        assert (a == b).all()
