@@ -27,6 +27,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import MLP
 
+from parkour_torchrl._attributes import set_attribute
 from parkour_torchrl.layout import ACTION_DIM, ACTOR_INPUT_DIM
 from parkour_torchrl.modules.moe import SparseMoE
 
@@ -309,14 +310,8 @@ def replay_routing_noise(module: nn.Module, enabled: bool = True) -> Iterator[nn
     actors = [m for m in module.modules() if isinstance(m, MoEActor)]
     if not actors:
         raise ValueError(f"{type(module).__name__} contains no MoEActor whose noise could be replayed")
-    previous = [a.replay_noise for a in actors]
-    for actor in actors:
-        actor.replay_noise = enabled
-    try:
+    with set_attribute(actors, "replay_noise", enabled):
         yield module
-    finally:
-        for actor, flag in zip(actors, previous):
-            actor.replay_noise = flag
 
 
 def make_actor(

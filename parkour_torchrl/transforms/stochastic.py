@@ -28,6 +28,8 @@ from torch import nn
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.transforms import ObservationTransform, Transform
 
+from parkour_torchrl._attributes import set_attribute
+
 __all__ = [
     "ApplyOnResetMixin",
     "StochasticTransform",
@@ -262,14 +264,8 @@ def disable_noise(env_or_transform: EnvBase | Transform | nn.Module) -> Iterator
         (True, True)
     """
     found = stochastic_transforms(env_or_transform)
-    previous = [t.noise_enabled for t in found]
-    for t in found:
-        t.noise_enabled = False
-    try:
+    with set_attribute(found, "noise_enabled", False):
         yield found
-    finally:
-        for t, mode in zip(found, previous):
-            t.noise_enabled = mode
 
 
 def set_noise_seed(env_or_transform: EnvBase | Transform | nn.Module, seed: int) -> list[StochasticTransform]:
