@@ -76,10 +76,11 @@ class SparseMoE(nn.Module):
 
     Experts are initialised like ``nn.Linear`` (uniform in +-1/sqrt(in_features)).
 
-    Dispatch: the (token, selected expert) pairs are stably sorted by expert, their
-    input rows gathered once, each expert runs one matmul on its contiguous block, and
-    the gate-weighted sum per token is one ``embedding_bag`` over the expert outputs,
-    plus ``gates @ bias``. A single token takes a fast path that
+    Dispatch: the (token, selected expert) pairs are grouped by expert (a counting
+    sort, stable: tokens keep their order within a group), their input rows gathered
+    once, each expert runs one matmul on its contiguous block, and the gate-weighted
+    sum per token, biases included, is one ``embedding_bag`` over the expert outputs.
+    A single token takes a fast path that
     reads its k experts' weights as views. Only the top-k experts' matmuls run; an
     expert that receives no token costs nothing and gets no gradient. The block
     sizes are read on the host (``tolist``): one device synchronisation per call on
@@ -318,53 +319,77 @@ class SparseMoE(nn.Module):
             y = contrib if y is None else y + contrib
         return y
 
+    def _dispatch_plan(self, top_experts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
+        """Where each (token, slot) pair goes when the pairs are grouped by expert.
+
+        Returns ``(position, token_of_row, counts)``: ``position[t, j]`` is the row of
+        pair ``(t, j)`` in the expert-grouped layout, ``token_of_row[r]`` the token
+        whose input fills row ``r``, ``counts[e]`` the block size of expert ``e``.
+        Within a block tokens keep their order, as a stable sort by expert would give
+        (so the sums are deterministic).
+        """
+        # Why not ``sort``: with 16 experts a counting sort (a running count per expert
+        # over a (experts, tokens) mask) is 2x cheaper than the comparison sort of the
+        # flattened pairs on CPU, and yields both index maps without a scatter of the
+        # sort's permutation (measured at batch 6000: 0.7 ms against 1.4 ms).
+        num_tokens, k = top_experts.shape
+        index_dtype = torch.int32 if num_tokens * k < 2**31 else torch.int64
+        selected = top_experts.new_zeros(self.num_experts, num_tokens, dtype=index_dtype)
+        selected.scatter_(0, top_experts.t(), 1)
+        running = selected.cumsum(1, dtype=index_dtype)
+        counts = running[:, -1].clone()  # a copy: running is shifted in place below
+        first_row = counts.cumsum(0, dtype=index_dtype) - counts
+        running += (first_row - 1).unsqueeze(1)
+        token = torch.arange(num_tokens, device=top_experts.device)
+        position = running.view(-1)[top_experts * num_tokens + token.unsqueeze(1)].long()
+        token_of_row = torch.empty(num_tokens * k, dtype=torch.long, device=top_experts.device)
+        token_of_row.scatter_(0, position.view(-1), token.repeat_interleave(k))
+        return position, token_of_row, counts.tolist()
+
     def _experts_dispatch(
         self,
         x: torch.Tensor,
         top_gates: torch.Tensor,
         top_experts: torch.Tensor,
-        gates: torch.Tensor,
     ) -> torch.Tensor:
         num_tokens, k = top_experts.shape
         num_pairs = num_tokens * k
-        # Stable sort of the (token, slot) pairs by expert: each expert's rows become
-        # one contiguous block, in token order (deterministic sums).
-        sorted_experts, order = top_experts.reshape(-1).sort(stable=True)
-        counts = torch.bincount(sorted_experts, minlength=self.num_experts).tolist()
-        token_of_pair = order // k
+        position, token_of_row, counts = self._dispatch_plan(top_experts)
         # Whole-batch kernels rather than per-expert ones: every parallel kernel ends in
         # a thread barrier, and on a CPU shared with other processes each barrier can
         # cost a scheduler time slice (measured there: 3x slower with per-expert
         # gathers, equal on an idle core).
+        # The experts' biases ride along as num_experts extra rows after the expert
+        # outputs, so the combine below adds sum_j G_j b_j in the same pass instead of
+        # a separate (tokens, experts) @ (experts, features) matmul over the output.
         use_workspace = not torch.is_grad_enabled() and x.device.type == "cpu"
         if use_workspace:
             rows = self._workspace("rows", num_pairs, self.in_features, x)
-            torch.index_select(x, 0, token_of_pair, out=rows)
-            expert_out = self._workspace("expert_out", num_pairs, self.out_features, x)
+            torch.index_select(x, 0, token_of_row, out=rows)
+            expert_out = self._workspace("expert_out", num_pairs + self.num_experts, self.out_features, x)
             start = 0
             for expert, count in enumerate(counts):
                 if count:
                     stop = start + count
                     torch.mm(rows[start:stop], self.weight[expert], out=expert_out[start:stop])
                     start = stop
+            expert_out[num_pairs:].copy_(self.bias)
         else:
-            rows = x.index_select(0, token_of_pair)
+            rows = x.index_select(0, token_of_row)
             blocks = []
             start = 0
             for expert, count in enumerate(counts):
                 if count:
                     blocks.append(rows[start : start + count] @ self.weight[expert])
                     start += count
+            blocks.append(self.bias.to(rows.dtype))
             expert_out = torch.cat(blocks)
-        # Combine: y[t] = sum_j G[t, j] * expert_out[position of pair (t, j)], which is
+        # Combine: y[t] = sum_j G[t, j] * (expert_out[position of (t, j)] + b[e_tj]),
         # exactly embedding_bag(sum, per_sample_weights): one pass that fuses the gate
         # scaling, the gather and the sum, without the atomics of a scatter-add
         # (measured 2x faster than mul_ + index_add_ on CPU).
-        position = torch.empty_like(order)
-        position.scatter_(0, order, torch.arange(num_pairs, device=order.device))
-        y = F.embedding_bag(position.view(num_tokens, k), expert_out, per_sample_weights=top_gates, mode="sum")
-        # sum_i G_i b_i for every token in one small matmul.
-        return y.addmm_(gates, self.bias)
+        bags = torch.cat((position, top_experts + num_pairs), dim=1)
+        return F.embedding_bag(bags, expert_out, per_sample_weights=top_gates.repeat(1, 2), mode="sum")
 
     def forward(
         self,
@@ -410,7 +435,7 @@ class SparseMoE(nn.Module):
         elif x2.shape[0] == 0:
             y = x2.new_zeros(0, self.out_features)
         else:
-            y = self._experts_dispatch(x2, top_gates, top_experts, gates)
+            y = self._experts_dispatch(x2, top_gates, top_experts)
         y = y.reshape(*lead_shape, self.out_features)
         gates = gates.reshape(*lead_shape, self.num_experts)
         self.last_noise = None if used_noise is None else used_noise.reshape(*lead_shape, self.num_experts)
