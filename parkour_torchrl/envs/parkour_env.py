@@ -280,7 +280,9 @@ class ParkourEnv(EnvBase):
 
         self._make_specs()
         self._make_obs_layout()
+        self._forward_on_reset = True
         self._place(torch.arange(n), update_levels=False)
+        self._forward_on_reset = self._spawn_touches_ground()
         self._obs_buf = self._observe_all()
 
     # ------------------------------------------------------------------ specs
@@ -374,7 +376,7 @@ class ParkourEnv(EnvBase):
         rows, cols = self._rows[env_ids], self._cols[env_ids]
         self._write_tiles(env_ids, rows, cols)
         params = sample_randomization(k, self.randomization, gen)
-        self._randomizer.write(env_ids, params)
+        stale_constants = self._randomizer.write(env_ids, params, refresh=False)
         self._command_vel[env_ids] = params["command_vel"]
         self._priv_phys[env_ids] = params["priv_phys"].float()
         self._is_flat[env_ids] = self.terrain.is_flat[rows, cols].cpu()
@@ -398,7 +400,13 @@ class ParkourEnv(EnvBase):
             self.sim.ctrl[env_ids, self._act_slice] = self._default_q
         else:
             self.sim.ctrl[env_ids[:, None], self._act_idx] = self._default_q
-        self.sim.forward(env_ids)
+        # the two MuJoCo calls of a reset back to back: the simulation threads sleep
+        # between calls and each wake-up costs ~0.3 ms (measured: forward of 6 sims
+        # 0.08 ms right after another call, 0.4 ms after 1 ms of Python)
+        if stale_constants.numel():
+            self.sim.refresh_constants(stale_constants)
+        if self._forward_on_reset:
+            self.sim.forward(env_ids)
         self._spawn[env_ids] = spawn
 
         self._goals.reset(env_ids, self.terrain.goals[rows, cols].cpu())
@@ -407,6 +415,26 @@ class ParkourEnv(EnvBase):
         for buffer in (self._action, self._last_action, self._last_joint_vel, self._last_torque, self._last_contact,
                        self._episode_step):
             buffer.index_fill_(0, env_ids, 0)
+
+    def _spawn_touches_ground(self, margin: float = 0.02) -> bool:
+        """Whether a robot spawned on any tile may touch the ground before its first step.
+
+        A reset needs ``mj_forward`` only for the contact sensors: everything else the
+        reset observation reads is the state just written. A robot spawned in the air
+        has no contact, so its reset skips the forward (the next step recomputes every
+        derived quantity). Here the lowest foot of the robots just placed (with a
+        forward) is compared with the highest ground of every tile's spawn area.
+        """
+        state = self._reader.read(self.sim)
+        radius = float(self.mj_model.geom_size[list(self.indices.foot_geoms), 0].max())
+        clearance = float((state.foot_pos[:, :, 2] - radius - self._spawn[:, None, 2]).min())
+        half = 0.5 + self.spawn_xy_range  # the robot's footprint around the spawn point, and the jitter
+        offsets = torch.linspace(-half, half, 11)
+        square = torch.stack(torch.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)
+        origins = self.terrain.origins.reshape(-1, 3).float().cpu()
+        ground = self.terrain.height_at(origins[:, None, :2] + square)
+        relief = float((ground - origins[:, None, 2]).max())
+        return clearance <= relief + margin
 
     # The public entry points only wrap TorchRL's own in the torch thread setting, so
     # that TorchRL's per-step bookkeeping (done checks, the partial-reset merge) runs
@@ -444,10 +472,13 @@ class ParkourEnv(EnvBase):
         else:
             env_ids = reset.reshape(self.num_envs).to("cpu").nonzero().squeeze(-1)
         self._place(env_ids, update_levels=True)
+        # a robot spawned in the air has no contact; without a forward the sensors
+        # still hold the previous episode's values (see _spawn_touches_ground)
+        contact = None if self._forward_on_reset else self._last_contact.new_zeros(env_ids.numel(), 4)
         if env_ids.numel() == self.num_envs:
-            self._obs_buf = self._observe_all()
+            self._obs_buf = self._observe(None, contact=contact)
         else:
-            fresh = self._observe(env_ids)
+            fresh = self._observe(env_ids, contact=contact)
             out = self._obs_buf.clone()  # never write into tensors handed out by a previous step
             out[env_ids] = fresh
             self._obs_buf = out

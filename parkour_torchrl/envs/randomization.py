@@ -172,8 +172,21 @@ class RandomizationWriter:
         self._mass = sim.model_field("body_mass")
         self._ipos = sim.model_field("body_ipos")
 
-    def write(self, env_ids: torch.Tensor, params: dict[str, torch.Tensor]) -> None:
-        """Write ``params`` (rows matching ``env_ids``) and refresh those envs' constants."""
+    def write(self, env_ids: torch.Tensor, params: dict[str, torch.Tensor], refresh: bool = True) -> torch.Tensor:
+        """Write ``params`` (rows matching ``env_ids``) and refresh those envs' constants.
+
+        Args:
+            env_ids: the environments, a sorted long tensor.
+            params: from :func:`sample_randomization`, one row per environment.
+            refresh: run ``mj_setConst`` for the environments whose mass or COM changed.
+                With ``False`` the caller must call ``sim.refresh_constants`` on the
+                returned ids before the next forward or step (the env does so right
+                before its forward, so that both MuJoCo calls wake the simulation
+                threads once).
+
+        Returns:
+            The ids whose constants need (or got) a refresh.
+        """
         ids = env_ids if isinstance(self._act, slice) else env_ids[:, None]
         kp = self._kp * params["kp_strength"]
         kd = self._kd * params["kd_strength"]
@@ -190,7 +203,7 @@ class RandomizationWriter:
         changed = (self._mass[env_ids, self._base] != mass) | (self._ipos[env_ids, self._base] != ipos).any(dim=-1)
         self._mass[env_ids, self._base] = mass
         self._ipos[env_ids, self._base] = ipos
-        if bool(changed.all()):
-            self.sim.refresh_constants(env_ids)
-        elif bool(changed.any()):
-            self.sim.refresh_constants(env_ids[changed])
+        stale = env_ids if bool(changed.all()) else env_ids[changed]
+        if refresh and stale.numel():
+            self.sim.refresh_constants(stale)
+        return stale

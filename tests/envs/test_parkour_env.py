@@ -301,3 +301,30 @@ def test_partial_reset_merge_of_a_changed_input_equals_envbase_merge(change):
     for a, b in zip(ours, theirs):
         assert set(a.keys(True, True)) == set(b.keys(True, True))
         assert (a == b).all()
+
+
+def _random_rollout(env, steps, seed=0):
+    """Per step: the step's critic proprio, the next input's (reset rows fresh) and qpos."""
+    gen = torch.Generator().manual_seed(seed)
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    td = env.reset()
+    out = []
+    for _ in range(steps):
+        td.set("action", low + (high - low) * torch.rand(low.shape, generator=gen))
+        step, td = env.step_and_maybe_reset(td)
+        out.append((step["next", "critic", "proprio"].clone(), td["critic", "proprio"].clone(), env.sim.qpos.clone()))
+    return out
+
+
+def test_resets_without_a_forward_give_what_a_forward_would():
+    # a robot spawned in the air resets without mj_forward; forcing the forward must
+    # change neither the trajectories nor the reset observations (contact flags included)
+    fast, exact = _env(6, episode_length_s=0.3), _env(6, episode_length_s=0.3)
+    assert not fast._forward_on_reset
+    exact._forward_on_reset = True
+    for (a_next, a_reset, a_q), (b_next, b_reset, b_q) in zip(_random_rollout(fast, 40), _random_rollout(exact, 40)):
+        assert torch.equal(a_next, b_next) and torch.equal(a_reset, b_reset) and torch.equal(a_q, b_q)
+
+
+def test_rough_spawn_areas_keep_the_forward_on_reset():
+    assert _env(2, terrain={**SMALL_GRID, "roughness": 0.2})._forward_on_reset

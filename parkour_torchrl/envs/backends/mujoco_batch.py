@@ -65,6 +65,11 @@ class MujocoBatchBackend(SimBackend):
         self._warnings = self._batch.warning[:, :, 1]
         self._warning_total = self._warnings.sum(axis=1)
         self._fields: dict[str, torch.Tensor] = {}
+        # The default integration state (mjSTATE_INTEGRATION: time, qpos0, zero
+        # velocities, warm start, controls, applied forces, ...) of a freshly reset
+        # simulation; ``Batch.state`` is the simulations' own storage of that state.
+        self._batch.reset(np.zeros(1, dtype=np.int32), stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self._default_state = self._batch.state[0].copy()
 
     @property
     def native(self) -> mjbatch.Batch:
@@ -90,8 +95,13 @@ class MujocoBatchBackend(SimBackend):
         return torch.from_numpy(failed)
 
     def reset(self, env_ids: torch.Tensor) -> None:
+        # Why not Batch.reset: right after a step it costs ~80 us a simulation (mj_resetData
+        # clears all of mjData; measured 0.47 ms for 6 of 256 sims), while everything a
+        # later forward() and step() read is the integration state, which one row copy
+        # restores. The derived quantities (contacts, sensors, ...) are recomputed by the
+        # forward() that follows every reset.
         ids = _ids(env_ids)
-        self._batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self._batch.state[ids] = self._default_state
         self._warning_total[ids] = self._warnings[ids].sum(axis=1)
 
     def forward(self, env_ids: torch.Tensor) -> None:
