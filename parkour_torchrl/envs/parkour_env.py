@@ -395,7 +395,7 @@ class ParkourEnv(EnvBase):
             qpos[env_ids, self._jnt_slice] = self._default_q
         else:
             qpos[env_ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long)] = self._default_q
-        self.sim.qvel[env_ids] = 0.0
+        # sim.reset zeroed the velocities
         if self._act_slice is not None:
             self.sim.ctrl[env_ids, self._act_slice] = self._default_q
         else:
@@ -474,11 +474,14 @@ class ParkourEnv(EnvBase):
         self._place(env_ids, update_levels=True)
         # a robot spawned in the air has no contact; without a forward the sensors
         # still hold the previous episode's values (see _spawn_touches_ground)
-        contact = None if self._forward_on_reset else self._last_contact.new_zeros(env_ids.numel(), 4)
+        state, contact = None, None
+        if not self._forward_on_reset:
+            state = self._reader.read(self.sim, None if env_ids.numel() == self.num_envs else env_ids, derived=False)
+            contact = self._last_contact.new_zeros(env_ids.numel(), 4)
         if env_ids.numel() == self.num_envs:
-            self._obs_buf = self._observe(None, contact=contact)
+            self._obs_buf = self._observe(None, state=state, contact=contact)
         else:
-            fresh = self._observe(env_ids, contact=contact)
+            fresh = self._observe(env_ids, state=state, contact=contact)
             out = self._obs_buf.clone()  # never write into tensors handed out by a previous step
             out[env_ids] = fresh
             self._obs_buf = out

@@ -244,18 +244,40 @@ class StateReader:
             return sensordata[:, blocks.start : blocks.start + 4 * count].unflatten(1, (count, 4))[..., 1:4]
         return sensordata.index_select(1, index.reshape(-1)).unflatten(1, index.shape)
 
-    def read(self, sim, env_ids: torch.Tensor | None = None) -> RobotState:
+    def read(self, sim, env_ids: torch.Tensor | None = None, derived: bool = True) -> RobotState:
         """Read the current state of ``sim`` (a :class:`SimBackend`), of ``env_ids`` or all envs.
 
         The simulator's arrays are copied once each (they change at the next step);
         every field of the state is a view of those private copies.
+
+        Args:
+            sim: the backend.
+            env_ids: the environments to read, or None for all.
+            derived: also read what MuJoCo derives from the state (joint torques, foot
+                positions, contact forces). With ``False`` those fields are zeros: for
+                simulations whose state was just written, before any forward, where
+                they would be stale.
         """
         i = self.indices
 
         def own(x: torch.Tensor) -> torch.Tensor:
             return x.clone() if env_ids is None else x[env_ids]
 
-        qpos, qvel, sensors = own(sim.qpos), own(sim.qvel), own(sim.sensordata)
+        qpos, qvel = own(sim.qpos), own(sim.qvel)
+        n = qpos.shape[0]
+        if derived:
+            sensors = own(sim.sensordata)
+            joint_torque = own(self._take(sim.actuator_force, "actuators"))
+            foot_pos = own(self._take(sim.geom_xpos, "foot_geoms"))
+            foot_force = self._forces(sensors, "foot_force")
+            collision_force = self._collision_forces(sensors)
+        else:
+            feet, bodies = len(go2.LEGS), len(go2.COLLISION_BODIES)
+            zeros = qpos.new_zeros(n, go2.NUM_JOINTS + 3 * (2 * feet + bodies))  # one buffer, disjoint views
+            joint_torque, foot_pos, foot_force, collision_force = zeros.split(
+                [go2.NUM_JOINTS, 3 * feet, 3 * feet, 3 * bodies], dim=1)
+            foot_pos, foot_force = foot_pos.unflatten(1, (feet, 3)), foot_force.unflatten(1, (feet, 3))
+            collision_force = collision_force.unflatten(1, (bodies, 3))
         return RobotState.from_base(
             base_pos=qpos[:, i.base_qpos : i.base_qpos + 3],
             base_quat=qpos[:, i.base_qpos + 3 : i.base_qpos + 7],
@@ -264,10 +286,10 @@ class StateReader:
             base_ang_vel=qvel[:, i.base_qvel + 3 : i.base_qvel + 6],
             joint_pos=self._take(qpos, "joint_qpos"),
             joint_vel=self._take(qvel, "joint_qvel"),
-            joint_torque=own(self._take(sim.actuator_force, "actuators")),
-            foot_pos=own(self._take(sim.geom_xpos, "foot_geoms")),
-            foot_force=self._forces(sensors, "foot_force"),
-            collision_force=self._collision_forces(sensors),
+            joint_torque=joint_torque,
+            foot_pos=foot_pos,
+            foot_force=foot_force,
+            collision_force=collision_force,
         )
 
     def _collision_forces(self, sensors: torch.Tensor) -> torch.Tensor:

@@ -256,11 +256,16 @@ class TerrainGrid:
             >>> grid.edge_at(torch.tensor([5.0, 2.0]))
             tensor(False)
         """
-        cells = self._cell_coords(xy).round().long()
-        H, W = self.edge_mask.shape
-        i = cells[..., 0].clamp(0, H - 1)
-        j = cells[..., 1].clamp(0, W - 1)
-        return self.edge_mask[i, j]
+        cells = self._cell_coords(xy).round_().long()
+        cells = cells.clamp_(min=0).minimum(self._last_cell())  # per axis: (H - 1, W - 1)
+        return self.edge_mask[cells[..., 0], cells[..., 1]]
+
+    def _last_cell(self) -> torch.Tensor:
+        cached = getattr(self, "_last_cell_cache", None)
+        if cached is None or cached.device != self.edge_mask.device:
+            cached = torch.tensor([self.edge_mask.shape[0] - 1, self.edge_mask.shape[1] - 1], device=self.edge_mask.device)
+            self._last_cell_cache = cached
+        return cached
 
     def tile_of(self, xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(row, col) of the tile under world points ``xy`` (..., 2), clamped to the grid."""
