@@ -3,9 +3,10 @@
 For each actor: ``--repeats`` forward passes at batch ``--batch`` (6000) without
 gradients, each timed from the call until the action mean is on the CPU. Prints the
 parameters (total, active), mean and median ms per pass, and the ratios MoE/mlp_xl and
-MoE/mlp_large. The actors are timed round-robin (one pass of each per round) so that
-load from other processes on a shared machine affects all of them alike; medians are
-the robust figure there.
+MoE/mlp_large. The actors are timed in rounds (one pass of each per round, in a new
+seeded order every round) so that load from other processes on a shared machine affects
+all of them alike; medians, and the median of the per-round ratios ("paired"), are the
+robust figures there.
 
 The MoE's gating matrices start at zero, which routes every token to the same four
 experts (ties). A trained router spreads tokens over experts, so by default ``w_gate``
@@ -39,6 +40,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse  # noqa: E402
+import random  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
@@ -76,10 +78,16 @@ def benchmark(device: torch.device, batch: int, repeats: int, warmup: int, gate_
         for _ in range(warmup):
             for net in nets.values():
                 _forward_to_cpu(net, x)
+        order = list(nets)
+        shuffler = random.Random(seed)
         for _ in range(repeats):
-            for name, net in nets.items():
+            # a new order every round: each pass's caches and allocator state depend on
+            # the actor that ran before it (measured: the MoE pass 10 ms faster after
+            # another MoE than after mlp_xl), so no actor always follows the same one
+            shuffler.shuffle(order)
+            for name in order:
                 start = time.perf_counter()
-                _forward_to_cpu(net, x)
+                _forward_to_cpu(nets[name], x)
                 times[name].append(time.perf_counter() - start)
     if isinstance(nets["moe"], MoEActorNet):
         with torch.inference_mode():
@@ -125,7 +133,11 @@ def report(device: torch.device, nets, times, usage: str, batch: int) -> None:
     for other, paper in (("mlp_xl", 4.2 / 4.8), ("mlp_large", 4.2 / 2.6)):
         mean_ratio = stats["moe"][0] / stats[other][0]
         median_ratio = stats["moe"][1] / stats[other][1]
-        print(f"MoE/{other:<10} mean {mean_ratio:.3f}   median {median_ratio:.3f}   (paper, RTX 2060: {paper:.3f})")
+        # the ratio within each round, whose passes ran within a second of each other,
+        # is immune to the machine's speed drifting over the run
+        paired = statistics.median(m / o for m, o in zip(times["moe"], times[other]))
+        print(f"MoE/{other:<10} mean {mean_ratio:.3f}   median {median_ratio:.3f}   paired median {paired:.3f}"
+              f"   (paper, RTX 2060: {paper:.3f})")
     if usage:
         print(usage)
 
