@@ -356,7 +356,7 @@ class ParkourEnv(EnvBase):
         self._rows, self._cols = rows.clone(), cols.clone()
         self.num_diverged = int(state.get("num_diverged", self.num_diverged))
         self._place(torch.arange(self.num_envs), update_levels=False)
-        self._obs_buf = self._observe_all()
+        self._obs_buf = self._observe_placed(torch.arange(self.num_envs))
 
     # ------------------------------------------------------------------ reset
     def _place(self, env_ids: torch.Tensor, update_levels: bool) -> None:
@@ -472,20 +472,24 @@ class ParkourEnv(EnvBase):
         else:
             env_ids = reset.reshape(self.num_envs).to("cpu").nonzero().squeeze(-1)
         self._place(env_ids, update_levels=True)
-        # a robot spawned in the air has no contact; without a forward the sensors
-        # still hold the previous episode's values (see _spawn_touches_ground)
-        state, contact = None, None
-        if not self._forward_on_reset:
-            state = self._reader.read(self.sim, None if env_ids.numel() == self.num_envs else env_ids, derived=False)
-            contact = self._last_contact.new_zeros(env_ids.numel(), 4)
         if env_ids.numel() == self.num_envs:
-            self._obs_buf = self._observe(None, state=state, contact=contact)
+            self._obs_buf = self._observe_placed(env_ids)
         else:
-            fresh = self._observe(env_ids, state=state, contact=contact)
             out = self._obs_buf.clone()  # never write into tensors handed out by a previous step
-            out[env_ids] = fresh
+            out[env_ids] = self._observe_placed(env_ids)
             self._obs_buf = out
         return self._to_device(self._obs_tensordict(self._obs_buf))
+
+    def _observe_placed(self, env_ids: torch.Tensor) -> torch.Tensor:
+        """Observation rows of ``env_ids`` right after :meth:`_place`."""
+        everyone = env_ids.numel() == self.num_envs
+        if self._forward_on_reset:
+            return self._observe(None if everyone else env_ids)
+        # a robot spawned in the air has no contact; without a forward the sensors still
+        # hold the previous episode's values (see _spawn_touches_ground)
+        state = self._reader.read(self.sim, None if everyone else env_ids, derived=False)
+        contact = self._last_contact.new_zeros(env_ids.numel(), 4)
+        return self._observe(None if everyone else env_ids, state=state, contact=contact)
 
     def _reset_proc_data(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
         """Merge a partial reset's output into ``tensordict`` without a masked copy of every leaf.

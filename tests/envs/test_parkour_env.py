@@ -324,6 +324,10 @@ def test_resets_without_a_forward_give_what_a_forward_would():
     exact._forward_on_reset = True
     for (a_next, a_reset, a_q), (b_next, b_reset, b_q) in zip(_random_rollout(fast, 40), _random_rollout(exact, 40)):
         assert torch.equal(a_next, b_next) and torch.equal(a_reset, b_reset) and torch.equal(a_q, b_q)
+    # re-placing every env from a checkpoint's curriculum state takes the same path
+    fast.load_curriculum_state_dict(fast.curriculum_state_dict())
+    exact.load_curriculum_state_dict(exact.curriculum_state_dict())
+    assert torch.equal(fast._obs_buf, exact._obs_buf)  # the observation the next step's input starts from
 
 
 def test_rough_spawn_areas_keep_the_forward_on_reset():
