@@ -400,9 +400,9 @@ class ParkourEnv(EnvBase):
             self.sim.ctrl[env_ids, self._act_slice] = self._default_q
         else:
             self.sim.ctrl[env_ids[:, None], self._act_idx] = self._default_q
-        # the two MuJoCo calls of a reset back to back: the simulation threads sleep
-        # between calls and each wake-up costs ~0.3 ms (measured: forward of 6 sims
-        # 0.08 ms right after another call, 0.4 ms after 1 ms of Python)
+        # set_const here, right before the forward when there is one: the simulation
+        # threads sleep between calls and each wake-up costs ~0.3 ms (measured: forward
+        # of 6 sims 0.08 ms right after another call, 0.4 ms after 1 ms of Python)
         if stale_constants.numel():
             self.sim.refresh_constants(stale_constants)
         if self._forward_on_reset:
