@@ -226,7 +226,7 @@ class TerrainGrid:
             raise ValueError(f"xy must have a last dimension of 2 (world x, y), got shape {tuple(xy.shape)}")
         if xy.numel() == 0:
             return self.height_map.new_zeros(xy.shape[:-1])
-        sample_map, scale, bias = self._sampler()
+        sample_map, scale, bias, _ = self._lookup()
         # world xy -> grid_sample's [-1, 1] coordinates in one pass; sampling the
         # transposed map lets world (x, y) be grid_sample's (width, height) as they
         # come, with no column swap (measured ~2x cheaper at 256 envs x 132 points)
@@ -235,18 +235,24 @@ class TerrainGrid:
                             align_corners=True)
         return out.view(xy.shape[:-1])
 
-    def _sampler(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The (1, 1, W, H) map and the affine map from world xy to its sampling grid, cached."""
-        cached = getattr(self, "_sampler_cache", None)
+    def _lookup(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Derived look-up tensors, cached per height map (a moved grid gets its own).
+
+        ``(sample_map, scale, bias, last_cell)``: the (1, 1, W, H) map and the affine map
+        from world xy to its sampling grid (:meth:`height_at`), and the last cell index
+        per axis (:meth:`edge_at`).
+        """
+        cached = getattr(self, "_lookup_cache", None)
         if cached is not None and cached[0] is self.height_map:
             return cached[1]
         H, W = self.height_map.shape
         cells = torch.tensor([max(H - 1, 1), max(W - 1, 1)], dtype=self.height_map.dtype, device=self.device)
         scale = 2.0 / (self.horizontal_scale * cells)
         bias = -self.map_origin.to(self.height_map.dtype) * scale - 1.0
-        sampler = (self.height_map.t().contiguous()[None, None], scale, bias)
-        self._sampler_cache = (self.height_map, sampler)
-        return sampler
+        last_cell = torch.tensor([H - 1, W - 1], device=self.device)
+        lookup = (self.height_map.t().contiguous()[None, None], scale, bias, last_cell)
+        self._lookup_cache = (self.height_map, lookup)
+        return lookup
 
     def edge_at(self, xy: torch.Tensor) -> torch.Tensor:
         """Edge mask at world points ``xy`` (..., 2): the cell that contains each point.
@@ -257,15 +263,8 @@ class TerrainGrid:
             tensor(False)
         """
         cells = self._cell_coords(xy).round_().long()
-        cells = cells.clamp_(min=0).minimum(self._last_cell())  # per axis: (H - 1, W - 1)
+        cells = cells.clamp_(min=0).minimum(self._lookup()[3])  # per axis: (H - 1, W - 1)
         return self.edge_mask[cells[..., 0], cells[..., 1]]
-
-    def _last_cell(self) -> torch.Tensor:
-        cached = getattr(self, "_last_cell_cache", None)
-        if cached is None or cached.device != self.edge_mask.device:
-            cached = torch.tensor([self.edge_mask.shape[0] - 1, self.edge_mask.shape[1] - 1], device=self.edge_mask.device)
-            self._last_cell_cache = cached
-        return cached
 
     def tile_of(self, xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(row, col) of the tile under world points ``xy`` (..., 2), clamped to the grid."""
