@@ -1,5 +1,3 @@
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -17,9 +15,8 @@ from parkour_torchrl.modules.teacher import (
     make_teacher_policy,
     teacher_env_transforms,
 )
+from tests.objectives.parkour_env_double import ParkourEnvDouble
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "objectives"))
-from parkour_env_double import ParkourEnvDouble  # noqa: E402
 
 
 def _slices():

@@ -4,7 +4,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from torchrl.objectives.value import GAE
 
-from parkour_env_double import ParkourEnvDouble
+from tests.objectives.parkour_env_double import ParkourEnvDouble
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
 
 NUM_ENVS, STEPS = 16, 8

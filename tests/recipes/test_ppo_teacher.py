@@ -1,7 +1,6 @@
 """The PPO teacher recipe, through Hydra's compose API."""
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
@@ -10,10 +9,9 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 
 from parkour_torchrl.utils import load_checkpoint
+from tests.objectives.parkour_env_double import ParkourEnvDouble
 
 ROOT = Path(__file__).parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "objectives"))
-from parkour_env_double import ParkourEnvDouble  # noqa: E402
 
 
 def _load_recipe():

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import torch
-from terrain_helpers import compile_tile, ray_heights
+from tests.terrain.terrain_helpers import compile_tile, ray_heights
 
 from parkour_torchrl.terrain import TerrainConfig, TerrainGrid
 

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
-from terrain_helpers import compile_tile
+from tests.terrain.terrain_helpers import compile_tile
 from mujoco import batch as mjb
 
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid
