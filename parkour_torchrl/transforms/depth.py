@@ -41,7 +41,7 @@ from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import ClipTransform, Compose, ObservationNorm, ObservationTransform
 
 from parkour_torchrl import layout
-from parkour_torchrl.transforms.stochastic import ApplyOnResetMixin, StochasticTransform, set_noise_seed
+from parkour_torchrl.transforms.stochastic import ApplyOnResetMixin, StochasticTransform, present_entries, set_noise_seed
 
 __all__ = [
     "DepthContourArtifacts",
@@ -106,12 +106,7 @@ class _KeywiseCallMixin:
     """
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for in_key, out_key in zip(self.in_keys, self.out_keys):
-            value = next_tensordict.get(in_key, None)
-            if value is None:
-                if self.missing_tolerance:
-                    continue
-                raise KeyError(f"{self}: {in_key!r} not found in {next_tensordict}")
+        for _, in_key, out_key, value in present_entries(self, next_tensordict):
             result = self._apply_transform(value)
             if out_key != in_key and result.untyped_storage().data_ptr() == value.untyped_storage().data_ptr():
                 result = result.clone(memory_format=torch.contiguous_format)

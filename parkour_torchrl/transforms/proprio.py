@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 
 from parkour_torchrl import layout
-from parkour_torchrl.transforms.stochastic import StochasticTransform
+from parkour_torchrl.transforms.stochastic import StochasticTransform, present_entries
 
 __all__ = ["FootContactFlip", "ObservationNoise"]
 
@@ -148,12 +148,7 @@ class ObservationNoise(StochasticTransform):
         return f"{super().extra_repr()}, std={stds}"
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for i, (in_key, out_key) in enumerate(zip(self.in_keys, self.out_keys)):
-            value = next_tensordict.get(in_key, None)
-            if value is None:
-                if self.missing_tolerance:
-                    continue
-                raise KeyError(f"{self}: {in_key!r} not found in {next_tensordict}")
+        for i, in_key, out_key, value in present_entries(self, next_tensordict):
             if not value.dtype.is_floating_point:
                 raise ValueError(f"ObservationNoise needs floating-point entries; {in_key!r} has dtype {value.dtype}")
             if self.noise_enabled:
@@ -230,12 +225,7 @@ class FootContactFlip(StochasticTransform):
         self.levels = (float(levels[0]), float(levels[1]))
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        for in_key, out_key in zip(self.in_keys, self.out_keys):
-            value = next_tensordict.get(in_key, None)
-            if value is None:
-                if self.missing_tolerance:
-                    continue
-                raise KeyError(f"{self}: {in_key!r} not found in {next_tensordict}")
+        for _, in_key, out_key, value in present_entries(self, next_tensordict):
             if self.noise_enabled and self.prob > 0.0:
                 flip = (
                     torch.rand(value.shape, generator=self.generator(value.device), device=value.device) < self.prob

@@ -42,6 +42,21 @@ __all__ = [
 _MAX_SEED = 2**63 - 1
 
 
+def present_entries(transform: Transform, tensordict: TensorDictBase) -> Iterator[tuple[int, object, object, torch.Tensor]]:
+    """``(index, in_key, out_key, value)`` for each of ``transform``'s in_keys found in ``tensordict``.
+
+    A missing key is skipped while the transform tolerates missing keys (as on reset,
+    see :class:`ApplyOnResetMixin`), else it raises ``KeyError`` naming the key.
+    """
+    for index, (in_key, out_key) in enumerate(zip(transform.in_keys, transform.out_keys)):
+        value = tensordict.get(in_key, None)
+        if value is None:
+            if transform.missing_tolerance:
+                continue
+            raise KeyError(f"{transform}: {in_key!r} not found in {tensordict}")
+        yield index, in_key, out_key, value
+
+
 class ApplyOnResetMixin:
     """Makes a transform apply on ``reset`` exactly as it does on ``step``.
 
