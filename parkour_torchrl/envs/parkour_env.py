@@ -235,6 +235,7 @@ class ParkourEnv(EnvBase):
         # (~2 ms); the env resolves them once and writes the same fields itself.
         self._pool_geoms, self._pool_bvh = self.terrain.pool_ids(self.mj_model)
         self._tile_fields = {name: self.sim.native.expand(name) for name in TILE_FIELDS}
+        self._sim_tiles = torch.full((num_envs, 2), -1, dtype=torch.long)  # (row, col) each sim holds
         self._randomizer = RandomizationWriter(self.sim, self.indices)
 
         # --- curriculum -------------------------------------------------------------
@@ -402,7 +403,8 @@ class ParkourEnv(EnvBase):
             self.sim.ctrl[env_ids[:, None], self._act_idx] = self._default_q
         # set_const here, right before the forward when there is one: the simulation
         # threads sleep between calls and each wake-up costs ~0.3 ms (measured: forward
-        # of 6 sims 0.08 ms right after another call, 0.4 ms after 1 ms of Python)
+        # of 6 sims 0.08 ms right after another call, 0.4 ms after 1 ms of Python).
+        # Deferring it to the start of the next step measured ~3% slower a step.
         if stale_constants.numel():
             self.sim.refresh_constants(stale_constants)
         if self._forward_on_reset:
@@ -455,8 +457,16 @@ class ParkourEnv(EnvBase):
         """Give simulations ``env_ids`` the pool geometry of tiles ``(rows, cols)``.
 
         The same writes as :meth:`TerrainGrid.write_tile_fields`, with the pool ids
-        resolved once at construction.
+        resolved once at construction, for the simulations whose tile changed.
         """
+        # an env reset on the tile it already holds keeps its geometry: most resets leave
+        # the level as it was, and the writes cost ~0.2 ms a partial reset at 256 envs
+        moved = (self._sim_tiles[env_ids] != torch.stack((rows, cols), dim=1)).any(dim=1)
+        if not bool(moved.all()):
+            env_ids, rows, cols = env_ids[moved], rows[moved], cols[moved]
+            if env_ids.numel() == 0:
+                return
+        self._sim_tiles[env_ids, 0], self._sim_tiles[env_ids, 1] = rows, cols
         values = self.terrain.tile_model_fields(rows, cols)
         sims = env_ids.numpy()[:, None]
         for name, target in self._tile_fields.items():

@@ -74,3 +74,16 @@ def test_added_mass_is_felt_by_the_feet(model):
     fz = sim.sensordata[:, torch.as_tensor(idx.foot_sensor_adr) + 3].abs().sum(-1)
     assert fz[0].item() == pytest.approx(go2.TOTAL_MASS * 9.81, rel=0.05)
     assert fz[1].item() == pytest.approx((go2.TOTAL_MASS + 3.0) * 9.81, rel=0.05)
+
+
+@pytest.mark.parametrize("call", ["step", "forward"])
+def test_refreshed_constants_follow_the_written_mass_of_those_envs_only(model, call):
+    sim, idx = _standing(model, 3)
+    sim.model_field("body_mass")[1, idx.base_body] += 2.0
+    sim.refresh_constants(torch.tensor([1]))
+    sim.step(4) if call == "step" else sim.forward(torch.tensor([1]))
+    subtree = sim.native.expanded("body_subtreemass")[:, idx.base_body]
+    assert subtree[1] == pytest.approx(subtree[0] + 2.0) and subtree[2] == pytest.approx(subtree[0])
+    sim.refresh_constants(torch.tensor([1]))  # refreshing again is idempotent
+    sim.step(1)
+    assert sim.native.expanded("body_subtreemass")[1, idx.base_body] == pytest.approx(subtree[1])

@@ -116,6 +116,28 @@ def test_curriculum_promotes_walkers_and_demotes_stayers():
     assert torch.equal(other.terrain_levels, after)
 
 
+def _pool_geometry(env, sim):
+    model = env.sim.native.get_model(sim)
+    return model.geom_pos[env._pool_geoms], model.geom_size[env._pool_geoms]
+
+
+def test_every_simulation_holds_its_tiles_geometry_after_resets_that_move_or_keep_it():
+    env = _env(3, terrain={"num_rows": 4, "num_cols": 6}, randomization=NO_PUSH,
+               curriculum={"max_init_level": 2})
+    env.reset()
+    mask = torch.tensor([[True], [True], [False]])
+    for walk in (15.0, 0.0, 0.0):  # promote env 0 and demote env 1; then keep or demote them
+        env.step(_zero_action(env))
+        env.sim.qpos[0, 0] += walk
+        before = env.terrain_levels
+        env.reset(TensorDict({"_reset": mask}, batch_size=[3]))
+        assert env.terrain_levels[0] != before[0] or walk == 0.0
+        for sim in range(3):
+            fields = env.terrain.tile_model_fields(env.terrain_levels[sim : sim + 1], env.terrain_cols[sim : sim + 1])
+            pos, size = _pool_geometry(env, sim)
+            assert (pos == fields["geom_pos"][0]).all() and (size == fields["geom_size"][0]).all()
+
+
 def test_partial_reset_leaves_other_envs_untouched(env):
     env.reset()
     for _ in range(3):
