@@ -13,6 +13,11 @@ for any shape, dtype and device.
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -47,6 +52,80 @@ def cv_squared(x: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
         return x.new_zeros(())
     x = x.float()
     return x.var(correction=0) / (x.mean() ** 2 + eps)
+
+
+# ------------------------------------------------------------- CPU expert threads
+# Why hand-written threads: every torch.mm is an OpenMP parallel region of its own,
+# and each region pays a wake-up of the sleeping OpenMP workers and a barrier (costly
+# with OMP_WAIT_POLICY=PASSIVE and on a CPU shared with other processes). Measured on
+# the 2-core machine: 16 expert matmuls of ~1500 x 256 x 256 took 27.8 ms in a loop
+# against 21.5 ms for one matmul of all their rows. Giving each of T threads a
+# contiguous share of the experts (balanced by rows), each gathering its experts'
+# input rows and running their matmuls single-threaded, makes one hand-off per call
+# instead of one region per kernel, and each expert's gathered block is still in the
+# core's cache when its matmul reads it (MoE actor at batch 6000: 0.81-0.97 of the
+# time of the per-expert loop, paired, under PASSIVE, default and ACTIVE wait policies).
+_MIN_THREADED_PAIRS = 4096  # below this the hand-off costs more than it saves
+_expert_pool: ThreadPoolExecutor | None = None
+_expert_pool_key: tuple[int, int] | None = None  # (pid, workers): a forked child needs its own threads
+_expert_pool_lock = threading.Lock()
+
+
+def _single_thread_worker() -> None:
+    torch.set_num_threads(1)
+
+
+def _expert_workers(count: int) -> ThreadPoolExecutor:
+    global _expert_pool, _expert_pool_key
+    with _expert_pool_lock:
+        key = (os.getpid(), count)
+        if _expert_pool_key != key:
+            # a pool inherited through fork has no threads in the child: never reuse it
+            if _expert_pool is not None and _expert_pool_key[0] == key[0]:
+                _expert_pool.shutdown(wait=True)
+            _expert_pool = ThreadPoolExecutor(count, thread_name_prefix="sparse-moe", initializer=_single_thread_worker)
+            _expert_pool_key = key
+        return _expert_pool
+
+
+def _gather_and_multiply(x: torch.Tensor, token_of_row: torch.Tensor, weight: torch.Tensor,
+                         bounds: Sequence[int], experts: range, rows: torch.Tensor, out: torch.Tensor) -> None:
+    with torch.no_grad():  # grad mode is thread-local: a worker starts with it on
+        for expert in experts:
+            start, stop = bounds[expert], bounds[expert + 1]
+            if stop > start:
+                torch.index_select(x, 0, token_of_row[start:stop], out=rows[start:stop])
+                torch.mm(rows[start:stop], weight[expert], out=out[start:stop])
+
+
+def _experts_on_threads(x: torch.Tensor, token_of_row: torch.Tensor, weight: torch.Tensor,
+                        counts: Sequence[int], rows: torch.Tensor, out: torch.Tensor, threads: int) -> None:
+    """``out[block e] = x[token_of_row[block e]] @ weight[e]`` for every expert, on ``threads`` threads."""
+    bounds = [0]
+    for count in counts:
+        bounds.append(bounds[-1] + count)
+    groups, first = [], 0
+    for t in range(1, threads + 1):  # contiguous shares of the experts, cut nearest to equal rows
+        target = bounds[-1] * t / threads
+        last = first
+        while last < len(counts) and (t == threads or abs(bounds[last + 1] - target) <= abs(bounds[last] - target)):
+            last += 1
+        groups.append(range(first, last))
+        first = last
+    workers = _expert_workers(threads - 1)
+    futures: list[Future] = [
+        workers.submit(_gather_and_multiply, x, token_of_row, weight, bounds, group, rows, out)
+        for group in groups[1:] if len(group)
+    ]
+    torch.set_num_threads(1)
+    try:
+        _gather_and_multiply(x, token_of_row, weight, bounds, groups[0], rows, out)
+    finally:
+        torch.set_num_threads(threads)
+        for future in futures:  # every worker is done with the buffers before they are read or reused
+            future.exception()
+    for future in futures:
+        future.result()
 
 
 class SparseMoE(nn.Module):
@@ -87,7 +166,11 @@ class SparseMoE(nn.Module):
     CUDA. Without autograd on CPU, the gathered rows and the expert outputs live in
     two buffers kept between calls
     (``2 * tokens * top_k * features`` floats, 49 MB at batch 6000 for the paper's
-    layer; :meth:`release_workspace` frees them), so a call is not thread-safe.
+    layer; :meth:`release_workspace` frees them), so a call is not thread-safe; and
+    from 4096 (token, expert) pairs on, with more than one intra-op thread, each of
+    ``torch.get_num_threads()`` threads gathers and multiplies a contiguous share of
+    the experts single-threaded (a pool of helper threads kept by the module, rebuilt
+    in a forked child) instead of one parallel kernel per expert.
 
     Noise replay: the routing noise ``eps`` is data, not state. Pass ``noise`` to use a
     given sample (in either mode); ask for ``return_noise=True`` to get the sample that
@@ -365,14 +448,18 @@ class SparseMoE(nn.Module):
         use_workspace = not torch.is_grad_enabled() and x.device.type == "cpu"
         if use_workspace:
             rows = self._workspace("rows", num_pairs, self.in_features, x)
-            torch.index_select(x, 0, token_of_row, out=rows)
             expert_out = self._workspace("expert_out", num_pairs + self.num_experts, self.out_features, x)
-            start = 0
-            for expert, count in enumerate(counts):
-                if count:
-                    stop = start + count
-                    torch.mm(rows[start:stop], self.weight[expert], out=expert_out[start:stop])
-                    start = stop
+            threads = torch.get_num_threads()
+            if threads > 1 and num_pairs >= _MIN_THREADED_PAIRS:
+                _experts_on_threads(x, token_of_row, self.weight, counts, rows, expert_out, threads)
+            else:
+                torch.index_select(x, 0, token_of_row, out=rows)
+                start = 0
+                for expert, count in enumerate(counts):
+                    if count:
+                        stop = start + count
+                        torch.mm(rows[start:stop], self.weight[expert], out=expert_out[start:stop])
+                        start = stop
             expert_out[num_pairs:].copy_(self.bias)
         else:
             rows = x.index_select(0, token_of_row)

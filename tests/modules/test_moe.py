@@ -277,3 +277,27 @@ def test_cpu_workspace_reuse_across_sizes_and_grad_modes():
     moe.release_workspace()
     with torch.no_grad():
         torch.testing.assert_close(moe(inputs[0])[0], expected[0], atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("threads, num_experts", [(2, 16), (3, 16), (4, 3)])
+def test_threaded_cpu_inference_equals_dense_reference(threads, num_experts):
+    # Without autograd, large batches run the experts on `threads` threads (one
+    # contiguous share of experts each); more threads than experts leaves some idle.
+    torch.manual_seed(threads)
+    moe = SparseMoE(24, 20, num_experts=num_experts, top_k=2).eval()
+    _randomise_gating(moe)
+    with torch.no_grad():
+        moe.w_gate[0, 1] = -100.0  # expert 1 receives no token
+    x = torch.randn(6000, 24)
+    x[:, 0] = 1.0
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with torch.inference_mode():
+            y, gates, _ = moe(x)
+        assert torch.get_num_threads() == threads  # the caller's setting is restored
+    finally:
+        torch.set_num_threads(previous)
+    assert gates[:, 1].count_nonzero() == 0
+    torch.testing.assert_close(y, dense_moe_reference(moe, x)[0], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(y, moe(x)[0], atol=1e-6, rtol=1e-6)  # the autograd path
