@@ -69,17 +69,22 @@ def proprio_components(state: RobotState, command_vel: torch.Tensor, default_joi
         ([0.25, 0.25, 0.25], [0.0, 0.0, 0.5], [0.5, 0.5, 0.5, 0.5])
     """
     s = layout.PROPRIO_SCALES
-    command = torch.zeros_like(state.base_pos)
-    command[:, 2] = command_vel  # EP: two zeros, then the forward velocity
     return {
         "ang_vel": state.base_ang_vel * s["ang_vel"],
         "rotation": torch.stack([state.roll, state.pitch], dim=-1) * s["rotation"],
-        "command": command * s["command"],
+        "command": command(command_vel.to(state.base_pos.dtype)),
         "joint_pos": (state.joint_pos - default_joint_pos) * s["joint_pos"],
         "joint_vel": state.joint_vel * s["joint_vel"],
         "last_action": last_action.to(state.joint_pos.dtype) * s["last_action"],
         "foot_contact": (contact_filtered.to(state.joint_pos.dtype) - 0.5) * s["foot_contact"],
     }
+
+
+def command(command_vel: torch.Tensor) -> torch.Tensor:
+    """The scaled ``command`` component (n, 3): EP's two zeros, then the forward velocity."""
+    out = command_vel.new_zeros(command_vel.shape[0], layout.PROPRIO_DIMS["command"])
+    out[:, 2] = command_vel
+    return out * layout.PROPRIO_SCALES["command"]
 
 
 def concat_proprio(components: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -266,8 +266,6 @@ class ParkourEnv(EnvBase):
         self._command_vel = torch.zeros(n, dtype=f64)
         self._priv_phys = torch.zeros(n, layout.PRIV_PHYS_DIM)
         self._is_flat = torch.zeros(n, dtype=torch.bool)
-        self._target_yaw = torch.zeros(n, dtype=f64)
-        self._next_target_yaw = torch.zeros(n, dtype=f64)
         self._scan_offsets = obs_fns.scandot_offsets()
         self._global_step = 0
         self._push_steps = None
@@ -285,6 +283,15 @@ class ParkourEnv(EnvBase):
         self._place(torch.arange(n), update_levels=False)
         self._forward_on_reset = self._spawn_touches_ground()
         self._obs_buf = self._observe_all()
+        # Without spawn jitter and without a forward, every reset on a tile starts from
+        # the same state, so its observation row differs between resets only in the
+        # sampled command and e_phys: the row is computed once per tile and patched
+        # (a partial reset of ~6 of 256 envs: ~1 ms of observation ops become ~0.15 ms).
+        deterministic_spawn = self.spawn_xy_range == 0 and self.spawn_yaw_range == 0
+        self._tile_reset_rows: torch.Tensor | None = None
+        if deterministic_spawn and not self._forward_on_reset:
+            self._tile_reset_rows = torch.zeros(self.terrain.num_rows * self.terrain.num_cols, self._obs_width)
+            self._tile_reset_known = torch.zeros(self.terrain.num_rows * self.terrain.num_cols, dtype=torch.bool)
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -492,6 +499,22 @@ class ParkourEnv(EnvBase):
 
     def _observe_placed(self, env_ids: torch.Tensor) -> torch.Tensor:
         """Observation rows of ``env_ids`` right after :meth:`_place`."""
+        if self._tile_reset_rows is None or self._forward_on_reset:
+            return self._observe_fresh(env_ids)
+        tiles = self._rows[env_ids] * self.terrain.num_cols + self._cols[env_ids]
+        unknown = ~self._tile_reset_known[tiles]
+        if unknown.any():
+            self._tile_reset_rows[tiles[unknown]] = self._observe_fresh(env_ids[unknown])
+            self._tile_reset_known[tiles[unknown]] = True
+        rows = self._tile_reset_rows[tiles]
+        command = obs_fns.command(self._command_vel[env_ids]).to(rows.dtype)
+        for columns in self._command_columns:
+            rows[:, columns] = command
+        rows[:, self._obs_slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys[env_ids]
+        return rows
+
+    def _observe_fresh(self, env_ids: torch.Tensor) -> torch.Tensor:
+        """:meth:`_observe_placed` computed from the simulation state."""
         everyone = env_ids.numel() == self.num_envs
         if self._forward_on_reset:
             return self._observe(None if everyone else env_ids)
@@ -582,6 +605,9 @@ class ParkourEnv(EnvBase):
                 self._obs_groups.append((key[:-1], [key[-1]]))
         parents = [prefix for prefix, _ in self._obs_groups if prefix]
         assert len(parents) == len(set(parents)), "observation keys of one parent must be adjacent in the layout"
+        critic = self._obs_slices[tuple(layout.CRITIC_PROPRIO_KEY)].start + layout.proprio_slice("command").start
+        self._command_columns = (self._obs_slices[(layout.PROPRIO_KEY, "command")],
+                                 slice(critic, critic + layout.PROPRIO_DIMS["command"]))
         proprio = [self._obs_slices[(layout.PROPRIO_KEY, c)] for c in layout.PROPRIO_KEYS]
         self._proprio_block = slice(proprio[0].start, proprio[-1].stop)  # the components are adjacent, in layout order
         # the keys _reset_proc_data merges itself (built once, it runs every partial reset)
@@ -648,9 +674,7 @@ class ParkourEnv(EnvBase):
         if refresh or self._obs_buf is None:
             if goal_yaws is None:
                 goal_yaws = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
-            target, nxt = goal_yaws
-            self._target_yaw[sel], self._next_target_yaw[sel] = target, nxt
-            buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, target, nxt)
+            buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, *goal_yaws)
             buf[:, slices[(layout.SCANDOTS_KEY,)]] = obs_fns.scandots(state.base_pos, state.yaw, self._scan_offsets,
                                                                       self.terrain.height_at)
         else:  # EP refreshes heading and scandots every obs_refresh_steps steps

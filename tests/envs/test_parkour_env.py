@@ -352,5 +352,32 @@ def test_resets_without_a_forward_give_what_a_forward_would():
     assert torch.equal(fast._obs_buf, exact._obs_buf)  # the observation the next step's input starts from
 
 
+def test_reset_rows_from_the_per_tile_cache_equal_fresh_ones():
+    # without spawn jitter a reset's observation row is cached per tile and patched with
+    # the env's command and e_phys; it must equal the row computed from the state
+    def run(env, steps=40):
+        gen = torch.Generator().manual_seed(0)
+        low, high = env.action_spec.space.low, env.action_spec.space.high
+        td = env.reset()
+        out = []
+        for _ in range(steps):
+            td.set("action", low + (high - low) * torch.rand(low.shape, generator=gen))
+            step, td = env.step_and_maybe_reset(td)
+            out.append((step.exclude("action").clone(), td.exclude("action").clone()))
+        return out
+
+    kw = dict(terrain={"num_rows": 4, "num_cols": 6}, episode_length_s=0.3, curriculum={"max_init_level": 3})
+    cached, fresh = _env(6, **kw), _env(6, **kw)
+    assert cached._tile_reset_rows is not None
+    fresh._tile_reset_rows = None
+    for (a_step, a_next), (b_step, b_next) in zip(run(cached), run(fresh)):
+        assert (a_step == b_step).all() and (a_next == b_next).all()
+    assert int(cached._tile_reset_known.sum()) > 1  # several tiles were cached
+    cached.load_curriculum_state_dict(cached.curriculum_state_dict())
+    fresh.load_curriculum_state_dict(fresh.curriculum_state_dict())
+    assert torch.equal(cached._obs_buf, fresh._obs_buf)
+    assert _env(2, spawn_yaw_range=0.3)._tile_reset_rows is None  # jittered spawns are not cached
+
+
 def test_rough_spawn_areas_keep_the_forward_on_reset():
     assert _env(2, terrain={**SMALL_GRID, "roughness": 0.2})._forward_on_reset
