@@ -411,7 +411,7 @@ class ParkourEnv(EnvBase):
         # set_const here, right before the forward when there is one: the simulation
         # threads sleep between calls and each wake-up costs ~0.3 ms (measured: forward
         # of 6 sims 0.08 ms right after another call, 0.4 ms after 1 ms of Python).
-        # Deferring it to the start of the next step measured ~3% slower a step.
+        # Deferring it to the start of the next step measured slower (a median ~3% a step).
         if stale_constants.numel():
             self.sim.refresh_constants(stale_constants)
         if self._forward_on_reset:
