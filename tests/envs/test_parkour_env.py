@@ -326,7 +326,7 @@ def test_partial_reset_merge_of_a_changed_input_equals_envbase_merge(change):
 
 
 def _random_rollout(env, steps, seed=0):
-    """Per step: the step's critic proprio, the next input's (reset rows fresh) and qpos."""
+    """Per step: the step's output, the next input (reset rows fresh), both without the action, and qpos."""
     gen = torch.Generator().manual_seed(seed)
     low, high = env.action_spec.space.low, env.action_spec.space.high
     td = env.reset()
@@ -334,7 +334,7 @@ def _random_rollout(env, steps, seed=0):
     for _ in range(steps):
         td.set("action", low + (high - low) * torch.rand(low.shape, generator=gen))
         step, td = env.step_and_maybe_reset(td)
-        out.append((step["next", "critic", "proprio"].clone(), td["critic", "proprio"].clone(), env.sim.qpos.clone()))
+        out.append((step.exclude("action").clone(), td.exclude("action").clone(), env.sim.qpos.clone()))
     return out
 
 
@@ -344,8 +344,8 @@ def test_resets_without_a_forward_give_what_a_forward_would():
     fast, exact = _env(6, episode_length_s=0.3), _env(6, episode_length_s=0.3)
     assert not fast._forward_on_reset
     exact._forward_on_reset = True
-    for (a_next, a_reset, a_q), (b_next, b_reset, b_q) in zip(_random_rollout(fast, 40), _random_rollout(exact, 40)):
-        assert torch.equal(a_next, b_next) and torch.equal(a_reset, b_reset) and torch.equal(a_q, b_q)
+    for (a_step, a_next, a_q), (b_step, b_next, b_q) in zip(_random_rollout(fast, 40), _random_rollout(exact, 40)):
+        assert (a_step == b_step).all() and (a_next == b_next).all() and torch.equal(a_q, b_q)
     # re-placing every env from a checkpoint's curriculum state takes the same path
     fast.load_curriculum_state_dict(fast.curriculum_state_dict())
     exact.load_curriculum_state_dict(exact.curriculum_state_dict())
@@ -355,23 +355,12 @@ def test_resets_without_a_forward_give_what_a_forward_would():
 def test_reset_rows_from_the_per_tile_cache_equal_fresh_ones():
     # without spawn jitter a reset's observation row is cached per tile and patched with
     # the env's command and e_phys; it must equal the row computed from the state
-    def run(env, steps=40):
-        gen = torch.Generator().manual_seed(0)
-        low, high = env.action_spec.space.low, env.action_spec.space.high
-        td = env.reset()
-        out = []
-        for _ in range(steps):
-            td.set("action", low + (high - low) * torch.rand(low.shape, generator=gen))
-            step, td = env.step_and_maybe_reset(td)
-            out.append((step.exclude("action").clone(), td.exclude("action").clone()))
-        return out
-
     kw = dict(terrain={"num_rows": 4, "num_cols": 6}, episode_length_s=0.3, curriculum={"max_init_level": 3})
     cached, fresh = _env(6, **kw), _env(6, **kw)
     assert cached._tile_reset_rows is not None
     fresh._tile_reset_rows = None
-    for (a_step, a_next), (b_step, b_next) in zip(run(cached), run(fresh)):
-        assert (a_step == b_step).all() and (a_next == b_next).all()
+    for (a_step, a_next, a_q), (b_step, b_next, b_q) in zip(_random_rollout(cached, 40), _random_rollout(fresh, 40)):
+        assert (a_step == b_step).all() and (a_next == b_next).all() and torch.equal(a_q, b_q)
     assert int(cached._tile_reset_known.sum()) > 1  # several tiles were cached
     cached.load_curriculum_state_dict(cached.curriculum_state_dict())
     fresh.load_curriculum_state_dict(fresh.curriculum_state_dict())
