@@ -65,7 +65,7 @@ def cv_squared(x: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
 # instead of one region per kernel, and each expert's gathered block is still in the
 # core's cache when its matmul reads it (MoE actor at batch 6000: 0.81-0.97 of the
 # time of the per-expert loop, paired, under PASSIVE, default and ACTIVE wait policies).
-_MIN_THREADED_PAIRS = 4096  # below this the hand-off costs more than it saves
+_MIN_THREADED_PAIRS = 4096  # not tuned: smaller calls keep the plain loop
 _expert_pool: ThreadPoolExecutor | None = None
 _expert_pool_key: tuple[int, int] | None = None  # (pid, workers): a forked child needs its own threads
 _expert_pool_lock = threading.Lock()
@@ -169,8 +169,8 @@ class SparseMoE(nn.Module):
     layer; :meth:`release_workspace` frees them), so a call is not thread-safe; and
     from 4096 (token, expert) pairs on, with more than one intra-op thread, each of
     ``torch.get_num_threads()`` threads gathers and multiplies a contiguous share of
-    the experts single-threaded (a pool of helper threads kept by the module, rebuilt
-    in a forked child) instead of one parallel kernel per expert.
+    the experts single-threaded (helper threads shared by every layer of this
+    process, rebuilt in a forked child) instead of one parallel kernel per expert.
 
     Noise replay: the routing noise ``eps`` is data, not state. Pass ``noise`` to use a
     given sample (in either mode); ask for ``return_noise=True`` to get the sample that
