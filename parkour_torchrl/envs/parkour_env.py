@@ -286,7 +286,7 @@ class ParkourEnv(EnvBase):
         # Without spawn jitter and without a forward, every reset on a tile starts from
         # the same state, so its observation row differs between resets only in the
         # sampled command and e_phys: the row is computed once per tile and patched
-        # (a partial reset of ~6 of 256 envs: ~1 ms of observation ops become ~0.15 ms).
+        # (measured at 256 envs, ~6 resets a step: 1.06 -> 0.20 ms a step).
         deterministic_spawn = self.spawn_xy_range == 0 and self.spawn_yaw_range == 0
         self._tile_reset_rows: torch.Tensor | None = None
         if deterministic_spawn and not self._forward_on_reset:
