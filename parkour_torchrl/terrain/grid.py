@@ -205,9 +205,13 @@ class TerrainGrid:
     def device(self) -> torch.device:
         return self.height_map.device
 
-    def _cell_coords(self, xy: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def _check_xy(xy: torch.Tensor) -> None:
         if xy.shape[-1] != 2:
             raise ValueError(f"xy must have a last dimension of 2 (world x, y), got shape {tuple(xy.shape)}")
+
+    def _cell_coords(self, xy: torch.Tensor) -> torch.Tensor:
+        self._check_xy(xy)
         return (xy.to(self.height_map.dtype) - self.map_origin) / self.horizontal_scale
 
     def height_at(self, xy: torch.Tensor) -> torch.Tensor:
@@ -222,8 +226,7 @@ class TerrainGrid:
             >>> grid.height_at(torch.tensor([[1.0, 2.0], [3.0, 1.5]]))
             tensor([0., 0.])
         """
-        if xy.shape[-1] != 2:
-            raise ValueError(f"xy must have a last dimension of 2 (world x, y), got shape {tuple(xy.shape)}")
+        self._check_xy(xy)
         if xy.numel() == 0:
             return self.height_map.new_zeros(xy.shape[:-1])
         sample_map, scale, bias, _ = self._lookup()
@@ -268,8 +271,7 @@ class TerrainGrid:
 
     def tile_of(self, xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(row, col) of the tile under world points ``xy`` (..., 2), clamped to the grid."""
-        if xy.shape[-1] != 2:
-            raise ValueError(f"xy must have a last dimension of 2, got shape {tuple(xy.shape)}")
+        self._check_xy(xy)
         row = torch.floor(xy[..., 0] / self.cfg.tile_length).long().clamp(0, self.num_rows - 1)
         col = torch.floor(xy[..., 1] / self.cfg.tile_width).long().clamp(0, self.num_cols - 1)
         return row, col
