@@ -468,12 +468,13 @@ class ParkourEnv(EnvBase):
         """
         # an env reset on the tile it already holds keeps its geometry: most resets leave
         # the level as it was, and the writes cost ~0.2 ms a partial reset at 256 envs
-        moved = (self._sim_tiles[env_ids] != torch.stack((rows, cols), dim=1)).any(dim=1)
+        tiles = torch.stack((rows, cols), dim=1)
+        moved = (self._sim_tiles[env_ids] != tiles).any(dim=1)
         if not bool(moved.all()):
-            env_ids, rows, cols = env_ids[moved], rows[moved], cols[moved]
+            env_ids, rows, cols, tiles = env_ids[moved], rows[moved], cols[moved], tiles[moved]
             if env_ids.numel() == 0:
                 return
-        self._sim_tiles[env_ids, 0], self._sim_tiles[env_ids, 1] = rows, cols
+        self._sim_tiles[env_ids] = tiles
         values = self.terrain.tile_model_fields(rows, cols)
         sims = env_ids.numpy()[:, None]
         for name, target in self._tile_fields.items():
