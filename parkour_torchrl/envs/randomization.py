@@ -180,9 +180,9 @@ class RandomizationWriter:
             params: from :func:`sample_randomization`, one row per environment.
             refresh: run ``mj_setConst`` for the environments whose mass or COM changed.
                 With ``False`` the caller must call ``sim.refresh_constants`` on the
-                returned ids before the next forward or step (the env does so right
-                before its forward, so that both MuJoCo calls wake the simulation
-                threads once).
+                returned ids before the next forward or step (the env does so once its
+                reset's state writes are done, right before its forward when it runs one,
+                so that both MuJoCo calls share one wake-up of the simulation threads).
 
         Returns:
             The ids whose constants need (or got) a refresh.

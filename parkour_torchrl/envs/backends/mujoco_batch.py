@@ -98,8 +98,8 @@ class MujocoBatchBackend(SimBackend):
         # Why not Batch.reset: right after a step it costs ~80 us a simulation (mj_resetData
         # clears all of mjData; measured 0.47 ms for 6 of 256 sims), while everything a
         # later forward() and step() read is the integration state, which one row copy
-        # restores. The derived quantities (contacts, sensors, ...) are recomputed by the
-        # forward() that follows every reset.
+        # restores. The derived quantities (contacts, sensors, ...) stay stale until the
+        # next forward() or step() recomputes them.
         ids = _ids(env_ids)
         self._batch.state[ids] = self._default_state
         self._warning_total[ids] = self._warnings[ids].sum(axis=1)
