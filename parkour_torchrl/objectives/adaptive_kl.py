@@ -18,9 +18,12 @@ class AdaptiveKLLearningRate:
     """Scales the learning rate of some optimizer parameter groups to track a KL target.
 
     After each minibatch (rsl_rl's rule): if ``kl > 2 * target_kl`` the learning
-    rate is divided by ``factor`` (not below ``min_lr``); if ``kl < target_kl / 2``
-    it is multiplied by ``factor`` (not above ``max_lr``). The learning rate lives
-    in the optimizer's param groups, so ``optimizer.state_dict()`` checkpoints it.
+    rate is divided by ``factor`` (not below ``min_lr``); if ``0 < kl < target_kl / 2``
+    it is multiplied by ``factor`` (not above ``max_lr``). A KL of exactly 0 (or NaN)
+    leaves it unchanged: the first minibatch of every iteration is measured before
+    any gradient step, so its KL is 0 and says nothing about the step size. The
+    learning rate lives in the optimizer's param groups, so ``optimizer.state_dict()``
+    checkpoints it.
 
     Args:
         optimizer: the optimizer whose learning rate adapts.
@@ -37,6 +40,8 @@ class AdaptiveKLLearningRate:
         >>> sched.step(0.1)  # KL far above target: lr / 1.5
         0.00013333333333333334
         >>> sched.step(0.001)  # KL far below: lr * 1.5
+        0.0002
+        >>> sched.step(0.0)  # no step taken yet (an iteration's first minibatch): unchanged
         0.0002
     """
 
@@ -78,7 +83,9 @@ class AdaptiveKLLearningRate:
         lr = self.lr
         if kl > 2.0 * self.target_kl:
             lr = max(self.min_lr, lr / self.factor)
-        elif kl < 0.5 * self.target_kl:
+        elif 0.0 < kl < 0.5 * self.target_kl:
+            # rsl_rl's ``kl_mean > 0`` guard: without it every iteration's first
+            # minibatch (KL exactly 0, the policy not yet updated) raised the lr x1.5.
             lr = min(self.max_lr, lr * self.factor)
         for i in self.param_groups:
             self.optimizer.param_groups[i]["lr"] = lr

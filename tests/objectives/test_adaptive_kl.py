@@ -20,10 +20,21 @@ def test_lr_moves_with_kl_and_stays_in_bounds():
         sched.step(1.0)
     assert sched.lr == pytest.approx(1e-5)
     for _ in range(50):
-        sched.step(0.0)
+        sched.step(1e-4)
     assert sched.lr == pytest.approx(1e-2)
     assert opt.param_groups[1]["lr"] == 5e-4  # untouched group
     assert opt.state_dict()["param_groups"][0]["lr"] == pytest.approx(1e-2)  # checkpointed with the optimizer
+
+
+@pytest.mark.parametrize("kl", [0.0, torch.tensor(0.0), float("nan")])
+def test_zero_or_nan_kl_leaves_the_lr_unchanged(kl):
+    # rsl_rl's ``kl_mean > 0`` guard: an iteration's first minibatch is measured
+    # before any gradient step, so its KL is exactly 0 and must not raise the lr.
+    opt = _opt()
+    sched = AdaptiveKLLearningRate(opt)
+    assert sched.step(kl) == pytest.approx(2e-4)
+    assert [g["lr"] for g in opt.param_groups] == [2e-4, 2e-4]
+    assert sched.step(1e-12) == pytest.approx(3e-4)  # any positive KL below target/2 still raises it
 
 
 def test_accepts_tensor_kl():

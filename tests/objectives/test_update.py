@@ -44,6 +44,22 @@ def test_ppo_update_steps_the_optimizer_and_reports(moe_batch):
     assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
 
 
+def test_ppo_update_keeps_the_lr_on_a_minibatch_before_any_step(moe_batch):
+    # One epoch of one minibatch: its KL is measured before the only gradient step,
+    # so it is exactly 0 and the adaptive lr must not move (it rose x1.5 before the
+    # ``kl > 0`` guard).
+    model, batch = moe_batch
+    model = type(model).from_config(model.config)
+    model.load_state_dict(moe_batch[0].state_dict())
+    loss = TeacherPPOLoss(model.policy, model.critic, history_encoder=model.history_encoder,
+                          velocity_estimator=model.velocity_estimator)
+    opt = torch.optim.Adam(model.actor_critic_parameters(), lr=2e-4)
+    stats = ppo_update(batch.reshape(-1), loss, opt, epochs=1, num_minibatches=1,
+                       kl_lr=AdaptiveKLLearningRate(opt))
+    assert stats["kl"] == 0.0
+    assert stats["lr"] == opt.param_groups[0]["lr"] == 2e-4
+
+
 def test_history_encoder_update_changes_only_the_history_encoder(mlp_batch):
     model, batch = mlp_batch
     opt = torch.optim.Adam(model.history_encoder.parameters(), lr=1e-3)
