@@ -14,9 +14,12 @@ the default :class:`TerrainConfig` (EP = Extreme Parkour, SPEC section 7):
   u[0.9, 1.0] m and flat at d = 0, u[0.6, 0.8] m with edges +-0.25 m at d = 1.
 - ``flat``: no obstacles (the "walking" class of ``grid.is_flat``).
 
-Each simulation carries only its own tile, as a fixed pool of ``grid.pool_size``
-boxes (9 for the default grid, with roughness off), and moves to another tile with
-:meth:`TerrainGrid.write_tile_fields`. Public API::
+Each simulation carries only its own tile and the world within ``ring_width`` (2 m)
+of it, as a fixed pool of ``grid.pool_size`` boxes (35 for the default grid, with
+roughness off: a tile's own 9 and its neighbours'), so that the height map is true
+wherever a scandot lands, and moves to another tile with
+:meth:`TerrainGrid.write_tile_fields`. Off the grid lies EP's flat border at 0 m.
+Public API::
 
     from parkour_torchrl.terrain import (
         TerrainConfig, TerrainGrid, TileLayout, Curriculum, make_box_course, TERRAIN_TYPES,

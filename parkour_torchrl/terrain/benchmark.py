@@ -9,7 +9,8 @@ torch height-map look-up that replaces them::
 
     python -m parkour_torchrl.terrain.benchmark [--nsim 64] [--nthread 2]
 
-Terrains: ``pool`` (the tile's P boxes, what the env uses), ``pool+rough``
+Terrains: ``pool`` (the tile's P boxes, what the env uses: its own and its ring of
+neighbours), ``pool, no ring`` (its own boxes only, ``ring_width=0``), ``pool+rough``
 (roughness 0.04 m in 0.5 m patches), ``grid`` (every box of the grid in every
 simulation) and ``hfield`` (the tile as one MuJoCo height field at the
 height-map resolution).
@@ -48,7 +49,8 @@ def _whole_grid_model(grid: TerrainGrid) -> mujoco.MjModel:
     for r in range(grid.num_rows):
         for c in range(grid.num_cols):
             geoms = grid.tile_geoms([r], [c])
-            for pos, size, quat in zip(geoms["pos"][0], geoms["size"][0], geoms["quat"][0]):
+            n = grid.layouts[r][c].num_boxes  # the tile's own boxes; the rest of its pool is its ring
+            for pos, size, quat in zip(geoms["pos"][0, :n], geoms["size"][0, :n], geoms["quat"][0, :n]):
                 spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size, quat=quat)
     return spec.compile()
 
@@ -95,15 +97,17 @@ def main() -> None:
     args = parser.parse_args()
 
     grid = TerrainGrid(TerrainConfig(), seed=0)
+    no_ring = TerrainGrid(TerrainConfig(ring_width=0.0), seed=0)
     rough = TerrainGrid(TerrainConfig(roughness=0.04, roughness_patch=0.5), seed=0)
     row, col = grid.num_rows - 1, grid.col_types.index(args.type)
     # stand on the first piece past the start platform, where there is terrain around the feet
     origin = grid.goals[row, col, 1].double().numpy()
     models = {
         f"pool (P={grid.pool_size})": (_pool_model(grid, row, col), origin),
+        f"pool, no ring (P={no_ring.pool_size})": (_pool_model(no_ring, row, col), origin),
         f"pool+rough (P={rough.pool_size})": (_pool_model(rough, row, col),
                                               rough.goals[row, col, 1].double().numpy()),
-        f"grid ({grid.num_rows * grid.num_cols * grid.pool_size} boxes)": (_whole_grid_model(grid), origin),
+        f"grid ({sum(t.num_boxes for row in grid.layouts for t in row)} boxes)": (_whole_grid_model(grid), origin),
         "hfield": (_hfield_model(grid, row, col), origin),
     }
     scan = np.array([(x, y) for x in SCANDOTS_X for y in SCANDOTS_Y])

@@ -50,8 +50,8 @@ class TerrainConfig:
     10 x 40 grid. Roughness is off by default (``roughness=0``): with boxes only,
     it splits every ground slab into ``roughness_patch`` squares of random height
     in ``u[-roughness, roughness]``, which multiplies the geom pool (0.04 m in
-    0.5 m patches: P = 294 instead of 9, and 6x the CPU time per simulation
-    substep; ``python -m parkour_torchrl.terrain.benchmark``).
+    0.5 m patches: P = 704 instead of 35, the ring's included, and 20x the CPU time
+    per simulation substep; ``python -m parkour_torchrl.terrain.benchmark``).
 
     Box heights (the type of the paper's 32 cm real-world test) grow linearly
     with the row, ``box_height = (0.12, 0.48)``: with 10 rows, row ``r`` gives
@@ -107,6 +107,16 @@ class TerrainConfig:
         edge_threshold: an x-direction height jump above this (m) marks an edge.
         edge_dilation: the edge mask is dilated by this many cells along x.
         safety_floor_z: height of the plane that catches robots leaving the tile.
+        ring_width: a simulation holds, besides its own tile, every box of the
+            world that comes within this distance (m) of the tile: its neighbours'
+            and, past the grid, EP's flat border at 0 m. EP's robots walk on one
+            height field with every tile in it; a simulation here holds one tile,
+            and without the ring the height map (which shows the neighbours)
+            and the simulation (which would show the safety floor) disagree
+            wherever a scandot lands off the tile. Scandots reach
+            ``hypot(1.2, 0.75) = 1.415`` m from the base, so the default 2 m keeps
+            them true while the base is within 0.58 m of its tile; 0 turns the
+            ring off.
 
     Examples:
         >>> cfg = TerrainConfig(num_rows=4, num_cols=6)
@@ -167,12 +177,13 @@ class TerrainConfig:
     edge_threshold: float = 0.075
     edge_dilation: int = 1
     safety_floor_z: float = -3.0
+    ring_width: float = 2.0
 
     _positive_fields = (
         "tile_length", "tile_width", "horizontal_scale", "roughness_patch", "platform_length",
         "spawn_x", "ground_thickness", "pad_width", "pad_thickness", "edge_threshold",
     )
-    _non_negative_fields = ("roughness", "final_margin", "lateral_offset")
+    _non_negative_fields = ("roughness", "final_margin", "lateral_offset", "ring_width")
     _ramp_fields = (
         "box_height", "step_height", "gap_width", "hurdle_height_low", "hurdle_height_high",
         "hurdle_thickness", "pad_length_low", "pad_length_high", "pad_lateral_low",

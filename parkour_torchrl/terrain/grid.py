@@ -3,10 +3,21 @@
 All tiles share one world frame: tile ``(r, c)`` covers ``x`` in
 ``[r L, (r + 1) L]`` and ``y`` in ``[c W, (c + 1) W]``, so that spawn points,
 goals and the height map agree. A simulation, however, carries only its own
-tile: every static geom costs every substep (measured below), so each
-tile is emitted as the same fixed-size pool of ``P`` boxes, which a
-simulation's model fields are rewritten with when it moves to another tile
+tile and the ground around it: every static geom costs every substep (measured
+below), so each tile is emitted as the same fixed-size pool of ``P`` boxes, which
+a simulation's model fields are rewritten with when it moves to another tile
 (:meth:`TerrainGrid.write_tile_fields`).
+
+A pool holds the tile's own boxes, then its *ring*: every other box of the world
+that comes within ``cfg.ring_width`` of the tile (its neighbours' ground, pits and
+obstacles, whole) and, past the grid's sides, slabs of the flat border that
+surrounds EP's terrain. In EP (``legged_gym/utils/terrain.py``, ``Terrain``) the
+whole grid is one height field, so a robot near its tile's side scans and steps
+onto the neighbouring tile; with the ring, what the height map (and so the
+scandots) shows within ``ring_width`` of a tile is what that tile's simulation
+holds. Reading the simulation's own geometry instead (the safety floor beside every
+tile) would be as true and cost nothing, but would put a 3 m cliff at every tile
+side that EP does not have.
 
 Each pool box sits in its own static (jointless) body with an explicit inertial
 frame at the world origin. Two facts make a per-simulation copy of a tile valid:
@@ -17,16 +28,19 @@ inertia from the geoms it would follow the geom, and a copied ``bvh_aabb`` would
 be wrong for the body's old ``body_ipos``). The compiler also marks an unrotated
 geom as sharing its body's orientation (``geom_sameframe``), after which
 kinematics ignores ``geom_quat``; that flag is therefore copied with the rest.
+One body holding the whole pool would need the bounding-volume tree recomputed for
+each tile's geometry, and measured slower anyway (20.5 against 17.1 us per
+simulation substep, 2026-12-15, the setting below).
 
-Measured (``python -m parkour_torchrl.terrain.benchmark``: 64 Go2 simulations of
-``mujoco.batch`` standing on a gap tile, 2 threads of a 2-core machine shared with
-other jobs, medians of 5 interleaved runs; CPU time per simulation substep, which
-contention disturbs less than wall time): the tile's pool of 9 boxes 35 us; the
-same tile as one height field 59 us; every box of the default 10 x 10 grid in
-each simulation 77 us; the pool with roughness (294 boxes) 223 us. Scandot ray
-casts (64 x 132 rays) take 8 ms on the pool, 10 ms on the height field and
-178 ms on the whole grid; the torch height-map look-up the env uses instead
-takes 0.4 ms.
+Measured (``python -m parkour_torchrl.terrain.benchmark``, 2026-12-15 07:14 UTC: 64
+Go2 simulations of ``mujoco.batch`` standing on a gap tile, 2 threads of a 2-core
+machine shared with other jobs, medians of 5 interleaved runs; CPU time per
+simulation substep, which contention disturbs less than wall time): the tile's
+pool of 35 boxes (its own 9 and its ring) 16.7 us, its own 9 boxes alone 13.1 us;
+the same tile as one height field 19.6 us; every box of the default 10 x 10 grid in
+each simulation 26.5 us; the pool with roughness (704 boxes) 333 us. Scandot ray
+casts (64 x 132 rays) take 5.8 ms on the pool and 27 ms on the whole grid; the
+torch height-map look-up the env uses instead takes 0.04 ms.
 """
 
 from __future__ import annotations
@@ -81,7 +95,8 @@ class TerrainGrid:
             dilated along x by ``edge_dilation`` cells.
         horizontal_scale: cell size (m).
         map_origin: (2,) world xy of the centre of cell ``[0, 0]``.
-        pool_size: P, the number of boxes every tile emits.
+        pool_size: P, the number of boxes every tile emits: its own, then its
+            ring (the world within ``cfg.ring_width`` of it), then parked slots.
 
     Examples:
         >>> import torch
@@ -121,8 +136,8 @@ class TerrainGrid:
         Examples:
             >>> cfg = TerrainConfig(tile_length=6.0, types=("flat",), weights=(1,), flat_spacing=(0.5, 0.5))
             >>> grid = TerrainGrid.from_layouts(cfg, [[TileLayout.flat_ground(6.0, 4.0)]])
-            >>> grid.pool_size
-            1
+            >>> grid.pool_size  # its ground slab, and on each of its four sides EP's flat border
+            5
         """
         grid = cls.__new__(cls)
         grid.seed = None
@@ -180,25 +195,68 @@ class TerrainGrid:
         self.origins = torch.cat([spawn_xy, self.height_at(spawn_xy)[..., None]], -1)
         self.is_flat = torch.tensor([[tile.is_flat for tile in row] for row in self.layouts])
 
-        self.pool_size = max(tile.num_boxes for row in self.layouts for tile in row)
-        P = self.pool_size
+        self._build_pool(offsets)
+        self._tile_fields: dict[str, np.ndarray] | None = None
+
+    def _build_pool(self, offsets: np.ndarray) -> None:
+        """Each tile's pool: its own boxes, then its ring, then parked slots.
+
+        The ring (``cfg.ring_width``) is every other tile's box that comes within
+        ``ring_width`` of the tile, taken whole, and past the grid's sides slabs of
+        EP's flat border (``height_at`` reads 0 m there too): so the world a
+        simulation holds is the height map's world within that distance. Whole
+        boxes rather than boxes clipped to the ring: the count is what costs
+        (static boxes far from the robot cost ~0.05 us each per simulation substep,
+        measured 2026-12-15 with 64 Go2 simulations on a gap tile), and a whole
+        box is true further out as well.
+        """
+        cfg, rows, cols = self.cfg, self.num_rows, self.num_cols
+        L, W, ring = cfg.tile_length, cfg.tile_width, cfg.ring_width
+        centers, halves, quats, lows, highs, owner = [], [], [], [], [], []
+        for r in range(rows):
+            for c in range(cols):
+                tile = self.layouts[r][c]
+                shift = np.array([*offsets[r, c], 0.0])
+                lo, hi = tile.box_bounds()
+                centers.append(tile.centers + shift)
+                halves.append(tile.half_sizes)
+                quats.append(tile.quats())
+                lows.append(lo + shift[:2])
+                highs.append(hi + shift[:2])
+                owner.append(np.full(tile.num_boxes, r * cols + c))
+        centers, halves, quats = np.concatenate(centers), np.concatenate(halves), np.concatenate(quats)
+        lows, highs, owner = np.concatenate(lows), np.concatenate(highs), np.concatenate(owner)
+        grid_hi = np.array([rows * L, cols * W])
+        flat = np.array([1.0, 0.0, 0.0, 0.0])
+        slots: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
+        for r in range(rows):
+            for c in range(cols):
+                own = owner == r * cols + c
+                boxes = [(centers[k], halves[k], quats[k]) for k in np.flatnonzero(own)]
+                if ring > 0:
+                    near_lo = offsets[r, c] - ring
+                    near_hi = offsets[r, c] + np.array([L, W]) + ring
+                    near = ~own & (lows < near_hi - 1e-9).all(-1) & (highs > near_lo + 1e-9).all(-1)
+                    boxes += [(centers[k], halves[k], quats[k]) for k in np.flatnonzero(near)]
+                    for lo, hi in _border_pieces(near_lo, near_hi, grid_hi):
+                        top, bottom = 0.0, -cfg.ground_thickness
+                        boxes.append((np.array([*(lo + hi) / 2, (top + bottom) / 2]),
+                                      np.array([*(hi - lo) / 2, (top - bottom) / 2]), flat))
+                slots.append(boxes)
+        self.pool_size = P = max(len(boxes) for boxes in slots)
         pos = np.zeros((rows, cols, P, 3))
         size = np.full((rows, cols, P, 3), _PARK_HALF)
         quat = np.zeros((rows, cols, P, 4))
         quat[..., 0] = 1.0
         # parked boxes: far below the safety floor, under their own tile
-        pos[..., 0] = offsets[..., 0, None] + cfg.tile_length / 2
-        pos[..., 1] = offsets[..., 1, None] + cfg.tile_width / 2
+        pos[..., 0] = offsets[..., 0, None] + L / 2
+        pos[..., 1] = offsets[..., 1, None] + W / 2
         pos[..., 2] = cfg.safety_floor_z - _PARK_DEPTH
-        for r in range(rows):
-            for c in range(cols):
-                tile = self.layouts[r][c]
-                n = tile.num_boxes
-                pos[r, c, :n] = tile.centers + np.array([*offsets[r, c], 0.0])
-                size[r, c, :n] = tile.half_sizes
-                quat[r, c, :n] = tile.quats()
+        for t, boxes in enumerate(slots):
+            r, c = divmod(t, cols)
+            for i, (center, half, q) in enumerate(boxes):
+                pos[r, c, i], size[r, c, i], quat[r, c, i] = center, half, q
         self._pool_pos, self._pool_size, self._pool_quat = pos, size, quat
-        self._tile_fields: dict[str, np.ndarray] | None = None
 
     # look-ups -----------------------------------------------------------------
     @property
@@ -218,8 +276,10 @@ class TerrainGrid:
         """Ground height at world points ``xy`` (..., 2), bilinear between cell centres.
 
         Exact wherever the four surrounding cell centres lie on one flat or
-        tilted face; within one cell of an edge it blends the two sides. Points
-        off the grid take the nearest border cell.
+        tilted face; within one cell of an edge it blends the two sides. Off the
+        grid lies EP's flat border (``legged_gym/utils/terrain.py``, ``Terrain``:
+        ``border_size`` of ground at 0 m around the tiles): points there read 0 m,
+        as the ring slabs of the simulations at the grid's sides hold.
 
         Examples:
             >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=1, types=("flat",), weights=(1,)))
@@ -234,7 +294,9 @@ class TerrainGrid:
         # transposed map lets world (x, y) be grid_sample's (width, height) as they
         # come, with no column swap (measured ~2x cheaper at 256 envs x 132 points)
         norm = torch.addcmul(bias, xy.to(scale.dtype), scale)
-        out = F.grid_sample(sample_map, norm.view(1, -1, 1, 2), mode="bilinear", padding_mode="border",
+        # zero padding: the cells past the grid are EP's flat border at 0 m, blended with
+        # the border cells like any two neighbouring cells
+        out = F.grid_sample(sample_map, norm.view(1, -1, 1, 2), mode="bilinear", padding_mode="zeros",
                             align_corners=True)
         return out.view(xy.shape[:-1])
 
@@ -487,6 +549,25 @@ class TerrainGrid:
     def __repr__(self) -> str:
         return (f"TerrainGrid(rows={self.num_rows}, cols={self.num_cols}, types={self.col_types},"
                 f" pool_size={self.pool_size}, device={self.device})")
+
+
+def _border_pieces(lo: np.ndarray, hi: np.ndarray, grid_hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The parts of the rectangle ``[lo, hi]`` (xy) outside the grid ``[0, grid_hi]``, as rectangles.
+
+    Up to four, not overlapping: the strips before and past the grid along x at
+    full height, then along y between them.
+    """
+    pieces = []
+    if lo[0] < 0:
+        pieces.append((np.array([lo[0], lo[1]]), np.array([0.0, hi[1]])))
+    if hi[0] > grid_hi[0]:
+        pieces.append((np.array([grid_hi[0], lo[1]]), np.array([hi[0], hi[1]])))
+    x0, x1 = max(lo[0], 0.0), min(hi[0], grid_hi[0])
+    if lo[1] < 0 and x1 > x0:
+        pieces.append((np.array([x0, lo[1]]), np.array([x1, 0.0])))
+    if hi[1] > grid_hi[1] and x1 > x0:
+        pieces.append((np.array([x0, grid_hi[1]]), np.array([x1, hi[1]])))
+    return pieces
 
 
 def _edge_mask(height_map: torch.Tensor, threshold: float, dilation: int) -> torch.Tensor:

@@ -78,12 +78,17 @@ class TileLayout:
         half = self.rolls / 2
         return np.stack([np.cos(half), np.sin(half), np.zeros_like(half), np.zeros_like(half)], -1)
 
-    def footprint(self) -> tuple[np.ndarray, np.ndarray]:
-        """(min xy, max xy) over all boxes, tilted boxes' full cross-section included."""
+    def box_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 2) min xy and (n, 2) max xy of each box, tilted boxes' full cross-section included."""
         c, s = np.abs(np.cos(self.rolls)), np.abs(np.sin(self.rolls))
         reach_y = self.half_sizes[:, 1] * c + self.half_sizes[:, 2] * s
         lo = np.stack([self.centers[:, 0] - self.half_sizes[:, 0], self.centers[:, 1] - reach_y], -1)
         hi = np.stack([self.centers[:, 0] + self.half_sizes[:, 0], self.centers[:, 1] + reach_y], -1)
+        return lo, hi
+
+    def footprint(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min xy, max xy) over all boxes, tilted boxes' full cross-section included."""
+        lo, hi = self.box_bounds()
         return lo.min(0), hi.max(0)
 
     def tops(self) -> np.ndarray:

@@ -1,9 +1,15 @@
-"""Helpers of the terrain tests: compile one tile, cast vertical rays at it."""
+"""Helpers of the terrain tests: compile one tile, move simulations, cast vertical rays at them."""
 
 import mujoco
 import numpy as np
+import torch
+from mujoco import batch as mjb
 
 from parkour_torchrl.terrain import TerrainGrid
+
+# Bilinear look-ups between 5 cm cell centres blend the two sides of an edge within half
+# a cell of it: 2.5 cm, and a little for float32 cell coordinates 180 m from the origin.
+EDGE_BAND = 0.026
 
 
 def compile_tile(grid: TerrainGrid, row: int, col: int) -> mujoco.MjModel:
@@ -28,3 +34,35 @@ def ray_heights(model: mujoco.MjModel, xy: np.ndarray, z_top: float = 5.0, with_
         geoms[k] = geomid[0]
         normals[k] = normal
     return (heights, geoms, normals) if with_normals else (heights, geoms)
+
+
+def simulation_models(grid: TerrainGrid, tiles) -> list[mujoco.MjModel]:
+    """One simulation per (row, col) of ``tiles``, moved there as ParkourEnv moves them.
+
+    One model compiled at tile (0, 0), a ``mujoco.batch`` of ``len(tiles)`` simulations,
+    :meth:`TerrainGrid.write_tile_fields`, then each simulation's own model.
+    """
+    spec = mujoco.MjSpec()
+    grid.add_to_spec(spec)
+    sims = mjb.Batch(spec.compile(), nsim=len(tiles), nthread=1)
+    grid.write_tile_fields(sims, np.arange(len(tiles)), [t[0] for t in tiles], [t[1] for t in tiles])
+    return [sims.get_model(i) for i in range(len(tiles))]
+
+
+def map_errors(grid: TerrainGrid, model: mujoco.MjModel, xy: np.ndarray, band: float = EDGE_BAND):
+    """|height_at - ray height| at ``xy``, and whether each point is ``band`` away from every edge.
+
+    A point is away from edges when rays at the 8 points ``band`` from it in x, y and
+    diagonally hit the plane that the ray at the point hit (same height along its
+    normal): no jump or crease lies within ``band`` of it.
+    """
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    offsets = np.array([(dx, dy) for dx in (-band, 0.0, band) for dy in (-band, 0.0, band)])
+    heights, _, normals = ray_heights(model, (xy[:, None] + offsets[None]).reshape(-1, 2), with_normals=True)
+    heights, normals = heights.reshape(len(xy), 9), normals.reshape(len(xy), 9, 3)
+    h0, n0 = heights[:, 4:5], normals[:, 4]
+    with np.errstate(invalid="ignore"):
+        plane = h0 - (n0[:, None, 0] * offsets[None, :, 0] + n0[:, None, 1] * offsets[None, :, 1]) / n0[:, None, 2]
+        away = np.isfinite(h0[:, 0]) & (np.abs(heights - plane) < 1e-6).all(1)
+    looked_up = grid.height_at(torch.tensor(xy)).double().numpy()
+    return np.abs(looked_up - heights[:, 4]), away

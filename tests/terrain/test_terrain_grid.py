@@ -128,8 +128,11 @@ def test_lookups_accept_any_leading_shape(grid):
     assert grid.height_at(pts[0, 0, 0]).shape == ()
     with pytest.raises(ValueError, match="xy"):
         grid.height_at(torch.zeros(4, 3))
-    # off the grid: the nearest border cell
-    assert float(grid.height_at(torch.tensor([-50.0, -50.0]))) == float(grid.height_map[0, 0])
+    # off the grid: EP's flat border at 0 m, whatever the border cells hold
+    assert grid.height_at(torch.tensor([[-50.0, -50.0], [200.0, 20.0]])).tolist() == [0.0, 0.0]
+    pit = TerrainGrid(TerrainConfig(num_rows=1, num_cols=1, types=("gap",), weights=(1.0,)))
+    border_cell, beside = pit.height_at(torch.tensor([[9.0, 0.025], [9.0, -0.5]])).tolist()
+    assert border_cell < -0.1 and beside == 0.0
 
 
 def test_same_seed_same_grid_other_seed_other_grid():

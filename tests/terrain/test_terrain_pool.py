@@ -1,12 +1,15 @@
 """One tile per simulation: the fixed geom pool and the per-simulation tile move."""
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
 import torch
-from tests.terrain.terrain_helpers import compile_tile
+from tests.terrain.terrain_helpers import compile_tile, map_errors, simulation_models
 from mujoco import batch as mjb
 
+from parkour_torchrl.layout import SCANDOTS_X, SCANDOTS_Y
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid
 
 BALL_RADIUS = 0.1
@@ -22,11 +25,17 @@ def _spec_with_ball(grid, row, col):
     return spec
 
 
-def test_every_tile_emits_the_same_small_pool(grid):
+def _expanded(grid, rows, cols, margin):
+    """(n, 2) low and high xy corners of tiles (rows, cols) grown by ``margin``."""
+    lo = np.stack([rows * grid.cfg.tile_length, cols * grid.cfg.tile_width], -1) - margin
+    return lo, lo + np.array([grid.cfg.tile_length, grid.cfg.tile_width]) + 2 * margin
+
+
+def test_every_tile_emits_the_same_pool_its_boxes_then_its_ring(grid):
     P = grid.pool_size
-    assert P == 9  # gaps and pads: pit floor, start, 6 pieces, final platform
     rows, cols = np.meshgrid(np.arange(grid.num_rows), np.arange(grid.num_cols), indexing="ij")
-    geoms = grid.tile_geoms(rows.ravel(), cols.ravel())
+    rows, cols = rows.ravel(), cols.ravel()
+    geoms = grid.tile_geoms(rows, cols)
     assert geoms["pos"].shape == geoms["size"].shape == (grid.num_rows * grid.num_cols, P, 3)
     assert geoms["quat"].shape == (grid.num_rows * grid.num_cols, P, 4)
     assert (geoms["size"] > 0).all()
@@ -35,13 +44,52 @@ def test_every_tile_emits_the_same_small_pool(grid):
     tops = geoms["pos"][..., 2] + geoms["size"][..., 2]
     parked = tops < grid.cfg.safety_floor_z
     assert parked.any() and (geoms["pos"][parked][:, 2] < grid.cfg.safety_floor_z - 10).all()
-    # used slots stay on their own tile
-    used = ~parked
-    lo = geoms["pos"][..., :2] - geoms["size"][..., :2]
-    tile_x0 = (rows.ravel() * grid.cfg.tile_length)[:, None]
-    tile_y0 = (cols.ravel() * grid.cfg.tile_width)[:, None]
-    assert (lo[..., 0][used] >= np.broadcast_to(tile_x0, used.shape)[used] - 1e-6).all()
-    assert (lo[..., 1][used] >= np.broadcast_to(tile_y0, used.shape)[used] - 0.1).all()
+    # the first slots hold the tile's own boxes, as its layout places them
+    for k, (r, c) in enumerate(zip(rows, cols)):
+        tile = grid.layouts[r][c]
+        shift = [r * grid.cfg.tile_length, c * grid.cfg.tile_width, 0.0]
+        np.testing.assert_allclose(geoms["pos"][k, :tile.num_boxes], tile.centers + shift)
+        np.testing.assert_allclose(geoms["size"][k, :tile.num_boxes], tile.half_sizes)
+    # every used slot comes within ring_width of its tile: the tile's neighbours, never further
+    lo, hi = _expanded(grid, rows, cols, grid.cfg.ring_width)
+    box_lo = geoms["pos"][..., :2] - geoms["size"][..., :2]
+    box_hi = geoms["pos"][..., :2] + geoms["size"][..., :2]
+    near = (box_lo < hi[:, None]).all(-1) & (box_hi > lo[:, None]).all(-1)
+    assert near[~parked].all()
+    # with the ring, a pool is several times a tile's 9 boxes (gaps and pads: pit floor,
+    # start, 6 pieces, final platform); without it, just those
+    assert 9 < P <= 50
+    assert TerrainGrid(grid.cfg.replace(ring_width=0.0), seed=0).pool_size == 9
+
+
+def _off_tile_points(grid, row, col, n, reach, rng):
+    """``n`` random points off tile (row, col) that lie within ``reach`` of it."""
+    lo, hi = _expanded(grid, np.array([row]), np.array([col]), reach)
+    tile_lo, tile_hi = _expanded(grid, np.array([row]), np.array([col]), 0.0)
+    out = np.empty((0, 2))
+    while len(out) < n:
+        pts = rng.uniform(lo[0], hi[0], (4 * n, 2))
+        off = ~((pts > tile_lo[0]) & (pts < tile_hi[0])).all(-1)
+        out = np.concatenate([out, pts[off]])
+    return out[:n]
+
+
+def test_simulations_hold_the_ground_the_map_shows_around_their_tile(grid):
+    """Off its tile, out to where a scandot can land, a simulation holds what height_at reads.
+
+    Tiles of every type at both ends of the grid, and both sides of it: neighbours'
+    ground, pits and obstacles, and past the grid EP's flat border.
+    """
+    reach = math.hypot(max(map(abs, SCANDOTS_X)), max(map(abs, SCANDOTS_Y)))
+    assert grid.cfg.ring_width >= reach
+    first_col = {t: grid.col_types.index(t) for t in dict.fromkeys(grid.col_types)}
+    tiles = [(r, c) for r in (0, grid.num_rows - 1) for c in first_col.values()]
+    tiles += [(0, grid.num_cols - 1), (4, grid.num_cols - 1), (grid.num_rows - 1, grid.num_cols - 1)]
+    rng = np.random.default_rng(0)
+    for (row, col), model in zip(tiles, simulation_models(grid, tiles)):
+        errors, away = map_errors(grid, model, _off_tile_points(grid, row, col, 250, reach, rng))
+        assert away.mean() > 0.8, (row, col)
+        assert errors[away].max() < 1e-3, (row, col, errors[away].max(), (errors[away] >= 1e-3).sum())
 
 
 def test_add_to_spec_names_pool_and_floor(grid):
@@ -146,8 +194,10 @@ def test_write_tile_fields_checks_arguments(grid):
 
 
 def test_small_grid_pool_is_per_grid():
-    flat_only = TerrainGrid(TerrainConfig(num_rows=2, num_cols=2, types=("flat",), weights=(1,)))
-    assert flat_only.pool_size == 1
+    cfg = TerrainConfig(num_rows=2, num_cols=2, types=("flat",), weights=(1,))
+    # its own slab, the three others within the ring, the border on two sides
+    assert TerrainGrid(cfg).pool_size == 6
+    assert TerrainGrid(cfg.replace(ring_width=0.0)).pool_size == 1
 
 
 def test_tile_fields_from_chunked_catalogues(monkeypatch):

@@ -172,4 +172,4 @@ def test_roughness_perturbs_the_ground_within_bounds():
     rough = _grid("flat", roughness=0.04, roughness_patch=1.0)
     h = _tile_heights(rough, 1, 0)
     assert 0.01 < np.abs(h).max() <= 0.04 + 1e-6
-    assert rough.pool_size > smooth.pool_size == 1
+    assert rough.pool_size > smooth.pool_size
