@@ -94,7 +94,13 @@ class TerrainConfig:
         pad_length_low: ramp, lower bound of the pad length along x (m).
         pad_length_high: ramp, upper bound of the pad length along x (m).
         pad_width: pad size along y (m).
-        pad_thickness: thickness of a pad slab (m).
+        pad_thickness: thickness of a pad slab (m). A pad is a box rolled about
+            x, so the side face under its raised edge leans out past the edge by
+            ``pad_thickness * sin(roll)``; that overhang must stay under half a
+            cell, where the height map (the upper surface at cell centres) puts
+            the drop to the pit, as EP's height-field pads have it (vertical walls
+            at the pad's last cell, ``legged_gym/utils/terrain.py``,
+            ``parkour_terrain``). 0.05 m at the steepest default tilt: 2.2 cm.
         pad_gap_low: ramp, lower bound of the x gap between pads (m; may be
             negative: pads then overlap in x, as in EP).
         pad_gap_high: ramp, upper bound of the x gap between pads (m).
@@ -164,7 +170,7 @@ class TerrainConfig:
     pad_length_low: Ramp = (0.9, 0.6)
     pad_length_high: Ramp = (1.0, 0.8)
     pad_width: float = 1.0
-    pad_thickness: float = 0.1
+    pad_thickness: float = 0.05
     pad_gap_low: Ramp = (-0.1, -0.1)
     pad_gap_high: Ramp = (0.1, 0.4)
     pad_lateral_low: Ramp = (0.2, 0.2)
@@ -256,6 +262,16 @@ class TerrainConfig:
             raise ValueError(
                 f"TerrainConfig.safety_floor_z ({self.safety_floor_z}) must lie below the deepest"
                 " pit and the ground slabs"
+            )
+        steepest = math.atan2(max(self.pad_incline), self.pad_width / 2)
+        overhang = self.pad_thickness * math.sin(steepest)
+        if overhang >= self.horizontal_scale / 2:
+            raise ValueError(
+                f"TerrainConfig.pad_thickness ({self.pad_thickness}): at the steepest pad tilt"
+                f" ({math.degrees(steepest):.1f} deg) the slab's side leans {overhang:.4f} m out past"
+                f" the pad's edge, over the pit; it must stay under half a cell"
+                f" (horizontal_scale / 2 = {self.horizontal_scale / 2}), e.g. pad_thickness <"
+                f" {self.horizontal_scale / 2 / max(math.sin(steepest), 1e-12):.4f}"
             )
         self._check_fits()
 

@@ -55,6 +55,10 @@ def test_paper_box_height_is_row_five_of_ten():
         ({"spawn_x": 3.0}, "spawn_x"),
         ({"edge_dilation": -1}, "edge_dilation"),
         ({"safety_floor_z": -0.5}, "safety_floor_z"),
+        ({"ring_width": -1.0}, "ring_width"),
+        # a 10 cm pad tilted 26.6 deg leans 4.5 cm out over the pit, past half a cell
+        ({"pad_thickness": 0.1}, "pad_thickness"),
+        ({"pad_incline": (0.0, 0.5)}, "pad_thickness"),
     ],
 )
 def test_bad_configuration_names_the_field(changes, field):

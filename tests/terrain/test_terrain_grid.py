@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 import torch
-from tests.terrain.terrain_helpers import compile_tile, ray_heights
+from tests.terrain.terrain_helpers import compile_tile, map_errors, ray_heights, simulation_models
 
 from parkour_torchrl.terrain import TerrainConfig, TerrainGrid
 
@@ -133,6 +133,33 @@ def test_lookups_accept_any_leading_shape(grid):
     pit = TerrainGrid(TerrainConfig(num_rows=1, num_cols=1, types=("gap",), weights=(1.0,)))
     border_cell, beside = pit.height_at(torch.tensor([[9.0, 0.025], [9.0, -0.5]])).tolist()
     assert border_cell < -0.1 and beside == 0.0
+
+
+def test_tilted_pads_end_where_the_height_map_ends_them():
+    """Across the edges of tilted pads, the simulation and the height map agree.
+
+    A pad is a box rolled about x; its side face under the raised edge leans out over
+    the pit, and must not reach the next cell centre, where the map reads pit.
+    """
+    cfg = TerrainConfig(num_rows=2, num_cols=3, types=("pads",), weights=(1.0,))
+    grid = TerrainGrid(cfg, seed=2)
+    tiles = [(1, c) for c in range(3)]  # difficulty 1: the steepest tilt
+    rng = np.random.default_rng(0)
+    checked = 0
+    for (row, col), model in zip(tiles, simulation_models(grid, tiles)):
+        tile = grid.layouts[row][col]
+        lo, hi = tile.box_bounds()
+        pts = []
+        for k in np.flatnonzero(tile.rolls != 0):
+            x = rng.uniform(lo[k, 0], hi[k, 0], 100)
+            edge_y = tile.centers[k, 1] + rng.choice([-1, 1], 100) * tile.half_sizes[k, 1] * np.cos(tile.rolls[k])
+            pts.append(np.stack([x, edge_y + rng.uniform(-0.12, 0.12, 100)], -1))
+        pts = np.concatenate(pts) + [row * cfg.tile_length, col * cfg.tile_width]
+        errors, away = map_errors(grid, model, pts)
+        assert away.mean() > 0.4
+        assert errors[away].max() < 1e-3, (col, errors[away].max(), (errors[away] >= 1e-3).sum())
+        checked += away.sum()
+    assert checked > 500
 
 
 def test_same_seed_same_grid_other_seed_other_grid():
