@@ -18,9 +18,13 @@ def compile_tile(grid: TerrainGrid, row: int, col: int) -> mujoco.MjModel:
     return spec.compile()
 
 
-def ray_heights(model: mujoco.MjModel, xy: np.ndarray, z_top: float = 5.0, with_normals: bool = False):
-    """Height hit by a vertical ray cast down from z_top at each xy, the geom it hit (and the normal)."""
-    data = mujoco.MjData(model)
+def ray_heights(model: mujoco.MjModel, xy: np.ndarray, z_top: float = 5.0, with_normals: bool = False,
+                data: mujoco.MjData | None = None):
+    """Height hit by a vertical ray cast down from z_top at each xy, the geom it hit (and the normal).
+
+    ``data``: the state to cast in (a fresh one at the model's reference pose if None).
+    """
+    data = mujoco.MjData(model) if data is None else data
     mujoco.mj_forward(model, data)
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     heights, geoms = np.empty(len(xy)), np.empty(len(xy), np.int64)
@@ -49,7 +53,8 @@ def simulation_models(grid: TerrainGrid, tiles) -> list[mujoco.MjModel]:
     return [sims.get_model(i) for i in range(len(tiles))]
 
 
-def map_errors(grid: TerrainGrid, model: mujoco.MjModel, xy: np.ndarray, band: float = EDGE_BAND):
+def map_errors(grid: TerrainGrid, model: mujoco.MjModel, xy: np.ndarray, band: float = EDGE_BAND,
+               data: mujoco.MjData | None = None):
     """|height_at - ray height| at ``xy``, and whether each point is ``band`` away from every edge.
 
     A point is away from edges when rays at the 8 points ``band`` from it in x, y and
@@ -58,7 +63,8 @@ def map_errors(grid: TerrainGrid, model: mujoco.MjModel, xy: np.ndarray, band: f
     """
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     offsets = np.array([(dx, dy) for dx in (-band, 0.0, band) for dy in (-band, 0.0, band)])
-    heights, _, normals = ray_heights(model, (xy[:, None] + offsets[None]).reshape(-1, 2), with_normals=True)
+    heights, _, normals = ray_heights(model, (xy[:, None] + offsets[None]).reshape(-1, 2), with_normals=True,
+                                      data=data)
     heights, normals = heights.reshape(len(xy), 9), normals.reshape(len(xy), 9, 3)
     h0, n0 = heights[:, 4:5], normals[:, 4]
     with np.errstate(invalid="ignore"):
