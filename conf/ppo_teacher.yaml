@@ -10,7 +10,7 @@ defaults:
 seed: 0
 device: cpu
 exp_name: ppo_teacher_${model.name}
-resume: null          # path to a checkpoint (e.g. .../checkpoints/last.pt) to continue from
+resume: null          # a checkpoint (.../checkpoints/last.pt) to continue from: its config, these overrides on top, in its run folder
 noise: true           # paper Table II noise and contact flips on the actor's observations
 torch_threads: 1      # intra-op threads of torch on CPU (the simulation has its own); null: torch's default
 
@@ -43,6 +43,8 @@ checkpoint:
 
 hydra:
   run:
-    dir: outputs/ppo_teacher/${model.name}/${now:%Y-%m-%d_%H-%M-%S}
+    # A resumed run continues in its checkpoint's run folder (resolver registered by the recipe).
+    dir: ${resume_run_dir:${resume},outputs/ppo_teacher/${model.name}/${now:%Y-%m-%d_%H-%M-%S}}
+  output_subdir: ${resume_output_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S}}
   job:
     chdir: false

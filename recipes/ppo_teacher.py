@@ -3,11 +3,15 @@
     python recipes/ppo_teacher.py model=moe                       # small CPU run
     python recipes/ppo_teacher.py model=mlp_large env.num_envs=16 algo.max_iterations=2 logger=csv
     python recipes/ppo_teacher.py model=moe env=paper device=cuda  # paper scale
-    python recipes/ppo_teacher.py resume=outputs/.../checkpoints/last.pt
+    python recipes/ppo_teacher.py resume=outputs/.../checkpoints/last.pt algo.max_iterations=300
 
 The run directory (Hydra's ``hydra.run.dir``) receives ``checkpoints/last.pt`` (every
 iteration) and ``checkpoints/iter_<n>.pt`` (every ``checkpoint.every``), the CSV
-scalars, the W&B offline run and ``learning_curves.png``.
+scalars, the W&B offline run and ``learning_curves.png``. A resumed run takes the
+checkpoint's configuration (overrides on the command line apply on top) and continues
+in the checkpoint's run directory. Ctrl-C stops cleanly after closing the loggers and
+drawing the plot; ``last.pt`` holds the last completed iteration. Bad input exits with
+one line on stderr and status 2.
 """
 
 from __future__ import annotations
@@ -36,40 +40,53 @@ from parkour_torchrl.objectives import (
     ppo_update,
 )
 from parkour_torchrl.utils import (
-    check_positive,
+    check_ppo_teacher_config,
     close_loggers,
     csv_scalars_dir,
     curriculum_metrics,
     load_checkpoint,
+    load_model_state,
     log_metrics,
     make_loggers,
+    exit_on_config_error,
     make_training_checkpoint,
+    prepare_run_dir,
+    register_resolvers,
+    resolve_device,
     restore_random_state,
     restore_training_checkpoint,
+    resume_config,
     rollout_metrics,
     save_checkpoint,
 )
+from parkour_torchrl.utils.runs import INTERRUPTED_EXIT, hydra_groups
 
-POSITIVE_FIELDS = (
-    "env.num_envs", "algo.max_iterations", "algo.steps_per_env", "algo.epochs",
-    "algo.num_minibatches", "algo.history_update_every", "checkpoint.every", "torch_threads",
-    "model.num_experts", "model.top_k",
-)
+register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
-    """Runs the PPO teacher described by ``cfg``; returns the per-iteration metrics."""
-    check_positive(cfg, POSITIVE_FIELDS)  # before anything is built
+    """Runs the PPO teacher described by ``cfg``; returns the per-iteration metrics and how the run ended."""
+    check_ppo_teacher_config(cfg)  # before anything is built
+    device = resolve_device(cfg.device)
     run_dir = Path(run_dir)
-    device = torch.device(cfg.device)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)  # small CPU matmuls lose to thread contention
     torch.manual_seed(cfg.seed)
     algo = cfg.algo
+    checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
+    if checkpoint is not None:
+        if checkpoint["iteration"] + 1 >= algo.max_iterations:
+            print(f"nothing to do: {cfg.resume} completed {checkpoint['iteration'] + 1} of algo.max_iterations="
+                  f"{algo.max_iterations} iterations; raise algo.max_iterations to train further")
+            return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
+                    "stopped": "complete"}
+        print(prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
 
-    # Networks first: a bad model field fails before the (slow) env is built.
+    # Networks first: a bad model field, or a checkpoint of another model, fails before the (slow) env is built.
     model_kwargs = {k: v for k, v in cfg.model.items() if k != "name"}
     model = TeacherModel(cfg.model.name, init_action_std=algo.init_action_std, **model_kwargs).to(device)
+    if checkpoint is not None:
+        load_model_state(model, checkpoint, path=cfg.resume)
     env_kwargs = {k: v for k, v in cfg.env.items() if k != "name"}
     env = TransformedEnv(
         ParkourEnv(device=device, seed=cfg.seed, **env_kwargs), teacher_env_transforms(noise=cfg.noise)
@@ -96,26 +113,26 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         if algo.adaptive_kl else None
     )
 
-    start, checkpoint = 0, None
-    if cfg.resume:
-        checkpoint = load_checkpoint(cfg.resume)
+    start = 0
+    if checkpoint is not None:
         start = restore_training_checkpoint(checkpoint, model=model, optimizers=optimizers, env=env,
                                             path=cfg.resume)
     frames_per_batch = cfg.env.num_envs * algo.steps_per_env
-    remaining = max(algo.max_iterations - start, 0)
+    remaining = algo.max_iterations - start
     plain_cfg = OmegaConf.to_container(cfg, resolve=True)
     loggers = make_loggers(cfg.logger.kind, run_dir, exp_name=cfg.exp_name,
                            wandb_mode=cfg.logger.mode, wandb_project=cfg.logger.project, config=plain_cfg)
     history: list[dict[str, float]] = []
     ckpt_dir = run_dir / "checkpoints"
-    if remaining:
-        collector = Collector(
-            env, model.policy, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * remaining,
-            device=device, auto_register_policy_transforms=False,
-        )
-        if checkpoint is not None:  # after the collector's env reset (see restore_random_state)
-            restore_random_state(checkpoint, env)
-        bar = tqdm(range(start, algo.max_iterations), desc="ppo_teacher", dynamic_ncols=True)
+    stopped = "done"
+    collector = Collector(
+        env, model.policy, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * remaining,
+        device=device, auto_register_policy_transforms=False,
+    )
+    if checkpoint is not None:  # after the collector's env reset (see restore_random_state)
+        restore_random_state(checkpoint, env)
+    bar = tqdm(range(start, algo.max_iterations), desc="ppo_teacher", dynamic_ncols=True)
+    try:
         t_collect = time.perf_counter()
         for it, batch in zip(bar, collector):
             collect_s = time.perf_counter() - t_collect
@@ -149,18 +166,33 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             if (it + 1) % cfg.checkpoint.every == 0:
                 save_checkpoint(ckpt, ckpt_dir / f"iter_{it + 1:06d}.pt")
             t_collect = time.perf_counter()
+    except KeyboardInterrupt:
+        # The iteration in progress is dropped: last.pt holds the last completed one.
+        stopped = "interrupted"
+    finally:
+        bar.close()
         collector.shutdown()
-    close_loggers(loggers)
-    env.close()
-    scalars = csv_scalars_dir(run_dir, cfg.exp_name)
-    if scalars.is_dir():
-        plot_learning_curves(scalars, run_dir / "learning_curves.png", title=f"PPO teacher ({cfg.model.name})")
-    return {"history": history, "run_dir": run_dir, "start_iteration": start}
+        close_loggers(loggers)
+        env.close()
+        scalars = csv_scalars_dir(run_dir, cfg.exp_name)
+        if scalars.is_dir() and any(scalars.rglob("*.csv")):
+            plot_learning_curves(scalars, run_dir / "learning_curves.png", title=f"PPO teacher ({cfg.model.name})")
+    if stopped == "interrupted":
+        done = start + len(history)
+        where = (f"last.pt holds iteration {done - 1}; continue with: python recipes/ppo_teacher.py "
+                 f"resume={ckpt_dir / 'last.pt'}") if done > 0 else "no iteration completed, no checkpoint written"
+        print(f"interrupted: {where} (plot: {run_dir / 'learning_curves.png'})")
+    return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped}
 
 
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    train(cfg, HydraConfig.get().runtime.output_dir)
+    hydra_cfg = HydraConfig.get()
+    with exit_on_config_error("ppo_teacher"):
+        cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
+        result = train(cfg, hydra_cfg.runtime.output_dir)
+    if result["stopped"] == "interrupted":
+        raise SystemExit(INTERRUPTED_EXIT)
 
 
 if __name__ == "__main__":

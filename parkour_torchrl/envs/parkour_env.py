@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 from typing import Any, Iterator, Mapping
 
 import mujoco
@@ -32,6 +33,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from parkour_torchrl import layout
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs import terminations as term_fns
 from parkour_torchrl.envs.backends.base import SimBackend
@@ -43,6 +45,7 @@ from parkour_torchrl.envs.state import StateReader, index_as_slice, yaw_to_quat
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
 from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
+from parkour_torchrl.utils.config import resolve_device
 
 BACKENDS = ("mujoco_batch",)
 _CURRICULUM_KEYS = ("max_init_level", "promote_distance_ratio", "demote_distance_ratio")
@@ -52,8 +55,14 @@ def _positive(name: str, value: Any, *, integer: bool = False, allow_zero: bool 
     ok_type = isinstance(value, int) and not isinstance(value, bool) if integer else isinstance(value, (int, float)) and not isinstance(value, bool)
     if not ok_type or not math.isfinite(value) or (value < 0 if allow_zero else value <= 0):
         kind = "an integer" if integer else "a number"
-        raise ValueError(f"{name} must be {kind} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+        raise ConfigError(f"{name} must be {kind} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
     return value
+
+
+def _fresh_seed() -> int:
+    # OS entropy, not torch's global RNG: ParallelEnv workers are fresh processes whose
+    # global RNG starts from the same default seed.
+    return int.from_bytes(os.urandom(8), "little") >> 1
 
 
 @contextlib.contextmanager
@@ -79,22 +88,22 @@ def _torch_threads(num: int | None) -> Iterator[None]:
         torch.set_num_threads(previous)
 
 
-def _make_terrain(terrain: TerrainGrid | Mapping | None, seed: int | None) -> TerrainGrid:
+def _make_terrain(terrain: TerrainGrid | Mapping | None, seed: int) -> TerrainGrid:
     if isinstance(terrain, TerrainGrid):
         return terrain
     if terrain is None:
         terrain = {}
     if not isinstance(terrain, Mapping):
-        raise ValueError(f"terrain must be a TerrainGrid, a dict of TerrainConfig fields or None, got {type(terrain).__name__}")
+        raise ConfigError(f"terrain must be a TerrainGrid, a dict of TerrainConfig fields or None, got {type(terrain).__name__}")
     cfg = dict(terrain)
-    terrain_seed = cfg.pop("seed", 0 if seed is None else seed)
+    terrain_seed = cfg.pop("seed", seed)
     for key in ("types", "weights"):
         if key in cfg and cfg[key] is not None:
             cfg[key] = tuple(cfg[key])
     try:
         config = TerrainConfig(**cfg)
-    except TypeError as error:
-        raise ValueError(f"terrain: {error}") from None
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"terrain: {error}") from None
     return TerrainGrid(config, seed=int(terrain_seed))
 
 
@@ -132,13 +141,18 @@ class ParkourEnv(EnvBase):
         torch_threads: intra-op torch threads while the env computes observations and
             rewards (restored afterwards); ``None`` leaves the caller's setting.
         backend: simulator backend, one of ``("mujoco_batch",)``.
-        device: where output tensors live (simulation runs on CPU).
-        seed: seed of the env's generator (randomisation, spawn, curriculum).
+        device: where output tensors live (simulation runs on CPU); ``"cpu"``, ``"cuda"``
+            or ``"cuda:<index>"`` of this machine.
+        seed: seed of the env's generator (randomisation, spawn, curriculum) and, unless
+            ``terrain`` names its own, of the terrain. ``None`` draws a fresh seed from
+            the OS, as unseeded torch and TorchRL do, so the workers of a ``ParallelEnv``
+            built without ``set_seed`` differ; :attr:`initial_seed` tells which was used.
 
     Attributes:
         mj_model: the compiled :class:`mujoco.MjModel` that is stepped.
         terrain: the :class:`TerrainGrid`.
         num_diverged: count of diverged or non-finite simulations so far.
+        initial_seed: the seed the env was built with (drawn from the OS for ``seed=None``).
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -190,29 +204,33 @@ class ParkourEnv(EnvBase):
             _positive("torch_threads", torch_threads, integer=True)
         self.torch_threads = torch_threads
         if not isinstance(min_base_height, (int, float)) or not math.isfinite(min_base_height):
-            raise ValueError(f"min_base_height must be a finite number, got {min_base_height!r}")
+            raise ConfigError(f"min_base_height must be a finite number, got {min_base_height!r}")
         for name, flag in (("action_delay", action_delay), ("clip_reward_at_zero", clip_reward_at_zero)):
             if not isinstance(flag, bool):
-                raise ValueError(f"{name} must be a bool, got {flag!r}")
+                raise ConfigError(f"{name} must be a bool, got {flag!r}")
         if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-        if seed is not None and not isinstance(seed, int):
-            raise ValueError(f"seed must be an int or None, got {seed!r}")
-        super().__init__(device=torch.device("cpu") if device is None else device, batch_size=torch.Size([num_envs]))
+            raise ConfigError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ConfigError(f"seed must be an integer >= 0 or None, got {seed!r}")
+        device = torch.device("cpu") if device is None else resolve_device(device)
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs = num_envs
 
         scales = dict(PAPER_REWARD_SCALES)
         if rewards is not None:
             if not isinstance(rewards, Mapping):
-                raise ValueError(f"rewards must be a dict of term -> coefficient, got {type(rewards).__name__}")
+                raise ConfigError(f"rewards must be a dict of term -> coefficient, got {type(rewards).__name__}")
             for name, value in rewards.items():
                 if value is None:
                     scales.pop(name, None)
                 else:
                     scales[name] = value
-        self.reward_scales = validate_reward_scales(scales)
+        try:
+            self.reward_scales = validate_reward_scales(scales)
+            self.randomization = Randomization.from_dict(randomization)
+        except ValueError as error:  # already names the term or field: now marked as bad input
+            raise ConfigError(str(error)) from None
         self.clip_reward_at_zero = clip_reward_at_zero
-        self.randomization = Randomization.from_dict(randomization)
         self.dt = go2.POLICY_DT
         self.max_episode_steps = int(round(episode_length_s / self.dt))
         self.action_delay = action_delay
@@ -220,11 +238,12 @@ class ParkourEnv(EnvBase):
         self.max_roll, self.max_pitch, self.min_base_height = float(max_roll), float(max_pitch), float(min_base_height)
         self.spawn_xy_range, self.spawn_yaw_range = float(spawn_xy_range), float(spawn_yaw_range)
 
+        self.initial_seed = _fresh_seed() if seed is None else seed
         self._generator = torch.Generator()
-        self._generator.manual_seed(0 if seed is None else seed)
+        self._generator.manual_seed(self.initial_seed)
 
         # --- model: robot + one tile's pool of terrain boxes --------------------------
-        self.terrain = _make_terrain(terrain, seed)
+        self.terrain = _make_terrain(terrain, self.initial_seed)
         spec = go2_spec(robot_mjcf)
         self.terrain.add_to_spec(spec)
         self.mj_model: mujoco.MjModel = spec.compile()
@@ -241,10 +260,10 @@ class ParkourEnv(EnvBase):
         # --- curriculum -------------------------------------------------------------
         self.curriculum_enabled = curriculum is not False
         if curriculum is not None and not isinstance(curriculum, (bool, Mapping)):
-            raise ValueError(f"curriculum must be a dict of {_CURRICULUM_KEYS}, a bool or None, got {curriculum!r}")
+            raise ConfigError(f"curriculum must be a dict of {_CURRICULUM_KEYS}, a bool or None, got {curriculum!r}")
         ccfg = dict(curriculum) if isinstance(curriculum, Mapping) else {}
         if set(ccfg) - set(_CURRICULUM_KEYS):
-            raise ValueError(f"curriculum: unknown keys {sorted(set(ccfg) - set(_CURRICULUM_KEYS))}; expected some of {_CURRICULUM_KEYS}")
+            raise ConfigError(f"curriculum: unknown keys {sorted(set(ccfg) - set(_CURRICULUM_KEYS))}; expected some of {_CURRICULUM_KEYS}")
         self.curriculum = Curriculum(self.terrain.num_rows, self.terrain.num_cols, episode_length_s=float(episode_length_s), **ccfg)
         rows, cols = self.curriculum.initial_levels(num_envs, self._generator)
         self._rows, self._cols = rows.long(), cols.long()
@@ -357,10 +376,10 @@ class ParkourEnv(EnvBase):
         """
         rows, cols = torch.as_tensor(state["rows"]).long(), torch.as_tensor(state["cols"]).long()
         if rows.shape != (self.num_envs,) or cols.shape != (self.num_envs,):
-            raise ValueError(f"curriculum state holds {tuple(rows.shape)} levels; this env has num_envs={self.num_envs}")
+            raise ConfigError(f"curriculum state holds {tuple(rows.shape)} levels; this env has num_envs={self.num_envs}")
         self.curriculum.load_state_dict(state["curriculum"])
         if rows.max() >= self.terrain.num_rows or cols.max() >= self.terrain.num_cols:
-            raise ValueError("curriculum state levels lie outside this env's terrain grid")
+            raise ConfigError("curriculum state levels lie outside this env's terrain grid")
         self._rows, self._cols = rows.clone(), cols.clone()
         self.num_diverged = int(state.get("num_diverged", self.num_diverged))
         self._place(torch.arange(self.num_envs), update_levels=False)
@@ -695,10 +714,15 @@ class ParkourEnv(EnvBase):
         return td if self.device == torch.device("cpu") else td.to(self.device, non_blocking=True)
 
     # ------------------------------------------------------------------ step
-    def _check_action(self, action: torch.Tensor) -> torch.Tensor:
+    def _check_action(self, action: torch.Tensor | None) -> torch.Tensor:
         spec = self.action_spec
+        if action is None:
+            raise ConfigError(
+                f"ParkourEnv.step needs an 'action' entry (shape {tuple(spec.shape)}, dtype {spec.dtype}); "
+                "the tensordict has none"
+            )
         if action.shape != spec.shape or action.dtype != spec.dtype:
-            raise ValueError(
+            raise ConfigError(
                 f"action must match the action spec: shape {tuple(spec.shape)}, dtype {spec.dtype}; "
                 f"got shape {tuple(action.shape)}, dtype {action.dtype}"
             )
@@ -767,4 +791,4 @@ class ParkourEnv(EnvBase):
         return self._to_device(out)
 
     def _set_seed(self, seed: int | None) -> None:
-        self._generator.manual_seed(0 if seed is None else int(seed))
+        self._generator.manual_seed(_fresh_seed() if seed is None else int(seed))

@@ -28,6 +28,7 @@ from torch import nn
 from torchrl.modules import MLP
 
 from parkour_torchrl._attributes import set_attribute
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.layout import ACTION_DIM, ACTOR_INPUT_DIM
 from parkour_torchrl.modules.moe import SparseMoE
 
@@ -104,7 +105,7 @@ class MoEActorNet(nn.Module):
         super().__init__()
         unknown = set(moe_kwargs) - set(_MOE_KWARGS)
         if unknown:
-            raise ValueError(f"unknown MoE arguments {sorted(unknown)}; allowed: {_MOE_KWARGS}")
+            raise ConfigError(f"unknown MoE arguments {sorted(unknown)}; allowed: {_MOE_KWARGS}")
         if not hidden:
             raise ValueError("hidden must name at least one layer width before the MoE")
         self.in_features = in_features
@@ -165,7 +166,7 @@ def make_actor_net(
         return MoEActorNet(in_features, out_features, **moe_kwargs)
     if name in MLP_HIDDEN:
         if moe_kwargs:
-            raise ValueError(
+            raise ConfigError(
                 f"actor {name!r} is an MLP and takes no MoE arguments, got {sorted(moe_kwargs)}"
             )
         return MLP(
@@ -174,7 +175,7 @@ def make_actor_net(
             num_cells=list(MLP_HIDDEN[name]),
             activation_class=nn.ELU,
         )
-    raise ValueError(f"unknown actor name {name!r}; expected one of {ACTOR_NAMES}")
+    raise ConfigError(f"unknown actor name {name!r}; expected one of {ACTOR_NAMES}")
 
 
 def count_parameters(net: nn.Module) -> tuple[int, int]:

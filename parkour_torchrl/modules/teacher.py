@@ -40,6 +40,7 @@ from torchrl.envs import CatFrames, CatTensors, Compose, RewardSum, StepCounter,
 from torchrl.modules import IndependentNormal, ValueOperator
 
 from parkour_torchrl import layout
+from parkour_torchrl.errors import ConfigError
 
 # Keys written by the teacher's transforms and modules (the env's own keys are in
 # parkour_torchrl.layout).
@@ -123,7 +124,7 @@ def teacher_env_transforms(
         ['CatTensors', 'CatFrames', 'RewardSum', 'StepCounter']
     """
     if history_len < 1:
-        raise ValueError(f"history_len must be >= 1, got {history_len}")
+        raise ConfigError(f"history_len must be >= 1, got {history_len}")
     transforms: list[Transform] = []
     if noise:
         transforms.extend(_noise_transforms())
@@ -183,7 +184,7 @@ def make_teacher_policy(
     from parkour_torchrl.modules import PhysicsEncoder, ScandotsEncoder, make_actor
 
     if not init_action_std > 0:
-        raise ValueError(f"init_action_std must be > 0, got {init_action_std}")
+        raise ConfigError(f"init_action_std must be > 0, got {init_action_std}")
     scandots_encoder = TensorDictModule(
         ScandotsEncoder(), in_keys=[layout.SCANDOTS_KEY], out_keys=[PERCEPTION_LATENT_KEY]
     )
@@ -346,7 +347,7 @@ class TeacherModel(nn.Module):
 
         checkpoint = load_checkpoint(path)
         if "model_config" not in checkpoint:
-            raise ValueError(f"checkpoint {path} has no 'model_config' entry to rebuild the networks from")
+            raise ConfigError(f"checkpoint {path} has no 'model_config' entry to rebuild the networks from")
         model = cls.from_config(checkpoint["model_config"])
         load_model_state(model, checkpoint, path=path)
         return model.to(map_location)

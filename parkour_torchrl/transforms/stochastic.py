@@ -14,6 +14,12 @@ transform seeds its generator from torch's global RNG on first use; inside
 ``env.set_seed`` before the first reset (TorchRL then seeds each worker's global
 RNG differently) or seed the transforms in the env factory, or every worker
 draws the same noise.
+
+With a ``ParallelEnv``, put the stochastic transforms on a ``TransformedEnv``
+around it (``TransformedEnv(ParallelEnv(n, make_env), ObservationNoise.paper())``):
+:func:`disable_noise`, :func:`set_noise_seed` and :func:`stochastic_transforms` reach
+those, and raise only when a worker's own env holds stochastic transforms, which
+live in the worker's process where no function of this one can switch them.
 """
 
 from __future__ import annotations
@@ -202,11 +208,13 @@ def _iter_stochastic(obj: object, seen: set[int]) -> Iterator[StochasticTransfor
         yield from _iter_stochastic(obj.base_env, seen)
         yield from _iter_stochastic(obj.transform, seen)
     elif isinstance(obj, ParallelEnv):
-        raise ValueError(
-            "disable_noise/stochastic_transforms cannot reach transforms inside ParallelEnv workers "
-            "(they live in other processes); append the stochastic transforms to a TransformedEnv "
-            "around the ParallelEnv, or build the evaluation env with noise_enabled=False"
-        )
+        held = _stochastic_names_in_workers(obj)
+        if held:
+            raise ValueError(
+                f"the ParallelEnv's workers hold stochastic transforms ({', '.join(held)}) that live in other "
+                "processes, out of reach of disable_noise/set_noise_seed/stochastic_transforms; build the workers "
+                "without them and append them to a TransformedEnv around the ParallelEnv instead"
+            )
     elif isinstance(obj, SerialEnv):
         for env in getattr(obj, "_envs", None) or []:
             yield from _iter_stochastic(env, seen)
@@ -229,13 +237,28 @@ def _iter_stochastic(obj: object, seen: set[int]) -> Iterator[StochasticTransfor
         )
 
 
+def _stochastic_names_in_workers(env: ParallelEnv) -> list[str]:
+    # The workers' env strings (TorchRL's metadata, built in this process) list their
+    # transforms by class name: enough to tell whether any is stochastic.
+    meta = env.meta_data
+    env_strs = " ".join(m.env_str or "" for m in (meta if isinstance(meta, list) else [meta]))
+    names, stack = set(), [StochasticTransform]
+    while stack:
+        cls = stack.pop()
+        stack.extend(cls.__subclasses__())
+        if cls is not StochasticTransform and f"{cls.__name__}(" in env_strs:
+            names.add(cls.__name__)
+    return sorted(names)
+
+
 def stochastic_transforms(env_or_transform: EnvBase | Transform | nn.Module) -> list[StochasticTransform]:
     """Every :class:`StochasticTransform` in an env or transform stack, in the order they apply.
 
     Looks through ``TransformedEnv`` (and its base env, if that is itself a
     ``TransformedEnv``), ``Compose`` at any depth, and the sub-envs of a started
-    ``SerialEnv``. ``ParallelEnv`` workers live in other processes and raise
-    ``ValueError``.
+    ``SerialEnv``. A ``ParallelEnv`` contributes nothing, as long as its workers'
+    envs hold no stochastic transform: theirs live in other processes, and
+    ``ValueError`` says so.
 
     Args:
         env_or_transform: the env, transform or module to search.

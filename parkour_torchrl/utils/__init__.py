@@ -11,8 +11,16 @@ from parkour_torchrl.utils.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from parkour_torchrl.utils.config import check_positive
-from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, log_metrics, make_loggers
+from parkour_torchrl.utils.config import (
+    PPO_TEACHER_SCHEMA,
+    check_positive,
+    check_ppo_teacher_config,
+    config_for_resume,
+    resolve_device,
+    validate_config,
+)
+from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, keep_scalars_through, log_metrics, make_loggers
+from parkour_torchrl.utils.runs import exit_on_config_error, prepare_run_dir, register_resolvers, resume_config
 from parkour_torchrl.utils.metrics import (
     curriculum_metrics,
     expert_utilisation,
@@ -22,8 +30,18 @@ from parkour_torchrl.utils.metrics import (
 )
 
 __all__ = [
+    "PPO_TEACHER_SCHEMA",
     "check_model_matches",
     "check_positive",
+    "check_ppo_teacher_config",
+    "config_for_resume",
+    "exit_on_config_error",
+    "keep_scalars_through",
+    "prepare_run_dir",
+    "register_resolvers",
+    "resolve_device",
+    "resume_config",
+    "validate_config",
     "close_loggers",
     "csv_scalars_dir",
     "curriculum_metrics",

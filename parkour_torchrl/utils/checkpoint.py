@@ -3,21 +3,31 @@
 A training checkpoint is a plain dict saved with :func:`torch.save`. The writer
 goes through a temporary file in the same directory and :func:`os.replace`, so a
 crash mid-write never leaves a truncated ``last.pt`` behind (torch has no atomic
-save of its own).
+save of its own); the next save removes what such a crash left.
+
+The env state a checkpoint holds (curriculum, noise generators) is found through
+``TransformedEnv`` layers down to the base env; a ``SerialEnv`` or ``ParallelEnv``
+base stores one curriculum per worker.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 import random
-import tempfile
+import re
+import secrets
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, ParallelEnv, TransformedEnv
+from torchrl.envs.batched_envs import BatchedEnvBase
+
+from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError
 
 CHECKPOINT_FORMAT_VERSION: int = 1
 
@@ -41,9 +51,12 @@ def save_checkpoint(payload: Mapping[str, Any], path: str | os.PathLike) -> Path
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    _remove_stale_temporaries(path)
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
     try:
-        with os.fdopen(fd, "wb") as f:
+        # os.open with 0o666 lets the user's umask decide the mode, as for any other
+        # file the run writes (tempfile.mkstemp would force 0600).
+        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), "wb") as f:
             torch.save(dict(payload), f)
             f.flush()
             os.fsync(f.fileno())
@@ -55,6 +68,15 @@ def save_checkpoint(payload: Mapping[str, Any], path: str | os.PathLike) -> Path
     return path
 
 
+def _remove_stale_temporaries(path: Path) -> None:
+    # What a save killed between open and replace left (SIGKILL runs no cleanup).
+    for stale in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            stale.unlink()
+        except FileNotFoundError:
+            pass
+
+
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Loads a checkpoint written by :func:`save_checkpoint`.
 
@@ -63,20 +85,31 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     stay CPU byte tensors.
 
     Raises:
-        FileNotFoundError: naming the missing path.
+        CheckpointNotFoundError: (a ``FileNotFoundError``) naming the missing path.
+        CheckpointError: (a ``ValueError``) naming a file that is truncated, corrupt or
+            not a checkpoint dict.
 
     Examples:
         >>> load_checkpoint("/nonexistent/last.pt")
         Traceback (most recent call last):
         ...
-        FileNotFoundError: no checkpoint at /nonexistent/last.pt
+        parkour_torchrl.errors.CheckpointNotFoundError: no checkpoint at /nonexistent/last.pt
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    # weights_only=False: checkpoints hold the config and RNG states (numpy arrays,
-    # python tuples), which the weights-only unpickler rejects. Only load files you wrote.
-    return torch.load(path, map_location=map_location, weights_only=False)
+        raise CheckpointNotFoundError(f"no checkpoint at {path}")
+    try:
+        # weights_only=False: checkpoints hold the config and RNG states (numpy arrays,
+        # python tuples), which the weights-only unpickler rejects. Only load files you wrote.
+        payload = torch.load(path, map_location=map_location, weights_only=False)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as err:
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise CheckpointError(
+            f"checkpoint {path} cannot be read ({path.stat().st_size} bytes; truncated or not a torch checkpoint): {reason}"
+        ) from err
+    if not isinstance(payload, dict):
+        raise CheckpointError(f"checkpoint {path} holds a {type(payload).__name__}, not a checkpoint dict")
+    return payload
 
 
 def rng_state() -> dict[str, Any]:
@@ -113,19 +146,19 @@ def check_model_matches(checkpoint_config: Mapping[str, Any], model_config: Mapp
     dicts; the actor name and its keyword arguments must agree.
 
     Raises:
-        ValueError: naming the checkpoint's model and the current one.
+        CheckpointError: (a ``ValueError``) naming the checkpoint's model and the current one.
 
     Examples:
         >>> check_model_matches({"actor_name": "moe", "actor_kwargs": {}}, {"actor_name": "mlp_large", "actor_kwargs": {}})
         Traceback (most recent call last):
         ...
-        ValueError: checkpoint holds model 'moe' {} but the current model is 'mlp_large' {}
+        parkour_torchrl.errors.CheckpointError: checkpoint holds model 'moe' {} but the current model is 'mlp_large' {}
     """
     ckpt = (checkpoint_config.get("actor_name"), dict(checkpoint_config.get("actor_kwargs", {})))
     cur = (model_config.get("actor_name"), dict(model_config.get("actor_kwargs", {})))
     if ckpt != cur:
         where = f" ({path})" if path is not None else ""
-        raise ValueError(
+        raise CheckpointError(
             f"checkpoint{where} holds model {ckpt[0]!r} {ckpt[1]} but the current model is {cur[0]!r} {cur[1]}"
         )
 
@@ -138,25 +171,74 @@ def load_model_state(model: torch.nn.Module, checkpoint: Mapping[str, Any], *, p
     the state dict must load strictly.
 
     Raises:
-        ValueError: the checkpoint is for another model, naming both.
+        CheckpointError: (a ``ValueError``) the checkpoint is for another model, naming both.
     """
     if "model" not in checkpoint or "model_config" not in checkpoint:
-        raise ValueError(f"checkpoint{'' if path is None else f' {path}'} has no 'model'/'model_config' entry")
+        raise CheckpointError(f"checkpoint{'' if path is None else f' {path}'} has no 'model'/'model_config' entry")
     check_model_matches(checkpoint["model_config"], model.config, path=path)
     try:
         model.load_state_dict(checkpoint["model"])
     except RuntimeError as err:
-        raise ValueError(
+        raise CheckpointError(
             f"checkpoint{'' if path is None else f' {path}'} (model {checkpoint['model_config'].get('actor_name')!r}) "
             f"does not fit the current model {model.config.get('actor_name')!r}: {err}"
         ) from err
 
 
 def _unwrap_env(env: Any) -> Any:
-    # A TransformedEnv keeps the curriculum on its base env.
-    while hasattr(env, "base_env"):
+    # A TransformedEnv keeps the curriculum on its base env. isinstance, not
+    # hasattr(env, "base_env"): ParallelEnv forwards unknown attribute names to its
+    # workers, so hasattr is true for it and the loop would never end.
+    while isinstance(env, TransformedEnv):
         env = env.base_env
     return env
+
+
+def _curriculum_state(base: Any) -> Any:
+    """The curriculum of a base env: its dict, ``{"workers": [dict, ...]}`` for a batched env, or None."""
+    if isinstance(base, BatchedEnvBase):
+        if not _workers_have_curriculum(base):
+            return None
+        return {"workers": list(base.curriculum_state_dict())}  # a ParallelEnv dispatches to each worker
+    if hasattr(base, "curriculum_state_dict"):
+        return base.curriculum_state_dict()
+    return None
+
+
+def _workers_have_curriculum(base: BatchedEnvBase) -> bool:
+    if isinstance(base, ParallelEnv):
+        # TorchRL's dispatch of a method a worker lacks kills that worker, so the
+        # workers are asked only when their env is a ParkourEnv (the env string of
+        # the workers' metadata names its class, through any TransformedEnv).
+        meta = base.meta_data
+        env_strs = [m.env_str for m in meta] if isinstance(meta, list) else [meta.env_str]
+        return all(re.search(r"\bParkourEnv\(", s or "") for s in env_strs)
+    if base.is_closed:
+        base.start()
+    return all(hasattr(_unwrap_env(env), "curriculum_state_dict") for env in base._envs)
+
+
+def _load_curriculum_state(base: Any, state: Any, path: Any = None) -> None:
+    where = "" if path is None else f" {path}"
+    workers = state.get("workers") if isinstance(state, Mapping) else None
+    if isinstance(base, BatchedEnvBase):
+        if workers is None or len(workers) != base.num_workers:
+            have = "a single env's curriculum" if workers is None else f"the curricula of {len(workers)} workers"
+            raise CheckpointError(f"checkpoint{where} holds {have} but the env has {base.num_workers} workers")
+        if not _workers_have_curriculum(base):
+            raise CheckpointError(f"checkpoint{where} holds curricula but the env's workers have none")
+        for index, worker_state in enumerate(workers):
+            if isinstance(base, ParallelEnv):
+                base[index].load_curriculum_state_dict(worker_state)  # a view on worker `index` alone
+            else:
+                _unwrap_env(base._envs[index]).load_curriculum_state_dict(worker_state)
+        return
+    if workers is not None:
+        raise CheckpointError(
+            f"checkpoint{where} holds the curricula of {len(workers)} workers but the env is a single {type(base).__name__}"
+        )
+    if hasattr(base, "load_curriculum_state_dict"):
+        base.load_curriculum_state_dict(state)
 
 
 def _stochastic_transforms(env: Any) -> list:
@@ -214,7 +296,7 @@ def make_training_checkpoint(
         "optimizers": {name: opt.state_dict() for name, opt in optimizers.items()},
         "config": dict(config) if config is not None else None,
         "rng": rng_state(),
-        "curriculum": base.curriculum_state_dict() if hasattr(base, "curriculum_state_dict") else None,
+        "curriculum": _curriculum_state(base) if base is not None else None,
         "noise_generators": _noise_generator_states(env, getattr(base, "device", torch.device("cpu")))
         if env is not None
         else [],
@@ -242,18 +324,17 @@ def restore_training_checkpoint(
     ``ValueError`` naming both otherwise); the optimizers must be the same set.
 
     Raises:
-        ValueError: on a model or optimizer mismatch.
+        CheckpointError: (a ``ValueError``) on a model or optimizer mismatch.
     """
     load_model_state(model, checkpoint, path=path)
     saved = checkpoint.get("optimizers", {})
     if set(saved) != set(optimizers):
-        raise ValueError(f"checkpoint has optimizers {sorted(saved)} but the run has {sorted(optimizers)}")
+        raise CheckpointError(f"checkpoint has optimizers {sorted(saved)} but the run has {sorted(optimizers)}")
     for name, opt in optimizers.items():
         opt.load_state_dict(saved[name])
     if env is not None:
-        base = _unwrap_env(env)
-        if checkpoint.get("curriculum") is not None and hasattr(base, "load_curriculum_state_dict"):
-            base.load_curriculum_state_dict(checkpoint["curriculum"])
+        if checkpoint.get("curriculum") is not None:
+            _load_curriculum_state(_unwrap_env(env), checkpoint["curriculum"], path)
     return int(checkpoint["iteration"]) + 1
 
 
@@ -266,7 +347,7 @@ def restore_random_state(checkpoint: Mapping[str, Any], env: Any = None) -> None
         if states:
             transforms = _stochastic_transforms(env)
             if len(states) != len(transforms):
-                raise ValueError(
+                raise CheckpointError(
                     f"checkpoint has {len(states)} noise generator states but the env has {len(transforms)} noise transforms"
                 )
             # Before the global RNG: creating a generator may draw its seed from it.

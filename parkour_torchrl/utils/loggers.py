@@ -95,3 +95,47 @@ def close_loggers(loggers: Sequence[Logger]) -> None:
         finish = getattr(experiment, "finish", None)
         if callable(finish):
             finish()
+
+
+def keep_scalars_through(source_dir: str | os.PathLike, last_step: int, dest_dir: str | os.PathLike | None = None) -> int:
+    """Keeps the CSV rows of steps ``<= last_step``, in place or copied to ``dest_dir``; returns rows dropped.
+
+    A resumed run continues the CSV of the run it resumes. Rows past the checkpoint's
+    iteration come from an iteration that was logged but never checkpointed (the run
+    was killed in between) and would be written again: in place they are removed.
+    With ``dest_dir`` (a run resumed into a new folder), the rows up to the
+    checkpoint are copied there, so that the new run's CSV and plot cover the whole
+    run. A partial last line (a write cut off by a kill) is dropped too.
+
+    Args:
+        source_dir: a ``scalars`` directory (:func:`csv_scalars_dir`).
+        last_step: the last step to keep.
+        dest_dir: where to write; ``None`` rewrites ``source_dir``.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (d / "loss.csv").write_text("0,1.0\\n1,0.5\\n2,0.25\\n")
+        >>> keep_scalars_through(d, 1), (d / "loss.csv").read_text()
+        (1, '0,1.0\\n1,0.5\\n')
+    """
+    source_dir = Path(source_dir)
+    dest_dir = source_dir if dest_dir is None else Path(dest_dir)
+    dropped = 0
+    for path in sorted(source_dir.rglob("*.csv")):
+        kept = []
+        for line in path.read_text().splitlines():
+            step, sep, value = line.partition(",")
+            try:
+                ok = bool(sep) and float(step) <= last_step and value.strip() != ""
+                float(value)
+            except ValueError:
+                ok = False
+            if ok:
+                kept.append(line + "\n")
+            else:
+                dropped += 1
+        target = dest_dir / path.relative_to(source_dir)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text("".join(kept))
+    return dropped

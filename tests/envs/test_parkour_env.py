@@ -7,6 +7,7 @@ from torchrl.envs.utils import check_env_specs
 
 from parkour_torchrl import layout
 from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
 
 SMALL_GRID = {"num_rows": 3, "num_cols": 6}
@@ -217,12 +218,35 @@ def test_wrong_action_shape_or_dtype_raises_naming_the_spec(env):
         ({"curriculum": {"max_level": 3}}, "max_level"),
         ({"backend": "warp"}, "backend"),
         ({"obs_refresh_steps": 0}, "obs_refresh_steps"),
+        ({"seed": -1}, "seed"),
+        ({"device": "gpu"}, "device"),
     ],
 )
-def test_invalid_config_raises_value_error_naming_the_field(kwargs, field):
+def test_invalid_config_raises_config_error_naming_the_field(kwargs, field):
     kwargs = {"num_envs": 2, "terrain": SMALL_GRID, **kwargs}
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ConfigError, match=field):  # a ValueError, printed as one line by the recipes
         ParkourEnv(**kwargs)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks a machine without CUDA")
+def test_cuda_on_a_machine_without_it_names_the_device_setting():
+    with pytest.raises(ConfigError, match=r"^device='cuda' but CUDA is not available on this machine"):
+        ParkourEnv(num_envs=2, terrain=SMALL_GRID, device="cuda")
+
+
+def test_a_step_without_an_action_names_the_missing_entry(env):
+    env.reset()
+    with pytest.raises(ConfigError, match=r"needs an 'action' entry \(shape \(4, 12\), dtype torch.float32\)"):
+        env.step(TensorDict({}, batch_size=[4]))
+
+
+def test_unseeded_envs_draw_fresh_seeds_and_seeded_ones_repeat():
+    a, b = (ParkourEnv(num_envs=4, terrain=SMALL_GRID, num_threads=1) for _ in range(2))
+    assert a.initial_seed != b.initial_seed
+    phys_a = a.reset()["priv_phys"]
+    assert not torch.equal(phys_a, b.reset()["priv_phys"])
+    again = ParkourEnv(num_envs=4, terrain=SMALL_GRID, num_threads=1, seed=a.initial_seed)
+    assert torch.equal(again.reset()["priv_phys"], phys_a)  # the drawn seed reproduces the env
 
 
 def test_action_delay_applies_the_previous_action():

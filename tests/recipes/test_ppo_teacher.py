@@ -1,6 +1,9 @@
 """The PPO teacher recipe, through Hydra's compose API."""
 
 import importlib.util
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -8,7 +11,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 
-from parkour_torchrl.utils import load_checkpoint
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.utils import load_checkpoint, resume_config
 from tests.objectives.parkour_env_double import ParkourEnvDouble
 
 ROOT = Path(__file__).parents[2]
@@ -88,14 +92,19 @@ def test_resume_into_another_model_names_both(tmp_path, env_double):
                      tmp_path / "b")
 
 
-@pytest.mark.parametrize("override, field", [("env.num_envs=0", "env.num_envs"), ("model.top_k=0", "model.top_k"),
-                                             ("algo.max_iterations=0", "algo.max_iterations")])
-def test_nonsense_values_fail_before_the_env_is_built(tmp_path, monkeypatch, override, field):
-    def no_env(*args, **kwargs):
-        raise AssertionError("the env must not be built")
+@pytest.mark.parametrize("override, field", [
+    ("env.num_envs=0", "env.num_envs"), ("model.top_k=0", "model.top_k"), ("algo.max_iterations=0", "algo.max_iterations"),
+    ("algo.gamma=2.0", "algo.gamma"), ("algo.clip_epsilon=-0.2", "algo.clip_epsilon"), ("noise=maybe", "noise"),
+    ("algo.num_minibatches=1000", "algo.num_minibatches"), ("algo.lmbda=0", "algo.lmbda"),
+    ("algo.adaptive_kl=1", "algo.adaptive_kl"), ("device=gpu", "device"),
+])
+def test_nonsense_values_fail_before_anything_is_built(tmp_path, monkeypatch, override, field):
+    def no_build(*args, **kwargs):
+        raise AssertionError("nothing may be built")
 
-    monkeypatch.setattr(recipe, "ParkourEnv", no_env)
-    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+    monkeypatch.setattr(recipe, "ParkourEnv", no_build)
+    monkeypatch.setattr(recipe, "TeacherModel", no_build)
+    with pytest.raises(ConfigError, match="^" + field.replace(".", r"\.")):
         recipe.train(_cfg("model=moe", *TINY[:1], override), tmp_path)
 
 
@@ -115,3 +124,99 @@ def test_defaults_are_eps_hyperparameters_and_paper_scale_is_one_choice_away():
         0.2, 0.01, 1.0, 0.99, 0.95, 1.0)
     assert (a.roa_max_coeff, a.roa_start, a.roa_ramp, a.history_update_every) == (0.1, 2000, 3000, 20)
     assert _cfg("env=paper").env.num_envs == 6144
+
+
+def _resume(run_dir, *overrides):
+    """What ``main`` does: the checkpoint's config, with the command line's overrides on top."""
+    cfg = resume_config(_cfg(*overrides), list(overrides), ["model", "env", "logger"])
+    return recipe.train(cfg, run_dir), cfg
+
+
+def _csv_steps(run_dir, model="moe"):
+    text = (run_dir / "csv" / f"ppo_teacher_{model}" / "scalars" / "train" / "loss_objective.csv").read_text()
+    return [int(line.split(",")[0]) for line in text.splitlines()]
+
+
+def test_resume_takes_the_checkpoints_config_and_continues_its_csv(tmp_path, env_double):
+    run = tmp_path / "run"
+    recipe.train(_cfg("model=mlp_small", *TINY, "algo.lr=1e-3"), run)
+    last = run / "checkpoints" / "last.pt"
+    result, cfg = _resume(run, f"resume={last}", "algo.max_iterations=4")
+    assert (cfg.model.name, cfg.env.num_envs, cfg.algo.steps_per_env, cfg.algo.lr) == ("mlp_small", 4, 8, 1e-3)
+    assert cfg.algo.max_iterations == 4 and cfg.logger.kind == "csv"
+    assert result["start_iteration"] == 2 and len(result["history"]) == 2
+    assert _csv_steps(run, "mlp_small") == [0, 1, 2, 3]
+    assert load_checkpoint(last)["iteration"] == 3
+    # A second resume of the finished run says so and trains nothing.
+    again, _ = _resume(run, f"resume={last}", "algo.max_iterations=4")
+    assert again["stopped"] == "complete" and again["history"] == []
+
+
+def test_resume_drops_csv_rows_of_an_iteration_never_checkpointed(tmp_path, env_double):
+    run = tmp_path / "run"
+    recipe.train(_cfg("model=moe", *TINY), run)
+    scalars = run / "csv" / "ppo_teacher_moe" / "scalars" / "train" / "loss_objective.csv"
+    scalars.write_text(scalars.read_text() + "2,0.5\n")  # logged, then killed before last.pt was written
+    _resume(run, f"resume={run / 'checkpoints' / 'last.pt'}", "algo.max_iterations=3")
+    assert _csv_steps(run) == [0, 1, 2]
+
+
+def test_resuming_an_older_checkpoint_in_place_is_refused_and_a_branch_copies_the_csv(tmp_path, env_double):
+    run = tmp_path / "run"
+    recipe.train(_cfg("model=moe", *TINY[:2], "algo.max_iterations=3", "logger=csv", "checkpoint.every=1"), run)
+    older = run / "checkpoints" / "iter_000001.pt"
+    with pytest.raises(ConfigError, match=r"last\.pt is at iteration 2, newer than iter_000001\.pt \(iteration 0\)"):
+        _resume(run, f"resume={older}")
+    assert _csv_steps(run) == [0, 1, 2]  # untouched
+    branch = tmp_path / "branch"
+    result, _ = _resume(branch, f"resume={older}", "algo.max_iterations=2")
+    assert result["start_iteration"] == 1 and _csv_steps(branch) == [0, 1]
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["iteration"] == 2
+
+
+def test_ctrl_c_stops_cleanly_with_checkpoint_loggers_and_plot(tmp_path, env_double, monkeypatch):
+    real_update, calls = recipe.ppo_update, []
+
+    def update_then_interrupt(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_update(*args, **kwargs)
+
+    closed = []
+    monkeypatch.setattr(recipe, "ppo_update", update_then_interrupt)
+    monkeypatch.setattr(recipe, "close_loggers", lambda loggers: closed.append(loggers))
+    result = recipe.train(_cfg("model=moe", *TINY[:2], "algo.max_iterations=5", "logger=csv"), tmp_path)
+    assert result["stopped"] == "interrupted" and len(result["history"]) == 1
+    assert load_checkpoint(tmp_path / "checkpoints" / "last.pt")["iteration"] == 0
+    assert closed and (tmp_path / "learning_curves.png").is_file()
+    assert not list((tmp_path / "checkpoints").glob(".*.tmp"))
+
+
+def _run_recipe(*overrides, cwd):
+    env = dict(os.environ, HYDRA_FULL_ERROR="0")
+    return subprocess.run([sys.executable, str(ROOT / "recipes" / "ppo_teacher.py"), *overrides],
+                          capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
+
+
+def test_bad_input_from_the_command_line_is_one_line_and_a_non_zero_exit(tmp_path):
+    out = _run_recipe("algo.gamma=2.0", f"hydra.run.dir={tmp_path}/run", cwd=tmp_path)
+    assert out.returncode == 2
+    assert out.stderr.strip() == "ppo_teacher: error: algo.gamma must be a number in (0, 1], got 2.0"
+    out = _run_recipe(f"resume={tmp_path}/missing/checkpoints/last.pt", cwd=tmp_path)
+    assert out.returncode == 2
+    assert out.stderr.strip() == f"ppo_teacher: error: no checkpoint at {tmp_path}/missing/checkpoints/last.pt"
+
+
+def test_resume_from_the_command_line_continues_in_the_checkpoints_folder(tmp_path):
+    run = tmp_path / "outputs" / "run"
+    tiny = ["model=mlp_small", "env.num_envs=4", "algo.steps_per_env=8", "algo.epochs=1", "algo.num_minibatches=2",
+            "logger=csv"]
+    first = _run_recipe(*tiny, "algo.max_iterations=1", f"hydra.run.dir={run}", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-2000:]
+    resumed = _run_recipe(f"resume={run}/checkpoints/last.pt", "algo.max_iterations=2", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"resuming in {run} after iteration 0" in resumed.stdout
+    assert _csv_steps(run, "mlp_small") == [0, 1]
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["config"]["env"]["num_envs"] == 4
+    assert [p.name for p in (tmp_path / "outputs").iterdir()] == ["run"]  # no second run folder

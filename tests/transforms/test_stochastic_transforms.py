@@ -70,10 +70,22 @@ def test_disable_noise_reaches_serial_env_workers(mock_env_cls):
         env.close()
 
 
-def test_parallel_env_workers_are_refused_with_a_clear_error(mock_env_cls):
-    env = ParallelEnv(1, functools.partial(mock_env_cls), mp_start_method="spawn")
-    with pytest.raises(ValueError, match="ParallelEnv"):
-        stochastic_transforms(env)
+def _noisy_mock_env():  # module level: spawned workers import it
+    from tests.transforms.conftest import ProprioDepthMockEnv
+
+    return TransformedEnv(ProprioDepthMockEnv(), Compose(StepCounter(), FootContactFlip()))
+
+
+def test_transforms_around_a_parallel_env_are_found_and_workers_noise_is_refused(mock_env_cls):
+    clean = ParallelEnv(1, functools.partial(mock_env_cls), mp_start_method="spawn")
+    around = TransformedEnv(clean, ObservationNoise.paper())
+    assert stochastic_transforms(clean) == []
+    assert [type(t).__name__ for t in stochastic_transforms(around)] == ["ObservationNoise"]
+    with disable_noise(around) as switched:
+        assert not switched[0].noise_enabled
+    noisy_workers = TransformedEnv(ParallelEnv(1, _noisy_mock_env, mp_start_method="spawn"), ObservationNoise.paper())
+    with pytest.raises(ValueError, match=r"workers hold stochastic transforms \(FootContactFlip\)"):
+        set_noise_seed(noisy_workers, 0)
 
 
 def test_bad_argument_is_refused():

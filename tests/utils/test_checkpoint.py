@@ -3,6 +3,7 @@ import os
 import pytest
 import torch
 
+from parkour_torchrl.errors import CheckpointError
 from parkour_torchrl.utils import (
     check_model_matches,
     load_checkpoint,
@@ -106,3 +107,39 @@ def test_rng_state_round_trip():
     set_rng_state(state)
     b = (torch.rand(2), np.random.rand(), random.random())
     assert torch.equal(a[0], b[0]) and a[1:] == b[1:]
+
+
+def test_next_save_removes_what_a_killed_save_left(tmp_path):
+    path = tmp_path / "last.pt"
+    save_checkpoint({"iteration": 1}, path)
+    (tmp_path / ".last.pt.k1ll3d.tmp").write_bytes(b"half a checkpoint")  # SIGKILL mid-write
+    (tmp_path / ".iter_000050.pt.other.tmp").write_bytes(b"")  # another file's: not ours to remove
+    save_checkpoint({"iteration": 2}, path)
+    assert sorted(os.listdir(tmp_path)) == [".iter_000050.pt.other.tmp", "last.pt"]
+
+
+def test_checkpoint_mode_follows_the_umask(tmp_path):
+    previous = os.umask(0o022)
+    try:
+        path = save_checkpoint({"iteration": 1}, tmp_path / "last.pt")
+    finally:
+        os.umask(previous)
+    assert oct(path.stat().st_mode & 0o777) == oct(0o644)
+
+
+@pytest.mark.parametrize("content", [b"", b"not a checkpoint at all", "truncated"])
+def test_unreadable_checkpoint_is_named_in_one_line(tmp_path, content):
+    path = tmp_path / "last.pt"
+    if content == "truncated":
+        save_checkpoint({"iteration": 1, "w": torch.ones(1000)}, path)
+        content = path.read_bytes()[:2000]
+    path.write_bytes(content)
+    with pytest.raises(CheckpointError, match=rf"^checkpoint {path} cannot be read \(\d+ bytes; truncated") as info:
+        load_checkpoint(path)
+    assert "\n" not in str(info.value)
+
+
+def test_a_file_that_is_no_checkpoint_dict_is_named(tmp_path):
+    torch.save([1, 2], tmp_path / "list.pt")
+    with pytest.raises(CheckpointError, match="list.pt holds a list, not a checkpoint dict"):
+        load_checkpoint(tmp_path / "list.pt")

@@ -1,7 +1,7 @@
 import pytest
 
 from parkour_torchrl.eval import read_scalars
-from parkour_torchrl.utils import check_positive, close_loggers, csv_scalars_dir, log_metrics, make_loggers
+from parkour_torchrl.utils import close_loggers, csv_scalars_dir, keep_scalars_through, log_metrics, make_loggers
 
 
 def test_csv_logger_writes_one_file_per_metric(tmp_path):
@@ -30,11 +30,14 @@ def test_bad_logger_settings_are_named(tmp_path, kind, mode, match):
         make_loggers(kind, tmp_path, wandb_mode=mode)
 
 
-@pytest.mark.parametrize("value", [0, -3, 1.5, "4", True])
-def test_check_positive_names_the_field(value):
-    with pytest.raises(ValueError, match=r"env\.num_envs must be a positive integer"):
-        check_positive({"env": {"num_envs": value}}, ["env.num_envs"])
-
-
-def test_check_positive_skips_absent_fields():
-    check_positive({"model": {"name": "mlp_small"}}, ["model.top_k"])
+def test_keep_scalars_through_trims_in_place_and_copies(tmp_path):
+    src = tmp_path / "a" / "scalars"
+    (src / "train").mkdir(parents=True)
+    (src / "train" / "loss.csv").write_text("0,1.0\n1,0.5\n2,0.25\n3,0.1")  # a kill cut the last line short
+    dst = tmp_path / "b" / "scalars"
+    assert keep_scalars_through(src, 1, dst) == 2
+    assert (dst / "train" / "loss.csv").read_text() == "0,1.0\n1,0.5\n"
+    assert (src / "train" / "loss.csv").read_text().count("\n") == 3  # the source is left alone
+    (src / "train" / "loss.csv").write_text("0,1.0\n1,0.5\n2,")
+    assert keep_scalars_through(src, 5) == 1
+    assert (src / "train" / "loss.csv").read_text() == "0,1.0\n1,0.5\n"

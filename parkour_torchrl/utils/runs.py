@@ -1,0 +1,145 @@
+"""What a recipe does around its training loop: resume, run folders and one-line errors.
+
+Both recipes share these, so that ``resume=<checkpoint>`` and bad input behave the
+same in each:
+
+* :func:`resume_config`: the checkpoint's configuration, with the command line's
+  overrides on top.
+* :func:`register_resolvers`: the ``resume_run_dir`` resolver that the recipes' Hydra
+  configs use to continue a resumed run in its own run folder.
+* :func:`prepare_run_dir`: refuses to overwrite newer checkpoints, trims or copies the
+  CSV so that it continues without gaps or duplicated rows.
+* :func:`exit_on_config_error`: a :class:`~parkour_torchrl.errors.ConfigError` becomes
+  one line on stderr and exit status 2; other exceptions keep their traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.utils.checkpoint import load_checkpoint
+from parkour_torchrl.utils.config import config_for_resume, run_dir_of_checkpoint
+from parkour_torchrl.utils.loggers import csv_scalars_dir, keep_scalars_through
+
+__all__ = ["exit_on_config_error", "hydra_groups", "prepare_run_dir", "register_resolvers", "resume_config"]
+
+#: Exit status of a recipe stopped by bad input (argparse's convention).
+CONFIG_ERROR_EXIT = 2
+#: Exit status of a run stopped by Ctrl-C (the shell's 128 + SIGINT).
+INTERRUPTED_EXIT = 130
+
+
+def register_resolvers() -> None:
+    """Registers ``${resume_run_dir:<resume>,<default>}`` and ``${resume_output_subdir:<resume>,<time>}`` with OmegaConf.
+
+    ``resume_run_dir`` is the run folder of the checkpoint being resumed (the folder
+    above its ``checkpoints/``) or ``<default>`` for a new run, so a resumed run keeps
+    writing its CSV, W&B files, plot and checkpoints where it started.
+    ``resume_output_subdir`` puts Hydra's record of a resumed launch (config,
+    overrides) in ``.hydra/resume_<time>`` instead of over the original ``.hydra``.
+    Calling it again is harmless.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> register_resolvers()
+        >>> cfg = OmegaConf.create({"resume": "runs/a/checkpoints/last.pt", "dir": "${resume_run_dir:${resume},runs/new}"})
+        >>> cfg.dir
+        'runs/a'
+    """
+    from omegaconf import OmegaConf
+
+    def run_dir(resume: Any, default: str) -> str:
+        found = run_dir_of_checkpoint(resume)
+        return str(found) if found is not None else default
+
+    def output_subdir(resume: Any, time: str) -> str:
+        return f".hydra/resume_{time}" if resume else ".hydra"
+
+    for name, fn in (("resume_run_dir", run_dir), ("resume_output_subdir", output_subdir)):
+        if not OmegaConf.has_resolver(name):
+            OmegaConf.register_new_resolver(name, fn)
+
+
+def resume_config(cfg: Any, overrides: Sequence[str], groups: Sequence[str] = ()) -> Any:
+    """``cfg`` itself for a new run; for ``cfg.resume``, the checkpoint's config with ``overrides`` on top.
+
+    ``groups`` names the config groups (``HydraConfig.get().runtime.choices``), whose
+    saved choice replaces the default one whole.
+
+    See :func:`~parkour_torchrl.utils.config.config_for_resume`. A checkpoint without a
+    saved configuration (written outside a recipe) leaves ``cfg`` as it is.
+
+    Raises:
+        CheckpointError: the checkpoint is missing or unreadable (naming it).
+    """
+    if not cfg.get("resume"):
+        return cfg
+    saved = load_checkpoint(cfg.resume).get("config")
+    return cfg if saved is None else config_for_resume(cfg, saved, overrides, groups)
+
+
+def prepare_run_dir(checkpoint: dict[str, Any], resume: str | os.PathLike, run_dir: str | os.PathLike, exp_name: str) -> str:
+    """Readies ``run_dir`` for a run resumed from ``checkpoint``; returns a line saying what was done.
+
+    * Resumed in the checkpoint's own run folder (the default): refused if that
+      folder's ``checkpoints/last.pt`` is newer than the checkpoint, since continuing
+      would overwrite it and duplicate the CSV rows after the checkpoint (resume from
+      ``last.pt``, or branch into a new folder with ``hydra.run.dir=<dir>``);
+      otherwise CSV rows past the checkpoint (a logged iteration whose checkpoint was
+      never written) are dropped.
+    * Resumed into another folder (a branch): the original run's CSV rows up to the
+      checkpoint are copied there, so its CSV and plot cover the whole run.
+
+    Raises:
+        ConfigError: for the refusal above, naming both checkpoints.
+    """
+    run_dir, resume = Path(run_dir).resolve(), Path(resume).resolve()
+    iteration = int(checkpoint["iteration"])
+    origin = run_dir_of_checkpoint(resume)
+    if origin is not None and origin.resolve() == run_dir:
+        last = run_dir / "checkpoints" / "last.pt"
+        if last.is_file() and last.resolve() != resume:
+            last_iteration = int(load_checkpoint(last)["iteration"])
+            if last_iteration > iteration:
+                raise ConfigError(
+                    f"{last} is at iteration {last_iteration}, newer than {resume.name} (iteration {iteration}): "
+                    f"continuing in {run_dir} would overwrite it; resume from {last}, or branch into a new "
+                    f"folder with hydra.run.dir=<dir>"
+                )
+        scalars = csv_scalars_dir(run_dir, exp_name)
+        dropped = keep_scalars_through(scalars, iteration) if scalars.is_dir() else 0
+        extra = f", {dropped} CSV rows past it dropped" if dropped else ""
+        return f"resuming in {run_dir} after iteration {iteration}{extra}"
+    if origin is not None and csv_scalars_dir(origin, exp_name).is_dir():
+        keep_scalars_through(csv_scalars_dir(origin, exp_name), iteration, csv_scalars_dir(run_dir, exp_name))
+        return f"resuming {origin} after iteration {iteration} as a new run in {run_dir} (its CSV up to there copied)"
+    return f"resuming after iteration {iteration} as a new run in {run_dir}"
+
+
+def hydra_groups(choices: Mapping[str, Any]) -> list[str]:
+    """The recipe's own config groups among Hydra's ``runtime.choices`` (``hydra/...`` left out)."""
+    return [name for name in choices if not name.startswith("hydra")]
+
+
+@contextlib.contextmanager
+def exit_on_config_error(program: str) -> Iterator[None]:
+    """Turns a :class:`ConfigError` raised in the block into ``<program>: error: <message>`` and exit status 2.
+
+    Examples:
+        >>> with exit_on_config_error("demo"):
+        ...     raise ConfigError("algo.gamma must be a number in (0, 1], got 2.0")
+        Traceback (most recent call last):
+        ...
+        SystemExit: 2
+    """
+    try:
+        yield
+    except ConfigError as error:
+        print(f"{program}: error: {error}", file=sys.stderr)
+        raise SystemExit(CONFIG_ERROR_EXIT) from None
