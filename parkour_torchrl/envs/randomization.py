@@ -2,8 +2,8 @@
 
 :class:`Randomization` holds the ranges; :func:`sample_randomization` draws one value
 set per environment; :class:`RandomizationWriter` writes a set into the backend's
-per-environment model fields (foot friction, base COM and mass, PD gains). The sampled
-values are what ``priv_phys`` reports.
+per-environment model fields (the friction of every robot collision geom, base COM
+and mass, PD gains). The sampled values are what ``priv_phys`` reports.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ class Randomization:
     Set ``low == high`` to fix a value. Defaults are the paper's Table II.
 
     Attributes:
-        friction: foot friction coefficient.
+        friction: sliding friction coefficient of every robot collision geom (base,
+            thighs, calves, feet; EP randomises the friction of every robot shape).
         com_offset: base COM offset per axis (m).
         added_mass: mass added to the base (kg).
         kp_strength: per-joint factor s_p on Kp.
@@ -160,7 +161,9 @@ class RandomizationWriter:
         model = sim.model
         self._base = indices.base_body
         # Basic slices where the ids are evenly spaced (cheap), else index tensors.
-        self._feet = index_as_slice(indices.foot_geoms) or torch.as_tensor(indices.foot_geoms, dtype=torch.long)
+        # Every robot collision geom, not only the feet: the robot geoms outrank the
+        # terrain, so their friction is that of every contact the robot makes.
+        self._geoms = index_as_slice(indices.collision_geoms) or torch.as_tensor(indices.collision_geoms, dtype=torch.long)
         self._act = index_as_slice(indices.actuators) or torch.as_tensor(indices.actuators, dtype=torch.long)
         self._base_mass = float(model.body_mass[self._base])
         self._base_ipos = torch.as_tensor(model.body_ipos[self._base].copy())
@@ -193,8 +196,8 @@ class RandomizationWriter:
         self._gainprm[ids, self._act, 0] = kp
         self._biasprm[ids, self._act, 1] = -kp
         self._biasprm[ids, self._act, 2] = -kd
-        feet_ids = env_ids if isinstance(self._feet, slice) else env_ids[:, None]
-        self._friction[feet_ids, self._feet, 0] = params["friction"][:, None]
+        geom_ids = env_ids if isinstance(self._geoms, slice) else env_ids[:, None]
+        self._friction[geom_ids, self._geoms, 0] = params["friction"][:, None]
         mass = self._base_mass + params["added_mass"]
         ipos = self._base_ipos + params["com_offset"]
         # mj_setConst (~0.5 ms a call, most of a partial reset's MuJoCo time) derives

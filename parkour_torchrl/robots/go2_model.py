@@ -13,9 +13,11 @@
   fields; ``forcerange`` is the Go2's torque limit; ``ctrl`` is not range limited);
 * collision primitives with the paper's simplifications (base box, thigh box, one calf
   capsule, foot sphere; no hip or head collisions). Robot geoms collide only with the
-  terrain (``contype``/``conaffinity`` bits), outrank terrain geoms (``priority``) so
-  that the feet alone decide the friction of their contacts (condim 3, the randomised
-  friction) and every other contact is frictionless (condim 1, a cheaper constraint);
+  terrain (``contype``/``conaffinity`` bits) and outrank terrain geoms (``priority``),
+  so that the robot decides the friction of every contact it makes: each robot
+  collision geom (base, thighs, calves, feet) has condim 3 and the env's randomised
+  friction coefficient, as Extreme Parkour applies it to every shape of the robot (a
+  knee or calf on a box edge holds, it does not slide off frictionlessly);
 * MuJoCo contact sensors (``reduce="netforce"``, ``data="found force"``) for the four
   feet and for every body of :data:`go2.COLLISION_BODIES`, so the env reads contact
   forces from ``sensordata`` without a Python loop over ``mjData.contact``.
@@ -42,7 +44,18 @@ from parkour_torchrl.robots import go2
 ROBOT_CONTYPE: int = 2
 ROBOT_CONAFFINITY: int = 1
 ROBOT_GEOM_PRIORITY: int = 1
-DEFAULT_FOOT_FRICTION: float = 1.0
+# Sliding friction of every robot collision geom until the env's randomisation writes
+# its own (per simulation, the same coefficient on every robot geom); torsional and
+# rolling entries are MuJoCo's defaults and unused at condim 3.
+DEFAULT_FRICTION: float = 1.0
+# Sliding friction (condim 3) on every robot geom, not only the feet, as EP applies the
+# friction to every robot shape. Its cost, measured 2026-12-15 07:11-07:28 UTC on the
+# shared 2-core machine: a bare mujoco.batch of 256 random-policy envs (fallen robots
+# lying on base and legs included) steps 4.5-5.5% slower than with condim 1 off the feet
+# (medians of 21-41 interleaved pairs, same-model control 0.4%); the whole env benchmark
+# process (python -m parkour_torchrl.envs.benchmark) used 0.9% more CPU time at its
+# default sizes (5 paired runs, 0.99-1.03) and 2.4% at 256 envs (8 runs, 1.02-1.05).
+ROBOT_CONDIM: int = 3
 # Contact softness of the robot's geoms (they have priority, so theirs is used). With
 # MuJoCo's default (0.02, 1) and pyramidal cones a Go2 foot at friction 2.0 sinks 4 cm
 # into the ground, deep enough for the calves to touch it while standing (a standing
@@ -65,14 +78,14 @@ def _signs(leg: str) -> tuple[float, float]:
     return (1.0 if leg[0] == "F" else -1.0), (1.0 if leg[1] == "L" else -1.0)
 
 
-def _set_robot_collision(geom: mujoco.MjsGeom, *, foot: bool) -> None:
+def _set_robot_collision(geom: mujoco.MjsGeom) -> None:
+    """Terrain-only collisions, with the robot's contact parameters and friction."""
     geom.contype = ROBOT_CONTYPE
     geom.conaffinity = ROBOT_CONAFFINITY
     geom.priority = ROBOT_GEOM_PRIORITY
-    geom.condim = 3 if foot else 1
+    geom.condim = ROBOT_CONDIM
     geom.solref = list(ROBOT_SOLREF)
-    if foot:
-        geom.friction = [DEFAULT_FOOT_FRICTION, 0.005, 0.0001]
+    geom.friction = [DEFAULT_FRICTION, 0.005, 0.0001]
 
 
 def _add_leg(base: mujoco.MjsBody, leg: str) -> None:
@@ -108,7 +121,6 @@ def _add_leg(base: mujoco.MjsBody, leg: str) -> None:
     _set_robot_collision(
         thigh.add_geom(name=f"{leg}_thigh_collision", type=mujoco.mjtGeom.mjGEOM_BOX,
                        size=list(half), pos=[0, 0, -half[2]]),
-        foot=False,
     )
     calf = thigh.add_body(
         name=f"{leg}_calf",
@@ -128,14 +140,14 @@ def _add_leg(base: mujoco.MjsBody, leg: str) -> None:
     calf_geom = calf.add_geom(name=f"{leg}_calf_collision", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                               size=[go2.CALF_COLLISION_RADIUS, 0, 0])
     calf_geom.fromto = [0.008, 0.0, -0.02, foot[0], foot[1], foot[2] + go2.FOOT_RADIUS + go2.CALF_COLLISION_RADIUS]
-    _set_robot_collision(calf_geom, foot=False)
+    _set_robot_collision(calf_geom)
     # The foot is its own (welded, massless) body so that its position and contacts
     # have a name; its mass is part of CALF_MASS.
     foot_body = calf.add_body(name=f"{leg}_foot", pos=list(foot))
     foot_geom = foot_body.add_geom(name=f"{leg}_foot", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                                    size=[go2.FOOT_RADIUS, 0, 0])
     foot_geom.density = 0.0  # massless: CALF_MASS already includes the foot
-    _set_robot_collision(foot_geom, foot=True)
+    _set_robot_collision(foot_geom)
 
 
 def _build_own_spec() -> mujoco.MjSpec:
@@ -153,7 +165,6 @@ def _build_own_spec() -> mujoco.MjSpec:
     base.add_freejoint(name="root")
     _set_robot_collision(
         base.add_geom(name="base_collision", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(go2.BASE_HALF_SIZE)),
-        foot=False,
     )
     for leg in go2.LEGS:
         _add_leg(base, leg)
@@ -200,10 +211,8 @@ def _adopt_user_spec(path: str | os.PathLike) -> mujoco.MjSpec:
     foot_names = {foot_geom_name(spec, leg) for leg in go2.LEGS}
     for body in _robot_bodies(spec):
         for geom in body.geoms:
-            if geom.name in foot_names:
-                _set_robot_collision(geom, foot=True)
-            elif geom.contype or geom.conaffinity:
-                _set_robot_collision(geom, foot=False)
+            if geom.name in foot_names or geom.contype or geom.conaffinity:
+                _set_robot_collision(geom)
     for name in go2.JOINT_NAMES:
         spec.joint(name).damping = [0.0, 0.0, 0.0]  # the PD law carries all the damping
     return spec
@@ -344,6 +353,7 @@ class Go2Indices:
     joint_qvel: np.ndarray  # (12,)
     actuators: np.ndarray  # (12,)
     foot_geoms: np.ndarray  # (4,)
+    collision_geoms: np.ndarray  # every robot geom that collides (feet included), ascending
     foot_bodies: np.ndarray  # (4,) body holding each foot geom
     foot_sensor_adr: np.ndarray  # (4,) sensordata address of (found, fx, fy, fz)
     collision_sensor_adr: np.ndarray  # (S,) one per collision body, or per geom of a body holding a foot
@@ -377,6 +387,9 @@ class Go2Indices:
             return int(model.sensor_adr[ident(mujoco.mjtObj.mjOBJ_SENSOR, name)])
 
         robot = [b for b in range(model.nbody) if model.body_rootid[b] == model.body_rootid[base]]
+        robot_set = set(robot)
+        colliding = [g for g in range(model.ngeom)
+                     if model.geom_bodyid[g] in robot_set and (model.geom_contype[g] or model.geom_conaffinity[g])]
         collision_adr, collision_body = [], []
         names = [model.sensor(s).name for s in range(model.nsensor)]
         for k, body in enumerate(go2.COLLISION_BODIES):
@@ -395,6 +408,7 @@ class Go2Indices:
             joint_qvel=np.array([model.jnt_dofadr[j] for j in joints]),
             actuators=actuators,
             foot_geoms=np.array(feet),
+            collision_geoms=np.array(colliding, dtype=np.int64),
             foot_bodies=np.array([model.geom_bodyid[g] for g in feet]),
             foot_sensor_adr=np.array([sensor_adr(FOOT_SENSOR_PREFIX + leg) for leg in go2.LEGS]),
             collision_sensor_adr=np.array(collision_adr),

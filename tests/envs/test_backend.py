@@ -1,3 +1,6 @@
+import math
+
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -5,7 +8,7 @@ import torch
 from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
 from parkour_torchrl.envs.randomization import Randomization, RandomizationWriter, sample_randomization
 from parkour_torchrl.robots import go2
-from parkour_torchrl.robots.go2_model import Go2Indices, build_go2_model
+from parkour_torchrl.robots.go2_model import Go2Indices, build_go2_model, go2_spec
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +77,39 @@ def test_added_mass_is_felt_by_the_feet(model):
     fz = sim.sensordata[:, torch.as_tensor(idx.foot_sensor_adr) + 3].abs().sum(-1)
     assert fz[0].item() == pytest.approx(go2.TOTAL_MASS * 9.81, rel=0.05)
     assert fz[1].item() == pytest.approx((go2.TOTAL_MASS + 3.0) * 9.81, rel=0.05)
+
+
+def test_randomised_friction_holds_the_base_on_an_incline(model):
+    # Every robot collision geom gets the sampled friction, not only the feet: a Go2
+    # lying on its back on a 15 degree incline (base box and legs on the plane, feet
+    # in the air) stays put at friction 1.0 (> tan 15 deg = 0.27) and slides at 0.05.
+    # With a frictionless base (condim 1 off the feet) both simulations slide ~1.2 m.
+    tilt = math.radians(15.0)
+    incline = [math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0]
+    spec = go2_spec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], quat=incline)
+    tilted = spec.compile()
+    sim = MujocoBatchBackend(tilted, 2, num_threads=1)
+    idx = Go2Indices.from_model(tilted)
+    on_back = np.zeros(4)
+    mujoco.mju_mulQuat(on_back, np.array(incline), np.array([0.0, 1.0, 0.0, 0.0]))
+    base = slice(idx.base_qpos, idx.base_qpos + 7)
+    sim.qpos[:, base] = torch.tensor([0.0, 0.0, go2.BASE_HALF_SIZE[2] / math.cos(tilt) + 1e-3, *on_back])
+    pose = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=torch.float64)
+    sim.qpos[:, idx.joint_qpos] = pose
+    sim.ctrl[:, idx.actuators] = pose
+    params = sample_randomization(2, Randomization(com_offset=(0.0, 0.0), added_mass=(0.0, 0.0)),
+                                  torch.Generator().manual_seed(0))
+    params["friction"] = torch.tensor([0.05, 1.0], dtype=torch.float64)
+    RandomizationWriter(sim, idx).write(torch.arange(2), params)
+    friction = sim.model_field("geom_friction")[:, idx.collision_geoms, 0]
+    torch.testing.assert_close(friction, params["friction"][:, None].expand_as(friction))
+    sim.forward(torch.arange(2))
+    start = sim.qpos[:, :3].clone()
+    for _ in range(50):  # 1 s
+        sim.step(4)
+    slid = (sim.qpos[:, :3] - start).norm(dim=-1)
+    assert slid[0] > 0.5 and slid[1] < 0.005
 
 
 @pytest.mark.parametrize("call", ["step", "forward"])

@@ -191,8 +191,9 @@ def test_priv_phys_reports_the_values_written_to_the_model(env):
     env.reset()
     td = env.rollout(1)
     phys = td["next", layout.PRIV_PHYS_KEY][:, 0]
-    friction = env.sim.model_field("geom_friction")[:, env.indices.foot_geoms[0], 0]
-    torch.testing.assert_close(phys[:, 4].double(), friction, rtol=1e-6, atol=1e-6)
+    # The one friction of e_phys is that of every robot collision geom, not only the feet's.
+    friction = env.sim.model_field("geom_friction")[:, env.indices.collision_geoms, 0]
+    torch.testing.assert_close(phys[:, 4:5].double().expand_as(friction), friction, rtol=1e-6, atol=1e-6)
     mass = env.sim.model_field("body_mass")[:, env.indices.base_body]
     torch.testing.assert_close(phys[:, 3].double() + go2.BASE_MASS, mass, rtol=1e-6, atol=1e-5)
     gain = env.sim.model_field("actuator_gainprm")[:, env.indices.actuators, 0]

@@ -4,8 +4,11 @@ import pytest
 
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import (
+    DEFAULT_FRICTION,
     ROBOT_CONAFFINITY,
+    ROBOT_CONDIM,
     ROBOT_CONTYPE,
+    ROBOT_GEOM_PRIORITY,
     Go2Indices,
     build_go2_model,
     go2_spec,
@@ -67,17 +70,41 @@ def test_pd_actuator_is_the_spec_pd_law_and_clips_at_torque_limit(model):
     assert tau[2] == pytest.approx(go2.TORQUE_LIMIT["calf"])
 
 
-def test_only_feet_have_friction_and_robot_never_collides_with_itself(model):
+def test_every_robot_collision_geom_has_friction_and_robot_never_collides_with_itself(model):
     idx = Go2Indices.from_model(model)
     robot = set(idx.robot_bodies.tolist())
-    for g in range(model.ngeom):
-        if model.geom_bodyid[g] not in robot:
-            continue
+    colliding = [g for g in range(model.ngeom)
+                 if model.geom_bodyid[g] in robot and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    # Base, and per leg thigh, calf and foot: all of them, feet included, in collision_geoms.
+    assert idx.collision_geoms.tolist() == colliding and len(colliding) == 1 + 3 * len(go2.LEGS)
+    assert set(idx.foot_geoms.tolist()) <= set(colliding)
+    for g in colliding:
         assert (model.geom_contype[g], model.geom_conaffinity[g]) == (ROBOT_CONTYPE, ROBOT_CONAFFINITY)
-        assert model.geom_condim[g] == (3 if g in idx.foot_geoms else 1)
+        # Every shape has friction (EP), not only the feet.
+        assert model.geom_condim[g] == ROBOT_CONDIM == 3
+        assert model.geom_friction[g, 0] == DEFAULT_FRICTION
+        assert model.geom_priority[g] == ROBOT_GEOM_PRIORITY
     # No hip collisions in the simplified model.
     for leg in go2.LEGS:
         assert model.body_geomnum[model.body(f"{leg}_hip").id] == 0
+
+
+def test_contacts_of_base_thighs_and_calves_have_friction(model):
+    # Sunk to 5 cm above the ground in the default pose, every collision geom of the
+    # robot touches the plane. MuJoCo's own contacts then carry condim 3 and the robot
+    # geom's friction (it outranks the plane) for all of them, not only the feet.
+    data = mujoco.MjData(model)
+    idx = Go2Indices.from_model(model)
+    data.qpos[idx.base_qpos : idx.base_qpos + 7] = [0, 0, 0.05, 1, 0, 0, 0]
+    data.qpos[idx.joint_qpos] = go2.DEFAULT_JOINT_POS_VEC
+    mujoco.mj_forward(model, data)
+    touching = set()
+    for c in data.contact[: data.ncon]:
+        robot_geom = c.geom1 if c.geom1 in idx.collision_geoms else c.geom2
+        touching.add(int(robot_geom))
+        assert c.dim == 3, model.geom(robot_geom).name
+        assert c.friction[0] == model.geom_friction[robot_geom, 0]
+    assert touching == set(idx.collision_geoms.tolist())
 
 
 def test_standing_under_pd_settles_without_drift_for_5s(model):
@@ -147,7 +174,10 @@ def test_user_mjcf_with_the_same_joint_names_is_adopted(tmp_path):
     assert model.nu == go2.NUM_JOINTS and model.nkey == 0  # its motor and keyframe were replaced
     assert [model.actuator(a).name for a in idx.actuators][0] == "FL_hip_motor"
     assert model.geom(idx.foot_geoms[0]).name == "FL"
-    assert model.geom_condim[idx.foot_geoms[0]] == 3
+    # Its feet and its other colliding geoms alike get condim 3 and the robot's friction.
+    assert (model.geom_condim[idx.collision_geoms] == 3).all()
+    assert idx.collision_geoms.size == 1 + 4 * 4  # base box; per leg thigh, two calf geoms, foot
+    np.testing.assert_array_equal(model.geom_friction[idx.collision_geoms, 0], DEFAULT_FRICTION)
     visual = [g for g in range(model.ngeom) if model.geom_bodyid[g] == idx.base_body and model.geom_contype[g] == 0]
     assert len(visual) == 1  # its non-colliding geom stays non-colliding
     # The calf holds the foot: its collision sensors watch the calf's other geoms only.
