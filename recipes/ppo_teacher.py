@@ -188,9 +188,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     hydra_cfg = HydraConfig.get()
-    with exit_on_config_error("ppo_teacher"):
-        cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
-        result = train(cfg, hydra_cfg.runtime.output_dir)
+    try:
+        with exit_on_config_error("ppo_teacher"):
+            cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
+            result = train(cfg, hydra_cfg.runtime.output_dir)
+    except KeyboardInterrupt:  # before the first iteration began: nothing to save
+        print("interrupted before training started; nothing written")
+        raise SystemExit(INTERRUPTED_EXIT) from None
     if result["stopped"] == "interrupted":
         raise SystemExit(INTERRUPTED_EXIT)
 

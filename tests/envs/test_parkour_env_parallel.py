@@ -80,3 +80,17 @@ def test_checkpoint_holds_and_restores_each_workers_curriculum(parallel_env, dea
     cols = parallel_env.base_env.terrain_cols
     assert [lv.tolist() for lv in levels] == [[1] * 4, [1] * 4]
     assert [c.tolist() for c in cols] == [[0, 1, 2, 3], [1, 2, 3, 4]]
+
+
+def test_checkpoint_round_trip_through_a_serial_env():
+    from torchrl.envs import SerialEnv
+
+    env = SerialEnv(2, make_unseeded_env)
+    env.reset()
+    ckpt = make_training_checkpoint(iteration=0, model=_Net(), optimizers={}, env=env)
+    moved = [dict(w, rows=torch.full((4,), i)) for i, w in enumerate(ckpt["curriculum"]["workers"])]
+    restore_training_checkpoint(dict(ckpt, curriculum={"workers": moved}), model=_Net(), optimizers={}, env=env)
+    assert [lv.tolist() for lv in env.terrain_levels] == [[0] * 4, [1] * 4]
+    with pytest.raises(ValueError, match="holds the curricula of 2 workers but the env is a single ParkourEnv"):
+        restore_training_checkpoint(ckpt, model=_Net(), optimizers={}, env=make_unseeded_env())
+    env.close()
