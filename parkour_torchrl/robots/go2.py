@@ -1,10 +1,10 @@
 """Unitree Go2: the constants every other part of the library imports.
 
 This module is the single source of truth for the joint order, the default pose,
-the PD gains, the torque and velocity limits, the action scale and the names of
-the bodies the rewards and terminations refer to. Figures come from MuJoCo
-Menagerie's ``unitree_go2`` model (derived from Unitree's URDF) and from Extreme
-Parkour's Go2 configuration.
+the PD gains, the torque and velocity limits, the action scale, every body's mass,
+centre of mass and inertia, and the names of the bodies the rewards and terminations
+refer to. Figures come from Unitree's Go2 model (its URDF, as listed in MuJoCo
+Menagerie's ``unitree_go2``) and from Extreme Parkour's Go2 configuration.
 
 Joint order (used for actions, observations and model actuators alike)::
 
@@ -62,12 +62,58 @@ JOINT_RANGE: dict[str, tuple[float, float]] = {
     "calf": (-2.7227, -0.83776),
 }
 
-# Masses (kg): base, and per leg hip, thigh, calf (calf includes the foot).
+# --- Inertial figures: Unitree's published Go2 model (its URDF, as listed in MuJoCo
+# Menagerie's unitree_go2/go2.xml). Per body: mass (kg), centre of mass in the body
+# frame (m), principal moments of inertia (kg m^2) and the orientation of those
+# principal axes in the body frame (quaternion w, x, y, z). COM and quaternions are
+# given per leg as Unitree lists them: right legs mirror left ones in y, rear hips
+# mirror front ones in x (the quaternions are mirror images up to a relabelling of
+# the principal axes; tests/robots checks the mirrored inertia tensors agree); rear
+# thighs and calves are the front ones'.
 BASE_MASS: float = 6.921
+BASE_COM: tuple[float, float, float] = (0.021112, 0.0, -0.005366)
+BASE_INERTIA: tuple[float, float, float] = (0.107027, 0.0980771, 0.0244531)
+BASE_INERTIA_QUAT: tuple[float, float, float, float] = (-0.000543471, 0.713435, -0.00173769, 0.700719)
+
 HIP_MASS: float = 0.678
+HIP_INERTIA: tuple[float, float, float] = (0.00088403, 0.000596003, 0.000479967)
+HIP_COM: dict[str, tuple[float, float, float]] = {
+    "FL": (-0.0054, 0.00194, -0.000105), "FR": (-0.0054, -0.00194, -0.000105),
+    "RL": (0.0054, 0.00194, -0.000105), "RR": (0.0054, -0.00194, -0.000105),
+}
+HIP_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = {
+    "FL": (0.497014, 0.499245, 0.505462, 0.498237), "FR": (0.498237, 0.505462, 0.499245, 0.497014),
+    "RL": (0.505462, 0.498237, 0.497014, 0.499245), "RR": (0.499245, 0.497014, 0.498237, 0.505462),
+}
+
 THIGH_MASS: float = 1.152
-CALF_MASS: float = 0.241
-TOTAL_MASS: float = BASE_MASS + 4 * (HIP_MASS + THIGH_MASS + CALF_MASS)  # 15.205 kg
+THIGH_INERTIA: tuple[float, float, float] = (0.00594973, 0.00584149, 0.000878787)
+_THIGH_COM_LEFT = (-0.00374, -0.0223, -0.0327)
+_THIGH_COM_RIGHT = (-0.00374, 0.0223, -0.0327)
+THIGH_COM: dict[str, tuple[float, float, float]] = {
+    "FL": _THIGH_COM_LEFT, "FR": _THIGH_COM_RIGHT, "RL": _THIGH_COM_LEFT, "RR": _THIGH_COM_RIGHT,
+}
+_THIGH_QUAT_LEFT = (0.829533, 0.0847635, -0.0200632, 0.551623)
+_THIGH_QUAT_RIGHT = (0.551623, -0.0200632, 0.0847635, 0.829533)
+THIGH_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = {
+    "FL": _THIGH_QUAT_LEFT, "FR": _THIGH_QUAT_RIGHT, "RL": _THIGH_QUAT_LEFT, "RR": _THIGH_QUAT_RIGHT,
+}
+
+# The calf's figures include the foot (Unitree's foot link is fixed to the calf).
+CALF_MASS: float = 0.241352
+CALF_INERTIA: tuple[float, float, float] = (0.0014901, 0.00146356, 5.31397e-05)
+_CALF_COM_LEFT = (0.00629595, -0.000622121, -0.141417)
+_CALF_COM_RIGHT = (0.00629595, 0.000622121, -0.141417)
+CALF_COM: dict[str, tuple[float, float, float]] = {
+    "FL": _CALF_COM_LEFT, "FR": _CALF_COM_RIGHT, "RL": _CALF_COM_LEFT, "RR": _CALF_COM_RIGHT,
+}
+_CALF_QUAT_LEFT = (0.710672, 0.00154099, -0.00450087, 0.703508)
+_CALF_QUAT_RIGHT = (0.703508, -0.00450087, 0.00154099, 0.710672)
+CALF_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = {
+    "FL": _CALF_QUAT_LEFT, "FR": _CALF_QUAT_RIGHT, "RL": _CALF_QUAT_LEFT, "RR": _CALF_QUAT_RIGHT,
+}
+
+TOTAL_MASS: float = BASE_MASS + 4 * (HIP_MASS + THIGH_MASS + CALF_MASS)  # 15.206 kg
 
 # Kinematics (m), left/front signs positive.
 HIP_OFFSET: tuple[float, float, float] = (0.1934, 0.0465, 0.0)  # base -> hip joint
@@ -75,7 +121,7 @@ THIGH_OFFSET: tuple[float, float, float] = (0.0, 0.0955, 0.0)  # hip -> thigh jo
 CALF_OFFSET: tuple[float, float, float] = (0.0, 0.0, -0.213)  # thigh -> calf joint
 FOOT_OFFSET: tuple[float, float, float] = (-0.002, 0.0, -0.213)  # calf -> foot centre
 FOOT_RADIUS: float = 0.022
-BASE_HALF_SIZE: tuple[float, float, float] = (0.188, 0.047, 0.057)
+BASE_HALF_SIZE: tuple[float, float, float] = (0.188, 0.047, 0.057)  # collision box
 
 # Timing (SPEC section 1).
 SIM_DT: float = 0.005
@@ -84,17 +130,6 @@ POLICY_DT: float = SIM_DT * DECIMATION  # 0.02 s, 50 Hz
 EPISODE_LENGTH_S: float = 20.0
 
 # --- Figures the MuJoCo model builder (robots/go2_model.py) needs besides the above ---
-# Centres of mass in the link frames (approximately Menagerie's, left/front signs; the
-# builder mirrors y for right legs and x of the hip for rear legs).
-BASE_COM: tuple[float, float, float] = (0.0211, 0.0, -0.0054)
-HIP_COM: tuple[float, float, float] = (-0.0054, 0.0019, 0.0)
-THIGH_COM: tuple[float, float, float] = (-0.0037, -0.0223, -0.0327)
-CALF_COM: tuple[float, float, float] = (0.0055, 0.0, -0.115)
-# Half extents of the box each link's inertia is computed from (a uniform box of the
-# link's mass; the paper's simplified model carries no meshes).
-HIP_INERTIA_HALF_SIZE: tuple[float, float, float] = (0.045, 0.04, 0.04)
-THIGH_INERTIA_HALF_SIZE: tuple[float, float, float] = (0.02, 0.02, 0.11)
-CALF_INERTIA_HALF_SIZE: tuple[float, float, float] = (0.012, 0.012, 0.13)
 # Collision primitives (paper: no hip collisions, one calf segment, no head).
 THIGH_COLLISION_HALF_SIZE: tuple[float, float, float] = (0.017, 0.01225, 0.1065)  # box, centred at z=-0.1065
 CALF_COLLISION_RADIUS: float = 0.012  # capsule from the calf joint towards the foot

@@ -3,6 +3,8 @@
 :func:`go2_spec` returns a :class:`mujoco.MjSpec` holding one Go2 (free-floating base,
 12 hinge joints in :data:`go2.JOINT_NAMES` order) with
 
+* every body's mass, centre of mass, principal inertia and principal-axes orientation
+  from Unitree's Go2 figures (:data:`go2.BASE_INERTIA`, :data:`go2.HIP_COM`, ...);
 * the PD law of SPEC section 1 as 12 MuJoCo *general* actuators, so that it acts at
   every physics substep inside ``mj_step`` with no Python in between::
 
@@ -67,12 +69,6 @@ FOOT_SENSOR_PREFIX = "contact_foot_"
 COLLISION_SENSOR_PREFIX = "contact_body_"
 
 
-def _box_inertia(mass: float, half: tuple[float, float, float]) -> list[float]:
-    """Principal inertia of a uniform box of the given half extents."""
-    hx, hy, hz = half
-    return [mass / 3.0 * (hy**2 + hz**2), mass / 3.0 * (hx**2 + hz**2), mass / 3.0 * (hx**2 + hy**2)]
-
-
 def _signs(leg: str) -> tuple[float, float]:
     """(x sign, y sign) of a leg: front/left positive."""
     return (1.0 if leg[0] == "F" else -1.0), (1.0 if leg[1] == "L" else -1.0)
@@ -94,8 +90,9 @@ def _add_leg(base: mujoco.MjsBody, leg: str) -> None:
         name=f"{leg}_hip",
         pos=[sx * go2.HIP_OFFSET[0], sy * go2.HIP_OFFSET[1], go2.HIP_OFFSET[2]],
         mass=go2.HIP_MASS,
-        ipos=[sx * go2.HIP_COM[0], sy * go2.HIP_COM[1], go2.HIP_COM[2]],
-        inertia=_box_inertia(go2.HIP_MASS, go2.HIP_INERTIA_HALF_SIZE),
+        ipos=list(go2.HIP_COM[leg]),
+        iquat=list(go2.HIP_INERTIA_QUAT[leg]),
+        inertia=list(go2.HIP_INERTIA),
         explicitinertial=True,
     )
     hip.add_joint(
@@ -107,8 +104,9 @@ def _add_leg(base: mujoco.MjsBody, leg: str) -> None:
         name=f"{leg}_thigh",
         pos=[go2.THIGH_OFFSET[0], sy * go2.THIGH_OFFSET[1], go2.THIGH_OFFSET[2]],
         mass=go2.THIGH_MASS,
-        ipos=[go2.THIGH_COM[0], sy * go2.THIGH_COM[1], go2.THIGH_COM[2]],
-        inertia=_box_inertia(go2.THIGH_MASS, go2.THIGH_INERTIA_HALF_SIZE),
+        ipos=list(go2.THIGH_COM[leg]),
+        iquat=list(go2.THIGH_INERTIA_QUAT[leg]),
+        inertia=list(go2.THIGH_INERTIA),
         explicitinertial=True,
     )
     thigh_range = go2.JOINT_RANGE["front_thigh" if leg[0] == "F" else "rear_thigh"]
@@ -126,8 +124,9 @@ def _add_leg(base: mujoco.MjsBody, leg: str) -> None:
         name=f"{leg}_calf",
         pos=list(go2.CALF_OFFSET),
         mass=go2.CALF_MASS,
-        ipos=list(go2.CALF_COM),
-        inertia=_box_inertia(go2.CALF_MASS, go2.CALF_INERTIA_HALF_SIZE),
+        ipos=list(go2.CALF_COM[leg]),
+        iquat=list(go2.CALF_INERTIA_QUAT[leg]),
+        inertia=list(go2.CALF_INERTIA),
         explicitinertial=True,
     )
     calf.add_joint(
@@ -142,7 +141,7 @@ def _add_leg(base: mujoco.MjsBody, leg: str) -> None:
     calf_geom.fromto = [0.008, 0.0, -0.02, foot[0], foot[1], foot[2] + go2.FOOT_RADIUS + go2.CALF_COLLISION_RADIUS]
     _set_robot_collision(calf_geom)
     # The foot is its own (welded, massless) body so that its position and contacts
-    # have a name; its mass is part of CALF_MASS.
+    # have a name; its mass and inertia are part of the calf's (Unitree's figures).
     foot_body = calf.add_body(name=f"{leg}_foot", pos=list(foot))
     foot_geom = foot_body.add_geom(name=f"{leg}_foot", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                                    size=[go2.FOOT_RADIUS, 0, 0])
@@ -159,7 +158,8 @@ def _build_own_spec() -> mujoco.MjSpec:
         pos=[0, 0, go2.SPAWN_HEIGHT],
         mass=go2.BASE_MASS,
         ipos=list(go2.BASE_COM),
-        inertia=_box_inertia(go2.BASE_MASS, go2.BASE_HALF_SIZE),
+        iquat=list(go2.BASE_INERTIA_QUAT),
+        inertia=list(go2.BASE_INERTIA),
         explicitinertial=True,
     )
     base.add_freejoint(name="root")

@@ -36,7 +36,57 @@ def _stand(model, seconds):
 
 def test_total_mass_is_the_go2s(model):
     assert model.body_subtreemass[model.body(go2.BASE_BODY).id] == pytest.approx(go2.TOTAL_MASS, abs=1e-6)
-    assert abs(go2.TOTAL_MASS - 15.2) < 0.05
+    assert go2.TOTAL_MASS == pytest.approx(15.206408, abs=1e-9)  # Unitree's figures, base + 4 legs
+
+
+def _unitree_figures():
+    """Body name -> (mass, COM, principal inertia, principal-axes quaternion) of go2.py."""
+    figures = {go2.BASE_BODY: (go2.BASE_MASS, go2.BASE_COM, go2.BASE_INERTIA, go2.BASE_INERTIA_QUAT)}
+    for leg in go2.LEGS:
+        figures[f"{leg}_hip"] = (go2.HIP_MASS, go2.HIP_COM[leg], go2.HIP_INERTIA, go2.HIP_INERTIA_QUAT[leg])
+        figures[f"{leg}_thigh"] = (go2.THIGH_MASS, go2.THIGH_COM[leg], go2.THIGH_INERTIA, go2.THIGH_INERTIA_QUAT[leg])
+        figures[f"{leg}_calf"] = (go2.CALF_MASS, go2.CALF_COM[leg], go2.CALF_INERTIA, go2.CALF_INERTIA_QUAT[leg])
+    return figures
+
+
+def _body_frame_inertia(model, name):
+    """The body's 3x3 inertia tensor about its COM, in the body frame."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.body(name).iquat)
+    rot = rot.reshape(3, 3)
+    return rot @ np.diag(model.body(name).inertia) @ rot.T
+
+
+def test_body_inertials_are_unitrees_go2_figures(model):
+    for name, (mass, com, diag, quat) in _unitree_figures().items():
+        body = model.body(name)
+        assert body.mass[0] == mass, name
+        np.testing.assert_array_equal(body.ipos, com, err_msg=name)
+        np.testing.assert_array_equal(body.inertia, diag, err_msg=name)
+        np.testing.assert_allclose(body.iquat, np.asarray(quat) / np.linalg.norm(quat), atol=1e-12, err_msg=name)
+    for foot in go2.FOOT_BODIES:  # part of the calf's figures
+        assert model.body(foot).mass[0] == 0.0
+    # The base's principal axes are nearly its roll, pitch and yaw axes (the quaternion
+    # swaps x and z): roll 0.0245, pitch 0.098, yaw 0.107 kg m^2 about the base axes
+    # (a uniform box of the collision size gave 0.0126 roll).
+    base = _body_frame_inertia(model, go2.BASE_BODY)
+    np.testing.assert_allclose(np.diag(base), [0.0245, 0.0981, 0.1070], atol=1e-4)
+    assert np.abs(base - np.diag(np.diag(base))).max() < 2e-3
+
+
+@pytest.mark.parametrize("link", ["hip", "thigh", "calf"])
+def test_right_and_rear_legs_mirror_the_front_left_inertia(model, link):
+    # A transcription check of go2.py's per-leg figures: right legs are the left ones
+    # mirrored in y; rear hips the front ones mirrored in x (rear thighs and calves are
+    # the front ones'). The quaternions differ by a relabelling of principal axes, so
+    # the tensors, not the quaternions, are compared.
+    reference = _body_frame_inertia(model, f"FL_{link}")
+    reference_com = model.body(f"FL_{link}").ipos
+    for leg in go2.LEGS:
+        mirror = np.diag([-1.0 if (leg[0] == "R" and link == "hip") else 1.0, -1.0 if leg[1] == "R" else 1.0, 1.0])
+        np.testing.assert_allclose(_body_frame_inertia(model, f"{leg}_{link}"), mirror @ reference @ mirror,
+                                   atol=1e-5 * np.abs(reference).max(), err_msg=leg)
+        np.testing.assert_allclose(model.body(f"{leg}_{link}").ipos, mirror @ reference_com, atol=1e-12, err_msg=leg)
 
 
 def test_joints_actuators_and_limits_follow_go2_constants(model):
