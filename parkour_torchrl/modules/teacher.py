@@ -21,6 +21,8 @@ networks (:meth:`TeacherModel.from_config`).
 
 from __future__ import annotations
 
+import functools
+
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -36,7 +38,7 @@ from tensordict.nn import (
 )
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.envs import CatFrames, CatTensors, Compose, RewardSum, StepCounter, Transform
+from torchrl.envs import CatFrames, CatTensors, Compose, ExcludeTransform, RewardSum, StepCounter, Transform, UnaryTransform
 from torchrl.modules import IndependentNormal, ValueOperator
 
 from parkour_torchrl import layout
@@ -45,7 +47,8 @@ from parkour_torchrl.errors import ConfigError
 # Keys written by the teacher's transforms and modules (the env's own keys are in
 # parkour_torchrl.layout).
 ACTOR_PROPRIO_KEY: NestedKey = ("actor", "proprio")  # noisy 48-vector
-PROPRIO_HISTORY_KEY: NestedKey = ("actor", "proprio_history")  # noisy 10 x 48, oldest first
+PROPRIO_HISTORY_KEY: NestedKey = ("actor", "proprio_history")  # noisy o_{t-10} ... o_{t-1}, 10 x 48
+PROPRIO_FRAMES_KEY: NestedKey = ("actor", "proprio_frames")  # o_{t-10} ... o_t, dropped once the history is cut
 PERCEPTION_LATENT_KEY: NestedKey = "perception_latent"
 PHYS_LATENT_KEY: NestedKey = "phys_latent"
 HISTORY_LATENT_KEY: NestedKey = "history_latent"
@@ -104,11 +107,22 @@ def teacher_env_transforms(
     In order: the paper's observation noise on the ``("proprio", c)`` components and
     the foot-contact flips (both skipped with ``noise=False``), the concatenation of
     the components into :data:`ACTOR_PROPRIO_KEY` (layout order, components kept
-    for the critic-side consumers), a :class:`~torchrl.envs.CatFrames` history of
-    ``history_len`` noisy vectors at :data:`PROPRIO_HISTORY_KEY` (it includes the
-    current frame and is padded with the reset observation), and, with
-    ``episode_stats``, torchrl's :class:`~torchrl.envs.RewardSum` and
-    :class:`~torchrl.envs.StepCounter` for the episode return and length.
+    for the critic-side consumers), the history at :data:`PROPRIO_HISTORY_KEY`: the
+    ``history_len`` noisy vectors *before* the current one, oldest first
+    (o_{t-10} ... o_{t-1}, paper Sec. III; EP's ``compute_observations`` builds the
+    actor input before appending the current frame), padded with the episode's first
+    observation, and, with ``episode_stats``, torchrl's :class:`~torchrl.envs.RewardSum`
+    and :class:`~torchrl.envs.StepCounter` for the episode return and length.
+
+    The history is TorchRL's :class:`~torchrl.envs.CatFrames` over ``history_len + 1``
+    frames with the newest dropped (a :class:`~torchrl.envs.UnaryTransform`), the
+    frames entry then excluded. Two details differ from EP, both at the start of an
+    episode: EP's first observation sees a zeroed history (``reset_idx`` zeroes the
+    buffer, which its own comment marks as unwanted) and its second sees ten copies of
+    the first, as here; from the third on EP pads with the second observation instead
+    of the first. EP also zeroes the heading entries (``delta_yaw``) inside its history
+    (``obs_buf[:, 6:8] = 0``): here the heading is its own key, not part of the 48
+    proprio entries, so the history holds no heading at all.
 
     Args:
         noise: apply the paper's noise and contact-flip transforms.
@@ -121,7 +135,7 @@ def teacher_env_transforms(
     Examples:
         >>> t = teacher_env_transforms(noise=False)
         >>> [type(x).__name__ for x in t]
-        ['CatTensors', 'CatFrames', 'RewardSum', 'StepCounter']
+        ['CatTensors', 'CatFrames', 'UnaryTransform', 'ExcludeTransform', 'RewardSum', 'StepCounter']
     """
     if history_len < 1:
         raise ConfigError(f"history_len must be >= 1, got {history_len}")
@@ -136,12 +150,20 @@ def teacher_env_transforms(
             sort=False,  # keep the layout order, not alphabetical
         )
     )
-    transforms.append(
-        CatFrames(N=history_len, dim=-1, in_keys=[ACTOR_PROPRIO_KEY], out_keys=[PROPRIO_HISTORY_KEY])
-    )
+    transforms.extend([
+        CatFrames(N=history_len + 1, dim=-1, in_keys=[ACTOR_PROPRIO_KEY], out_keys=[PROPRIO_FRAMES_KEY]),
+        UnaryTransform(in_keys=[PROPRIO_FRAMES_KEY], out_keys=[PROPRIO_HISTORY_KEY],
+                       fn=functools.partial(_drop_newest_frame, width=layout.PROPRIO_DIM)),
+        ExcludeTransform(PROPRIO_FRAMES_KEY),
+    ])
     if episode_stats:
         transforms.extend([RewardSum(), StepCounter()])
     return Compose(*transforms)
+
+
+def _drop_newest_frame(frames: torch.Tensor, width: int) -> torch.Tensor:
+    # Module level (not a lambda) so that the transform pickles into ParallelEnv workers.
+    return frames[..., :-width]
 
 
 def _noise_transforms() -> list[Transform]:

@@ -75,9 +75,12 @@ def test_env_transforms_make_a_noisy_proprio_and_its_history():
     assert proprio.shape == (4, 12, 48)
     assert not torch.allclose(proprio, clean)  # noise on the actor's copy only
     hist = td[PROPRIO_HISTORY_KEY].reshape(4, 12, layout.HISTORY_LEN, 48)
-    assert torch.equal(hist[:, :, -1], proprio)  # newest frame last
-    assert torch.equal(hist[:, 11, -2], proprio[:, 10])  # frame t-1 of step 11
-    assert torch.equal(hist[:, 0, 0], proprio[:, 0])  # padded with the reset frame
+    # o_{t-10} ... o_{t-1}: the newest entry is the previous frame, never the current one.
+    assert torch.equal(hist[:, 1:, -1], proprio[:, :-1])
+    assert torch.equal(hist[:, 11], proprio[:, 1:11])
+    assert torch.equal(hist[:, 0], proprio[:, :1].expand(4, layout.HISTORY_LEN, 48))  # padded with the reset frame
+    assert torch.equal(hist[:, 3, :7], proprio[:, :1].expand(4, 7, 48))
+    assert ("actor", "proprio_frames") not in td.keys(True)
     # the contact components after the flips are still +-0.5
     fc = proprio[..., layout.proprio_slice("foot_contact")]
     assert set(fc.unique().tolist()) <= {-0.5, 0.5}
@@ -133,3 +136,14 @@ def test_teacher_transforms_on_the_real_env_pass_torchrl_spec_checks():
     check_env_specs(env, seed=None)
     td = env.rollout(2)
     assert td["next", PROPRIO_HISTORY_KEY].shape == (2, 2, 480)
+
+
+def test_history_restarts_at_every_episode_start():
+    torch.manual_seed(0)
+    env = TransformedEnv(ParkourEnvDouble(3, episode_length=5), teacher_env_transforms(noise=False))
+    td = env.rollout(9, break_when_any_done=False)
+    proprio, hist = td[ACTOR_PROPRIO_KEY], td[PROPRIO_HISTORY_KEY].reshape(3, 9, layout.HISTORY_LEN, 48)
+    # Steps 0 and 5 start an episode: their history is the reset frame alone, the one before it never leaks in.
+    for start in (0, 5):
+        assert torch.equal(hist[:, start], proprio[:, start : start + 1].expand(3, layout.HISTORY_LEN, 48))
+    assert torch.equal(hist[:, 7, -2:], proprio[:, 5:7])
