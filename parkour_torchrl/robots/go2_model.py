@@ -51,12 +51,14 @@ ROBOT_GEOM_PRIORITY: int = 1
 # rolling entries are MuJoCo's defaults and unused at condim 3.
 DEFAULT_FRICTION: float = 1.0
 # Sliding friction (condim 3) on every robot geom, not only the feet, as EP applies the
-# friction to every robot shape. Its cost, measured 2026-12-15 07:11-07:28 UTC on the
+# friction to every robot shape. Its cost, measured 2026-12-15 07:11-07:33 UTC on the
 # shared 2-core machine: a bare mujoco.batch of 256 random-policy envs (fallen robots
-# lying on base and legs included) steps 4.5-5.5% slower than with condim 1 off the feet
-# (medians of 21-41 interleaved pairs, same-model control 0.4%); the whole env benchmark
-# process (python -m parkour_torchrl.envs.benchmark) used 0.9% more CPU time at its
-# default sizes (5 paired runs, 0.99-1.03) and 2.4% at 256 envs (8 runs, 1.02-1.05).
+# lying on base and legs included) steps 4.5-5.6% slower than with condim 1 off the feet
+# (medians of 21-41 interleaved pairs, box or Unitree inertias alike; same-model control
+# 0.4-0.5%); 256 Go2s standing on their feet cost the same (31 pairs, median 1.00); the
+# whole env benchmark process (python -m parkour_torchrl.envs.benchmark) used 0.9% more
+# CPU time at its default sizes (5 paired runs, 0.99-1.03) and 2.4% at 256 envs (8 runs,
+# 1.02-1.05).
 ROBOT_CONDIM: int = 3
 # Contact softness of the robot's geoms (they have priority, so theirs is used). With
 # MuJoCo's default (0.02, 1) and pyramidal cones a Go2 foot at friction 2.0 sinks 4 cm
