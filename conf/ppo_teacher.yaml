@@ -36,7 +36,7 @@ algo:
   roa_ramp: 3000
   history_update_every: 20
   history_lr: 2.0e-4
-  velocity_lr: 2.0e-4
+  velocity_lr: 1.0e-4    # EP: the estimator has its own Adam at 1e-4 and its own gradient clip
 
 checkpoint:
   every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration

@@ -100,16 +100,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     )
     gae = GAE(gamma=algo.gamma, lmbda=algo.lmbda, value_network=model.critic, average_gae=False)
     history_loss = HistoryEncoderLoss(model.physics_encoder, model.history_encoder)
-    optimizer = torch.optim.Adam(
-        [{"params": model.actor_critic_parameters()},
-         {"params": model.velocity_estimator.parameters(), "lr": algo.velocity_lr}],
-        lr=algo.lr,
-    )
+    # EP's three Adams: actor-critic (its lr adapted to the KL), velocity estimator, history encoder.
+    optimizer = torch.optim.Adam(model.actor_critic_parameters(), lr=algo.lr)
+    velocity_optimizer = torch.optim.Adam(model.velocity_estimator.parameters(), lr=algo.velocity_lr)
     history_optimizer = torch.optim.Adam(model.history_encoder.parameters(), lr=algo.history_lr)
-    optimizers = {"ppo": optimizer, "history": history_optimizer}
+    optimizers = {"ppo": optimizer, "velocity": velocity_optimizer, "history": history_optimizer}
     kl_lr = (
-        AdaptiveKLLearningRate(optimizer, target_kl=algo.target_kl, min_lr=algo.min_lr, max_lr=algo.max_lr,
-                               param_groups=[0])  # the velocity estimator keeps its own lr
+        AdaptiveKLLearningRate(optimizer, target_kl=algo.target_kl, min_lr=algo.min_lr, max_lr=algo.max_lr)
         if algo.adaptive_kl else None
     )
 
@@ -143,7 +140,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             flat = batch.reshape(-1)
             metrics = {f"train/{k}": v for k, v in ppo_update(
                 flat, loss, optimizer, epochs=algo.epochs, num_minibatches=algo.num_minibatches,
-                max_grad_norm=algo.max_grad_norm, kl_lr=kl_lr).items()}
+                max_grad_norm=algo.max_grad_norm, kl_lr=kl_lr,
+                extra_optimizers={"velocity": velocity_optimizer}).items()}
             if it % algo.history_update_every == 0:
                 metrics.update({f"train/{k}": v for k, v in history_encoder_update(
                     flat, history_loss, history_optimizer, epochs=algo.epochs,

@@ -9,7 +9,7 @@ history-encoder update), :func:`roa_coefficient` and
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
-from parkour_torchrl.objectives.update import history_encoder_update, minibatches, ppo_update
+from parkour_torchrl.objectives.update import history_encoder_update, minibatches, normalize_advantage, ppo_update
 from parkour_torchrl.objectives.roa import (
     HISTORY_UPDATE_EVERY,
     ROA_MAX_COEFF,
@@ -29,6 +29,7 @@ __all__ = [
     "TeacherPPOLoss",
     "history_encoder_update",
     "minibatches",
+    "normalize_advantage",
     "ppo_update",
     "roa_coefficient",
     "total_loss",

@@ -37,8 +37,9 @@ class TeacherPPOLoss(ClipPPOLoss):
     """Clipped PPO with the teacher's MoE, ROA and velocity-estimator terms.
 
     On top of :class:`~torchrl.objectives.ClipPPOLoss` (EP's defaults: clip 0.2,
-    value loss L2 with value clipping, critic coefficient 1, entropy 0.01, advantage
-    normalised per minibatch), the output holds:
+    value loss L2 with value clipping, critic coefficient 1, entropy 0.01; the
+    advantage is *not* normalised per minibatch: :func:`~parkour_torchrl.objectives.ppo_update`
+    normalises it once over the whole batch, as rsl_rl does), the output holds:
 
     * ``loss_moe_aux``: the MoE's load-balancing loss, read from the policy's
       ``("moe", "aux_loss")`` entry (absent for MLP actors). The policy runs under
@@ -54,7 +55,8 @@ class TeacherPPOLoss(ClipPPOLoss):
       signal of :class:`~parkour_torchrl.objectives.AdaptiveKLLearningRate`.
 
     Sum the ``loss_*`` entries and backpropagate once: the extra terms touch
-    disjoint inputs (the velocity estimator only sees detached data).
+    disjoint inputs (the velocity estimator only sees detached data), so the
+    velocity estimator can have its own optimizer and gradient clip, as in EP.
 
     Args:
         actor_network: the stochastic policy (``make_teacher_policy``).
@@ -65,7 +67,9 @@ class TeacherPPOLoss(ClipPPOLoss):
     Keyword Args:
         roa_max_coeff, roa_start, roa_ramp: the ROA schedule (EP 0.1, 2000, 3000).
         clip_epsilon, entropy_coeff, critic_coeff, loss_critic_type, clip_value,
-        normalize_advantage: as in ``ClipPPOLoss``, with EP's values as defaults.
+        normalize_advantage: as in ``ClipPPOLoss``, with EP's values as defaults
+            (``normalize_advantage=False``: normalise over the batch before, as
+            :func:`~parkour_torchrl.objectives.ppo_update` does).
         **kwargs: forwarded to ``ClipPPOLoss``.
 
     Examples:
@@ -122,7 +126,7 @@ class TeacherPPOLoss(ClipPPOLoss):
         critic_coeff: float = EP_CRITIC_COEFF,
         loss_critic_type: str = "l2",
         clip_value: bool | float = True,
-        normalize_advantage: bool = True,
+        normalize_advantage: bool = False,
         **kwargs,
     ) -> None:
         if roa_max_coeff < 0:

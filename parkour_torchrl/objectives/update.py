@@ -7,10 +7,11 @@ that a user's own pipeline can reuse them with any loss that follows torchrl's
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
@@ -54,17 +55,44 @@ def minibatches(batch: TensorDictBase, num_minibatches: int, epochs: int = 1) ->
 
 
 def _gradient_step(
-    loss: torch.Tensor, optimizer: torch.optim.Optimizer, params: list[torch.Tensor], max_grad_norm: float | None
-) -> torch.Tensor:
-    """Backward, gradient-norm clip (when ``max_grad_norm`` is set) and step; returns the pre-clip norm."""
-    optimizer.zero_grad(set_to_none=True)
+    loss: torch.Tensor,
+    optimizers: Sequence[torch.optim.Optimizer],
+    max_grad_norm: float | None,
+) -> list[torch.Tensor]:
+    """Backward once, then per optimizer: gradient-norm clip (when ``max_grad_norm`` is set) and step.
+
+    Returns each optimizer's pre-clip gradient norm.
+    """
+    for optimizer in optimizers:
+        optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    if max_grad_norm is not None:
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
-    else:
-        grad_norm = torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None])
-    optimizer.step()
-    return grad_norm
+    norms = []
+    for optimizer in optimizers:
+        params = [p for group in optimizer.param_groups for p in group["params"]]
+        if max_grad_norm is not None:
+            norms.append(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
+        else:
+            norms.append(torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None]))
+        optimizer.step()
+    return norms
+
+
+def normalize_advantage(batch: TensorDictBase, key: NestedKey = "advantage", eps: float = 1e-8) -> None:
+    """Normalises ``batch[key]`` in place to zero mean and unit std over the whole batch.
+
+    rsl_rl (EP's ``RolloutStorage.compute_returns``) normalises once over the
+    collected batch; torchrl's ``ClipPPOLoss(normalize_advantage=True)`` would do it
+    per minibatch, with a different mean and scale in each.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"advantage": torch.tensor([[1.0], [2.0], [3.0]])}, [3])
+        >>> normalize_advantage(td); td["advantage"].squeeze(-1).tolist()
+        [-1.0, 0.0, 1.0]
+    """
+    advantage = batch.get(key)
+    batch.set(key, (advantage - advantage.mean()) / (advantage.std() + eps))
 
 
 def ppo_update(
@@ -77,31 +105,48 @@ def ppo_update(
     max_grad_norm: float | None = 1.0,
     kl_lr: AdaptiveKLLearningRate | None = None,
     kl_key: str = "kl",
+    extra_optimizers: Mapping[str, torch.optim.Optimizer] | None = None,
+    advantage_key: NestedKey | None = "advantage",
 ) -> dict[str, float]:
     """PPO's optimisation of one collected batch (EP: 5 epochs x 4 minibatches).
 
-    For each minibatch: the loss output (``loss_*`` entries summed by
-    :func:`~parkour_torchrl.objectives.total_loss`), the adaptive learning rate
-    step from the minibatch's ``kl`` (before the gradient step, as rsl_rl does),
-    the backward pass, gradient-norm clipping over the optimizer's parameters and
-    the optimizer step.
+    First the advantages are normalised over the whole batch
+    (:func:`normalize_advantage`, as rsl_rl does). Then, for each minibatch: the
+    loss output (``loss_*`` entries summed by
+    :func:`~parkour_torchrl.objectives.total_loss`), the adaptive learning rate step
+    from the minibatch's ``kl`` (before the gradient step, as rsl_rl does), one
+    backward pass, and for ``optimizer`` and each of ``extra_optimizers`` its own
+    gradient-norm clip and step. EP's rsl_rl clips the actor-critic's parameters
+    (actor, encoders and critic) as one norm and the velocity estimator, which has its
+    own Adam, on its own (``PPO.update``): pass the estimator's optimizer in
+    ``extra_optimizers``.
 
     Args:
         batch: the flat batch, with advantages already computed (e.g. by ``GAE``).
         loss_module: e.g. :class:`~parkour_torchrl.objectives.TeacherPPOLoss`.
-        optimizer: the optimizer of the loss's parameters.
+        optimizer: the optimizer of the actor-critic's parameters (the one ``kl_lr`` adapts).
         epochs: passes over the batch.
         num_minibatches: minibatches per epoch.
-        max_grad_norm: gradient-norm clip; ``None`` disables it.
+        max_grad_norm: gradient-norm clip, applied per optimizer; ``None`` disables it.
         kl_lr: an :class:`AdaptiveKLLearningRate` (``None`` keeps the lr fixed).
         kl_key: the loss-output entry the adaptive lr reads.
+        extra_optimizers: name -> optimizer of parameters trained by other terms of the
+            same loss (the velocity estimator), clipped and stepped separately.
+        advantage_key: the entry normalised over the batch; ``None`` leaves it as it is
+            (for a loss that normalises per minibatch itself).
 
     Returns:
         The mean over minibatches of every scalar loss output, plus ``loss_total``,
-        ``grad_norm`` and ``lr``, and ``first_mean_ratio`` / ``first_max_ratio``,
-        the importance ratios of the first minibatch (before any gradient step).
+        ``grad_norm`` (the actor-critic's, before clipping), ``grad_norm_<name>`` for
+        each extra optimizer, ``clipped`` (the fraction of minibatches whose
+        actor-critic norm was clipped) and ``lr``, and ``first_mean_ratio`` /
+        ``first_max_ratio``, the importance ratios of the first minibatch (before any
+        gradient step).
     """
-    params = [p for group in optimizer.param_groups for p in group["params"]]
+    extra = dict(extra_optimizers or {})
+    optimizers = [optimizer, *extra.values()]
+    if advantage_key is not None:
+        normalize_advantage(batch, advantage_key)
     stats = []
     first: dict[str, float] = {}
     for mb in minibatches(batch, num_minibatches, epochs):
@@ -111,10 +156,13 @@ def ppo_update(
         if kl_lr is not None:
             kl_lr.step(out.get(kl_key))
         loss = total_loss(out)
-        grad_norm = _gradient_step(loss, optimizer, params, max_grad_norm)
+        norms = _gradient_step(loss, optimizers, max_grad_norm)
         row = {k: v.detach() for k, v in out.items() if isinstance(k, str) and v.numel() == 1}
         row["loss_total"] = loss.detach()
-        row["grad_norm"] = grad_norm.detach()
+        row["grad_norm"] = norms[0].detach()
+        row["clipped"] = torch.tensor(float(max_grad_norm is not None and float(norms[0]) > max_grad_norm))
+        for name, norm in zip(extra, norms[1:]):
+            row[f"grad_norm_{name}"] = norm.detach()
         stats.append(row)
     result = mean_metrics(stats)
     result["lr"] = optimizer.param_groups[0]["lr"]
@@ -146,10 +194,9 @@ def history_encoder_update(
     Returns:
         ``{"loss_history": mean over minibatches}``.
     """
-    params = [p for group in optimizer.param_groups for p in group["params"]]
     stats = []
     for mb in minibatches(batch, num_minibatches, epochs):
         loss = history_loss(mb)["loss_history"]
-        _gradient_step(loss, optimizer, params, max_grad_norm)
+        _gradient_step(loss, [optimizer], max_grad_norm)
         stats.append({"loss_history": loss.detach()})
     return mean_metrics(stats)

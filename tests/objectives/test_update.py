@@ -69,3 +69,40 @@ def test_history_encoder_update_changes_only_the_history_encoder(mlp_batch):
     assert stats["loss_history"] > 0
     assert all(torch.equal(a, b) for a, b in zip(policy_before, model.policy.parameters()))
     assert any(not torch.equal(a, b) for a, b in zip(hist_before, model.history_encoder.parameters()))
+
+
+class _TwoTermLoss(torch.nn.Module):
+    """loss_a trains `a` (gradient 1), loss_b trains `b` (gradient 1000): disjoint, like PPO and the estimator."""
+
+    def __init__(self):
+        super().__init__()
+        self.a, self.b = torch.nn.Parameter(torch.zeros(1)), torch.nn.Parameter(torch.zeros(1))
+        self.seen_advantage = []
+
+    def forward(self, td):
+        self.seen_advantage.append(td["advantage"].clone())
+        return TensorDict({"loss_a": self.a.sum(), "loss_b": 1000.0 * self.b.sum()}, [])
+
+
+def test_each_optimizer_clips_its_own_gradient_norm():
+    loss = _TwoTermLoss()
+    main, extra = torch.optim.SGD([loss.a], lr=1.0), torch.optim.SGD([loss.b], lr=1.0)
+    batch = TensorDict({"advantage": torch.randn(8, 1)}, [8])
+    stats = ppo_update(batch, loss, main, epochs=1, num_minibatches=1, max_grad_norm=1.0,
+                       extra_optimizers={"velocity": extra})
+    # Jointly clipped, a's step would shrink to ~1e-3; each on its own norm both move by max_grad_norm.
+    assert loss.a.item() == pytest.approx(-1.0) and loss.b.item() == pytest.approx(-1.0)
+    assert stats["grad_norm"] == pytest.approx(1.0) and stats["grad_norm_velocity"] == pytest.approx(1000.0)
+    assert stats["clipped"] == 0.0
+
+
+def test_advantages_are_normalised_over_the_whole_batch_not_per_minibatch():
+    loss = _TwoTermLoss()
+    advantage = torch.cat([torch.full((4, 1), 10.0), torch.full((4, 1), -2.0)])
+    batch = TensorDict({"advantage": advantage}, [8])
+    torch.manual_seed(0)
+    ppo_update(batch, loss, torch.optim.SGD([loss.a, loss.b], lr=0.0), epochs=1, num_minibatches=2)
+    seen = torch.cat(loss.seen_advantage)
+    expected = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+    assert sorted(seen.flatten().tolist()) == pytest.approx(sorted(expected.flatten().tolist()))
+    assert not TeacherPPOLoss.__init__.__kwdefaults__["normalize_advantage"]  # the loss must not redo it per minibatch
