@@ -3,7 +3,7 @@
 A :class:`TerrainGrid` holds ``num_rows`` difficulty levels (``d = row / (rows - 1)``)
 by ``num_cols`` columns of terrain types, tiles of 18 m (x, the course) by 4 m, each
 with a 2.5 m start platform and 8 goals (start, one per obstacle, final). Figures of
-the default :class:`TerrainConfig` (EP = Extreme Parkour, SPEC section 7):
+the default :class:`TerrainConfig` (EP = Extreme Parkour, ``legged_gym/utils/terrain.py``):
 
 - ``box``: boxes to climb onto and off, 0.12 m (d = 0) to 0.48 m (d = 1); with 10
   rows, row 5 gives the paper's 0.32 m box.

@@ -5,8 +5,8 @@ Every figure of the terrain lives here. Parameters that grow with difficulty are
 random parameters are *ranges* ``(low, high)`` drawn uniformly. Where a random
 draw has bounds that move with difficulty, the two bounds are two ramps
 (``*_low`` and ``*_high``). Defaults follow Extreme Parkour (Cheng et al. 2024,
-"EP"), as summarised in SPEC section 7, except for the ``box`` type, which EP
-does not have (see :attr:`TerrainConfig.box_height`).
+"EP", ``legged_gym/utils/terrain.py``, ``Terrain.make_terrain``), except for the
+``box`` type, which EP does not have (see :attr:`TerrainConfig.box_height`).
 """
 
 from __future__ import annotations
@@ -316,7 +316,7 @@ class TerrainConfig:
 
     @classmethod
     def paper(cls, **overrides) -> "TerrainConfig":
-        """EP's grid: 10 difficulty rows by 40 columns (SPEC section 7).
+        """EP's grid: 10 difficulty rows by 40 columns (``legged_robot_config.py``, ``terrain``).
 
         Examples:
             >>> TerrainConfig.paper().num_cols

@@ -30,7 +30,7 @@ def make_box_course(
     course_width: float = 4.0,
     horizontal_scale: float = 0.05,
 ) -> BoxCourse:
-    """One box of ``height`` on flat ground, for the box benchmark (SPEC section 7).
+    """One box of ``height`` on flat ground, for the paper's real-world test: a 32 cm box to climb onto and dismount.
 
     The robot spawns 1 m from the course start facing +x; the box spans
     ``x`` in ``[approach, approach + box_length]``, centred in y. Goals: the start,

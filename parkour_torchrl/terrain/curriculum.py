@@ -1,4 +1,4 @@
-"""The terrain curriculum of EP (SPEC section 7): promote, demote, wrap past the top."""
+"""The terrain curriculum of EP (``legged_robot.py``, ``_update_terrain_curriculum``): promote, demote, wrap past the top."""
 
 from __future__ import annotations
 
