@@ -35,6 +35,10 @@ algo:
   roa_start: 2000
   roa_ramp: 3000
   history_update_every: 20
+  # EP turns on the one-step action delay after 8000 iterations of a run from scratch
+  # (delay_update_global_steps = 24 * 8000); null never does. The small CPU runs (100-300
+  # iterations) never get there: the delay is a refinement of a policy that already walks.
+  action_delay_from_iteration: 8000
   history_lr: 2.0e-4
   velocity_lr: 1.0e-4    # EP: the estimator has its own Adam at 1e-4 and its own gradient clip
 

@@ -56,6 +56,9 @@ PRIV_PHYS_LAYOUT: tuple[tuple[str, int], ...] = (
     ("kd_strength", NUM_JOINTS),
 )
 PRIV_PHYS_DIM: int = sum(w for _, w in PRIV_PHYS_LAYOUT)  # 29
+# What e_phys reports is the sampled value minus this centre, per component: the motor
+# strengths are centred at 0 (EP legged_robot.py, compute_observations: motor_strength - 1).
+PRIV_PHYS_CENTER: dict[str, float] = {"kp_strength": 1.0, "kd_strength": 1.0}
 PRIV_ROBOT_DIM: int = 9  # base linear velocity (3, scaled by LIN_VEL_SCALE) + 6 zeros
 LIN_VEL_SCALE: float = 2.0
 HISTORY_LEN: int = 10

@@ -128,6 +128,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     )
     if checkpoint is not None:  # after the collector's env reset (see restore_random_state)
         restore_random_state(checkpoint, env)
+    delay_from, delay_always = algo.action_delay_from_iteration, bool(cfg.env.get("action_delay", False))
+    env.base_env.action_delay = delay_always or (delay_from is not None and start >= delay_from)
     bar = tqdm(range(start, algo.max_iterations), desc="ppo_teacher", dynamic_ncols=True)
     try:
         t_collect = time.perf_counter()
@@ -152,6 +154,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             metrics["time/collect_steps_per_s"] = frames_per_batch / collect_s
             metrics["time/steps_per_s"] = frames_per_batch / (collect_s + train_s)
             metrics["time/env_steps"] = float(frames_per_batch * (it + 1))
+            metrics["env/action_delay"] = float(env.base_env.action_delay)  # as this batch was collected
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",
@@ -163,6 +166,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             save_checkpoint(ckpt, ckpt_dir / "last.pt")
             if (it + 1) % cfg.checkpoint.every == 0:
                 save_checkpoint(ckpt, ckpt_dir / f"iter_{it + 1:06d}.pt")
+            # for the next collection (the resumed run sets it from its start iteration above)
+            env.base_env.action_delay = delay_always or (delay_from is not None and it + 1 >= delay_from)
             t_collect = time.perf_counter()
     except KeyboardInterrupt:
         # The iteration in progress is dropped: last.pt holds the last completed one.

@@ -29,7 +29,10 @@ curriculum:
   promote_distance_ratio: 0.8
   demote_distance_ratio: 0.4
 episode_length_s: 20.0
-action_delay: false    # EP switches the one-step delay on after ~8k PPO iterations
+action_delay: false    # the initial setting; the recipe switches it on at algo.action_delay_from_iteration
+reset_joint_noise: [0.0, 0.9]        # EP _reset_dofs: default + u[0, 0.9] rad, clipped to the joint ranges
+random_initial_episode_length: true  # rsl_rl init_at_random_ep_len: time-outs not in lockstep
+command_resample_s: 6.0              # EP commands.resampling_time
 obs_refresh_steps: 5
 goal_reach_radius: 0.2
 goal_reach_delay_s: 0.1

@@ -118,6 +118,33 @@ def scandot_offsets(dtype: torch.dtype = torch.float64) -> torch.Tensor:
     return torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)
 
 
+def scan_heights(base_pos: torch.Tensor, yaw: torch.Tensor, offsets: torch.Tensor,
+                 height_at: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+    """(n, k) ground heights under EP's scandots: points around the base rotated by yaw only.
+
+    Args:
+        base_pos: (n, 3).
+        yaw: (n,).
+        offsets: (k, 2) base-frame xy of the points (:func:`scandot_offsets`).
+        height_at: ground height look-up, world xy (..., 2) -> (...).
+    """
+    c, s = yaw.cos()[:, None], yaw.sin()[:, None]
+    ox, oy = offsets[:, 0], offsets[:, 1]
+    # x = base_x + c*ox - s*oy, y = base_y + s*ox + c*oy, written straight into the
+    # interleaved (n, k, 2) points: stacking two (n, k) results measured ~2x slower at 256 envs
+    c_ox = c * ox
+    xy = torch.empty(base_pos.shape[0], offsets.shape[0], 2, dtype=torch.promote_types(base_pos.dtype, c_ox.dtype))
+    x, y = xy.unbind(-1)
+    torch.add(base_pos[:, :1], c_ox, out=x).sub_(s * oy)
+    torch.add(base_pos[:, 1:2], s * ox, out=y).add_(c * oy)
+    return height_at(xy).to(base_pos.dtype)
+
+
+def scandots_from_heights(base_pos: torch.Tensor, heights: torch.Tensor) -> torch.Tensor:
+    """EP's scan values ``clip(base_z - 0.3 - h, -1, 1)`` from the current base height and :func:`scan_heights`."""
+    return (base_pos[:, 2:3] - 0.3 - heights).clamp(-1.0, 1.0)
+
+
 def scandots(base_pos: torch.Tensor, yaw: torch.Tensor, offsets: torch.Tensor,
              height_at: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
     """EP's height scan: ``clip(base_z - 0.3 - h, -1, 1)`` at points rotated by yaw only.
@@ -138,17 +165,7 @@ def scandots(base_pos: torch.Tensor, yaw: torch.Tensor, offsets: torch.Tensor,
         >>> scan.shape, round(float(scan[0, 0]), 6)
         (torch.Size([1, 132]), 0.2)
     """
-    c, s = yaw.cos()[:, None], yaw.sin()[:, None]
-    ox, oy = offsets[:, 0], offsets[:, 1]
-    # x = base_x + c*ox - s*oy, y = base_y + s*ox + c*oy, written straight into the
-    # interleaved (n, k, 2) points: stacking two (n, k) results measured ~2x slower at 256 envs
-    c_ox = c * ox
-    xy = torch.empty(base_pos.shape[0], offsets.shape[0], 2, dtype=torch.promote_types(base_pos.dtype, c_ox.dtype))
-    x, y = xy.unbind(-1)
-    torch.add(base_pos[:, :1], c_ox, out=x).sub_(s * oy)
-    torch.add(base_pos[:, 1:2], s * ox, out=y).add_(c * oy)
-    heights = height_at(xy).to(base_pos.dtype)
-    return (base_pos[:, 2:3] - 0.3 - heights).clamp(-1.0, 1.0)
+    return scandots_from_heights(base_pos, scan_heights(base_pos, yaw, offsets, height_at))
 
 
 def priv_robot(state: RobotState) -> torch.Tensor:
@@ -156,6 +173,18 @@ def priv_robot(state: RobotState) -> torch.Tensor:
     out = torch.zeros(state.base_pos.shape[0], layout.PRIV_ROBOT_DIM, dtype=state.base_pos.dtype)
     out[:, :3] = state.base_lin_vel * layout.LIN_VEL_SCALE
     return out
+
+
+def priv_phys_center(dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """(29,) the value subtracted from each sampled e_phys entry (``layout.PRIV_PHYS_CENTER``, 0 elsewhere).
+
+    Examples:
+        >>> c = priv_phys_center()
+        >>> c[:5].tolist(), c[5:].unique().tolist()
+        ([0.0, 0.0, 0.0, 0.0, 0.0], [1.0])
+    """
+    return torch.cat([torch.full((width,), layout.PRIV_PHYS_CENTER.get(name, 0.0), dtype=dtype)
+                      for name, width in layout.PRIV_PHYS_LAYOUT])
 
 
 def priv_phys(com_offset: torch.Tensor, added_mass: torch.Tensor, friction: torch.Tensor,

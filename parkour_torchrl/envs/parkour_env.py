@@ -59,6 +59,18 @@ def _positive(name: str, value: Any, *, integer: bool = False, allow_zero: bool 
     return value
 
 
+def _check_joint_noise(noise: Any) -> tuple[float, float] | None:
+    if noise is None:
+        return None
+    try:
+        low, high = (float(v) for v in noise)
+    except (TypeError, ValueError):
+        raise ConfigError(f"reset_joint_noise must be (low, high) in rad or None, got {noise!r}") from None
+    if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+        raise ConfigError(f"reset_joint_noise must be finite with low <= high, got {noise!r}")
+    return (low, high) if (low, high) != (0.0, 0.0) else None
+
+
 def _fresh_seed() -> int:
     # OS entropy, not torch's global RNG: ParallelEnv workers are fresh processes whose
     # global RNG starts from the same default seed.
@@ -129,7 +141,18 @@ class ParkourEnv(EnvBase):
         curriculum: dict with any of ``max_init_level``, ``promote_distance_ratio``,
             ``demote_distance_ratio``, or ``False`` to keep every env on its initial tile.
         episode_length_s: time-out (s), a truncation.
-        action_delay: apply the previous step's action (one policy step of delay).
+        action_delay: apply the previous step's action (one policy step of delay). An
+            attribute too: EP switches it on part-way through training
+            (``delay_update_global_steps``), which a recipe does by setting it.
+        reset_joint_noise: ``(low, high)`` rad: at every reset each joint starts at its
+            default plus u[low, high] (EP ``_reset_dofs``: u[0, 0.9]), clipped to the
+            joint's range; ``None`` starts every episode in the default pose.
+        random_initial_episode_length: the first reset of every env after construction
+            starts it at a uniformly random step of its episode, so that time-outs do not
+            come in lockstep (rsl_rl ``OnPolicyRunner.learn(init_at_random_ep_len=True)``).
+        command_resample_s: the forward-velocity command is resampled from
+            ``randomization.command_vel`` every this many seconds of an episode (EP
+            ``commands.resampling_time = 6``); ``None`` keeps it for the whole episode.
         obs_refresh_steps: heading and scandots are refreshed every this many steps (EP: 5).
         goal_reach_radius: a goal is reached within this xy distance (m).
         goal_reach_delay_s: the next goal activates after the goal has been reached this long.
@@ -176,6 +199,9 @@ class ParkourEnv(EnvBase):
         curriculum: Mapping | bool | None = None,
         episode_length_s: float = go2.EPISODE_LENGTH_S,
         action_delay: bool = False,
+        reset_joint_noise: tuple[float, float] | None = go2.RESET_JOINT_NOISE,
+        random_initial_episode_length: bool = False,
+        command_resample_s: float | None = go2.COMMAND_RESAMPLE_S,
         obs_refresh_steps: int = 5,
         goal_reach_radius: float = 0.2,
         goal_reach_delay_s: float = 0.1,
@@ -205,9 +231,13 @@ class ParkourEnv(EnvBase):
         self.torch_threads = torch_threads
         if not isinstance(min_base_height, (int, float)) or not math.isfinite(min_base_height):
             raise ConfigError(f"min_base_height must be a finite number, got {min_base_height!r}")
-        for name, flag in (("action_delay", action_delay), ("clip_reward_at_zero", clip_reward_at_zero)):
+        for name, flag in (("action_delay", action_delay), ("clip_reward_at_zero", clip_reward_at_zero),
+                           ("random_initial_episode_length", random_initial_episode_length)):
             if not isinstance(flag, bool):
                 raise ConfigError(f"{name} must be a bool, got {flag!r}")
+        if command_resample_s is not None:
+            _positive("command_resample_s", command_resample_s)
+        self._reset_joint_noise = _check_joint_noise(reset_joint_noise)
         if backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
@@ -234,6 +264,9 @@ class ParkourEnv(EnvBase):
         self.dt = go2.POLICY_DT
         self.max_episode_steps = int(round(episode_length_s / self.dt))
         self.action_delay = action_delay
+        self._randomize_episode_start = random_initial_episode_length
+        self._command_resample_steps = (None if command_resample_s is None
+                                        else max(1, int(round(command_resample_s / self.dt))))
         self.obs_refresh_steps = obs_refresh_steps
         self.max_roll, self.max_pitch, self.min_base_height = float(max_roll), float(max_pitch), float(min_base_height)
         self.spawn_xy_range, self.spawn_yaw_range = float(spawn_xy_range), float(spawn_yaw_range)
@@ -281,9 +314,14 @@ class ParkourEnv(EnvBase):
         self._last_torque = torch.zeros(n, go2.NUM_JOINTS, dtype=f64)
         self._last_contact = torch.zeros(n, 4, dtype=torch.bool)
         self._episode_step = torch.zeros(n, dtype=torch.long)
+        self._stepped = torch.zeros(n, dtype=torch.bool)  # stepped since placed: the curriculum may judge it
+        self._scan_heights = torch.zeros(n, layout.SCANDOTS_DIM, dtype=f64)  # ground under the scandots, at the last refresh
         self._spawn = torch.zeros(n, 3, dtype=f64)
         self._command_vel = torch.zeros(n, dtype=f64)
         self._priv_phys = torch.zeros(n, layout.PRIV_PHYS_DIM)
+        self._priv_phys_center = obs_fns.priv_phys_center()
+        joint_ids = [self.mj_model.jnt_qposadr.tolist().index(int(a)) for a in self.indices.joint_qpos]
+        self._joint_range = torch.as_tensor(self.mj_model.jnt_range[joint_ids], dtype=f64)  # (12, 2)
         self._is_flat = torch.zeros(n, dtype=torch.bool)
         self._scan_offsets = obs_fns.scandot_offsets()
         self._global_step = 0
@@ -306,11 +344,15 @@ class ParkourEnv(EnvBase):
         # the same state, so its observation row differs between resets only in the
         # sampled command and e_phys: the row is computed once per tile and patched
         # (measured at 256 envs, ~6 resets a step: 1.06 -> 0.20 ms a step).
+        # The reset joint noise is patched in like the command (only the joint_pos columns
+        # depend on it, the contacts being off in the air).
         deterministic_spawn = self.spawn_xy_range == 0 and self.spawn_yaw_range == 0
         self._tile_reset_rows: torch.Tensor | None = None
         if deterministic_spawn and not self._forward_on_reset:
-            self._tile_reset_rows = torch.zeros(self.terrain.num_rows * self.terrain.num_cols, self._obs_width)
-            self._tile_reset_known = torch.zeros(self.terrain.num_rows * self.terrain.num_cols, dtype=torch.bool)
+            tiles = self.terrain.num_rows * self.terrain.num_cols
+            self._tile_reset_rows = torch.zeros(tiles, self._obs_width)
+            self._tile_scan_heights = torch.zeros(tiles, layout.SCANDOTS_DIM, dtype=f64)
+            self._tile_reset_known = torch.zeros(tiles, dtype=torch.bool)
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -343,6 +385,17 @@ class ParkourEnv(EnvBase):
         )
 
     # ------------------------------------------------------------------ public info
+    @property
+    def action_delay(self) -> bool:
+        """Whether each step applies the previous step's action (settable between steps)."""
+        return self._action_delay
+
+    @action_delay.setter
+    def action_delay(self, value: bool) -> None:
+        if not isinstance(value, bool):
+            raise ConfigError(f"action_delay must be a bool, got {value!r}")
+        self._action_delay = value
+
     @property
     def terrain_levels(self) -> torch.Tensor:
         """(num_envs,) long, the terrain row (difficulty level) of each env."""
@@ -393,7 +446,7 @@ class ParkourEnv(EnvBase):
         gen = self._generator
         k = env_ids.numel()
         if update_levels and self.curriculum_enabled:
-            walked = self._episode_step[env_ids] > 0  # envs reset before moving keep their level
+            walked = self._stepped[env_ids]  # envs reset before moving keep their level
             if walked.any():
                 moved = env_ids[walked]
                 distance = (self.sim.qpos[moved, :2] - self._spawn[moved, :2]).norm(dim=-1)
@@ -405,7 +458,7 @@ class ParkourEnv(EnvBase):
         params = sample_randomization(k, self.randomization, gen)
         stale_constants = self._randomizer.write(env_ids, params, refresh=False)
         self._command_vel[env_ids] = params["command_vel"]
-        self._priv_phys[env_ids] = params["priv_phys"].float()
+        self._priv_phys[env_ids] = (params["priv_phys"] - self._priv_phys_center).float()
         self._is_flat[env_ids] = self.terrain.is_flat[rows, cols].cpu()
 
         self.sim.reset(env_ids)
@@ -418,10 +471,11 @@ class ParkourEnv(EnvBase):
         qpos = self.sim.qpos
         qpos[env_ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT], dtype=torch.float64)
         qpos[env_ids, i.base_qpos + 3 : i.base_qpos + 7] = yaw_to_quat(yaw)
+        joints = self._reset_joint_positions(k)
         if self._jnt_slice is not None:
-            qpos[env_ids, self._jnt_slice] = self._default_q
+            qpos[env_ids, self._jnt_slice] = joints
         else:
-            qpos[env_ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long)] = self._default_q
+            qpos[env_ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long)] = joints
         # sim.reset zeroed the velocities
         if self._act_slice is not None:
             self.sim.ctrl[env_ids, self._act_slice] = self._default_q
@@ -441,8 +495,42 @@ class ParkourEnv(EnvBase):
         # index_fill_: a scalar written through x[ids] = 0 goes through index_put_'s
         # broadcasting path, about twice the cost
         for buffer in (self._action, self._last_action, self._last_joint_vel, self._last_torque, self._last_contact,
-                       self._episode_step):
+                       self._episode_step, self._stepped):
             buffer.index_fill_(0, env_ids, 0)
+
+    def _reset_joint_positions(self, k: int) -> torch.Tensor:
+        """(k, 12) joint positions of robots being reset: the default pose plus EP's reset noise."""
+        if self._reset_joint_noise is None:
+            return self._default_q.expand(k, -1)
+        low, high = self._reset_joint_noise
+        noise = torch.rand(k, go2.NUM_JOINTS, generator=self._generator, dtype=torch.float64) * (high - low) + low
+        return (self._default_q + noise).clamp(self._joint_range[:, 0], self._joint_range[:, 1])
+
+    def _lowest_foot_below_base(self) -> float:
+        """How far the lowest foot centre can sit below the base at spawn (m), over the reset joint noise.
+
+        Each foot depends only on its leg's three joints, so a grid over the noise box
+        (5 values a joint, clipped to the ranges as the reset clips them), all legs at
+        once, bounds it: 125 kinematics passes of the bare model, at construction.
+        """
+        data = mujoco.MjData(self.mj_model)
+        base = self.indices.base_qpos
+        data.qpos[base : base + 7] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        if self._reset_joint_noise is None:
+            grid = self._default_q[None, :]
+        else:
+            low, high = self._reset_joint_noise
+            values = torch.linspace(low, high, 5, dtype=torch.float64)
+            combos = torch.cartesian_prod(values, values, values)  # (125, 3): one (hip, thigh, calf) each
+            grid = self._default_q + combos.repeat(1, go2.NUM_JOINTS // 3)  # joint order: leg-major, hip/thigh/calf
+        grid = grid.clamp(self._joint_range[:, 0], self._joint_range[:, 1])
+        feet = list(self.indices.foot_geoms)
+        lowest = math.inf
+        for q in grid.tolist():
+            data.qpos[self.indices.joint_qpos] = q
+            mujoco.mj_kinematics(self.mj_model, data)
+            lowest = min(lowest, float(data.geom_xpos[feet, 2].min()))
+        return -lowest
 
     def _spawn_touches_ground(self, margin: float = 0.02) -> bool:
         """Whether a robot spawned on any tile may touch the ground before its first step.
@@ -450,12 +538,14 @@ class ParkourEnv(EnvBase):
         A reset needs ``mj_forward`` only for the contact sensors: everything else the
         reset observation reads is the state just written. A robot spawned in the air
         has no contact, so its reset skips the forward (the next step recomputes every
-        derived quantity). Here the lowest foot of the robots just placed (with a
-        forward) is compared with the highest ground of every tile's spawn area.
+        derived quantity). Here the lowest reach of the feet at spawn, over every
+        joint position the reset noise can draw, is compared with the highest ground of
+        every tile's spawn area.
         """
-        state = self._reader.read(self.sim)
         radius = float(self.mj_model.geom_size[list(self.indices.foot_geoms), 0].max())
-        clearance = float((state.foot_pos[:, :, 2] - radius - self._spawn[:, None, 2]).min())
+        # The feet's lowest reach over the reset joint noise (the robots just placed show
+        # one draw of it), under a base spawned go2.SPAWN_HEIGHT above the tile origin.
+        clearance = go2.SPAWN_HEIGHT - self._lowest_foot_below_base() - radius
         half = 0.5 + self.spawn_xy_range  # the robot's footprint around the spawn point, and the jitter
         offsets = torch.linspace(-half, half, 11)
         square = torch.stack(torch.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)
@@ -509,6 +599,10 @@ class ParkourEnv(EnvBase):
         else:
             env_ids = reset.reshape(self.num_envs).to("cpu").nonzero().squeeze(-1)
         self._place(env_ids, update_levels=True)
+        if self._randomize_episode_start:
+            self._randomize_episode_start = False
+            start = torch.randint(0, self.max_episode_steps, (env_ids.numel(),), generator=self._generator)
+            self._episode_step[env_ids] = start
         if env_ids.numel() == self.num_envs:
             self._obs_buf = self._observe_placed(env_ids)
         else:
@@ -525,11 +619,18 @@ class ParkourEnv(EnvBase):
         unknown = ~self._tile_reset_known[tiles]
         if unknown.any():
             self._tile_reset_rows[tiles[unknown]] = self._observe_fresh(env_ids[unknown])
+            self._tile_scan_heights[tiles[unknown]] = self._scan_heights[env_ids[unknown]]
             self._tile_reset_known[tiles[unknown]] = True
         rows = self._tile_reset_rows[tiles]
+        self._scan_heights[env_ids] = self._tile_scan_heights[tiles]
         command = obs_fns.command(self._command_vel[env_ids]).to(rows.dtype)
         for columns in self._command_columns:
             rows[:, columns] = command
+        if self._reset_joint_noise is not None:
+            joint_pos = self.sim.qpos[env_ids][:, self.indices.joint_qpos] - self._default_q
+            joint_pos = (joint_pos * layout.PROPRIO_SCALES["joint_pos"]).to(rows.dtype)
+            for columns in self._joint_pos_columns:
+                rows[:, columns] = joint_pos
         rows[:, self._obs_slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys[env_ids]
         return rows
 
@@ -625,9 +726,11 @@ class ParkourEnv(EnvBase):
                 self._obs_groups.append((key[:-1], [key[-1]]))
         parents = [prefix for prefix, _ in self._obs_groups if prefix]
         assert len(parents) == len(set(parents)), "observation keys of one parent must be adjacent in the layout"
-        critic = self._obs_slices[tuple(layout.CRITIC_PROPRIO_KEY)].start + layout.proprio_slice("command").start
-        self._command_columns = (self._obs_slices[(layout.PROPRIO_KEY, "command")],
-                                 slice(critic, critic + layout.PROPRIO_DIMS["command"]))
+        critic = self._obs_slices[tuple(layout.CRITIC_PROPRIO_KEY)].start
+        self._command_columns, self._joint_pos_columns = (
+            (self._obs_slices[(layout.PROPRIO_KEY, name)],
+             slice(critic + layout.proprio_slice(name).start, critic + layout.proprio_slice(name).stop))
+            for name in ("command", "joint_pos"))
         proprio = [self._obs_slices[(layout.PROPRIO_KEY, c)] for c in layout.PROPRIO_KEYS]
         self._proprio_block = slice(proprio[0].start, proprio[-1].stop)  # the components are adjacent, in layout order
         # the keys _reset_proc_data merges itself (built once, it runs every partial reset)
@@ -695,11 +798,17 @@ class ParkourEnv(EnvBase):
             if goal_yaws is None:
                 goal_yaws = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
             buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, *goal_yaws)
-            buf[:, slices[(layout.SCANDOTS_KEY,)]] = obs_fns.scandots(state.base_pos, state.yaw, self._scan_offsets,
-                                                                      self.terrain.height_at)
-        else:  # EP refreshes heading and scandots every obs_refresh_steps steps
-            both = slice(slices[(layout.HEADING_KEY,)].start, slices[(layout.SCANDOTS_KEY,)].stop)
-            buf[:, both] = self._obs_buf[sel, both]
+            heights = obs_fns.scan_heights(state.base_pos, state.yaw, self._scan_offsets, self.terrain.height_at)
+            self._scan_heights[sel] = heights
+        else:
+            # EP refreshes the heading and the ground heights under the scandots every
+            # obs_refresh_steps steps, but reads the base height at every step
+            # (legged_robot.py: measured_heights in _post_physics_step_callback, the scan
+            # in compute_observations).
+            heading = slices[(layout.HEADING_KEY,)]
+            buf[:, heading] = self._obs_buf[sel, heading]
+            heights = self._scan_heights[sel]
+        buf[:, slices[(layout.SCANDOTS_KEY,)]] = obs_fns.scandots_from_heights(state.base_pos, heights)
         buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys[sel]
         buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = obs_fns.priv_robot(state)
         if self._terms_block is not None:
@@ -746,6 +855,13 @@ class ParkourEnv(EnvBase):
         diverged = self.sim.step(go2.DECIMATION) | bad_action
         self._global_step += 1
         self._episode_step += 1
+        self._stepped.fill_(True)
+        if self._command_resample_steps is not None:
+            due = (self._episode_step % self._command_resample_steps == 0).nonzero().squeeze(-1)
+            if due.numel():
+                low, high = self.randomization.command_vel
+                draw = torch.rand(due.numel(), generator=self._generator, dtype=torch.float64)
+                self._command_vel[due] = draw * (high - low) + low
 
         state = self._reader.read(self.sim)
         contact, contact_filtered = obs_fns.foot_contact(state.foot_force, self._last_contact)

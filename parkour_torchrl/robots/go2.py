@@ -42,6 +42,12 @@ DEFAULT_JOINT_POS: dict[str, float] = {
 DEFAULT_JOINT_POS_VEC: tuple[float, ...] = tuple(DEFAULT_JOINT_POS[n] for n in JOINT_NAMES)
 # Base height above the terrain origin at spawn (EP: 0.42 m).
 SPAWN_HEIGHT: float = 0.42
+# Added to every joint's default position at reset, u[low, high] rad, then clipped to
+# the joint's range (EP legged_robot.py, _reset_dofs: default_dof_pos + u[0, 0.9]).
+RESET_JOINT_NOISE: tuple[float, float] = (0.0, 0.9)
+# The forward-velocity command is resampled every this many seconds of an episode
+# (EP legged_robot_config.py, commands.resampling_time).
+COMMAND_RESAMPLE_S: float = 6.0
 
 # PD law tau = s_p*Kp*(q_target - q) - s_d*Kd*qdot (EP / RPL Go2).
 KP: float = 40.0

@@ -235,6 +235,7 @@ PPO_TEACHER_SCHEMA: dict[str, Rule] = {
     "algo.roa_start": non_negative_int,
     "algo.roa_ramp": non_negative_int,
     "algo.history_update_every": positive_int,
+    "algo.action_delay_from_iteration": optional(non_negative_int),
     "algo.history_lr": positive_number,
     "algo.velocity_lr": positive_number,
     "checkpoint.every": positive_int,

@@ -63,7 +63,7 @@ def test_reward_terms_add_up_to_reward_and_total_is_clipped_at_zero():
 
 def test_standing_still_under_zero_actions_stays_alive_5s_on_flat_ground():
     # A COM offset of up to 0.2 m (paper Table II) can lift a foot; the rest is randomised.
-    env = _env(2, terrain=FLAT_GRID, randomization={**NO_PUSH, "com_offset": (0.0, 0.0)})
+    env = _env(2, terrain=FLAT_GRID, randomization={**NO_PUSH, "com_offset": (0.0, 0.0)}, reset_joint_noise=None)
     env.reset()
     td = _zero_action(env)
     for _ in range(int(5.0 / env.dt)):
@@ -197,7 +197,9 @@ def test_priv_phys_reports_the_values_written_to_the_model(env):
     mass = env.sim.model_field("body_mass")[:, env.indices.base_body]
     torch.testing.assert_close(phys[:, 3].double() + go2.BASE_MASS, mass, rtol=1e-6, atol=1e-5)
     gain = env.sim.model_field("actuator_gainprm")[:, env.indices.actuators, 0]
-    torch.testing.assert_close(phys[:, 5:17].double() * go2.KP, gain, rtol=1e-5, atol=1e-5)
+    # motor strengths are reported centred at 0, as EP's priv_latent (motor_strength - 1)
+    torch.testing.assert_close((phys[:, 5:17].double() + 1.0) * go2.KP, gain, rtol=1e-5, atol=1e-5)
+    assert phys[:, 5:29].abs().max() <= 0.2 + 1e-6
 
 
 def test_wrong_action_shape_or_dtype_raises_naming_the_spec(env):
@@ -262,7 +264,7 @@ def test_action_delay_applies_the_previous_action():
 
 
 def test_pushes_set_the_base_xy_velocity_at_the_interval():
-    env = _env(2, terrain=FLAT_GRID, randomization={"push_interval_s": 0.04, "push_vel_xy": 0.5})
+    env = _env(2, terrain=FLAT_GRID, randomization={"push_interval_s": 0.04, "push_vel_xy": 0.5}, reset_joint_noise=None)
     env.reset()
     env.step(_zero_action(env))
     quiet = env.sim.qvel[:, :2].abs().max().item()
@@ -395,3 +397,90 @@ def test_reset_rows_from_the_per_tile_cache_equal_fresh_ones():
 
 def test_rough_spawn_areas_keep_the_forward_on_reset():
     assert _env(2, terrain={**SMALL_GRID, "roughness": 0.2})._forward_on_reset
+
+
+def test_reset_joint_noise_is_eps_range_clipped_to_the_joint_limits():
+    env = _env(64, terrain=FLAT_GRID)
+    obs = env.reset()
+    q = env.sim.qpos[:, env.indices.joint_qpos]
+    offset = q - env._default_q
+    low, high = env._joint_range[:, 0], env._joint_range[:, 1]
+    assert (offset >= -1e-12).all() and (offset <= 0.9 + 1e-12).all()  # EP _reset_dofs: default + u[0, 0.9]
+    assert ((q >= low - 1e-12) & (q <= high + 1e-12)).all()
+    calf = [2, 5, 8, 11]
+    assert torch.isclose(q[:, calf], high[calf]).any()  # the calves' upper limit clips some draws
+    assert offset.std(dim=0).min() > 0.05  # every joint varies between envs
+    assert torch.equal(obs["proprio", "joint_pos"], (q - env._default_q).float())  # the observation reports it
+    quiet = _env(4, terrain=FLAT_GRID, reset_joint_noise=None)
+    quiet.reset()
+    assert torch.equal(quiet.sim.qpos[:, quiet.indices.joint_qpos], quiet._default_q.expand(4, -1))
+
+
+def test_robots_reset_with_joint_noise_land_and_stand_under_zero_actions():
+    # Measured: 1 robot of 1,008 (16 to 256 envs, 3 seeds) rolled over on landing within 2 s.
+    env = _env(64, terrain=FLAT_GRID, randomization={**NO_PUSH, "com_offset": (0.0, 0.0)})
+    env.reset()
+    td = _zero_action(env)
+    fell = torch.zeros(64, dtype=torch.bool)
+    for _ in range(int(2.0 / env.dt)):
+        fell |= env.step(td)["next", "terminated"].squeeze(-1)
+    assert int(fell.sum()) <= 2
+
+
+def test_scandots_follow_the_base_height_between_refreshes():
+    env = _env(2, terrain=FLAT_GRID, obs_refresh_steps=5, reset_joint_noise=None)
+    env.reset()
+    td = _zero_action(env)
+    for _ in range(2):  # steps 1 and 2: no refresh (the robot is still falling onto its feet)
+        out = env.step(td)["next"]
+    base_z = env.sim.qpos[:, 2:3]
+    heights = env._scan_heights
+    expected = (base_z - 0.3 - heights).clamp(-1, 1).float()
+    torch.testing.assert_close(out["scandots"], expected)
+    assert not torch.allclose(out["scandots"], env.reset()["scandots"])  # the base moved since the refresh
+
+
+def test_command_is_resampled_every_command_resample_s():
+    kw = dict(terrain=FLAT_GRID, randomization={**NO_PUSH, "command_vel": (0.3, 0.8)})
+    env = _env(32, command_resample_s=0.06, **kw)  # every 3 steps
+    env.reset()
+    commands = [env.command_vel]
+    for _ in range(6):
+        env.step(_zero_action(env))
+        commands.append(env.command_vel)
+    changed = [not torch.equal(a, b) for a, b in zip(commands, commands[1:])]
+    assert changed == [False, False, True, False, False, True]
+    assert ((commands[-1] >= 0.3) & (commands[-1] <= 0.8)).all()
+    fixed = _env(4, command_resample_s=None, **kw)
+    fixed.reset()
+    first = fixed.command_vel
+    for _ in range(6):
+        fixed.step(_zero_action(fixed))
+    assert torch.equal(fixed.command_vel, first)
+
+
+def test_random_initial_episode_lengths_spread_the_first_time_outs():
+    kw = dict(terrain=FLAT_GRID, randomization={**NO_PUSH, "com_offset": (0.0, 0.0)}, episode_length_s=0.4,
+              reset_joint_noise=None)
+    env = _env(32, random_initial_episode_length=True, **kw)
+    env.reset()
+    assert env._episode_step.unique().numel() > 5 and env._episode_step.max() < env.max_episode_steps
+    first_done = torch.full((32,), -1)
+    td = _zero_action(env)
+    for t in range(env.max_episode_steps):
+        done = env.step(td)["next", "truncated"].squeeze(-1)
+        first_done[(first_done < 0) & done] = t
+    assert first_done.unique().numel() > 5  # not in lockstep
+    env.reset()
+    assert (env._episode_step == 0).all()  # only the first episode starts part-way
+    lockstep = _env(8, **kw)
+    lockstep.reset()
+    assert (lockstep._episode_step == 0).all()
+
+
+def test_action_delay_can_be_switched_between_steps():
+    env = _env(2, terrain=FLAT_GRID)
+    env.action_delay = True
+    assert env.action_delay
+    with pytest.raises(ConfigError, match="action_delay must be a bool, got 1"):
+        env.action_delay = 1

@@ -220,3 +220,13 @@ def test_resume_from_the_command_line_continues_in_the_checkpoints_folder(tmp_pa
     assert _csv_steps(run, "mlp_small") == [0, 1]
     assert load_checkpoint(run / "checkpoints" / "last.pt")["config"]["env"]["num_envs"] == 4
     assert [p.name for p in (tmp_path / "outputs").iterdir()] == ["run"]  # no second run folder
+
+
+def test_action_delay_switches_on_at_its_iteration_and_resumes_so(tmp_path, env_double):
+    run = tmp_path / "run"
+    common = ["model=mlp_small", *TINY[:2], "logger=csv", "algo.action_delay_from_iteration=2", "checkpoint.every=2"]
+    first = recipe.train(_cfg(*common, "algo.max_iterations=3"), run)
+    assert [row["env/action_delay"] for row in first["history"]] == [0.0, 0.0, 1.0]
+    resumed, _ = _resume(tmp_path / "branch", f"resume={run / 'checkpoints' / 'iter_000002.pt'}",
+                         "algo.max_iterations=4")
+    assert [row["env/action_delay"] for row in resumed["history"]] == [1.0, 1.0]
