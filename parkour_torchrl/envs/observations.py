@@ -149,11 +149,8 @@ def scandots(base_pos: torch.Tensor, yaw: torch.Tensor, offsets: torch.Tensor,
              height_at: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
     """EP's height scan: ``clip(base_z - 0.3 - h, -1, 1)`` at points rotated by yaw only.
 
-    Args:
-        base_pos: (n, 3).
-        yaw: (n,).
-        offsets: (k, 2) base-frame xy of the points (:func:`scandot_offsets`).
-        height_at: ground height look-up, world xy (..., 2) -> (...).
+    The arguments are :func:`scan_heights`'; the env splits the two steps, since EP
+    refreshes the heights less often than it reads the base height.
 
     Returns:
         (n, k) scan values.
