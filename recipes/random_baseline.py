@@ -24,10 +24,18 @@ from torchrl.envs import TransformedEnv
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.eval.baseline import random_policy_metrics
 from parkour_torchrl.modules.teacher import teacher_env_transforms
+from parkour_torchrl.utils import exit_on_config_error, register_resolvers
+
+register_resolvers()  # the teacher's config names its run folder through them
 
 
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    with exit_on_config_error("random_baseline"):
+        _run(cfg)
+
+
+def _run(cfg: DictConfig) -> None:
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     env_kwargs = {k: v for k, v in cfg.env.items() if k != "name"}
