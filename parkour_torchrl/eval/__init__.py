@@ -1,13 +1,32 @@
-"""Evaluation helpers: learning-curve plots of training runs and the random-policy baseline."""
+"""Evaluation helpers: learning-curve plots, the random and standing baselines, the locomotion evaluation."""
 
-from parkour_torchrl.eval.baseline import gaussian_random_policy, random_policy_metrics
+from parkour_torchrl.eval.baseline import gaussian_random_policy, random_policy_metrics, zero_action_policy
 from parkour_torchrl.eval.curves import COMPARISON_METRICS, plot_learning_curves, plot_run_comparison, read_scalars
+from parkour_torchrl.eval.locomotion import (
+    LEVELS,
+    LOCOMOTION_METRICS,
+    evaluate_locomotion,
+    locomotion_table,
+    parkour_base_env,
+    spread_levels,
+    summarize_locomotion,
+    training_env_kwargs,
+)
 
 __all__ = [
     "COMPARISON_METRICS",
+    "LEVELS",
+    "LOCOMOTION_METRICS",
+    "evaluate_locomotion",
     "gaussian_random_policy",
+    "locomotion_table",
+    "parkour_base_env",
     "plot_learning_curves",
     "plot_run_comparison",
     "random_policy_metrics",
     "read_scalars",
+    "spread_levels",
+    "summarize_locomotion",
+    "training_env_kwargs",
+    "zero_action_policy",
 ]

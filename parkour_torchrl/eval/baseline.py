@@ -39,6 +39,28 @@ def gaussian_random_policy(std: float = 1.0, generator: torch.Generator | None =
     return policy
 
 
+def zero_action_policy() -> Callable:
+    """A policy writing ``action = 0``: a standing robot, the reference a locomotion policy must beat.
+
+    Zero actions are joint targets at the default pose (``q_default + 0.25 * 0``), which
+    the PD law holds: the robot stands where it spawned, so it walks nowhere (a few cm of
+    settling) and on the easy rows it seldom falls (on the small grid's row 0, 1 of 128
+    robots in 10 s, with the reset joint noise of EP's ``_reset_dofs``; measured 2026-12-15).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> zero_action_policy()(TensorDict({}, [3]))["action"].abs().sum().item()
+        0.0
+    """
+    from parkour_torchrl import layout
+
+    def policy(td: TensorDictBase) -> TensorDictBase:
+        td.set("action", torch.zeros(*td.batch_size, layout.ACTION_DIM, device=td.device))
+        return td
+
+    return policy
+
+
 def random_policy_metrics(
     env: EnvBase,
     *,

@@ -1,0 +1,84 @@
+"""recipes/evaluate.py on a checkpoint of the teacher recipe's tiny smoke run."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from parkour_torchrl.errors import ConfigError
+
+ROOT = Path(__file__).parents[2]
+TINY = ["env.num_envs=4", "algo.steps_per_env=8", "algo.max_iterations=2", "seed=0", "logger=csv",
+        "algo.epochs=2", "algo.num_minibatches=2"]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"{name}_recipe", ROOT / "recipes" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+evaluate_recipe = _load("evaluate")
+
+
+def _cfg(config_name, *overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name=config_name, overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """checkpoints/last.pt of a 2-iteration teacher run on 4 envs."""
+    run_dir = tmp_path_factory.mktemp("teacher")
+    _load("ppo_teacher").train(_cfg("ppo_teacher", "model=mlp_small", *TINY), run_dir)
+    return run_dir / "checkpoints" / "last.pt"
+
+
+def test_evaluates_policy_and_zero_actions_on_the_same_envs_and_writes_the_json(checkpoint, tmp_path, capsys):
+    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "seconds=1.0", "num_envs=6")
+    report = evaluate_recipe.evaluate(cfg, tmp_path)
+    saved = json.loads((tmp_path / "locomotion.json").read_text())
+    assert saved == json.loads(json.dumps(report))
+    assert saved["model"] == "mlp_small" and saved["iteration"] == 1 and saved["env"]["num_envs"] == 6
+    policy, zero = saved["results"]["policy"], saved["results"]["zero actions"]
+    for result in (policy, zero):
+        assert result["num_envs"] == 6 and result["seconds"] == pytest.approx(1.0)
+        assert {"forward_distance", "fall_fraction", "time_survived"} <= result["mean"].keys()
+    for key in ("terrain_type", "terrain_row", "terrain_col"):
+        assert policy["per_env"][key] == zero["per_env"][key]
+    assert policy["per_env"]["terrain_type"] == ["box", "step", "gap", "hurdle", "pads", "flat"]  # small.yaml's columns
+    out = capsys.readouterr().out
+    assert "| all | policy | 6 |" in out and "| all | zero actions | 6 |" in out and "| flat | policy | 1 |" in out
+
+
+def test_settings_are_checked_before_the_checkpoint_is_read(tmp_path):
+    with pytest.raises(ConfigError, match="^checkpoint must be a checkpoint path"):
+        evaluate_recipe.evaluate(_cfg("evaluate"), tmp_path)
+    with pytest.raises(ConfigError, match="^seconds must be a finite number > 0, got -1"):
+        evaluate_recipe.evaluate(_cfg("evaluate", "checkpoint=/nonexistent/last.pt", "seconds=-1"), tmp_path)
+    with pytest.raises(ConfigError, match="^levels must be one of"):
+        evaluate_recipe.evaluate(_cfg("evaluate", "checkpoint=/nonexistent/last.pt", "levels=top"), tmp_path)
+
+
+def test_a_missing_checkpoint_is_a_one_line_error(tmp_path):
+    missing = tmp_path / "nowhere" / "last.pt"
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), f"checkpoint={missing}",
+                           f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"evaluate: error: no checkpoint at {missing}"
+    assert not (tmp_path / "run" / "locomotion.json").exists()
+
+
+def test_a_checkpoint_without_its_training_config_is_refused(tmp_path):
+    from parkour_torchrl.modules.teacher import TeacherModel
+    from parkour_torchrl.utils import make_training_checkpoint, save_checkpoint
+
+    path = save_checkpoint(make_training_checkpoint(iteration=0, model=TeacherModel("mlp_small"), optimizers={}),
+                           tmp_path / "last.pt")
+    with pytest.raises(ConfigError, match=r"has no saved config\['env'\]"):
+        evaluate_recipe.evaluate(_cfg("evaluate", f"checkpoint={path}"), tmp_path)
