@@ -15,10 +15,14 @@ the default :class:`TerrainConfig` (EP = Extreme Parkour, ``legged_gym/utils/ter
 - ``flat``: no obstacles (the "walking" class of ``grid.is_flat``).
 
 Each simulation carries only its own tile and the world within ``ring_width`` (2 m)
-of it, as a fixed pool of ``grid.pool_size`` boxes (35 for the default grid, with
-roughness off: a tile's own 9 and its neighbours'), so that the height map is true
-wherever a scandot lands, and moves to another tile with
-:meth:`TerrainGrid.write_tile_fields`. Off the grid lies EP's flat border at 0 m.
+of it, as a fixed pool of ``grid.pool_size`` boxes (35 for the default grid: a tile's
+own 9 and its neighbours'), so that the height map is true wherever a scandot lands,
+and moves to another tile with :meth:`TerrainGrid.write_tile_fields`. Off the grid
+lies EP's flat border at 0 m. With EP's roughness (``TerrainConfig(roughness=(0.02,
+0.06))``: every tile, obstacles included, roughened by noise of u[0.02, 0.06] m at a
+7.5 cm scale) the tile and its ring are one MuJoCo height field instead, one per tile
+in the model, and a simulation moves by switching its height-field geom's
+``geom_dataid``.
 Public API::
 
     from parkour_torchrl.terrain import (
@@ -35,20 +39,22 @@ Public API::
 simulation; ``examples/render_terrain.py`` draws the grid.
 """
 
-from parkour_torchrl.terrain.config import NUM_GOALS, TERRAIN_TYPES, TerrainConfig
+from parkour_torchrl.terrain.config import GEOMETRIES, NUM_GOALS, TERRAIN_TYPES, TerrainConfig
 from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 from parkour_torchrl.terrain.curriculum import Curriculum
 from parkour_torchrl.terrain.grid import TILE_FIELDS, TerrainGrid
-from parkour_torchrl.terrain.tiles import TileLayout, make_tile
+from parkour_torchrl.terrain.tiles import TileLayout, make_tile, roughness_field
 
 __all__ = [
     "TERRAIN_TYPES",
+    "GEOMETRIES",
     "NUM_GOALS",
     "TILE_FIELDS",
     "TerrainConfig",
     "TerrainGrid",
     "TileLayout",
     "make_tile",
+    "roughness_field",
     "Curriculum",
     "BoxCourse",
     "make_box_course",

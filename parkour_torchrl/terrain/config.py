@@ -18,6 +18,9 @@ from dataclasses import dataclass
 TERRAIN_TYPES: tuple[str, ...] = ("box", "step", "gap", "hurdle", "pads", "flat")
 """Terrain types a grid column can hold."""
 
+GEOMETRIES: tuple[str, ...] = ("boxes", "hfield")
+"""How a simulation holds its tile: a pool of boxes, or one height field (see :class:`TerrainConfig`)."""
+
 NUM_GOALS: int = 8
 """Goals per tile: the start, one per obstacle (6), the final goal."""
 NUM_OBSTACLES: int = NUM_GOALS - 2
@@ -47,11 +50,25 @@ class TerrainConfig:
     ``[c * tile_width, (c + 1) * tile_width]``; robots walk along ``+x``.
 
     The default (10 x 10 tiles) suits a small CPU run; :meth:`paper` gives EP's
-    10 x 40 grid. Roughness is off by default (``roughness=0``): with boxes only,
-    it splits every ground slab into ``roughness_patch`` squares of random height
-    in ``u[-roughness, roughness]``, which multiplies the geom pool (0.04 m in
-    0.5 m patches: P = 704 instead of 35, the ring's included, and 20x the CPU time
-    per simulation substep; ``python -m parkour_torchrl.terrain.benchmark``).
+    10 x 40 grid.
+
+    **Roughness** is EP's (``legged_gym/utils/terrain.py``, ``Terrain.add_roughness``,
+    which calls Isaac Gym's ``terrain_utils.random_uniform_terrain`` on every parkour
+    tile): each tile draws a height ``h ~ u[roughness]`` (EP: u[0.02, 0.06] m) and adds
+    to its whole ground, obstacle tops and pit floors included, a noise field whose
+    values are uniform over the multiples of ``roughness_step`` in ``[-h, h]`` on a
+    grid of ``roughness_scale`` (EP's ``downsampled_scale``, 7.5 cm), interpolated
+    linearly to the height-map cells and rounded to ``roughness_step`` again. It is
+    off by default (``roughness=0``). Rough ground needs the height-field geometry:
+    each simulation then holds its tile and its ring as one MuJoCo height field
+    instead of a pool of boxes (``geometry``).
+
+    **Geometry.** ``"boxes"``: each tile is a pool of boxes, walls vertical at cell
+    boundaries; smooth only. ``"hfield"``: each tile (with its ring) is one height
+    field whose vertices are the height map's cell centres, as EP's terrain is one
+    height field; an obstacle's wall is then a slope one cell (5 cm) wide, where
+    EP's trimesh turns slopes over ``slope_treshold`` into vertical walls.
+    ``None`` (default) picks ``"hfield"`` when roughness is on, else ``"boxes"``.
 
     Box heights (the type of the paper's 32 cm real-world test) grow linearly
     with the row, ``box_height = (0.12, 0.48)``: with 10 rows, row ``r`` gives
@@ -67,8 +84,15 @@ class TerrainConfig:
         tile_width: tile size along y (m); a multiple of ``horizontal_scale``.
         horizontal_scale: cell size of the height map (m); obstacle edges are
             snapped to it.
-        roughness: half-range (m) of the random height of ground patches; 0 = off.
-        roughness_patch: side (m) of a roughness patch.
+        roughness: range ``(low, high)`` of the per-tile roughness height (m), or
+            one number for both; 0 = off (smooth). EP: ``(0.02, 0.06)``.
+        roughness_scale: spacing (m) of the random samples the roughness is
+            interpolated from (EP ``downsampled_scale``); at least
+            ``horizontal_scale``.
+        roughness_step: the roughness takes multiples of this (m) (EP: ``step`` and
+            ``vertical_scale``, 5 mm).
+        geometry: ``"boxes"``, ``"hfield"`` or ``None`` (``"hfield"`` when roughness
+            is on, else ``"boxes"``); see above.
         platform_length: flat start platform (m).
         spawn_x: spawn point along x from the tile start (m), on the platform.
         final_margin: the final goal lies at least this far before the tile end (m).
@@ -139,8 +163,10 @@ class TerrainConfig:
     tile_length: float = 18.0
     tile_width: float = 4.0
     horizontal_scale: float = 0.05
-    roughness: float = 0.0
-    roughness_patch: float = 0.5
+    roughness: Range = (0.0, 0.0)
+    roughness_scale: float = 0.075
+    roughness_step: float = 0.005
+    geometry: str | None = None
     platform_length: float = 2.5
     spawn_x: float = 1.0
     final_margin: float = 0.5
@@ -186,10 +212,10 @@ class TerrainConfig:
     ring_width: float = 2.0
 
     _positive_fields = (
-        "tile_length", "tile_width", "horizontal_scale", "roughness_patch", "platform_length",
+        "tile_length", "tile_width", "horizontal_scale", "roughness_scale", "roughness_step", "platform_length",
         "spawn_x", "ground_thickness", "pad_width", "pad_thickness", "edge_threshold",
     )
-    _non_negative_fields = ("roughness", "final_margin", "lateral_offset", "ring_width")
+    _non_negative_fields = ("final_margin", "lateral_offset", "ring_width")
     _ramp_fields = (
         "box_height", "step_height", "gap_width", "hurdle_height_low", "hurdle_height_high",
         "hurdle_thickness", "pad_length_low", "pad_length_high", "pad_lateral_low",
@@ -197,12 +223,14 @@ class TerrainConfig:
     )
     _signed_ramp_fields = ("pad_gap_low", "pad_gap_high")
     _range_fields = (
-        "box_length", "box_width", "box_spacing", "step_length", "step_half_width", "gap_depth",
+        "roughness", "box_length", "box_width", "box_spacing", "step_length", "step_half_width", "gap_depth",
         "gap_segment_length", "gap_half_width", "hurdle_spacing", "hurdle_half_width",
         "pit_depth", "flat_spacing",
     )
 
     def __post_init__(self) -> None:
+        if isinstance(self.roughness, (int, float)) and not isinstance(self.roughness, bool):
+            self.roughness = (float(self.roughness), float(self.roughness))  # one number: u[h, h]
         self.types = tuple(self.types)
         self.weights = tuple(float(w) for w in self.weights)
         for name in ("num_rows", "num_cols"):
@@ -244,6 +272,19 @@ class TerrainConfig:
                 raise ValueError(f"TerrainConfig.{name} must not be negative, got {value!r}")
             if name in self._range_fields and value[0] > value[1]:
                 raise ValueError(f"TerrainConfig.{name} must be (low, high) with low <= high, got {value!r}")
+        if self.geometry not in GEOMETRIES + (None,):
+            raise ValueError(f"TerrainConfig.geometry must be one of {GEOMETRIES} or None, got {self.geometry!r}")
+        if self.geometry == "boxes" and self.rough:
+            raise ValueError(
+                f"TerrainConfig.roughness {self.roughness} needs geometry 'hfield' (or None), got 'boxes':"
+                " box terrain is smooth (box patches of random height cost 3-18x the physics and made"
+                " 0.5 m terraces, not EP's 7.5 cm noise)"
+            )
+        if self.roughness_scale < self.horizontal_scale - 1e-12:
+            raise ValueError(
+                f"TerrainConfig.roughness_scale ({self.roughness_scale}) must be >= horizontal_scale"
+                f" ({self.horizontal_scale}): the height map cannot hold finer noise"
+            )
         if not isinstance(self.edge_dilation, int) or self.edge_dilation < 0:
             raise ValueError(f"TerrainConfig.edge_dilation must be an integer >= 0, got {self.edge_dilation!r}")
         for name in ("tile_length", "tile_width", "platform_length"):
@@ -324,6 +365,21 @@ class TerrainConfig:
         """
         return cls(**{"num_rows": 10, "num_cols": 40, **overrides})
 
+    @property
+    def rough(self) -> bool:
+        """Whether the tiles are roughened (``roughness`` above 0)."""
+        return self.roughness[1] > 0
+
+    @property
+    def uses_hfield(self) -> bool:
+        """Whether each simulation holds its tile as one height field (``geometry``).
+
+        Examples:
+            >>> TerrainConfig().uses_hfield, TerrainConfig(roughness=(0.02, 0.06)).uses_hfield
+            (False, True)
+        """
+        return self.geometry == "hfield" or (self.geometry is None and self.rough)
+
     def difficulty(self, row: int) -> float:
         """Difficulty of ``row``: ``row / (num_rows - 1)`` (0 for a single row)."""
         return row / (self.num_rows - 1) if self.num_rows > 1 else 0.0
@@ -354,4 +410,4 @@ class TerrainConfig:
         return dataclasses.replace(self, **changes)
 
 
-__all__ = ["TERRAIN_TYPES", "NUM_GOALS", "NUM_OBSTACLES", "TerrainConfig", "lerp"]
+__all__ = ["TERRAIN_TYPES", "GEOMETRIES", "NUM_GOALS", "NUM_OBSTACLES", "TerrainConfig", "lerp"]

@@ -35,13 +35,24 @@ One body holding the whole pool would need the bounding-volume tree recomputed f
 each tile's geometry, and measured slower anyway (20.5 against 17.1 us per
 simulation substep, 2026-12-15, the setting below).
 
+Rough tiles (``cfg.roughness``, EP's u[0.02, 0.06] m) are height fields instead
+(``cfg.uses_hfield``): EP's noise has a 7.5 cm scale, which boxes could only follow
+with thousands of them per tile. The model holds one MuJoCo height field per tile, each
+the tile's part of the height map and its ring (vertices at the cell centres), and one
+height-field geom; a simulation moves to a tile by pointing that geom at the tile's
+field. ``mujoco.batch`` shares height-field data between simulations, but which field a
+geom shows (``geom_dataid``) and its bounds can be set per simulation, as the box pools'
+fields are. The look-ups follow: :meth:`TerrainGrid.height_at` interpolates on the
+triangles MuJoCo collides with.
+
 Measured (``python -m parkour_torchrl.terrain.benchmark``, 2026-12-15 07:14 UTC: 64
 Go2 simulations of ``mujoco.batch`` standing on a gap tile, 2 threads of a 2-core
 machine shared with other jobs, medians of 5 interleaved runs; CPU time per
 simulation substep, which contention disturbs less than wall time): the tile's
 pool of 35 boxes (its own 9 and its ring) 16.7 us, its own 9 boxes alone 13.1 us;
 the same tile as one height field 19.6 us; every box of the default 10 x 10 grid in
-each simulation 26.5 us; the pool with roughness (704 boxes) 333 us. Scandot ray
+each simulation 26.5 us; the pool with roughness (704 boxes, 0.04 m in 0.5 m patches, a
+mode since replaced by the height fields) 333 us. Scandot ray
 casts (64 x 132 rays) take 5.8 ms on the pool and 27 ms on the whole grid; the
 torch height-map look-up the env uses instead takes 0.04 ms.
 """
@@ -57,19 +68,24 @@ import torch
 import torch.nn.functional as F
 
 from parkour_torchrl.terrain.config import NUM_GOALS, TerrainConfig
-from parkour_torchrl.terrain.tiles import TileLayout, make_tile
+from parkour_torchrl.terrain.tiles import TileLayout, make_tile, roughness_field
 
 POOL_GEOM_PREFIX = "terrain_"
 POOL_BODY_PREFIX = "terrain_body_"
 FLOOR_GEOM = "terrain_floor"
+HFIELD_PREFIX = "terrain_hfield_"
 # Fields that place a pool geom; written together, they move a simulation to a tile.
 # geom_sameframe matters: the compiler marks an unrotated geom as sharing its body's
 # orientation, and kinematics then ignores geom_quat (a tilted pad moved into such
 # a slot would lie flat).
+# geom_dataid: which height field a height-field geom shows. mujoco.batch shares the
+# height-field data between simulations, but this index (with the bounds above) can be
+# set per simulation, so a model holding every tile's height field moves a simulation to
+# a tile by pointing its one height-field geom at that tile's field. Boxes carry -1.
 TILE_GEOM_FIELDS: tuple[str, ...] = (
-    "geom_pos", "geom_quat", "geom_size", "geom_aabb", "geom_rbound", "geom_sameframe",
+    "geom_pos", "geom_quat", "geom_size", "geom_aabb", "geom_rbound", "geom_sameframe", "geom_dataid",
 )
-_SCALAR_GEOM_FIELDS = ("geom_rbound", "geom_sameframe")
+_SCALAR_GEOM_FIELDS = ("geom_rbound", "geom_sameframe", "geom_dataid")
 TILE_FIELDS: tuple[str, ...] = TILE_GEOM_FIELDS + ("bvh_aabb",)
 _PARK_DEPTH = 50.0  # parked pool boxes sit this far below the safety floor
 _PARK_HALF = 0.01
@@ -125,16 +141,18 @@ class TerrainGrid:
             for r in range(cfg.num_rows)
         ]
         self.seed = seed
-        self._build(cfg, layouts)
+        self._build(cfg, layouts, seed)
 
     @classmethod
-    def from_layouts(cls, cfg: TerrainConfig, layouts: Sequence[Sequence[TileLayout]]) -> "TerrainGrid":
+    def from_layouts(cls, cfg: TerrainConfig, layouts: Sequence[Sequence[TileLayout]],
+                     seed: int = 0) -> "TerrainGrid":
         """A grid of tiles of the caller's (a fixed course, a custom obstacle).
 
         Args:
-            cfg: gives the tile size, cell size, edge-mask and floor settings;
-                its ``num_rows``/``num_cols``/types are ignored.
+            cfg: gives the tile size, cell size, roughness, geometry, edge-mask and
+                floor settings; its ``num_rows``/``num_cols``/types are ignored.
             layouts: ``layouts[r][c]`` is tile ``(r, c)``, in its own frame.
+            seed: seeds the roughness (if ``cfg`` has any), as in :class:`TerrainGrid`.
 
         Examples:
             >>> cfg = TerrainConfig(tile_length=6.0, types=("flat",), weights=(1,), flat_spacing=(0.5, 0.5))
@@ -144,11 +162,11 @@ class TerrainGrid:
         """
         grid = cls.__new__(cls)
         grid.seed = None
-        grid._build(cfg, layouts)
+        grid._build(cfg, layouts, seed)
         return grid
 
     # construction -------------------------------------------------------------
-    def _build(self, cfg: TerrainConfig, layouts: Sequence[Sequence[TileLayout]]) -> None:
+    def _build(self, cfg: TerrainConfig, layouts: Sequence[Sequence[TileLayout]], seed: int) -> None:
         rows, cols = len(layouts), len(layouts[0]) if len(layouts) else 0
         if rows == 0 or cols == 0 or any(len(row) != cols for row in layouts):
             raise ValueError("layouts must be a non-empty rows x cols nested sequence of TileLayout")
@@ -166,6 +184,7 @@ class TerrainGrid:
                         f" {tile.length} x {tile.width} m footprint (x/y from {lo} to {hi})"
                     )
         self.cfg = cfg
+        self.uses_hfield = cfg.uses_hfield
         self.num_rows, self.num_cols = rows, cols
         self.layouts = tuple(tuple(row) for row in layouts)
         self.col_types = tuple(tile.terrain_type for tile in self.layouts[0])
@@ -174,11 +193,18 @@ class TerrainGrid:
         nx, ny = int(round(cfg.tile_length / hs)), int(round(cfg.tile_width / hs))
 
         height = np.empty((rows * nx, cols * ny), np.float64)
+        # per tile, the roughness height drawn (EP Terrain.add_roughness); 0 when smooth
+        self.roughness_heights = torch.zeros(rows, cols, dtype=torch.float32)
         for r in range(rows):
             for c in range(cols):
                 tile_heights = self.layouts[r][c].rasterize(hs)
                 # cells no box covers see the safety floor, as a ray would
                 tile_heights[~np.isfinite(tile_heights)] = cfg.safety_floor_z
+                if cfg.rough:
+                    # its own stream, so that a rough grid has the smooth grid's obstacles
+                    h, noise = roughness_field(cfg, np.random.default_rng([seed, r, c, 1]))
+                    self.roughness_heights[r, c] = h
+                    tile_heights = tile_heights + noise  # EP roughens the whole tile
                 height[r * nx:(r + 1) * nx, c * ny:(c + 1) * ny] = tile_heights
         self.height_map = torch.as_tensor(height, dtype=torch.float32)
         self.map_origin = torch.tensor([hs / 2, hs / 2], dtype=torch.float32)
@@ -198,8 +224,62 @@ class TerrainGrid:
         self.origins = torch.cat([spawn_xy, self.height_at(spawn_xy)[..., None]], -1)
         self.is_flat = torch.tensor([[tile.is_flat for tile in row] for row in self.layouts])
 
-        self._build_pool(offsets)
+        if self.uses_hfield:
+            self._build_hfields()
+        else:
+            self._build_pool(offsets)
         self._tile_fields: dict[str, np.ndarray] | None = None
+
+    def _build_hfields(self) -> None:
+        """Each tile's height field: the height map over the tile and its ring.
+
+        The vertices are the map's cell centres from ``ring`` cells before the tile
+        to ``ring`` cells past it on every side, ``ring = ceil(ring_width / hs)``; off
+        the grid they are EP's flat border at 0 m, as :meth:`height_at` reads. MuJoCo
+        scales a height field's data to [0, 1] and puts it between the geom's
+        ``z`` and ``z + size[2]``, so each field gets its window's lowest height as
+        the geom's ``z`` and its range as ``size[2]``; ``size[3]``, the solid base
+        below the lowest vertex, is ``ground_thickness``.
+        """
+        cfg, hs = self.cfg, self.horizontal_scale
+        self.pool_size = 1
+        ring = int(np.ceil(cfg.ring_width / hs - 1e-9))
+        nx, ny = int(round(cfg.tile_length / hs)), int(round(cfg.tile_width / hs))
+        self._hfield_ring = ring
+        self._hfield_shape = (nx + 2 * ring, ny + 2 * ring)  # vertices along x, y
+        if min(self._hfield_shape) < 2:
+            raise ValueError("a height-field tile needs at least 2 x 2 cells with its ring;"
+                             f" got {self._hfield_shape} (tile_length, tile_width, ring_width)")
+        self._padded = np.pad(self.height_map.numpy().astype(np.float64), ring)
+        rows, cols = self.num_rows, self.num_cols
+        low = np.empty((rows, cols))
+        span = np.empty((rows, cols))
+        for r in range(rows):
+            for c in range(cols):
+                window = self._hfield_window(r, c)
+                low[r, c], span[r, c] = window.min(), window.max() - window.min()
+        self._hfield_low, self._hfield_span = low, span
+        pos = np.zeros((rows, cols, 3))
+        pos[..., 0] = (np.arange(rows)[:, None] + 0.5) * cfg.tile_length
+        pos[..., 1] = (np.arange(cols)[None, :] + 0.5) * cfg.tile_width
+        pos[..., 2] = low
+        self._hfield_pos = pos
+        sx, sy = self._hfield_shape
+        self._hfield_size = np.stack(np.broadcast_arrays(
+            (sx - 1) * hs / 2, (sy - 1) * hs / 2, np.maximum(span, 1e-4), cfg.ground_thickness), -1)
+
+    def _hfield_window(self, row: int, col: int) -> np.ndarray:
+        """(vertices along x, along y) heights of tile ``(row, col)``'s height field."""
+        sx, sy = self._hfield_shape
+        nx, ny = sx - 2 * self._hfield_ring, sy - 2 * self._hfield_ring
+        return self._padded[row * nx:row * nx + sx, col * ny:col * ny + sy]
+
+    def _hfield_userdata(self, row: int, col: int) -> np.ndarray:
+        """Tile ``(row, col)``'s field as MuJoCo stores it: rows along y, scaled to [0, 1]."""
+        window = self._hfield_window(row, col)
+        span = self._hfield_span[row, col]
+        scaled = (window - self._hfield_low[row, col]) / span if span > 0 else np.zeros_like(window)
+        return np.ascontiguousarray(scaled.T, dtype=np.float32).ravel()
 
     def _build_pool(self, offsets: np.ndarray) -> None:
         """Each tile's pool: its own boxes, then its ring, then parked slots.
@@ -275,22 +355,32 @@ class TerrainGrid:
         return (xy.to(self.height_map.dtype) - self.map_origin) / self.horizontal_scale
 
     def height_at(self, xy: torch.Tensor) -> torch.Tensor:
-        """Ground height at world points ``xy`` (..., 2), bilinear between cell centres.
+        """Ground height at world points ``xy`` (..., 2), interpolated between cell centres.
 
-        Exact wherever the four surrounding cell centres lie on one flat or
-        tilted face; within one cell of an edge it blends the two sides. Off the
-        grid lies EP's flat border (``legged_gym/utils/terrain.py``, ``Terrain``:
+        With boxes, bilinear: exact wherever the four surrounding cell centres lie on
+        one flat or tilted face; within one cell of an edge it blends the two sides.
+        With height fields, the surface MuJoCo collides with: MuJoCo splits each cell
+        between four vertices into two triangles along the diagonal from its
+        (-x, -y) to its (+x, +y) corner, and the look-up interpolates linearly on the
+        same triangles (so walls read as the one-cell slopes they are there). Off
+        the grid lies EP's flat border (``legged_gym/utils/terrain.py``, ``Terrain``:
         ``border_size`` of ground at 0 m around the tiles): points there read 0 m,
-        as the ring slabs of the simulations at the grid's sides hold.
+        as the ring slabs or height fields of the simulations at the grid's sides hold.
 
         Examples:
             >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=1, types=("flat",), weights=(1,)))
             >>> grid.height_at(torch.tensor([[1.0, 2.0], [3.0, 1.5]]))
             tensor([0., 0.])
+            >>> rough = TerrainGrid(grid.cfg.replace(roughness=0.04), seed=0)  # EP's noise, +-0.04 m
+            >>> h = rough.height_at(torch.tensor([[1.0, 2.0], [3.0, 1.5]]))
+            >>> bool((h.abs() <= 0.04).all()), bool((h != 0).any())
+            (True, True)
         """
         self._check_xy(xy)
         if xy.numel() == 0:
             return self.height_map.new_zeros(xy.shape[:-1])
+        if self.uses_hfield:
+            return self._height_on_triangles(xy)
         sample_map, scale, bias, _ = self._lookup()
         # world xy -> grid_sample's [-1, 1] coordinates in one pass; sampling the
         # transposed map lets world (x, y) be grid_sample's (width, height) as they
@@ -301,6 +391,28 @@ class TerrainGrid:
         out = F.grid_sample(sample_map, norm.view(1, -1, 1, 2), mode="bilinear", padding_mode="zeros",
                             align_corners=True)
         return out.view(xy.shape[:-1])
+
+    def _height_on_triangles(self, xy: torch.Tensor) -> torch.Tensor:
+        """:meth:`height_at` on MuJoCo's height-field triangles (see there)."""
+        cached = getattr(self, "_triangle_cache", None)
+        if cached is None or cached[0] is not self.height_map:
+            # one cell of EP's 0 m border around the map; further out, indices clamp onto it
+            padded = F.pad(self.height_map, (1, 1, 1, 1))
+            cached = (self.height_map, padded.reshape(-1), padded.shape[1], padded.shape[0] - 2, padded.shape[1] - 2)
+            self._triangle_cache = cached
+        _, flat, stride, H, W = cached
+        cells = self._cell_coords(xy) + 1.0  # cell-centre units, 1 = the first map cell
+        corner = cells.floor()
+        i = corner[..., 0].clamp(0, H).long()
+        j = corner[..., 1].clamp(0, W).long()
+        u = (cells[..., 0] - i).clamp(0, 1)  # position in the cell along x, y
+        v = (cells[..., 1] - j).clamp(0, 1)
+        k = i * stride + j
+        z00, z10, z01, z11 = flat[k], flat[k + stride], flat[k + 1], flat[k + stride + 1]
+        # the triangle below the diagonal (u >= v) has corners 00, 10, 11; the other 00, 01, 11
+        below = z00 + u * (z10 - z00) + v * (z11 - z10)
+        above = z00 + v * (z01 - z00) + u * (z11 - z01)
+        return torch.where(u >= v, below, above)
 
     def _lookup(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Derived look-up tensors, cached per height map (a moved grid gets its own).
@@ -343,7 +455,8 @@ class TerrainGrid:
     def to(self, device: torch.device | str) -> "TerrainGrid":
         """A copy whose tensors live on ``device`` (geometry arrays are shared)."""
         out = copy.copy(self)
-        for name in ("height_map", "edge_mask", "map_origin", "difficulty", "goals", "origins", "is_flat"):
+        for name in ("height_map", "edge_mask", "map_origin", "difficulty", "goals", "origins", "is_flat",
+                     "roughness_heights"):
             setattr(out, name, getattr(self, name).to(device))
         return out
 
@@ -365,7 +478,9 @@ class TerrainGrid:
         Returns:
             ``"pos"`` (n, P, 3) centres, ``"size"`` (n, P, 3) half sizes and
             ``"quat"`` (n, P, 4) orientations, float64. Slots a tile does not use
-            hold tiny boxes parked far below the safety floor.
+            hold tiny boxes parked far below the safety floor. With height fields
+            (P = 1), the height-field geom's position (its ``z`` the field's lowest
+            vertex) and MuJoCo's size of it.
 
         Examples:
             >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6))
@@ -373,6 +488,9 @@ class TerrainGrid:
             True
         """
         r, c = self._tile_index(rows, cols)
+        if self.uses_hfield:  # the one height-field geom of each tile
+            fields = self.tile_model_fields(r, c)
+            return {"pos": fields["geom_pos"], "size": fields["geom_size"], "quat": fields["geom_quat"]}
         return {"pos": self._pool_pos[r, c], "size": self._pool_size[r, c], "quat": self._pool_quat[r, c]}
 
     def add_to_spec(self, spec: mujoco.MjSpec, row: int = 0, col: int = 0) -> list[str]:
@@ -382,6 +500,12 @@ class TerrainGrid:
         at the origin) and is named ``terrain_{i}``; the floor is the plane
         ``terrain_floor`` at ``cfg.safety_floor_z``. A model compiled from the spec
         moves a simulation to another tile with :meth:`write_tile_fields`.
+
+        With height fields, the spec gets every tile's field (``terrain_hfield_{r}_{c}``,
+        tile by tile, row-major: they must be the model's first height fields) and
+        one geom ``terrain_0`` showing tile ``(row, col)``'s; a simulation moves by
+        pointing it at another field. The paper grid's 400 fields (440 x 160
+        vertices each with the 2 m ring) take ~113 MB, shared by all simulations.
 
         Returns:
             The pool geom names, in slot order.
@@ -399,6 +523,8 @@ class TerrainGrid:
                 "spec.compiler.inertiafromgeom is TRUE: it would move the pool bodies' inertial"
                 " frames with their boxes and make per-simulation tile moves invalid"
             )
+        if self.uses_hfield:
+            return self._add_hfields_to_spec(spec, row, col)
         geoms = self.tile_geoms([row], [col])
         names = []
         for i in range(self.pool_size):
@@ -419,6 +545,50 @@ class TerrainGrid:
         )
         return names
 
+    def _hfield_name(self, row: int, col: int) -> str:
+        return f"{HFIELD_PREFIX}{row}_{col}"
+
+    def _add_hfields_to_spec(self, spec: mujoco.MjSpec, row: int, col: int) -> list[str]:
+        sx, sy = self._hfield_shape
+        for r in range(self.num_rows):
+            for c in range(self.num_cols):
+                field = spec.add_hfield(name=self._hfield_name(r, c), nrow=sy, ncol=sx,
+                                        size=self._hfield_size[r, c].tolist())
+                field.userdata = self._hfield_userdata(r, c)
+        body = spec.worldbody.add_body(
+            name=f"{POOL_BODY_PREFIX}0", pos=[0, 0, 0], quat=[1, 0, 0, 0],
+            explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0], inertia=[1.0, 1.0, 1.0],
+        )
+        body.add_geom(name=f"{POOL_GEOM_PREFIX}0", type=mujoco.mjtGeom.mjGEOM_HFIELD,
+                      hfieldname=self._hfield_name(row, col), pos=self._hfield_pos[row, col], rgba=TERRAIN_RGBA)
+        spec.worldbody.add_geom(
+            name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
+            pos=[0, 0, self.cfg.safety_floor_z], rgba=(0.3, 0.3, 0.35, 1.0),
+        )
+        return [f"{POOL_GEOM_PREFIX}0"]
+
+    def _add_catalogue_geoms(self, spec: mujoco.MjSpec, row: int, col: int) -> None:
+        """Tile ``(row, col)``'s pool, for the catalogue model (:meth:`_all_tile_fields`)."""
+        if self.uses_hfield:
+            # the geom's bounds follow the field's size, not its data: a 2 x 2 stand-in
+            # with the same size and range (flat or not) compiles to the same fields
+            name = self._hfield_name(row, col)
+            field = spec.add_hfield(name=name, nrow=2, ncol=2, size=self._hfield_size[row, col].tolist())
+            field.userdata = [0.0, 0.0, 0.0, 1.0 if self._hfield_span[row, col] > 0 else 0.0]
+            body = spec.worldbody.add_body(explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0],
+                                           inertia=[1.0, 1.0, 1.0])
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name, pos=self._hfield_pos[row, col])
+            return
+        for i in range(self.pool_size):
+            body = spec.worldbody.add_body(
+                explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0],
+                inertia=[1.0, 1.0, 1.0],
+            )
+            body.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_BOX, size=self._pool_size[row, col, i],
+                pos=self._pool_pos[row, col, i], quat=self._pool_quat[row, col, i],
+            )
+
     def _all_tile_fields(self) -> dict[str, np.ndarray]:
         """The model fields of every tile's pool, from compiled catalogue models.
 
@@ -438,21 +608,15 @@ class TerrainGrid:
             chunk = tiles[start:start + per_chunk]
             spec = mujoco.MjSpec()
             for r, c in chunk:
-                for i in range(P):
-                    body = spec.worldbody.add_body(
-                        explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0],
-                        inertia=[1.0, 1.0, 1.0],
-                    )
-                    body.add_geom(
-                        type=mujoco.mjtGeom.mjGEOM_BOX, size=self._pool_size[r, c, i],
-                        pos=self._pool_pos[r, c, i], quat=self._pool_quat[r, c, i],
-                    )
+                self._add_catalogue_geoms(spec, r, c)
             model = spec.compile()
             bodies = np.arange(1, model.nbody)
             if not (model.body_bvhnum[bodies] == 1).all():
                 raise RuntimeError("a pool body has more than one bounding volume; expected one geom per body")
             values = {name: np.array(getattr(model, name)).reshape(len(chunk), P, -1) for name in TILE_GEOM_FIELDS}
             values["bvh_aabb"] = np.array(model.bvh_aabb[model.body_bvhadr[bodies]]).reshape(len(chunk), P, 6)
+            if self.uses_hfield:  # the field's id in the env's model: tiles in row-major order
+                values["geom_dataid"] = np.array([[r * cols + c] for r, c in chunk], np.int32)[..., None]
             for name, value in values.items():
                 if name not in fields:
                     fields[name] = np.zeros((rows, cols, P, value.shape[-1]), value.dtype)
@@ -460,6 +624,7 @@ class TerrainGrid:
                 fields[name][list(rr), list(cc)] = value
         for name in _SCALAR_GEOM_FIELDS:
             fields[name] = fields[name][..., 0]
+        fields["geom_dataid"] = fields["geom_dataid"].astype(np.int32)
         self._tile_fields = fields
         return fields
 
@@ -469,7 +634,7 @@ class TerrainGrid:
         Returns:
             For each name in :data:`TILE_FIELDS`, the values of tiles
             ``(rows[i], cols[i])``: ``geom_*`` (n, P, k)
-            (``geom_rbound`` and ``geom_sameframe`` (n, P)) in pool-slot order,
+            (``geom_rbound``, ``geom_sameframe`` and ``geom_dataid`` (n, P)) in pool-slot order,
             and ``bvh_aabb`` (n, P, 6), the one bounding
             volume of each pool body.
 
@@ -513,13 +678,27 @@ class TerrainGrid:
                 )
             geom_ids.append(geom.id)
             bvh_rows.append(model.body_bvhadr[b])
+        if self.uses_hfield:
+            # the tile fields carry each tile's field id as add_to_spec numbers them
+            last = (self.num_rows - 1, self.num_cols - 1)
+            try:
+                ids_in_order = (model.hfield(self._hfield_name(0, 0)).id == 0
+                                and model.hfield(self._hfield_name(*last)).id == self.num_rows * self.num_cols - 1)
+            except KeyError:
+                ids_in_order = False
+            if not ids_in_order or model.geom_type[geom_ids[0]] != mujoco.mjtGeom.mjGEOM_HFIELD:
+                raise ValueError(
+                    "model lacks this grid's height fields as its first ones, or its pool geom is not"
+                    " a height field: build it with TerrainGrid.add_to_spec and add no height field before"
+                )
         return np.asarray(geom_ids, np.int64), np.asarray(bvh_rows, np.int64)
 
     def write_tile_fields(self, batch, sim_ids, rows, cols) -> None:
         """Move simulations ``sim_ids`` of a ``mujoco.batch.Batch`` to tiles ``(rows, cols)``.
 
         Writes the per-simulation ``geom_pos``, ``geom_quat``, ``geom_size``,
-        ``geom_aabb``, ``geom_rbound``, ``geom_sameframe`` and ``bvh_aabb`` of the
+        ``geom_aabb``, ``geom_rbound``, ``geom_sameframe``, ``geom_dataid`` (with
+        height fields: which tile's field the geom shows) and ``bvh_aabb`` of the
         pool (expanding them on first use). The batch's model must come from a spec that
         :meth:`add_to_spec` filled. Call it before the simulations' reset or
         forward; no ``set_const`` is needed (the pool bodies are static).
@@ -586,4 +765,5 @@ def _edge_mask(height_map: torch.Tensor, threshold: float, dilation: int) -> tor
     return mask
 
 
-__all__ = ["TerrainGrid", "TILE_FIELDS", "POOL_GEOM_PREFIX", "POOL_BODY_PREFIX", "FLOOR_GEOM", "NUM_GOALS"]
+__all__ = ["TerrainGrid", "TILE_FIELDS", "POOL_GEOM_PREFIX", "POOL_BODY_PREFIX", "FLOOR_GEOM", "HFIELD_PREFIX",
+           "NUM_GOALS"]

@@ -196,16 +196,8 @@ class _TileBuilder:
         self.rolls.append(0.0)
 
     def ground(self, x0: int, x1: int, y0: int, y1: int, bottom: float) -> None:
-        """Walkable ground at z = 0 (or rough patches around it) over the cells."""
-        cfg = self.cfg
-        if cfg.roughness <= 0:
-            self.slab(x0, x1, y0, y1, 0.0, bottom)
-            return
-        patch = max(1, self.cells(cfg.roughness_patch))
-        for px in range(x0, x1, patch):
-            for py in range(y0, y1, patch):
-                top = self.uniform((-cfg.roughness, cfg.roughness))
-                self.slab(px, min(px + patch, x1), py, min(py + patch, y1), top, bottom)
+        """Walkable ground at z = 0 over the cells (roughness is added later, to the whole tile)."""
+        self.slab(x0, x1, y0, y1, 0.0, bottom)
 
     def pad(self, x0: int, x1: int, yc: int, top_center: float, incline: float) -> None:
         """A slab tilted about x whose top face rises by ``incline`` from centre to +y edge."""
@@ -364,6 +356,56 @@ def _pads(b: _TileBuilder) -> TileLayout:
                                     "pads": pads})
 
 
+def roughness_field(cfg: TerrainConfig, rng: np.random.Generator) -> tuple[float, np.ndarray]:
+    """EP's roughness of one tile: its drawn height and the noise at the tile's cells.
+
+    As EP's ``Terrain.add_roughness`` with Isaac Gym's ``terrain_utils.random_uniform_terrain``
+    (``legged_gym/utils/terrain.py``): a height ``h ~ u[cfg.roughness]``; on a grid of
+    ``floor(size / roughness_scale)`` samples per axis spread over the tile, values uniform
+    over the multiples of ``roughness_step`` in ``[-h, h]`` (``h`` rounded down to a
+    multiple, as EP's integer units are); linear interpolation to the
+    ``tile_length / horizontal_scale`` x ``tile_width / horizontal_scale`` cells (both grids
+    spanning the tile from its first to its last sample); rounded to ``roughness_step``.
+
+    Returns:
+        ``(h, noise)``: the drawn height (m) and the (nx, ny) noise (m), x along the
+        course, every value a multiple of ``roughness_step`` within ``[-h, h]``.
+
+    Examples:
+        >>> import numpy as np
+        >>> cfg = TerrainConfig(roughness=(0.02, 0.06))
+        >>> h, noise = roughness_field(cfg, np.random.default_rng(0))
+        >>> noise.shape, bool(np.abs(noise).max() <= h), 0.02 <= h <= 0.06
+        ((360, 80), True, True)
+    """
+    step = cfg.roughness_step
+    height = float(rng.uniform(cfg.roughness[0], cfg.roughness[1]))
+    levels = int(math.floor(height / step + 1e-9))
+    nx = int(round(cfg.tile_length / cfg.horizontal_scale))
+    ny = int(round(cfg.tile_width / cfg.horizontal_scale))
+    mx = max(2, int(cfg.tile_length / cfg.roughness_scale + 1e-9))
+    my = max(2, int(cfg.tile_width / cfg.roughness_scale + 1e-9))
+    coarse = rng.integers(-levels, levels + 1, (mx, my)).astype(np.float64)
+    fine = _resample(_resample(coarse, nx, axis=0), ny, axis=1)
+    return height, np.rint(fine) * step
+
+
+def _resample(values: np.ndarray, n: int, axis: int) -> np.ndarray:
+    """Linear interpolation of ``values`` along ``axis`` from its samples to ``n`` points.
+
+    Both sets of points are evenly spread from the first to the last, as ``np.linspace``
+    over the same span (EP's ``interp2d`` of the downsampled grid).
+    """
+    m = values.shape[axis]
+    position = np.linspace(0.0, m - 1.0, n)
+    low = np.minimum(np.floor(position).astype(np.int64), m - 2)
+    weight = position - low
+    values = np.moveaxis(values, axis, 0)
+    shape = (n,) + (1,) * (values.ndim - 1)
+    out = values[low] * (1 - weight).reshape(shape) + values[low + 1] * weight.reshape(shape)
+    return np.moveaxis(out, 0, axis)
+
+
 _GENERATORS = {"box": _box, "step": _step, "gap": _gap, "hurdle": _hurdle, "pads": _pads, "flat": _flat}
 
 
@@ -384,4 +426,4 @@ def make_tile(cfg: TerrainConfig, terrain_type: str, difficulty: float,
     return _GENERATORS[terrain_type](_TileBuilder(cfg, rng, difficulty))
 
 
-__all__ = ["TileLayout", "make_tile"]
+__all__ = ["TileLayout", "make_tile", "roughness_field"]

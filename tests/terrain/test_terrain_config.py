@@ -46,6 +46,14 @@ def test_paper_box_height_is_row_five_of_ten():
         ({"horizontal_scale": -0.05}, "horizontal_scale"),
         ({"tile_length": 18.03}, "tile_length"),
         ({"roughness": -0.01}, "roughness"),
+        ({"roughness": (0.06, 0.02)}, "roughness"),
+        ({"roughness": (0.02, 0.04, 0.06)}, "roughness"),
+        ({"roughness": (0.02, float("nan"))}, "roughness"),
+        ({"roughness": (0.02, 0.06), "geometry": "boxes"}, "roughness"),
+        ({"geometry": "mesh"}, "geometry"),
+        ({"roughness_scale": 0.0}, "roughness_scale"),
+        ({"roughness_scale": 0.03}, "roughness_scale"),  # finer than the 5 cm cells
+        ({"roughness_step": -0.005}, "roughness_step"),
         ({"box_height": (-0.1, 0.4)}, "box_height"),
         ({"box_length": (1.2, 0.8)}, "box_length"),
         ({"gap_depth": (0.2,)}, "gap_depth"),
@@ -64,6 +72,22 @@ def test_paper_box_height_is_row_five_of_ten():
 def test_bad_configuration_names_the_field(changes, field):
     with pytest.raises(ValueError, match=field):
         TerrainConfig(**changes)
+
+
+def test_roughness_defaults_and_geometry():
+    cfg = TerrainConfig()
+    assert cfg.roughness == (0.0, 0.0) and not cfg.rough and not cfg.uses_hfield
+    # EP: legged_robot_config.py terrain.height, downsampled_scale, vertical_scale
+    assert (cfg.roughness_scale, cfg.roughness_step) == (0.075, 0.005)
+    assert TerrainConfig(roughness=0.04).roughness == (0.04, 0.04)  # one number: u[h, h]
+    assert TerrainConfig(roughness=[0.02, 0.06]).roughness == (0.02, 0.06)  # a yaml list
+    rough = TerrainConfig(roughness=(0.02, 0.06))
+    assert rough.rough and rough.uses_hfield  # rough ground is a height field
+    assert TerrainConfig(roughness=(0.02, 0.06), geometry="hfield").uses_hfield
+    assert TerrainConfig(geometry="hfield").uses_hfield and not TerrainConfig(geometry="hfield").rough
+    assert not TerrainConfig(geometry="boxes").uses_hfield
+    with pytest.raises(TypeError):
+        TerrainConfig(roughness_patch=0.5)  # the box patches are gone
 
 
 def test_single_row_has_difficulty_zero():

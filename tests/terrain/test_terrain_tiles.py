@@ -167,9 +167,48 @@ def test_only_flat_tiles_are_flat(grid):
         assert bool(grid.is_flat[:, c].any()) == (t == "flat")
 
 
-def test_roughness_perturbs_the_ground_within_bounds():
-    smooth = _grid("flat")
-    rough = _grid("flat", roughness=0.04, roughness_patch=1.0)
-    h = _tile_heights(rough, 1, 0)
-    assert 0.01 < np.abs(h).max() <= 0.04 + 1e-6
-    assert rough.pool_size > smooth.pool_size
+def test_roughness_is_eps_per_tile_noise_over_the_whole_tile():
+    """EP (terrain.py, Terrain.add_roughness): h ~ u[0.02, 0.06] per tile, +-h in 5 mm steps, everywhere."""
+    cfg = TerrainConfig(num_rows=3, num_cols=6, roughness=(0.02, 0.06))
+    rough, smooth = TerrainGrid(cfg, seed=4), TerrainGrid(cfg.replace(roughness=0.0), seed=4)
+    heights = rough.roughness_heights
+    assert heights.shape == (3, 6) and (heights >= 0.02).all() and (heights <= 0.06).all()
+    assert len(set(heights.flatten().tolist())) == 18  # one draw per tile
+    nx, ny = 360, 80
+    noise = (rough.height_map - smooth.height_map).double().numpy()
+    for r in range(3):
+        for c in range(6):
+            tile = noise[r * nx:(r + 1) * nx, c * ny:(c + 1) * ny]
+            h = float(heights[r, c])
+            # within +-h, at least half of it reached, on 5 mm steps (float32 map: 1e-6)
+            assert np.abs(tile).max() <= h + 1e-6 and np.abs(tile).max() >= h / 2 - 0.005
+            np.testing.assert_allclose(tile / 0.005, np.round(tile / 0.005), atol=1e-3)
+            # noise on obstacle tops and pit floors alike: the whole tile, not only the ground at 0 m
+            base = smooth.height_map[r * nx:(r + 1) * nx, c * ny:(c + 1) * ny].numpy()
+            off_ground = np.abs(base) > 0.05
+            if off_ground.any():
+                assert np.abs(tile[off_ground]).max() > 0
+    # the obstacles are the smooth grid's: the roughness has its own random stream
+    for r in range(3):
+        for c in range(6):
+            np.testing.assert_array_equal(rough.layouts[r][c].centers, smooth.layouts[r][c].centers)
+
+
+def test_roughness_varies_at_eps_horizontal_scale():
+    """Samples 7.5 cm apart (EP downsampled_scale), linearly interpolated: neighbouring cells stay close."""
+    grid = TerrainGrid(TerrainConfig(num_rows=1, num_cols=1, types=("flat",), weights=(1.0,), roughness=0.04),
+                       seed=0)
+    noise = grid.height_map.double().numpy()
+    step_x = np.abs(np.diff(noise, axis=0))
+    # between two cells 5 cm apart the linear field moves at most 2 x 0.04 x 5 / 7.5 m, plus rounding
+    assert step_x.max() <= 0.08 * 0.05 / 0.075 + 0.005 + 1e-6
+    assert step_x.mean() > 0.005  # rough, not flat
+    # uncorrelated beyond a few samples: the mean over the tile stays near 0
+    assert abs(noise.mean()) < 0.005
+
+
+def test_roughness_is_a_function_of_the_seed():
+    cfg = TerrainConfig(num_rows=2, num_cols=6, roughness=(0.02, 0.06))
+    a, b, other = TerrainGrid(cfg, seed=7), TerrainGrid(cfg, seed=7), TerrainGrid(cfg, seed=8)
+    assert torch.equal(a.height_map, b.height_map)
+    assert not torch.equal(a.height_map, other.height_map)
