@@ -1,4 +1,4 @@
-"""What a simulation's terrain costs: pool of boxes vs whole grid vs height field.
+"""What a simulation's terrain costs: pool of boxes vs whole grid vs height fields, smooth and rough.
 
 Steps ``--nsim`` Go2 simulations (``mujoco.batch``) standing in the default pose
 on one tile of the default grid, the terrain built in four ways, and prints
@@ -9,11 +9,13 @@ torch height-map look-up that replaces them::
 
     python -m parkour_torchrl.terrain.benchmark [--nsim 64] [--nthread 2]
 
-Terrains: ``pool`` (the tile's P boxes, what the env uses: its own and its ring of
-neighbours), ``pool, no ring`` (its own boxes only, ``ring_width=0``), ``pool+rough``
-(roughness 0.04 m in 0.5 m patches), ``grid`` (every box of the grid in every
-simulation) and ``hfield`` (the tile as one MuJoCo height field at the
-height-map resolution).
+Terrains: ``pool`` (the tile's P boxes, what the env uses when smooth: its own and
+its ring of neighbours), ``pool, no ring`` (its own boxes only, ``ring_width=0``),
+``grid`` (every box of the grid in every simulation), ``hfield`` (the tile and its
+ring as one MuJoCo height field at the height-map resolution, smooth:
+``geometry="hfield"``), ``hfield+rough`` (the same with EP's roughness, u[0.02, 0.06] m
+per tile, what the env uses when rough; the tile's drawn height is printed) and
+``hfield+rough 0.06`` (every tile at EP's largest height, the worst case).
 """
 
 from __future__ import annotations
@@ -55,21 +57,6 @@ def _whole_grid_model(grid: TerrainGrid) -> mujoco.MjModel:
     return spec.compile()
 
 
-def _hfield_model(grid: TerrainGrid, row: int, col: int) -> mujoco.MjModel:
-    cfg, hs = grid.cfg, grid.horizontal_scale
-    nx, ny = int(round(cfg.tile_length / hs)), int(round(cfg.tile_width / hs))
-    heights = grid.height_map[row * nx:(row + 1) * nx, col * ny:(col + 1) * ny].numpy().astype(np.float64)
-    low, high = heights.min(), heights.max()
-    spec = _robot_spec()
-    # MuJoCo height fields are (nrow = y, ncol = x); MuJoCo rescales the data to [0, 1]
-    hfield = spec.add_hfield(name="tile", nrow=ny, ncol=nx,
-                             size=[cfg.tile_length / 2, cfg.tile_width / 2, high - low, 0.5])
-    hfield.userdata = ((heights.T - low) / (high - low)).ravel().tolist()
-    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="tile",
-                            pos=[(row + 0.5) * cfg.tile_length, (col + 0.5) * cfg.tile_width, low])
-    return spec.compile()
-
-
 def _stand(batch: mjb.Batch, origin: np.ndarray) -> None:
     batch.reset()
     qpos = batch.bind("qpos")
@@ -98,17 +85,24 @@ def main() -> None:
 
     grid = TerrainGrid(TerrainConfig(), seed=0)
     no_ring = TerrainGrid(TerrainConfig(ring_width=0.0), seed=0)
-    rough = TerrainGrid(TerrainConfig(roughness=0.04, roughness_patch=0.5), seed=0)
+    smooth_field = TerrainGrid(TerrainConfig(geometry="hfield"), seed=0)
+    rough = TerrainGrid(TerrainConfig(roughness=(0.02, 0.06)), seed=0)
+    roughest = TerrainGrid(TerrainConfig(roughness=0.06), seed=0)
     row, col = grid.num_rows - 1, grid.col_types.index(args.type)
-    # stand on the first piece past the start platform, where there is terrain around the feet
-    origin = grid.goals[row, col, 1].double().numpy()
+
+    def standing(g: TerrainGrid) -> np.ndarray:
+        # on the first piece past the start platform, where there is terrain around the feet
+        return g.goals[row, col, 1].double().numpy()
+
+    origin = standing(grid)
     models = {
         f"pool (P={grid.pool_size})": (_pool_model(grid, row, col), origin),
         f"pool, no ring (P={no_ring.pool_size})": (_pool_model(no_ring, row, col), origin),
-        f"pool+rough (P={rough.pool_size})": (_pool_model(rough, row, col),
-                                              rough.goals[row, col, 1].double().numpy()),
         f"grid ({sum(t.num_boxes for row in grid.layouts for t in row)} boxes)": (_whole_grid_model(grid), origin),
-        "hfield": (_hfield_model(grid, row, col), origin),
+        "hfield": (_pool_model(smooth_field, row, col), standing(smooth_field)),
+        f"hfield+rough {float(rough.roughness_heights[row, col]):.3f}": (_pool_model(rough, row, col),
+                                                                       standing(rough)),
+        "hfield+rough 0.06": (_pool_model(roughest, row, col), standing(roughest)),
     }
     scan = np.array([(x, y) for x in SCANDOTS_X for y in SCANDOTS_Y])
     batches = {}
@@ -130,11 +124,11 @@ def main() -> None:
     med = statistics.median
     print(f"{args.nsim} simulations, {args.nthread} threads, {args.substeps} substeps, tile ({row}, {col})"
           f" {args.type}; medians of {args.repeats} interleaved runs")
-    print(f"{'terrain':<24}{'substeps/s':>12}{'env steps/s':>13}{'CPU us/substep':>16}{'ray scan ms':>13}{'ngeom':>7}")
+    print(f"{'terrain':<26}{'substeps/s':>12}{'env steps/s':>13}{'CPU us/substep':>16}{'ray scan ms':>13}{'ngeom':>7}")
     for name, (batch, _) in batches.items():
         n = args.nsim * args.substeps
         rate = n / med(step_wall[name])
-        print(f"{name:<24}{rate:>12.0f}{rate / go2.DECIMATION:>13.0f}{med(step_cpu[name]) / n * 1e6:>16.1f}"
+        print(f"{name:<26}{rate:>12.0f}{rate / go2.DECIMATION:>13.0f}{med(step_cpu[name]) / n * 1e6:>16.1f}"
               f"{med(ray_wall[name]) * 1e3:>13.2f}{batch.model.ngeom:>7}")
     pts = torch.as_tensor(np.broadcast_to(scan, (args.nsim, len(scan), 2)) + origin[:2], dtype=torch.float32)
     lookup = med([_timed(lambda: grid.height_at(pts))[0] for _ in range(20)])
