@@ -96,7 +96,8 @@ class TerrainConfig:
         platform_length: flat start platform (m).
         spawn_x: spawn point along x from the tile start (m), on the platform.
         final_margin: the final goal lies at least this far before the tile end (m).
-        ground_thickness: thickness of ground slabs below ``z = 0`` (m).
+        ground_thickness: thickness of ground slabs below ``z = 0`` (m), and of the
+            solid base under a height field's lowest vertex.
         lateral_offset: obstacle corridors are offset in y by ``u[-o, o]`` (m).
         box_height: ramp, box height (m) (deterministic, so a row has a known box).
         box_length: range, box size along x (m).
@@ -138,7 +139,8 @@ class TerrainConfig:
         edge_dilation: the edge mask is dilated by this many cells along x.
         safety_floor_z: height of the plane that catches robots leaving the tile.
         ring_width: a simulation holds, besides its own tile, every box of the
-            world that comes within this distance (m) of the tile: its neighbours'
+            world that comes within this distance (m) of the tile (with height
+            fields: the field covers the tile grown by it): its neighbours'
             and, past the grid, EP's flat border at 0 m. EP's robots walk on one
             height field with every tile in it; a simulation here holds one tile,
             and without the ring the height map (which shows the neighbours)
@@ -277,8 +279,8 @@ class TerrainConfig:
         if self.geometry == "boxes" and self.rough:
             raise ValueError(
                 f"TerrainConfig.roughness {self.roughness} needs geometry 'hfield' (or None), got 'boxes':"
-                " box terrain is smooth (box patches of random height cost 3-18x the physics and made"
-                " 0.5 m terraces, not EP's 7.5 cm noise)"
+                " box terrain is smooth (the former box patches of random height cost 20x the physics"
+                " per substep and made 0.5 m terraces, not EP's 7.5 cm noise)"
             )
         if self.roughness_scale < self.horizontal_scale - 1e-12:
             raise ValueError(
