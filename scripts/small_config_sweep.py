@@ -10,8 +10,12 @@ iterations whose learning rate sat at ``algo.min_lr``.
 
     python scripts/small_config_sweep.py --minutes 7 --seeds 0 1 2 --out outputs/sweep
 
-The checkpoints stay in ``<out>/<candidate>/seed<k>/`` for a deterministic evaluation
-(``python recipes/evaluate.py checkpoint=...``).
+The checkpoints stay in ``<out>/<candidate>/seed<k>/``. ``--evaluate`` then runs each
+run's ``last.pt`` deterministically (``parkour_torchrl.eval.evaluate_locomotion``: its
+mean action for one 10 s episode per env, the training env with the run's seed) and zero
+actions on the same envs, and prints forward distance and falls per candidate:
+
+    python scripts/small_config_sweep.py --evaluate --out outputs/sweep
 """
 
 from __future__ import annotations
@@ -52,6 +56,41 @@ def summarise(run_dir: Path, exp_name: str, min_lr: float) -> dict[str, float]:
     }
 
 
+def evaluate(out: Path, candidates: list[str], seeds: list[int], seconds: float = 10.0) -> None:
+    import torch
+    from torchrl.envs import TransformedEnv
+
+    from parkour_torchrl.envs import ParkourEnv
+    from parkour_torchrl.eval import evaluate_locomotion, training_env_kwargs, zero_action_policy
+    from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
+    from parkour_torchrl.utils import load_checkpoint
+
+    torch.set_num_threads(1)
+    rows: dict[str, list[dict[str, float]]] = {}
+    for seed in seeds:
+        baseline_done = False
+        for name in candidates:
+            path = out / name / f"seed{seed}" / "checkpoints" / "last.pt"
+            kwargs = training_env_kwargs(load_checkpoint(path), path=path)
+            kwargs.update(num_envs=128, random_initial_episode_length=False, episode_length_s=seconds)
+            make_env = lambda: TransformedEnv(ParkourEnv(seed=seed, **kwargs), teacher_env_transforms(noise=False))  # noqa: E731
+            policies = [(name, TeacherModel.from_checkpoint(path).policy)]
+            if not baseline_done:
+                policies.append(("zero actions", zero_action_policy()))
+                baseline_done = True
+            for label, policy in policies:
+                mean = evaluate_locomotion(make_env, policy, seconds=seconds, seed=seed)["mean"]
+                rows.setdefault(label, []).append(mean)
+                print(f"{label} seed {seed}: {json.dumps(mean)}", flush=True)
+    print(f"\n| policy ({seconds:g} s, 128 envs, seeds {seeds}) | forward distance (m) | falls | time survived (s) |")
+    print("|---|---:|---:|---:|")
+    for label, means in rows.items():
+        fd = [m["forward_distance"] for m in means]
+        print(f"| {label} | {np.mean(fd):.2f} ({min(fd):.2f}-{max(fd):.2f}) | {np.mean([m['fall_fraction'] for m in means]):.0%} | "
+              f"{np.mean([m['time_survived'] for m in means]):.1f} |")
+    (out / "evaluation.json").write_text(json.dumps(rows, indent=1))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=7.0, help="wall-clock budget of each run")
@@ -59,7 +98,11 @@ def main() -> None:
     parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
     parser.add_argument("--out", type=Path, default=ROOT / "outputs" / "sweep")
     parser.add_argument("--parallel", type=int, default=2)
+    parser.add_argument("--evaluate", action="store_true", help="evaluate the runs in --out instead of training")
     args = parser.parse_args()
+    if args.evaluate:
+        evaluate(args.out, args.candidates, args.seeds)
+        return
 
     args.out.mkdir(parents=True, exist_ok=True)
     jobs = [(c, s) for s in args.seeds for c in args.candidates]
