@@ -43,7 +43,14 @@ height-field geom; a simulation moves to a tile by pointing that geom at the til
 field. ``mujoco.batch`` shares height-field data between simulations, but which field a
 geom shows (``geom_dataid``) and its bounds can be set per simulation, as the box pools'
 fields are. The look-ups follow: :meth:`TerrainGrid.height_at` interpolates on the
-triangles MuJoCo collides with.
+triangles MuJoCo collides with. Measured as below (2026-12-15 09:05 UTC, three runs on
+a gap and a flat tile, the machine otherwise idle), CPU time per simulation substep:
+the smooth pool 16.5-17.3 us; the tile and its ring as one smooth height field
+23.5-25.0 us; with EP's roughness (the tile's own draw, 0.039 m on the gap tile,
+0.023 m on the flat one) 23.3-27.2 us, and with every tile at EP's largest 0.06 m
+26.2-27.3 us: rough ground costs ~1.5x the smooth boxes' physics, against 20x for the
+box patches it replaces. Writing ``geom_dataid`` per simulation costs the box pools
+nothing measurable (17.6 against 17.3 us).
 
 Measured (``python -m parkour_torchrl.terrain.benchmark``, 2026-12-15 07:14 UTC: 64
 Go2 simulations of ``mujoco.batch`` standing on a gap tile, 2 threads of a 2-core
