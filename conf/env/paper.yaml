@@ -6,12 +6,17 @@ num_envs: 6144
 terrain:
   num_rows: 10
   num_cols: 40
-  types: [pads, hurdle, flat, step, gap]   # SPEC section 7: weight 0.2 each
+  types: [pads, hurdle, flat, step, gap]   # the paper's five types, 0.2 each (EP legged_robot_config.py, terrain_dict)
   weights: [0.2, 0.2, 0.2, 0.2, 0.2]
   tile_length: 18.0
   tile_width: 4.0
   horizontal_scale: 0.05
-  roughness: 0.0       # EP: u[0.02, 0.06] m; off here, it multiplies the box pool (see terrain README)
+  # EP's roughness (terrain.py, Terrain.add_roughness): every tile, obstacles included, gets noise of
+  # +-h, h ~ u[0.02, 0.06] m, at a 7.5 cm scale. Each tile and its ring is then one MuJoCo height field
+  # (~113 MB for the 400, shared by all simulations), at ~1.5x the physics of the smooth box pools:
+  # 23-27 against 16.5-17 us CPU per simulation substep (python -m parkour_torchrl.terrain.benchmark,
+  # 2026-12-15 09:05 UTC; parkour_torchrl/terrain/grid.py).
+  roughness: [0.02, 0.06]
   seed: 0
 rewards: {}            # paper Table III
 clip_reward_at_zero: true

@@ -15,7 +15,7 @@ terrain:
   tile_length: 18.0
   tile_width: 4.0
   horizontal_scale: 0.05
-  roughness: 0.0
+  roughness: 0.0       # smooth, for the short CPU run: EP's roughness (paper.yaml) costs ~1.5x its physics (23-27 vs 16.5-17 us CPU per sim-substep, terrain benchmark 2026-12-15)
   seed: 0
 rewards: {}            # paper Table III coefficients; override per term, null drops one
 clip_reward_at_zero: true
