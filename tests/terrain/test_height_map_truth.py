@@ -142,8 +142,13 @@ def _rough_and_smooth_errors(rough: TerrainGrid, smooth: TerrainGrid, tiles, n_r
     away from and within the 2.6 cm band of the boxes' edges."""
     rng = np.random.default_rng(seed)
     out = {"map": (0.0, None), "away": (0.0, None), "band": (0.0, None), "checked_away": 0, "total": 0}
-    for (row, col), rough_model, smooth_model in zip(tiles, simulation_models(rough, tiles),
-                                                      simulation_models(smooth, tiles)):
+    # a few tiles at a time: each simulation's own model is a copy with every tile's height
+    # field (113 MB on the paper grid), which mujoco.batch itself shares
+    chunks = [tiles[k:k + 8] for k in range(0, len(tiles), 8)]
+    pairs = ((tile, rough_model, smooth_model) for chunk in chunks
+             for tile, rough_model, smooth_model in zip(chunk, simulation_models(rough, chunk),
+                                                        simulation_models(smooth, chunk)))
+    for (row, col), rough_model, smooth_model in pairs:
         pts = _probe_points(smooth, row, col, n_random, n_edge, rng)
         hit, _ = ray_heights(rough_model, pts)
         looked_up = rough.height_at(torch.tensor(pts)).double().numpy()
