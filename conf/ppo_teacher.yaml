@@ -1,4 +1,4 @@
-# Phase 1: the privileged PPO teacher (SPEC section 9; EP's hyperparameters).
+# Phase 1: the privileged PPO teacher (EP's hyperparameters: legged_robot_config.py, LeggedRobotCfgPPO).
 # `python recipes/ppo_teacher.py model=moe` is the small CPU run; `env=paper device=cuda`
 # is paper scale (6144 envs x 24 steps per iteration).
 defaults:

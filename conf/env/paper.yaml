@@ -1,4 +1,4 @@
-# The paper / Extreme Parkour setting: 6144 envs on the 10 x 40 grid (SPEC sections 1, 4, 7).
+# The paper / Extreme Parkour setting: 6144 envs on the 10 x 40 grid (EP legged_robot_config.py: env, terrain, commands).
 # Every key except `name` is a ParkourEnv keyword argument:
 #   ParkourEnv(**cfg_without_name, device=..., seed=...)
 name: paper

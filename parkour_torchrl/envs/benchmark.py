@@ -13,6 +13,7 @@ Run::
 
     python -m parkour_torchrl.envs.benchmark                 # 64, 256, 1024 envs
     python -m parkour_torchrl.envs.benchmark --num-envs 256 --steps 50 --repeats 9
+    python -m parkour_torchrl.envs.benchmark --num-envs 256 --roughness 0.02 0.06   # paper.yaml's ground
 """
 
 from __future__ import annotations
@@ -81,12 +82,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--threads", type=int, default=0, help="simulation threads (0: all CPUs)")
     parser.add_argument("--rows", type=int, default=10, help="terrain rows")
     parser.add_argument("--cols", type=int, default=10, help="terrain columns")
+    parser.add_argument("--roughness", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                        help="EP's roughness range (m), as conf/env/paper.yaml sets it: height-field tiles")
     args = parser.parse_args(argv)
+    terrain = {"num_rows": args.rows, "num_cols": args.cols}
+    if args.roughness is not None:
+        terrain["roughness"] = tuple(args.roughness)
     results = []
     print(f"{'envs':>6} {'threads':>7} {'env steps/s':>12} {'physics steps/s':>16} {'ratio':>6} {'in-env physics share':>21}")
     for n in args.num_envs:
-        env = ParkourEnv(num_envs=n, terrain={"num_rows": args.rows, "num_cols": args.cols},
-                         num_threads=args.threads, seed=0)
+        env = ParkourEnv(num_envs=n, terrain=terrain, num_threads=args.threads, seed=0)
         gen = torch.Generator().manual_seed(0)
         # warm-up into the steady state of falls and partial resets
         _, td = time_env(env, env.reset(), 50, gen)
