@@ -35,6 +35,7 @@ from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.transforms import ObservationTransform, Transform
 
 from parkour_torchrl._attributes import set_attribute
+from parkour_torchrl._parallel import worker_env_strings
 
 __all__ = [
     "ApplyOnResetMixin",
@@ -238,10 +239,9 @@ def _iter_stochastic(obj: object, seen: set[int]) -> Iterator[StochasticTransfor
 
 
 def _stochastic_names_in_workers(env: ParallelEnv) -> list[str]:
-    # The workers' env strings (TorchRL's metadata, built in this process) list their
-    # transforms by class name: enough to tell whether any is stochastic.
-    meta = env.meta_data
-    env_strs = " ".join(m.env_str or "" for m in (meta if isinstance(meta, list) else [meta]))
+    # The workers' env strings list their transforms by class name: enough to tell
+    # whether any is stochastic.
+    env_strs = " ".join(worker_env_strings(env))
     names, stack = set(), [StochasticTransform]
     while stack:
         cls = stack.pop()

@@ -27,6 +27,7 @@ import torch
 from torchrl.envs import EnvBase, ParallelEnv, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 
+from parkour_torchrl._parallel import worker_env_strings
 from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError
 
 CHECKPOINT_FORMAT_VERSION: int = 1
@@ -207,12 +208,8 @@ def _curriculum_state(base: Any) -> Any:
 
 def _workers_have_curriculum(base: BatchedEnvBase) -> bool:
     if isinstance(base, ParallelEnv):
-        # TorchRL's dispatch of a method a worker lacks kills that worker, so the
-        # workers are asked only when their env is a ParkourEnv (the env string of
-        # the workers' metadata names its class, through any TransformedEnv).
-        meta = base.meta_data
-        env_strs = [m.env_str for m in meta] if isinstance(meta, list) else [meta.env_str]
-        return all(re.search(r"\bParkourEnv\(", s or "") for s in env_strs)
+        # The workers are asked only when their env is a ParkourEnv, through any TransformedEnv.
+        return all(re.search(r"\bParkourEnv\(", s) for s in worker_env_strings(base))
     if base.is_closed:
         base.start()
     return all(hasattr(_unwrap_env(env), "curriculum_state_dict") for env in base._envs)
