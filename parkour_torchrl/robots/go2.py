@@ -92,32 +92,25 @@ HIP_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = {
     "RL": (0.505462, 0.498237, 0.497014, 0.499245), "RR": (0.499245, 0.497014, 0.498237, 0.505462),
 }
 
+def _front_equals_rear(left: tuple[float, ...], right: tuple[float, ...]) -> dict[str, tuple[float, ...]]:
+    """Per-leg figures of a link whose rear legs repeat the front ones: FL = RL, FR = RR."""
+    return {"FL": left, "FR": right, "RL": left, "RR": right}
+
+
 THIGH_MASS: float = 1.152
 THIGH_INERTIA: tuple[float, float, float] = (0.00594973, 0.00584149, 0.000878787)
-_THIGH_COM_LEFT = (-0.00374, -0.0223, -0.0327)
-_THIGH_COM_RIGHT = (-0.00374, 0.0223, -0.0327)
-THIGH_COM: dict[str, tuple[float, float, float]] = {
-    "FL": _THIGH_COM_LEFT, "FR": _THIGH_COM_RIGHT, "RL": _THIGH_COM_LEFT, "RR": _THIGH_COM_RIGHT,
-}
-_THIGH_QUAT_LEFT = (0.829533, 0.0847635, -0.0200632, 0.551623)
-_THIGH_QUAT_RIGHT = (0.551623, -0.0200632, 0.0847635, 0.829533)
-THIGH_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = {
-    "FL": _THIGH_QUAT_LEFT, "FR": _THIGH_QUAT_RIGHT, "RL": _THIGH_QUAT_LEFT, "RR": _THIGH_QUAT_RIGHT,
-}
+THIGH_COM: dict[str, tuple[float, float, float]] = _front_equals_rear(
+    left=(-0.00374, -0.0223, -0.0327), right=(-0.00374, 0.0223, -0.0327))
+THIGH_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = _front_equals_rear(
+    left=(0.829533, 0.0847635, -0.0200632, 0.551623), right=(0.551623, -0.0200632, 0.0847635, 0.829533))
 
 # The calf's figures include the foot (Unitree's foot link is fixed to the calf).
 CALF_MASS: float = 0.241352
 CALF_INERTIA: tuple[float, float, float] = (0.0014901, 0.00146356, 5.31397e-05)
-_CALF_COM_LEFT = (0.00629595, -0.000622121, -0.141417)
-_CALF_COM_RIGHT = (0.00629595, 0.000622121, -0.141417)
-CALF_COM: dict[str, tuple[float, float, float]] = {
-    "FL": _CALF_COM_LEFT, "FR": _CALF_COM_RIGHT, "RL": _CALF_COM_LEFT, "RR": _CALF_COM_RIGHT,
-}
-_CALF_QUAT_LEFT = (0.710672, 0.00154099, -0.00450087, 0.703508)
-_CALF_QUAT_RIGHT = (0.703508, -0.00450087, 0.00154099, 0.710672)
-CALF_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = {
-    "FL": _CALF_QUAT_LEFT, "FR": _CALF_QUAT_RIGHT, "RL": _CALF_QUAT_LEFT, "RR": _CALF_QUAT_RIGHT,
-}
+CALF_COM: dict[str, tuple[float, float, float]] = _front_equals_rear(
+    left=(0.00629595, -0.000622121, -0.141417), right=(0.00629595, 0.000622121, -0.141417))
+CALF_INERTIA_QUAT: dict[str, tuple[float, float, float, float]] = _front_equals_rear(
+    left=(0.710672, 0.00154099, -0.00450087, 0.703508), right=(0.703508, -0.00450087, 0.00154099, 0.710672))
 
 TOTAL_MASS: float = BASE_MASS + 4 * (HIP_MASS + THIGH_MASS + CALF_MASS)  # 15.206 kg
 
