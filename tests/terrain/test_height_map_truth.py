@@ -89,6 +89,17 @@ def test_height_map_matches_ray_casts_on_every_type_and_difficulty(grid):
     assert worst < TOLERANCE, f"tile {tile}: height_at is {worst:.4f} m off the ray cast"
 
 
+def _each_env_simulation(env):
+    """Per simulation of ``env``: (sim, row, col, its model, |height_at - ray|, away from edges) at 104 probe points."""
+    grid, rng = env.terrain, np.random.default_rng(1)
+    for sim, (row, col) in enumerate(zip(env.terrain_levels.tolist(), env.terrain_cols.tolist())):
+        model = env.sim.native.get_model(sim)
+        data = mujoco.MjData(model)
+        data.qpos[2] = -100.0  # the robot out of the rays' way
+        errors, away = map_errors(grid, model, _probe_points(grid, row, col, 100, 4, rng), data=data)
+        yield sim, row, col, model, errors, away
+
+
 def test_env_simulations_hold_what_their_scandots_read():
     """The same through ParkourEnv's own tile writes, on the tiles its resets chose."""
     from parkour_torchrl.envs import ParkourEnv
@@ -97,13 +108,8 @@ def test_env_simulations_hold_what_their_scandots_read():
                      num_threads=1, seed=0)
     env.reset()
     grid = env.terrain
-    rng = np.random.default_rng(1)
     tiles = set()
-    for sim, (row, col) in enumerate(zip(env.terrain_levels.tolist(), env.terrain_cols.tolist())):
-        model = env.sim.native.get_model(sim)
-        data = mujoco.MjData(model)
-        data.qpos[2] = -100.0  # the robot out of the rays' way
-        errors, away = map_errors(grid, model, _probe_points(grid, row, col, 100, 4, rng), data=data)
+    for sim, row, col, _, errors, away in _each_env_simulation(env):
         assert away.mean() > 0.7
         assert errors[away].max() < TOLERANCE, (sim, row, col, errors[away].max())
         tiles.add((row, col))
@@ -197,17 +203,10 @@ def test_rough_env_simulations_hold_what_their_scandots_read():
     env.reset()
     grid = env.terrain
     assert grid.uses_hfield
-    rng = np.random.default_rng(1)
     tiles = set()
-    for sim, (row, col) in enumerate(zip(env.terrain_levels.tolist(), env.terrain_cols.tolist())):
-        model = env.sim.native.get_model(sim)
+    for sim, row, col, model, errors, _ in _each_env_simulation(env):
         assert model.geom_dataid[grid.pool_ids(model)[0][0]] == row * grid.num_cols + col
-        data = mujoco.MjData(model)
-        data.qpos[2] = -100.0  # the robot out of the rays' way
-        pts = _probe_points(grid, row, col, 100, 4, rng)
-        hit, _ = ray_heights(model, pts, data=data)
-        errors = np.abs(grid.height_at(torch.tensor(pts)).double().numpy() - hit)
-        assert errors.max() < TOLERANCE, (sim, row, col, errors.max())
+        assert errors.max() < TOLERANCE, (sim, row, col, errors.max())  # every point: no band on height fields
         tiles.add((row, col))
     assert len(tiles) >= 6
 
