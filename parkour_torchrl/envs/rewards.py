@@ -217,23 +217,46 @@ def compute_rewards(ctx: RewardContext, scales: Mapping[str, float],
 
 
 @functools.lru_cache(maxsize=16)
-def _coefficients(named_scales: tuple[tuple[str, float], ...], dt: float, dtype: torch.dtype) -> torch.Tensor:
-    """coefficient * dt per term, built once per configuration."""
-    return torch.tensor([scale * dt for _, scale in named_scales], dtype=dtype)
+def _coefficients(named_scales: tuple[tuple[str, float], ...], dt: float, dtype: torch.dtype,
+                  device: torch.device) -> torch.Tensor:
+    """coefficient * dt per term, built once per configuration (and per dtype and device)."""
+    return torch.tensor([scale * dt for _, scale in named_scales], dtype=dtype, device=device)
+
+
+def reward_coefficients(scales: Mapping[str, float], dt: float, dtype: torch.dtype = torch.float64,
+                        device: torch.device | str | None = None) -> torch.Tensor:
+    """(num_terms,) coefficient * dt per term of ``scales``, in ``scales`` order.
+
+    What :func:`reward_matrix` multiplies the term values by; built once by a caller
+    that keeps it (a compiled step takes it as an input, not as a cached constant).
+    """
+    return torch.tensor([float(scales[name]) * dt for name in scales], dtype=dtype, device=device)
+
+
+def reward_matrix(ctx: RewardContext, names: tuple[str, ...], coefficients: torch.Tensor,
+                  clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """Total reward and the scaled terms (n, num_terms) of ``names``, given :func:`reward_coefficients`.
+
+    Free of data-dependent control flow: the terms computed depend only on ``names``, so
+    ``torch.compile`` traces it into one graph (see :mod:`parkour_torchrl.envs.step_math`).
+    """
+    base = ctx.state.base_pos
+    if not names:
+        return base.new_zeros(base.shape[0]), base.new_zeros(base.shape[0], 0)
+    values = torch.stack([REWARD_TERMS[name](ctx) for name in names], dim=-1).to(base.dtype)
+    # one op scales every term, one sums them
+    scaled = values * coefficients
+    total = scaled.sum(-1)
+    if clip_at_zero:
+        total = total.clamp_min(0.0)
+    return total, scaled
 
 
 def compute_reward_matrix(ctx: RewardContext, scales: Mapping[str, float],
                           clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     """As :func:`compute_rewards`, with the scaled terms as one (n, num_terms) tensor in ``scales`` order."""
-    dtype = ctx.state.base_pos.dtype
-    names = list(scales)
-    n = ctx.state.base_pos.shape[0]
-    if not names:
-        return torch.zeros(n, dtype=dtype), torch.zeros(n, 0, dtype=dtype)
-    values = torch.stack([REWARD_TERMS[name](ctx) for name in names], dim=-1).to(dtype)
-    scaled = values * _coefficients(tuple((name, float(scales[name])) for name in names), float(ctx.dt), dtype)
-    # one op scales every term, one sums them
-    total = scaled.sum(-1)
-    if clip_at_zero:
-        total = total.clamp_min(0.0)
-    return total, scaled
+    names = tuple(scales)
+    base = ctx.state.base_pos
+    coefficients = _coefficients(tuple((name, float(scales[name])) for name in names), float(ctx.dt),
+                                 base.dtype, base.device) if names else None
+    return reward_matrix(ctx, names, coefficients, clip_at_zero)
