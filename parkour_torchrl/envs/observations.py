@@ -1,7 +1,10 @@
 """Observation terms: small functions of a :class:`RobotState` and the episode context.
 
 Widths, order and scales come from :mod:`parkour_torchrl.layout`; nothing here
-redefines them. Every function returns float64 tensors; the env casts once.
+redefines them. Every function returns tensors of its inputs' dtype and device (float64
+on CPU's mujoco_batch, float32 on a GPU backend); the env casts once. None branches on
+tensor values, so each traces into one ``torch.compile`` graph
+(:mod:`parkour_torchrl.envs.step_math`).
 """
 
 from __future__ import annotations
@@ -82,9 +85,10 @@ def proprio_components(state: RobotState, command_vel: torch.Tensor, default_joi
 
 def command(command_vel: torch.Tensor) -> torch.Tensor:
     """The scaled ``command`` component (n, 3): EP's two zeros, then the forward velocity."""
-    out = command_vel.new_zeros(command_vel.shape[0], layout.PROPRIO_DIMS["command"])
-    out[:, 2] = command_vel
-    return out * layout.PROPRIO_SCALES["command"]
+    # padding the one scaled column: the same values as scaling a zero-filled row, without
+    # the index_put of a column write (and one op fewer to compile)
+    width = layout.PROPRIO_DIMS["command"]
+    return torch.nn.functional.pad((command_vel * layout.PROPRIO_SCALES["command"])[:, None], (width - 1, 0))
 
 
 def concat_proprio(components: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -110,10 +114,10 @@ def heading(yaw: torch.Tensor, target_yaw: torch.Tensor, next_target_yaw: torch.
     return torch.stack([wrap_to_pi(target_yaw - yaw), wrap_to_pi(next_target_yaw - yaw)], dim=-1)
 
 
-def scandot_offsets(dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def scandot_offsets(dtype: torch.dtype = torch.float64, device: torch.device | str | None = None) -> torch.Tensor:
     """(132, 2) base-frame xy of the scandots, x-major over ``layout.SCANDOTS_X`` x ``layout.SCANDOTS_Y``."""
-    x = torch.tensor(layout.SCANDOTS_X, dtype=dtype)
-    y = torch.tensor(layout.SCANDOTS_Y, dtype=dtype)
+    x = torch.tensor(layout.SCANDOTS_X, dtype=dtype, device=device)
+    y = torch.tensor(layout.SCANDOTS_Y, dtype=dtype, device=device)
     gx, gy = torch.meshgrid(x, y, indexing="ij")
     return torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)
 
@@ -133,7 +137,8 @@ def scan_heights(base_pos: torch.Tensor, yaw: torch.Tensor, offsets: torch.Tenso
     # x = base_x + c*ox - s*oy, y = base_y + s*ox + c*oy, written straight into the
     # interleaved (n, k, 2) points: stacking two (n, k) results measured ~2x slower at 256 envs
     c_ox = c * ox
-    xy = torch.empty(base_pos.shape[0], offsets.shape[0], 2, dtype=torch.promote_types(base_pos.dtype, c_ox.dtype))
+    xy = torch.empty(base_pos.shape[0], offsets.shape[0], 2, dtype=torch.promote_types(base_pos.dtype, c_ox.dtype),
+                     device=base_pos.device)
     x, y = xy.unbind(-1)
     torch.add(base_pos[:, :1], c_ox, out=x).sub_(s * oy)
     torch.add(base_pos[:, 1:2], s * ox, out=y).add_(c * oy)
@@ -167,12 +172,11 @@ def scandots(base_pos: torch.Tensor, yaw: torch.Tensor, offsets: torch.Tensor,
 
 def priv_robot(state: RobotState) -> torch.Tensor:
     """True base-frame linear velocity scaled by ``layout.LIN_VEL_SCALE``, padded with zeros to 9."""
-    out = torch.zeros(state.base_pos.shape[0], layout.PRIV_ROBOT_DIM, dtype=state.base_pos.dtype)
-    out[:, :3] = state.base_lin_vel * layout.LIN_VEL_SCALE
-    return out
+    scaled = state.base_lin_vel * layout.LIN_VEL_SCALE
+    return torch.nn.functional.pad(scaled, (0, layout.PRIV_ROBOT_DIM - scaled.shape[-1]))
 
 
-def priv_phys_center(dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def priv_phys_center(dtype: torch.dtype = torch.float64, device: torch.device | str | None = None) -> torch.Tensor:
     """(29,) the value subtracted from each sampled e_phys entry (``layout.PRIV_PHYS_CENTER``, 0 elsewhere).
 
     Examples:
@@ -180,7 +184,7 @@ def priv_phys_center(dtype: torch.dtype = torch.float64) -> torch.Tensor:
         >>> c[:5].tolist(), c[5:].unique().tolist()
         ([0.0, 0.0, 0.0, 0.0, 0.0], [1.0])
     """
-    return torch.cat([torch.full((width,), layout.PRIV_PHYS_CENTER.get(name, 0.0), dtype=dtype)
+    return torch.cat([torch.full((width,), layout.PRIV_PHYS_CENTER.get(name, 0.0), dtype=dtype, device=device)
                       for name, width in layout.PRIV_PHYS_LAYOUT])
 
 
