@@ -10,6 +10,42 @@ from __future__ import annotations
 import torch
 
 
+def goal_at(goals: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """(n, 3) goal ``index`` of each env (clamped to the last goal) out of ``goals`` (n, num_goals, 3).
+
+    A gather rather than ``goals[arange(n), index]``: no row index to build or keep on
+    the goals' device, and the same copy of the same values.
+    """
+    index = index.clamp(max=goals.shape[1] - 1)
+    return goals.gather(1, index[:, None, None].expand(-1, 1, goals.shape[2]))[:, 0]
+
+
+def advance_goals(base_pos: torch.Tensor, goals: torch.Tensor, goal_index: torch.Tensor, reach_timer: torch.Tensor,
+                  reach_radius: float, reach_delay_steps: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One policy step of goal switching, as a pure function (:meth:`GoalTracker.update` applies it).
+
+    Args:
+        base_pos: (n, 3) base position after the step.
+        goals: (n, num_goals, 3).
+        goal_index: (n,) long, the active goal.
+        reach_timer: (n,) long, steps the active goal has been reached.
+        reach_radius: xy distance that counts as reaching a goal (m).
+        reach_delay_steps: steps a goal must stay reached before switching.
+
+    Returns:
+        ``(goal_index, reach_timer, finished)``: the new index and timer (new tensors)
+        and (n,) bool, the envs that have just passed their last goal.
+    """
+    current = goal_at(goals, goal_index)
+    reached = (base_pos[:, :2] - current[:, :2].to(base_pos.dtype)).norm(dim=-1) < reach_radius
+    reach_timer = reach_timer + reached.long()
+    switch = reach_timer > reach_delay_steps
+    goal_index = goal_index + switch.long()
+    # masked_fill, not timer[switch] = 0: no nonzero() of the mask (a host sync on GPU)
+    reach_timer = reach_timer.masked_fill(switch, 0)
+    return goal_index, reach_timer, switch & (goal_index >= goals.shape[1])
+
+
 class GoalTracker:
     """Per-environment goal index and reach timer, batched.
 
@@ -29,7 +65,8 @@ class GoalTracker:
         ([[False], [False], [False]], [1])
     """
 
-    def __init__(self, num_envs: int, num_goals: int = 8, reach_radius: float = 0.2, reach_delay_steps: int = 5):
+    def __init__(self, num_envs: int, num_goals: int = 8, reach_radius: float = 0.2, reach_delay_steps: int = 5,
+                 *, dtype: torch.dtype = torch.float64, device: torch.device | str | None = None):
         if num_goals < 1:
             raise ValueError(f"num_goals must be >= 1, got {num_goals}")
         if reach_radius <= 0:
@@ -39,24 +76,23 @@ class GoalTracker:
         self.num_goals = num_goals
         self.reach_radius = reach_radius
         self.reach_delay_steps = reach_delay_steps
-        self.goals = torch.zeros(num_envs, num_goals, 3, dtype=torch.float64)
-        self.goal_index = torch.zeros(num_envs, dtype=torch.long)
-        self.reach_timer = torch.zeros(num_envs, dtype=torch.long)
-        self._rows = torch.arange(num_envs)
+        self.goals = torch.zeros(num_envs, num_goals, 3, dtype=dtype, device=device)
+        self.goal_index = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self.reach_timer = torch.zeros(num_envs, dtype=torch.long, device=device)
 
     def reset(self, env_ids: torch.Tensor, goals: torch.Tensor) -> None:
         """Start ``env_ids`` at their first goal, with their tile's ``goals`` (k, num_goals, 3)."""
-        self.goals[env_ids] = goals.to(self.goals.dtype)
+        self.goals[env_ids] = goals.to(self.goals)
         self.goal_index[env_ids] = 0
         self.reach_timer[env_ids] = 0
 
     def current(self) -> torch.Tensor:
         """(n, 3) the active goal (the last one once all are passed)."""
-        return self.goals[self._rows, self.goal_index.clamp(max=self.num_goals - 1)]
+        return goal_at(self.goals, self.goal_index)
 
     def next(self) -> torch.Tensor:
         """(n, 3) the goal after the active one (the last one at the end)."""
-        return self.goals[self._rows, (self.goal_index + 1).clamp(max=self.num_goals - 1)]
+        return goal_at(self.goals, self.goal_index + 1)
 
     def update(self, base_pos: torch.Tensor) -> torch.Tensor:
         """Advance the goals after a policy step.
@@ -64,12 +100,15 @@ class GoalTracker:
         Returns:
             (n,) bool: environments that have just passed their last goal.
         """
-        reached = (base_pos[:, :2] - self.current()[:, :2].to(base_pos.dtype)).norm(dim=-1) < self.reach_radius
-        self.reach_timer += reached.long()
-        switch = self.reach_timer > self.reach_delay_steps
-        self.goal_index += switch.long()
-        self.reach_timer[switch] = 0
-        return switch & (self.goal_index >= self.num_goals)
+        goal_index, reach_timer, finished = advance_goals(base_pos, self.goals, self.goal_index, self.reach_timer,
+                                                          self.reach_radius, self.reach_delay_steps)
+        self.assign(goal_index, reach_timer)
+        return finished
+
+    def assign(self, goal_index: torch.Tensor, reach_timer: torch.Tensor) -> None:
+        """Take the index and timer an :func:`advance_goals` step returned (copied in place)."""
+        self.goal_index.copy_(goal_index)
+        self.reach_timer.copy_(reach_timer)
 
     def finished(self) -> torch.Tensor:
         """(n,) bool, every goal has been passed."""
