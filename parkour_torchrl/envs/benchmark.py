@@ -2,9 +2,9 @@
 
 For each batch size the script times ``ParkourEnv.step_and_maybe_reset`` under a
 uniform random policy (so partial resets and curriculum moves are included), then
-steps a bare :class:`mujoco.batch.Batch` of the same ``mj_model``, on the same tiles,
-from the same state, for the same number of substeps in one call (no Python in
-between). The two alternate in short repeats, so that a change in the load of a shared
+steps a bare backend of the same kind over the same ``mj_model`` (``mujoco.batch`` or
+mujoco-warp), on the same tiles, from the same state, for the same number of substeps in
+one call (no Python in between). The two alternate in short repeats, so that a change in the load of a shared
 machine hits both; it prints both rates (medians over repeats), their ratio, and the
 share of the env's own step time spent inside the physics call (the same trajectory,
 so it does not depend on how closely the bare run's states match the env's).
@@ -14,6 +14,7 @@ Run::
     python -m parkour_torchrl.envs.benchmark                 # 64, 256, 1024 envs
     python -m parkour_torchrl.envs.benchmark --num-envs 256 --steps 50 --repeats 9
     python -m parkour_torchrl.envs.benchmark --num-envs 256 --roughness 0.02 0.06   # paper.yaml's ground
+    python -m parkour_torchrl.envs.benchmark --backend mujoco_warp --device cuda --num-envs 1024 4096 8192
 """
 
 from __future__ import annotations
@@ -23,11 +24,16 @@ import statistics
 import time
 
 import torch
-from mujoco import batch as mjbatch
 from tensordict import TensorDictBase
 
-from parkour_torchrl.envs.parkour_env import ParkourEnv
+from parkour_torchrl.envs.backends import BACKENDS, make_backend
+from parkour_torchrl.envs.parkour_env import PER_ENV_FIELDS, ParkourEnv
 from parkour_torchrl.robots import go2
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
 
 
 class _PhysicsClock:
@@ -50,27 +56,38 @@ class _PhysicsClock:
 def time_env(env: ParkourEnv, td: TensorDictBase, steps: int, generator: torch.Generator) -> tuple[float, TensorDictBase]:
     """Seconds for ``steps`` random-policy steps with auto-reset, continuing from ``td``."""
     low, high = env.action_spec.space.low, env.action_spec.space.high
+    _sync(env.device)
     start = time.perf_counter()
     for _ in range(steps):
-        td.set("action", low + (high - low) * torch.rand(low.shape, generator=generator))
+        # drawn where the env lives (the generator's device): a host draw copied per
+        # step would time the copy
+        td.set("action", low + (high - low) * torch.rand(low.shape, generator=generator, device=generator.device))
         _, td = env.step_and_maybe_reset(td)
+    _sync(env.device)
     return time.perf_counter() - start, td
 
 
-def time_physics(env: ParkourEnv, steps: int) -> float:
-    """Seconds for a bare batch of the env's model to run the same substeps in one call."""
-    batch = mjbatch.Batch(env.mj_model, env.num_envs, env.sim.num_threads)
-    ids = torch.arange(env.num_envs)
-    env.terrain.write_tile_fields(batch, ids, env.terrain_levels, env.terrain_cols)
-    batch.bind("qpos")[:] = env.sim.qpos.numpy()
-    batch.bind("qvel")[:] = env.sim.qvel.numpy()
-    batch.bind("ctrl")[:] = env.sim.ctrl.numpy()
-    batch.forward()
+def bare_backend(env: ParkourEnv, **options):
+    """A fresh backend of the env's kind over its model, on its tiles and in its current state."""
+    sim = env.sim
+    bare = make_backend(sim.name, env.mj_model, env.num_envs, per_env_fields=PER_ENV_FIELDS,
+                        num_threads=getattr(sim, "num_threads", 0), device=sim.device, **options)
+    env.terrain.write_tile_fields(bare, torch.arange(env.num_envs), env.terrain_levels, env.terrain_cols)
+    for name in ("qpos", "qvel", "ctrl"):
+        getattr(bare, name).copy_(getattr(sim, name))
+    bare.forward(torch.arange(env.num_envs))
+    return bare
+
+
+def time_physics(env: ParkourEnv, steps: int, bare=None) -> float:
+    """Seconds for a bare backend of the env's model to run the same substeps in one call."""
+    bare = bare_backend(env) if bare is None else bare
+    for name in ("qpos", "qvel", "ctrl"):
+        getattr(bare, name).copy_(getattr(env.sim, name))
+    _sync(bare.device)
     start = time.perf_counter()
-    try:
-        batch.step(nstep=steps * go2.DECIMATION)
-    except mjbatch.SimulationError:
-        pass  # a simulation that fails still cost its time; the rate stays comparable
+    bare.step(steps * go2.DECIMATION)  # a simulation that fails still cost its time
+    _sync(bare.device)
     return time.perf_counter() - start
 
 
@@ -82,6 +99,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--threads", type=int, default=0, help="simulation threads (0: all CPUs)")
     parser.add_argument("--rows", type=int, default=10, help="terrain rows")
     parser.add_argument("--cols", type=int, default=10, help="terrain columns")
+    parser.add_argument("--backend", choices=BACKENDS, default="mujoco_batch")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (mujoco_warp)")
     parser.add_argument("--roughness", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                         help="EP's roughness range (m), as conf/env/paper.yaml sets it: height-field tiles")
     args = parser.parse_args(argv)
@@ -91,21 +110,24 @@ def main(argv: list[str] | None = None) -> list[dict]:
     results = []
     print(f"{'envs':>6} {'threads':>7} {'env steps/s':>12} {'physics steps/s':>16} {'ratio':>6} {'in-env physics share':>21}")
     for n in args.num_envs:
-        env = ParkourEnv(num_envs=n, terrain=terrain, num_threads=args.threads, seed=0)
-        gen = torch.Generator().manual_seed(0)
+        env = ParkourEnv(num_envs=n, terrain=terrain, num_threads=args.threads, seed=0, backend=args.backend,
+                         device=args.device)
+        gen = torch.Generator(device=env.device).manual_seed(0)
         # warm-up into the steady state of falls and partial resets
         _, td = time_env(env, env.reset(), 50, gen)
         clock = _PhysicsClock(env)
+        bare = bare_backend(env)
         env_times, phys_times, shares = [], [], []
         for _ in range(args.repeats):
             clock.seconds = 0.0
             seconds, td = time_env(env, td, args.steps, gen)
             env_times.append(seconds)
             shares.append(clock.seconds / seconds)
-            phys_times.append(time_physics(env, args.steps))
+            phys_times.append(time_physics(env, args.steps, bare))
         env_rate = n * args.steps / statistics.median(env_times)
         phys_rate = n * args.steps / statistics.median(phys_times)
-        row = {"num_envs": n, "threads": env.sim.num_threads, "env_steps_per_s": env_rate,
+        row = {"num_envs": n, "backend": env.backend, "device": str(env.sim.device),
+               "threads": getattr(env.sim, "num_threads", 0), "env_steps_per_s": env_rate,
                "physics_steps_per_s": phys_rate, "ratio": env_rate / phys_rate,
                "physics_share": statistics.median(shares)}
         results.append(row)

@@ -36,8 +36,7 @@ from parkour_torchrl import layout
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs import terminations as term_fns
-from parkour_torchrl.envs.backends.base import SimBackend
-from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
+from parkour_torchrl.envs.backends import BACKENDS, SimBackend, make_backend
 from parkour_torchrl.envs.goals import GoalTracker
 from parkour_torchrl.envs.randomization import Randomization, RandomizationWriter, sample_randomization
 from parkour_torchrl.envs.rewards import PAPER_REWARD_SCALES, RewardContext, compute_reward_matrix, validate_reward_scales
@@ -47,7 +46,9 @@ from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
 from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
 from parkour_torchrl.utils.config import resolve_device
 
-BACKENDS = ("mujoco_batch",)
+#: The MjModel fields every simulation holds its own copy of: its tile's pool geometry
+#: and the randomised physics.
+PER_ENV_FIELDS: tuple[str, ...] = TILE_FIELDS + RandomizationWriter.FIELDS
 _CURRICULUM_KEYS = ("max_init_level", "promote_distance_ratio", "demote_distance_ratio")
 
 
@@ -98,6 +99,24 @@ def _torch_threads(num: int | None) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(previous)
+
+
+def compose_model(terrain: TerrainGrid, robot_mjcf: str | None = None) -> mujoco.MjModel:
+    """The MuJoCo model a :class:`ParkourEnv` steps: the Go2 and one tile's pool of ``terrain``.
+
+    Build a backend over it to pass one to ``ParkourEnv(backend=...)`` yourself.
+
+    Examples:
+        >>> from parkour_torchrl.envs.backends import make_backend
+        >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6), seed=0)
+        >>> sim = make_backend("mujoco_batch", compose_model(grid), 4, per_env_fields=PER_ENV_FIELDS, num_threads=1)
+        >>> env = ParkourEnv(4, terrain=grid, backend=sim, seed=0)
+        >>> env.sim is sim
+        True
+    """
+    spec = go2_spec(robot_mjcf)
+    terrain.add_to_spec(spec)
+    return spec.compile()
 
 
 def _make_terrain(terrain: TerrainGrid | Mapping | None, seed: int) -> TerrainGrid:
@@ -163,9 +182,15 @@ class ParkourEnv(EnvBase):
         num_threads: simulation threads (0: all CPUs).
         torch_threads: intra-op torch threads while the env computes observations and
             rewards (restored afterwards); ``None`` leaves the caller's setting.
-        backend: simulator backend, one of ``("mujoco_batch",)``.
-        device: where output tensors live (simulation runs on CPU); ``"cpu"``, ``"cuda"``
-            or ``"cuda:<index>"`` of this machine.
+        backend: the simulator: a name of
+            :data:`~parkour_torchrl.envs.backends.BACKENDS` (``"mujoco_batch"``: MuJoCo C
+            on CPU threads, float64; ``"mujoco_warp"``: mujoco-warp on ``device``,
+            float32), or a :class:`SimBackend` built over :func:`compose_model` of this
+            ``terrain`` with ``num_envs`` simulations holding :data:`PER_ENV_FIELDS`.
+        device: where output tensors live; ``"cpu"``, ``"cuda"`` or ``"cuda:<index>"``
+            of this machine. With ``mujoco_warp`` the simulation and all of the env's
+            tensor work run there too; ``mujoco_batch`` simulates on the CPU and moves
+            the outputs.
         seed: seed of the env's generator (randomisation, spawn, curriculum) and, unless
             ``terrain`` names its own, of the terrain. ``None`` draws a fresh seed from
             the OS, as unseeded torch and TorchRL do, so the workers of a ``ParallelEnv``
@@ -212,7 +237,7 @@ class ParkourEnv(EnvBase):
         spawn_yaw_range: float = 0.0,
         num_threads: int = 0,
         torch_threads: int | None = 1,
-        backend: str = "mujoco_batch",
+        backend: str | SimBackend = "mujoco_batch",
         device: torch.device | str | None = None,
         seed: int | None = None,
     ):
@@ -238,8 +263,8 @@ class ParkourEnv(EnvBase):
         if command_resample_s is not None:
             _positive("command_resample_s", command_resample_s)
         self._reset_joint_noise = _check_joint_noise(reset_joint_noise)
-        if backend not in BACKENDS:
-            raise ConfigError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if not isinstance(backend, SimBackend) and backend not in BACKENDS:
+            raise ConfigError(f"backend must be one of {BACKENDS} or a SimBackend instance, got {backend!r}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise ConfigError(f"seed must be an integer >= 0 or None, got {seed!r}")
         device = torch.device("cpu") if device is None else resolve_device(device)
@@ -277,16 +302,14 @@ class ParkourEnv(EnvBase):
 
         # --- model: robot + one tile's pool of terrain boxes --------------------------
         self.terrain = _make_terrain(terrain, self.initial_seed)
-        spec = go2_spec(robot_mjcf)
-        self.terrain.add_to_spec(spec)
-        self.mj_model: mujoco.MjModel = spec.compile()
+        self.sim: SimBackend = self._make_sim(backend, num_envs, robot_mjcf, num_threads, device)
+        self.mj_model: mujoco.MjModel = self.sim.model
         self.indices = Go2Indices.from_model(self.mj_model)
-        self.sim: SimBackend = MujocoBatchBackend(self.mj_model, num_envs, num_threads)
-        self._reader = StateReader(self.indices)
-        # TerrainGrid.write_tile_fields resolves the pool's ids by name on every call
-        # (~2 ms); the env resolves them once and writes the same fields itself.
-        self._pool_geoms, self._pool_bvh = self.terrain.pool_ids(self.mj_model)
-        self._tile_fields = {name: self.sim.native.expand(name) for name in TILE_FIELDS}
+        # every per-env tensor lives with the simulation state, in its precision
+        self._sim_device, self._dtype = self.sim.device, self.sim.dtype
+        if self.terrain.device != self._sim_device:
+            self.terrain = self.terrain.to(self._sim_device)
+        self._reader = StateReader(self.indices, self._sim_device)
         self._sim_tiles = torch.full((num_envs, 2), -1, dtype=torch.long)  # (row, col) each sim holds
         self._randomizer = RandomizationWriter(self.sim, self.indices)
 
@@ -301,29 +324,33 @@ class ParkourEnv(EnvBase):
         rows, cols = self.curriculum.initial_levels(num_envs, self._generator)
         self._rows, self._cols = rows.long(), cols.long()
 
-        # --- per-env buffers (float64, the simulator's precision) -----------------------
-        n, f64 = num_envs, torch.float64
-        self._default_q = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=f64)
-        self._act_idx = torch.as_tensor(self.indices.actuators, dtype=torch.long)
+        # --- per-env buffers (the simulator's precision and device) ---------------------
+        n, f64, dev = num_envs, self._dtype, self._sim_device
+        self._default_q = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=f64, device=dev)
+        self._act_idx = torch.as_tensor(self.indices.actuators, dtype=torch.long, device=dev)
         self._act_slice = index_as_slice(self.indices.actuators)
         self._jnt_slice = index_as_slice(self.indices.joint_qpos)
-        self._goals = GoalTracker(n, NUM_GOALS, goal_reach_radius, int(round(goal_reach_delay_s / self.dt)))
-        self._action = torch.zeros(n, go2.NUM_JOINTS)
-        self._last_action = torch.zeros(n, go2.NUM_JOINTS)
-        self._last_joint_vel = torch.zeros(n, go2.NUM_JOINTS, dtype=f64)
-        self._last_torque = torch.zeros(n, go2.NUM_JOINTS, dtype=f64)
-        self._last_contact = torch.zeros(n, 4, dtype=torch.bool)
-        self._episode_step = torch.zeros(n, dtype=torch.long)
-        self._stepped = torch.zeros(n, dtype=torch.bool)  # stepped since placed: the curriculum may judge it
-        self._scan_heights = torch.zeros(n, layout.SCANDOTS_DIM, dtype=f64)  # ground under the scandots, at the last refresh
-        self._spawn = torch.zeros(n, 3, dtype=f64)
-        self._command_vel = torch.zeros(n, dtype=f64)
-        self._priv_phys = torch.zeros(n, layout.PRIV_PHYS_DIM)
+        self._goals = GoalTracker(n, NUM_GOALS, goal_reach_radius, int(round(goal_reach_delay_s / self.dt)),
+                                  dtype=f64, device=dev)
+        self._action = torch.zeros(n, go2.NUM_JOINTS, device=dev)
+        self._last_action = torch.zeros(n, go2.NUM_JOINTS, device=dev)
+        self._last_joint_vel = torch.zeros(n, go2.NUM_JOINTS, dtype=f64, device=dev)
+        self._last_torque = torch.zeros(n, go2.NUM_JOINTS, dtype=f64, device=dev)
+        self._last_contact = torch.zeros(n, 4, dtype=torch.bool, device=dev)
+        self._episode_step = torch.zeros(n, dtype=torch.long, device=dev)
+        self._stepped = torch.zeros(n, dtype=torch.bool, device=dev)  # stepped since placed: the curriculum may judge it
+        # ground under the scandots, at the last refresh
+        self._scan_heights = torch.zeros(n, layout.SCANDOTS_DIM, dtype=f64, device=dev)
+        self._spawn = torch.zeros(n, 3, dtype=f64, device=dev)
+        self._command_vel = torch.zeros(n, dtype=f64, device=dev)
+        self._priv_phys = torch.zeros(n, layout.PRIV_PHYS_DIM, device=dev)
         self._priv_phys_center = obs_fns.priv_phys_center()
         joint_ids = [self.mj_model.jnt_qposadr.tolist().index(int(a)) for a in self.indices.joint_qpos]
-        self._joint_range = torch.as_tensor(self.mj_model.jnt_range[joint_ids], dtype=f64)  # (12, 2)
-        self._is_flat = torch.zeros(n, dtype=torch.bool)
-        self._scan_offsets = obs_fns.scandot_offsets()
+        self._joint_range = torch.as_tensor(self.mj_model.jnt_range[joint_ids], dtype=f64, device=dev)  # (12, 2)
+        self._is_flat = torch.zeros(n, dtype=torch.bool, device=dev)
+        self._level = torch.zeros(n, dtype=torch.long, device=dev)  # self._rows where the step's math runs
+        self._tile_index = torch.zeros(n, dtype=torch.long, device=dev)  # row * num_cols + col, the same
+        self._scan_offsets = obs_fns.scandot_offsets(f64).to(dev)
         self._global_step = 0
         self._push_steps = None
         if self.randomization.push_interval_s is not None:
@@ -350,9 +377,36 @@ class ParkourEnv(EnvBase):
         self._tile_reset_rows: torch.Tensor | None = None
         if deterministic_spawn and not self._forward_on_reset:
             tiles = self.terrain.num_rows * self.terrain.num_cols
-            self._tile_reset_rows = torch.zeros(tiles, self._obs_width)
-            self._tile_scan_heights = torch.zeros(tiles, layout.SCANDOTS_DIM, dtype=f64)
-            self._tile_reset_known = torch.zeros(tiles, dtype=torch.bool)
+            self._tile_reset_rows = torch.zeros(tiles, self._obs_width, device=dev)
+            self._tile_scan_heights = torch.zeros(tiles, layout.SCANDOTS_DIM, dtype=f64, device=dev)
+            self._tile_reset_known = torch.zeros(tiles, dtype=torch.bool, device=dev)
+
+    def _make_sim(self, backend: str | SimBackend, num_envs: int, robot_mjcf: str | None, num_threads: int,
+                  device: torch.device) -> SimBackend:
+        if isinstance(backend, SimBackend):
+            if backend.num_envs != num_envs:
+                raise ConfigError(f"backend holds {backend.num_envs} simulations; num_envs is {num_envs}")
+            try:
+                self.terrain.pool_ids(backend.model)
+                for name in PER_ENV_FIELDS:
+                    if backend.has_model_field(name):
+                        backend.model_field(name)
+            except ValueError as error:
+                raise ConfigError(f"backend instance: {error} (build it over compose_model(terrain) "
+                                  f"with per_env_fields=PER_ENV_FIELDS)") from None
+            return backend
+        model = compose_model(self.terrain, robot_mjcf)
+        sim_device = None if backend == "mujoco_batch" else device
+        try:
+            return make_backend(backend, model, num_envs, per_env_fields=PER_ENV_FIELDS, num_threads=num_threads,
+                                device=sim_device)
+        except ValueError as error:
+            raise ConfigError(str(error)) from None
+
+    @property
+    def backend(self) -> str:
+        """The name of the simulator backend (``sim.name``)."""
+        return self.sim.name
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -436,7 +490,7 @@ class ParkourEnv(EnvBase):
         self._rows, self._cols = rows.clone(), cols.clone()
         self.num_diverged = int(state.get("num_diverged", self.num_diverged))
         self._place(torch.arange(self.num_envs), update_levels=False)
-        self._obs_buf = self._observe_placed(torch.arange(self.num_envs))
+        self._obs_buf = self._observe_placed(torch.arange(self.num_envs, device=self._sim_device))
 
     # ------------------------------------------------------------------ reset
     def _place(self, env_ids: torch.Tensor, update_levels: bool) -> None:
@@ -445,37 +499,46 @@ class ParkourEnv(EnvBase):
             return
         gen = self._generator
         k = env_ids.numel()
+        # env_ids, rows and cols stay on the CPU (the curriculum's and the tiles'
+        # bookkeeping); ids index the per-env tensors where the simulation lives.
+        ids = env_ids.to(self._sim_device)
         if update_levels and self.curriculum_enabled:
-            walked = self._stepped[env_ids]  # envs reset before moving keep their level
+            walked = self._stepped[ids].cpu()  # envs reset before moving keep their level
             if walked.any():
                 moved = env_ids[walked]
-                distance = (self.sim.qpos[moved, :2] - self._spawn[moved, :2]).norm(dim=-1)
+                on_sim = ids[walked.to(self._sim_device)]
+                distance = (self.sim.qpos[on_sim, :2] - self._spawn[on_sim, :2]).norm(dim=-1)
                 distance = torch.nan_to_num(distance, nan=0.0)
-                self._rows[moved] = self.curriculum.update(self._rows[moved], distance.float(),
-                                                           self._command_vel[moved].float(), gen)
+                self._rows[moved] = self.curriculum.update(self._rows[moved], distance.float().cpu(),
+                                                           self._command_vel[on_sim].float().cpu(), gen)
         rows, cols = self._rows[env_ids], self._cols[env_ids]
         self._write_tiles(env_ids, rows, cols)
+        self._tile_index[ids] = (rows * self.terrain.num_cols + cols).to(self._sim_device)
         params = sample_randomization(k, self.randomization, gen)
-        stale_constants = self._randomizer.write(env_ids, params, refresh=False)
-        self._command_vel[env_ids] = params["command_vel"]
-        self._priv_phys[env_ids] = (params["priv_phys"] - self._priv_phys_center).float()
-        self._is_flat[env_ids] = self.terrain.is_flat[rows, cols].cpu()
+        stale_constants = self._randomizer.write(ids, params, refresh=False)
+        self._command_vel[ids] = params["command_vel"].to(self._command_vel)
+        self._priv_phys[ids] = (params["priv_phys"] - self._priv_phys_center).float().to(self._sim_device)
+        self._is_flat[ids] = self.terrain.is_flat[rows, cols].to(self._sim_device)
+        self._level[ids] = rows.to(self._sim_device)
 
-        self.sim.reset(env_ids)
-        origin = self.terrain.origins[rows, cols].to(torch.float64).cpu()
-        spawn = origin.clone()
+        self.sim.reset(ids)
+        # drawn on the CPU in float64 whatever the backend, so that a seed gives the same
+        # episodes on every backend (up to its precision)
+        spawn = self.terrain.origins[rows, cols].to(device="cpu", dtype=torch.float64)
         if self.spawn_xy_range > 0:
             spawn[:, :2] += (2 * torch.rand(k, 2, generator=gen, dtype=torch.float64) - 1) * self.spawn_xy_range
         yaw = (2 * torch.rand(k, generator=gen, dtype=torch.float64) - 1) * self.spawn_yaw_range
+        spawn, yaw = spawn.to(self._default_q), yaw.to(self._default_q)
         i = self.indices
         qpos = self.sim.qpos
-        qpos[env_ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT], dtype=torch.float64)
+        env_ids = ids
+        qpos[env_ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT]).to(spawn)
         qpos[env_ids, i.base_qpos + 3 : i.base_qpos + 7] = yaw_to_quat(yaw)
         joints = self._reset_joint_positions(k)
         if self._jnt_slice is not None:
             qpos[env_ids, self._jnt_slice] = joints
         else:
-            qpos[env_ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long)] = joints
+            qpos[env_ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long, device=self._sim_device)] = joints
         # sim.reset zeroed the velocities
         if self._act_slice is not None:
             self.sim.ctrl[env_ids, self._act_slice] = self._default_q
@@ -491,7 +554,7 @@ class ParkourEnv(EnvBase):
             self.sim.forward(env_ids)
         self._spawn[env_ids] = spawn
 
-        self._goals.reset(env_ids, self.terrain.goals[rows, cols].cpu())
+        self._goals.reset(env_ids, self.terrain.goals[rows, cols])
         # index_fill_: a scalar written through x[ids] = 0 goes through index_put_'s
         # broadcasting path, about twice the cost
         for buffer in (self._action, self._last_action, self._last_joint_vel, self._last_torque, self._last_contact,
@@ -504,7 +567,7 @@ class ParkourEnv(EnvBase):
             return self._default_q.expand(k, -1)
         low, high = self._reset_joint_noise
         noise = torch.rand(k, go2.NUM_JOINTS, generator=self._generator, dtype=torch.float64) * (high - low) + low
-        return (self._default_q + noise).clamp(self._joint_range[:, 0], self._joint_range[:, 1])
+        return (self._default_q + noise.to(self._default_q)).clamp(self._joint_range[:, 0], self._joint_range[:, 1])
 
     def _lowest_foot_below_base(self) -> float:
         """How far the lowest foot centre can sit below the base at spawn (m), over the reset joint noise.
@@ -516,14 +579,16 @@ class ParkourEnv(EnvBase):
         data = mujoco.MjData(self.mj_model)
         base = self.indices.base_qpos
         data.qpos[base : base + 7] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        default_q = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=torch.float64)
+        joint_range = self._joint_range.to(device="cpu", dtype=torch.float64)
         if self._reset_joint_noise is None:
-            grid = self._default_q[None, :]
+            grid = default_q[None, :]
         else:
             low, high = self._reset_joint_noise
             values = torch.linspace(low, high, 5, dtype=torch.float64)
             combos = torch.cartesian_prod(values, values, values)  # (125, 3): one (hip, thigh, calf) each
-            grid = self._default_q + combos.repeat(1, go2.NUM_JOINTS // 3)  # joint order: leg-major, hip/thigh/calf
-        grid = grid.clamp(self._joint_range[:, 0], self._joint_range[:, 1])
+            grid = default_q + combos.repeat(1, go2.NUM_JOINTS // 3)  # joint order: leg-major, hip/thigh/calf
+        grid = grid.clamp(joint_range[:, 0], joint_range[:, 1])
         feet = list(self.indices.foot_geoms)
         lowest = math.inf
         for q in grid.tolist():
@@ -549,8 +614,8 @@ class ParkourEnv(EnvBase):
         half = 0.5 + self.spawn_xy_range  # the robot's footprint around the spawn point, and the jitter
         offsets = torch.linspace(-half, half, 11)
         square = torch.stack(torch.meshgrid(offsets, offsets, indexing="ij"), -1).reshape(-1, 2)
-        origins = self.terrain.origins.reshape(-1, 3).float().cpu()
-        ground = self.terrain.height_at(origins[:, None, :2] + square)
+        origins = self.terrain.origins.reshape(-1, 3).float()
+        ground = self.terrain.height_at(origins[:, None, :2] + square.to(origins.device))
         relief = float((ground - origins[:, None, 2]).max())
         return clearance <= relief + margin
 
@@ -572,8 +637,7 @@ class ParkourEnv(EnvBase):
     def _write_tiles(self, env_ids: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> None:
         """Give simulations ``env_ids`` the pool geometry of tiles ``(rows, cols)``.
 
-        The same writes as :meth:`TerrainGrid.write_tile_fields`, with the pool ids
-        resolved once at construction, for the simulations whose tile changed.
+        :meth:`TerrainGrid.write_tile_fields` for the simulations whose tile changed.
         """
         # an env reset on the tile it already holds keeps its geometry: most resets leave
         # the level as it was, and the writes cost ~0.2 ms a partial reset at 256 envs
@@ -584,11 +648,7 @@ class ParkourEnv(EnvBase):
             if env_ids.numel() == 0:
                 return
         self._sim_tiles[env_ids] = tiles
-        values = self.terrain.tile_model_fields(rows, cols)
-        sims = env_ids.numpy()[:, None]
-        for name, target in self._tile_fields.items():
-            slots = self._pool_bvh if name == "bvh_aabb" else self._pool_geoms
-            target[sims, slots[None, :]] = values[name]
+        self.terrain.write_tile_fields(self.sim, env_ids, rows, cols)
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
         # the views handed out before this reset: the rows it keeps are their values
@@ -599,11 +659,13 @@ class ParkourEnv(EnvBase):
         else:
             env_ids = reset.reshape(self.num_envs).to("cpu").nonzero().squeeze(-1)
         self._place(env_ids, update_levels=True)
+        everyone = env_ids.numel() == self.num_envs
+        env_ids = env_ids.to(self._sim_device)
         if self._randomize_episode_start:
             self._randomize_episode_start = False
             start = torch.randint(0, self.max_episode_steps, (env_ids.numel(),), generator=self._generator)
-            self._episode_step[env_ids] = start
-        if env_ids.numel() == self.num_envs:
+            self._episode_step[env_ids] = start.to(self._sim_device)
+        if everyone:
             self._obs_buf = self._observe_placed(env_ids)
         else:
             out = self._obs_buf.clone()  # never write into tensors handed out by a previous step
@@ -615,7 +677,7 @@ class ParkourEnv(EnvBase):
         """Observation rows of ``env_ids`` right after :meth:`_place`."""
         if self._tile_reset_rows is None or self._forward_on_reset:
             return self._observe_fresh(env_ids)
-        tiles = self._rows[env_ids] * self.terrain.num_cols + self._cols[env_ids]
+        tiles = self._tile_index[env_ids]
         unknown = ~self._tile_reset_known[tiles]
         if unknown.any():
             self._tile_reset_rows[tiles[unknown]] = self._observe_fresh(env_ids[unknown])
@@ -788,7 +850,7 @@ class ParkourEnv(EnvBase):
         if contact is None:
             contact = obs_fns.foot_contact(state.foot_force, self._last_contact[sel])[1]
         n = state.base_pos.shape[0]
-        buf = torch.empty(n, self._obs_width)
+        buf = torch.empty(n, self._obs_width, device=self._sim_device)
         slices = self._obs_slices
         components = obs_fns.proprio_components(state, self._command_vel[sel], self._default_q, self._last_action[sel], contact)
         flat = buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]]
@@ -820,7 +882,7 @@ class ParkourEnv(EnvBase):
         return buf
 
     def _to_device(self, td: TensorDict) -> TensorDict:
-        return td if self.device == torch.device("cpu") else td.to(self.device, non_blocking=True)
+        return td if self.device == self._sim_device else td.to(self.device, non_blocking=True)
 
     # ------------------------------------------------------------------ step
     def _check_action(self, action: torch.Tensor | None) -> torch.Tensor:
@@ -835,7 +897,7 @@ class ParkourEnv(EnvBase):
                 f"action must match the action spec: shape {tuple(spec.shape)}, dtype {spec.dtype}; "
                 f"got shape {tuple(action.shape)}, dtype {action.dtype}"
             )
-        return action.to("cpu")
+        return action.to(self._sim_device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._check_action(tensordict.get("action"))
@@ -846,7 +908,7 @@ class ParkourEnv(EnvBase):
             action = torch.where(bad_action[:, None], torch.zeros_like(action), action)
         action = action.clamp(-go2.ACTION_CLIP, go2.ACTION_CLIP)
         applied = self._action if self.action_delay else action
-        target = self._default_q + go2.ACTION_SCALE * applied.to(torch.float64)
+        target = self._default_q + go2.ACTION_SCALE * applied.to(self._dtype)
         if self._act_slice is not None:
             self.sim.ctrl[:, self._act_slice] = target
         else:
@@ -861,7 +923,7 @@ class ParkourEnv(EnvBase):
             if due.numel():
                 low, high = self.randomization.command_vel
                 draw = torch.rand(due.numel(), generator=self._generator, dtype=torch.float64)
-                self._command_vel[due] = draw * (high - low) + low
+                self._command_vel[due] = (draw * (high - low) + low).to(self._command_vel)
 
         state = self._reader.read(self.sim)
         contact, contact_filtered = obs_fns.foot_contact(state.foot_force, self._last_contact)
@@ -871,12 +933,12 @@ class ParkourEnv(EnvBase):
         yaws = obs_fns.goal_yaws(state.base_pos, goal, self._goals.next())
         target_yaw = yaws[0]
 
-        feet_on_edge = self.terrain.edge_at(state.foot_pos[..., :2].float()).cpu()
+        feet_on_edge = self.terrain.edge_at(state.foot_pos[..., :2].float())
         ctx = RewardContext(
             state=state, action=action, last_action=self._last_action, last_joint_vel=self._last_joint_vel,
             last_joint_torque=self._last_torque, dt=self.dt, default_joint_pos=self._default_q,
             is_flat=self._is_flat, command_vel=self._command_vel, goal_pos=goal, target_yaw=target_yaw,
-            contact_filtered=contact_filtered, feet_on_edge=feet_on_edge, terrain_level=self._rows,
+            contact_filtered=contact_filtered, feet_on_edge=feet_on_edge, terrain_level=self._level,
         )
         reward, terms = compute_reward_matrix(ctx, self.reward_scales, self.clip_reward_at_zero)
 
@@ -899,7 +961,7 @@ class ParkourEnv(EnvBase):
         if self._push_steps is not None and self._global_step % self._push_steps == 0:
             v = self.randomization.push_vel_xy
             push = (2 * torch.rand(self.num_envs, 2, generator=self._generator, dtype=torch.float64) - 1) * v
-            self.sim.qvel[:, self.indices.base_qvel : self.indices.base_qvel + 2] = push
+            self.sim.qvel[:, self.indices.base_qvel : self.indices.base_qvel + 2] = push.to(self.sim.qvel)
 
         done = terminated | truncated
         out = self._obs_tensordict(buf, {"reward": reward.float()[:, None], "done": done[:, None],

@@ -156,6 +156,9 @@ class RandomizationWriter:
         indices: the model's :class:`Go2Indices`.
     """
 
+    #: The MjModel fields it writes per environment (a backend must hold them per env).
+    FIELDS: tuple[str, ...] = ("actuator_gainprm", "actuator_biasprm", "geom_friction", "body_mass", "body_ipos")
+
     def __init__(self, sim: SimBackend, indices: Go2Indices):
         self.sim = sim
         model = sim.model
@@ -165,10 +168,17 @@ class RandomizationWriter:
         # terrain, so their friction is that of every contact the robot makes.
         self._geoms = index_as_slice(indices.collision_geoms) or torch.as_tensor(indices.collision_geoms, dtype=torch.long)
         self._act = index_as_slice(indices.actuators) or torch.as_tensor(indices.actuators, dtype=torch.long)
-        self._base_mass = float(model.body_mass[self._base])
-        self._base_ipos = torch.as_tensor(model.body_ipos[self._base].copy())
-        self._kp = torch.as_tensor(model.actuator_gainprm[indices.actuators, 0].copy())
-        self._kd = torch.as_tensor(-model.actuator_biasprm[indices.actuators, 2].copy())
+        # in the backend's precision, on its device: the comparison with the current
+        # mass/COM below must see the values as the backend stores them
+        on_sim = {"dtype": sim.dtype, "device": sim.device}
+        self._base_mass = torch.as_tensor(float(model.body_mass[self._base]), **on_sim)
+        self._base_ipos = torch.as_tensor(model.body_ipos[self._base].copy(), **on_sim)
+        self._kp = torch.as_tensor(model.actuator_gainprm[indices.actuators, 0].copy(), **on_sim)
+        self._kd = torch.as_tensor(-model.actuator_biasprm[indices.actuators, 2].copy(), **on_sim)
+        if not isinstance(self._geoms, slice):
+            self._geoms = self._geoms.to(sim.device)
+        if not isinstance(self._act, slice):
+            self._act = self._act.to(sim.device)
         self._gainprm = sim.model_field("actuator_gainprm")
         self._biasprm = sim.model_field("actuator_biasprm")
         self._friction = sim.model_field("geom_friction")
@@ -190,6 +200,9 @@ class RandomizationWriter:
         Returns:
             The ids whose constants need (or got) a refresh.
         """
+        on_sim = {"dtype": self._kp.dtype, "device": self._kp.device}
+        params = {name: value.to(**on_sim) for name, value in params.items()}
+        env_ids = env_ids.to(self._kp.device)
         ids = env_ids if isinstance(self._act, slice) else env_ids[:, None]
         kp = self._kp * params["kp_strength"]
         kd = self._kd * params["kd_strength"]

@@ -125,8 +125,8 @@ def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
         [0.0, 1.0, 0.0]
     """
     outer = (quat[:, :, None] * quat[:, None, :]).reshape(-1, 16)
-    m = _QUAT_TO_MATRIX.to(quat.dtype)
-    return torch.addmm(_MATRIX_OFFSET.to(quat.dtype), outer, m).reshape(-1, 3, 3)
+    m = _QUAT_TO_MATRIX.to(quat)
+    return torch.addmm(_MATRIX_OFFSET.to(quat), outer, m).reshape(-1, 3, 3)
 
 
 def yaw_to_quat(yaw: torch.Tensor) -> torch.Tensor:
@@ -215,9 +215,10 @@ class StateReader:
 
     Args:
         indices: the model's :class:`Go2Indices`.
+        device: where the backend's tensors live (the index tensors go there).
     """
 
-    def __init__(self, indices: Go2Indices):
+    def __init__(self, indices: Go2Indices, device: torch.device | str | None = None):
         self.indices = indices
         i = indices
         self._index = {}
@@ -232,6 +233,9 @@ class StateReader:
         for name, adr in (("foot_force", i.foot_sensor_adr), ("collision_force", i.collision_sensor_adr)):
             self._index[name] = (torch.as_tensor(adr, dtype=torch.long)[:, None] + torch.arange(1, 4),
                                  index_as_slice(adr) if index_as_slice(adr) is not None and index_as_slice(adr).step == 4 else None)
+        if device is not None:
+            self._index = {name: (index.to(device), as_slice) for name, (index, as_slice) in self._index.items()}
+            self._collision_body = self._collision_body.to(device)
 
     def _take(self, x: torch.Tensor, name: str) -> torch.Tensor:
         index, as_slice = self._index[name]
@@ -296,5 +300,5 @@ class StateReader:
         forces = self._forces(sensors, "collision_force")
         if self._collision_per_body:
             return forces
-        per_body = torch.zeros(forces.shape[0], len(go2.COLLISION_BODIES), 3, dtype=forces.dtype)
+        per_body = forces.new_zeros(forces.shape[0], len(go2.COLLISION_BODIES), 3)
         return per_body.index_add_(1, self._collision_body, forces)

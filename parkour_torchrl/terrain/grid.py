@@ -236,6 +236,7 @@ class TerrainGrid:
         else:
             self._build_pool(offsets)
         self._tile_fields: dict[str, np.ndarray] | None = None
+        self._write_cache: dict = {}  # see _tile_writes
 
     def _build_hfields(self) -> None:
         """Each tile's height field: the height map over the tile and its ring.
@@ -462,6 +463,7 @@ class TerrainGrid:
     def to(self, device: torch.device | str) -> "TerrainGrid":
         """A copy whose tensors live on ``device`` (geometry arrays are shared)."""
         out = copy.copy(self)
+        out._write_cache = {}
         for name in ("height_map", "edge_mask", "map_origin", "difficulty", "goals", "origins", "is_flat",
                      "roughness_heights"):
             setattr(out, name, getattr(self, name).to(device))
@@ -700,39 +702,64 @@ class TerrainGrid:
                 )
         return np.asarray(geom_ids, np.int64), np.asarray(bvh_rows, np.int64)
 
-    def write_tile_fields(self, batch, sim_ids, rows, cols) -> None:
-        """Move simulations ``sim_ids`` of a ``mujoco.batch.Batch`` to tiles ``(rows, cols)``.
+    def write_tile_fields(self, sim, sim_ids, rows, cols) -> None:
+        """Move simulations ``sim_ids`` of a :class:`~parkour_torchrl.envs.backends.SimBackend` to tiles ``(rows, cols)``.
 
         Writes the per-simulation ``geom_pos``, ``geom_quat``, ``geom_size``,
         ``geom_aabb``, ``geom_rbound``, ``geom_sameframe``, ``geom_dataid`` (with
         height fields: which tile's field the geom shows) and ``bvh_aabb`` of the
-        pool (expanding them on first use). The batch's model must come from a spec that
-        :meth:`add_to_spec` filled. Call it before the simulations' reset or
-        forward; no ``set_const`` is needed (the pool bodies are static).
+        pool, each through ``sim.model_field`` and only where the backend's simulator
+        has the field (mujoco-warp has no ``bvh_aabb``). The backend's model must come
+        from a spec that :meth:`add_to_spec` filled. Call it before the simulations'
+        reset or forward; no ``set_const`` is needed (the pool bodies are static).
+
+        The pool's ids (resolved by name, ~2 ms) and the tiles' values on the backend's
+        device are cached per model, so that a reset pays only the scatter.
 
         Examples:
             >>> import mujoco
-            >>> from mujoco import batch as mjb
+            >>> from parkour_torchrl.envs.backends import make_backend
             >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6))
             >>> spec = mujoco.MjSpec()
             >>> _ = grid.add_to_spec(spec)
-            >>> sims = mjb.Batch(spec.compile(), nsim=2, nthread=1)
-            >>> grid.write_tile_fields(sims, [1], [1], [0])
-            >>> moved = sims.get_model(1).geom("terrain_0").pos
+            >>> sim = make_backend("mujoco_batch", spec.compile(), 2, per_env_fields=TILE_FIELDS, num_threads=1)
+            >>> grid.write_tile_fields(sim, [1], [1], [0])
+            >>> moved = sim.env_model(1).geom("terrain_0").pos
             >>> bool((moved == grid.tile_geoms([1], [0])["pos"][0, 0]).all())
             True
         """
-        sim_ids = np.asarray(sim_ids.cpu() if isinstance(sim_ids, torch.Tensor) else sim_ids,
-                             np.int64).reshape(-1)
-        fields = self.tile_model_fields(rows, cols)
-        if len(sim_ids) != len(fields["geom_pos"]):
-            raise ValueError(f"sim_ids ({len(sim_ids)}) and rows/cols ({len(fields['geom_pos'])}) differ in length")
-        if sim_ids.size == 0:
+        r, c = self._tile_index(rows, cols)
+        device = sim.device
+        sim_ids = torch.as_tensor(sim_ids, dtype=torch.long).reshape(-1).to(device)
+        if sim_ids.numel() != len(r):
+            raise ValueError(f"sim_ids ({sim_ids.numel()}) and rows/cols ({len(r)}) differ in length")
+        if sim_ids.numel() == 0:
             return
-        geom_ids, bvh_rows = self.pool_ids(batch.model)
-        for name in TILE_GEOM_FIELDS:
-            batch.expand(name)[sim_ids[:, None], geom_ids[None, :]] = fields[name]
-        batch.expand("bvh_aabb")[sim_ids[:, None], bvh_rows[None, :]] = fields["bvh_aabb"]
+        slots, values = self._tile_writes(sim)
+        tiles = torch.as_tensor(r * self.num_cols + c, device=device)
+        for name, (target, slot) in slots.items():
+            target[sim_ids[:, None], slot[None, :]] = values[name][tiles]
+
+    def _tile_writes(self, sim) -> tuple[dict, dict]:
+        """Per backend: ``{field: (its per-sim tensor, pool slots)}`` and ``{field: (tiles, P, ...)}`` values."""
+        cached = self._write_cache.get(id(sim))
+        if cached is not None and cached[0] is sim:
+            return cached[1], cached[2]
+        geom_ids, bvh_rows = self.pool_ids(sim.model)
+        device = sim.device
+        fields = self._all_tile_fields()
+        slots, values = {}, {}
+        for name in TILE_FIELDS:
+            if not sim.has_model_field(name):
+                continue
+            target = sim.model_field(name)
+            ids = bvh_rows if name == "bvh_aabb" else geom_ids
+            slots[name] = (target, torch.as_tensor(ids, device=device))
+            tiles = fields[name].reshape(self.num_rows * self.num_cols, len(ids), *target.shape[2:])
+            values[name] = torch.as_tensor(tiles, device=device).to(target.dtype)
+        # keyed by id and holding the backend: a new backend never reuses a dead one's entry
+        self._write_cache = {id(sim): (sim, slots, values)}
+        return slots, values
 
     def __repr__(self) -> str:
         return (f"TerrainGrid(rows={self.num_rows}, cols={self.num_cols}, types={self.col_types},"

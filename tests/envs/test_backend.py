@@ -11,6 +11,11 @@ from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, build_go2_model, go2_spec
 
 
+def subtree_masses(sim, body):
+    """Each simulation's subtree mass of ``body``, as its own MjModel holds it."""
+    return np.array([sim.env_model(i).body_subtreemass[body] for i in range(sim.num_envs)])
+
+
 @pytest.fixture(scope="module")
 def model():
     return build_go2_model()
@@ -27,7 +32,7 @@ def _standing(model, n):
 
 def test_tensors_are_live_views_of_the_batch(model):
     sim, _ = _standing(model, 3)
-    batch = sim.native
+    batch = sim._batch  # this backend's own storage
     assert np.shares_memory(sim.qpos.numpy(), batch.bind("qpos"))
     before = sim.qpos.clone()
     assert not sim.step(4).any()
@@ -118,8 +123,8 @@ def test_refreshed_constants_follow_the_written_mass_of_those_envs_only(model, c
     sim.model_field("body_mass")[1, idx.base_body] += 2.0
     sim.refresh_constants(torch.tensor([1]))
     sim.step(4) if call == "step" else sim.forward(torch.tensor([1]))
-    subtree = sim.native.expanded("body_subtreemass")[:, idx.base_body]
+    subtree = subtree_masses(sim, idx.base_body)
     assert subtree[1] == pytest.approx(subtree[0] + 2.0) and subtree[2] == pytest.approx(subtree[0])
     sim.refresh_constants(torch.tensor([1]))  # refreshing again is idempotent
     sim.step(1)
-    assert sim.native.expanded("body_subtreemass")[1, idx.base_body] == pytest.approx(subtree[1])
+    assert subtree_masses(sim, idx.base_body)[1] == pytest.approx(subtree[1])

@@ -9,6 +9,7 @@ from parkour_torchrl import layout
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
+from tests.envs.test_backend import subtree_masses
 
 SMALL_GRID = {"num_rows": 3, "num_cols": 6}
 FLAT_GRID = {"num_rows": 2, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
@@ -118,8 +119,9 @@ def test_curriculum_promotes_walkers_and_demotes_stayers():
 
 
 def _pool_geometry(env, sim):
-    model = env.sim.native.get_model(sim)
-    return model.geom_pos[env._pool_geoms], model.geom_size[env._pool_geoms]
+    model = env.sim.env_model(sim)
+    pool = env.terrain.pool_ids(model)[0]
+    return model.geom_pos[pool], model.geom_size[pool]
 
 
 def test_every_simulation_holds_its_tiles_geometry_after_resets_that_move_or_keep_it():
@@ -308,12 +310,12 @@ def test_subtree_masses_follow_the_randomised_base_mass_after_partial_resets():
     env = _env(4, randomization={"added_mass": (0.0, 3.0)})
     env.reset()
     env.reset(TensorDict({"_reset": torch.tensor([[True], [False], [True], [False]])}, batch_size=env.batch_size))
-    subtree = env.sim.native.expanded("body_subtreemass")[:, env.indices.base_body]
+    subtree = subtree_masses(env.sim, env.indices.base_body)
     added = env._priv_phys[:, 3].double().numpy()
     np.testing.assert_allclose(subtree, go2.BASE_MASS + added + (subtree[0] - go2.BASE_MASS - added[0]), rtol=1e-6)
     fixed = _env(2, randomization={"added_mass": (1.0, 1.0), "com_offset": (0.0, 0.0)})
     fixed.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=fixed.batch_size))
-    masses = fixed.sim.native.expanded("body_subtreemass")[:, fixed.indices.base_body]
+    masses = subtree_masses(fixed.sim, fixed.indices.base_body)
     assert masses[0] == pytest.approx(masses[1]) and masses[0] == pytest.approx(float(fixed.mj_model.body_subtreemass[fixed.indices.base_body]) + 1.0)
 
 

@@ -6,6 +6,8 @@ import torch
 from mujoco import batch as mjb
 
 from parkour_torchrl.terrain import TerrainGrid
+from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
+from parkour_torchrl.terrain import TILE_FIELDS
 
 # Bilinear look-ups between 5 cm cell centres blend the two sides of an edge within half
 # a cell of it: 2.5 cm, and a little for float32 cell coordinates 180 m from the origin.
@@ -48,8 +50,9 @@ def simulation_models(grid: TerrainGrid, tiles) -> list[mujoco.MjModel]:
     """
     spec = mujoco.MjSpec()
     grid.add_to_spec(spec)
-    sims = mjb.Batch(spec.compile(), nsim=len(tiles), nthread=1)
-    grid.write_tile_fields(sims, np.arange(len(tiles)), [t[0] for t in tiles], [t[1] for t in tiles])
+    backend = MujocoBatchBackend(spec.compile(), len(tiles), per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
+    grid.write_tile_fields(backend, np.arange(len(tiles)), [t[0] for t in tiles], [t[1] for t in tiles])
     return [sims.get_model(i) for i in range(len(tiles))]
 
 

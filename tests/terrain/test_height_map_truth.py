@@ -93,7 +93,7 @@ def _each_env_simulation(env):
     """Per simulation of ``env``: (sim, row, col, its model, |height_at - ray|, away from edges) at 104 probe points."""
     grid, rng = env.terrain, np.random.default_rng(1)
     for sim, (row, col) in enumerate(zip(env.terrain_levels.tolist(), env.terrain_cols.tolist())):
-        model = env.sim.native.get_model(sim)
+        model = env.sim.env_model(sim)
         data = mujoco.MjData(model)
         data.qpos[2] = -100.0  # the robot out of the rays' way
         errors, away = map_errors(grid, model, _probe_points(grid, row, col, 100, 4, rng), data=data)

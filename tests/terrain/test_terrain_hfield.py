@@ -8,6 +8,7 @@ from mujoco import batch as mjb
 from tests.terrain.terrain_helpers import compile_tile, ray_heights
 
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid
+from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
 
 BALL_RADIUS = 0.1
 ROUGH = (0.02, 0.06)  # EP: terrain.height
@@ -71,9 +72,10 @@ def test_tile_fields_equal_a_model_compiled_at_that_tile(cfg):
 
 def test_write_tile_fields_switches_each_simulations_height_field(rough):
     model = compile_tile(rough, 0, 0)
-    sims = mjb.Batch(model, nsim=4, nthread=1)
+    backend = MujocoBatchBackend(model, 4, per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
     targets = [(2, 1), (1, 5), (0, 3)]
-    rough.write_tile_fields(sims, [1, 2, 3], [t[0] for t in targets], [t[1] for t in targets])
+    rough.write_tile_fields(backend, [1, 2, 3], [t[0] for t in targets], [t[1] for t in targets])
     for sim, (row, col) in zip([0, 1, 2, 3], [(0, 0)] + targets):
         moved = _compiled_fields(rough, sims.get_model(sim))
         for name, compiled in _compiled_fields(rough, compile_tile(rough, row, col)).items():
@@ -88,9 +90,10 @@ def test_ball_rests_on_its_own_simulations_rough_ground(rough):
     ball = spec.worldbody.add_body(name="ball", pos=[0, 0, 1])
     ball.add_freejoint()
     ball.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[BALL_RADIUS, 0, 0], mass=1.0)
-    sims = mjb.Batch(spec.compile(), nsim=2, nthread=1)
+    backend = MujocoBatchBackend(spec.compile(), 2, per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
     flat_col = rough.col_types.index("flat")
-    rough.write_tile_fields(sims, [1], [2], [flat_col])
+    rough.write_tile_fields(backend, [1], [2], [flat_col])
     xy = rough.origins[2, flat_col, :2].double().numpy() + [3.0, 0.3]
     sims.reset()
     qpos = sims.bind("qpos")
@@ -110,9 +113,10 @@ def test_ball_rests_on_its_own_simulations_rough_ground(rough):
 
 def test_batch_ray_casts_see_the_switched_field(rough):
     model = compile_tile(rough, 0, 0)
-    sims = mjb.Batch(model, nsim=2, nthread=1)
+    backend = MujocoBatchBackend(model, 2, per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
     pads_col = rough.col_types.index("pads")
-    rough.write_tile_fields(sims, [1], [2], [pads_col])
+    rough.write_tile_fields(backend, [1], [2], [pads_col])
     rng = np.random.default_rng(0)
     xy = np.stack([2 * 18.0 + rng.uniform(-1.4, 19.4, 500), pads_col * 4.0 + rng.uniform(-1.4, 5.4, 500)], -1)
     dist, _ = sims.ray(np.concatenate([xy, np.full((len(xy), 1), 5.0)], -1), np.array([0.0, 0.0, -1.0]), ids=[1])

@@ -11,6 +11,7 @@ from mujoco import batch as mjb
 
 from parkour_torchrl.layout import SCANDOTS_X, SCANDOTS_Y
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid
+from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
 
 BALL_RADIUS = 0.1
 
@@ -122,9 +123,10 @@ def test_tile_fields_equal_a_model_compiled_at_that_tile(grid):
 
 def test_write_tile_fields_moves_each_simulation_to_its_tile(grid):
     model = _spec_with_ball(grid, 0, 0).compile()
-    sims = mjb.Batch(model, nsim=4, nthread=1)
+    backend = MujocoBatchBackend(model, 4, per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
     targets = [(9, 2), (4, 6), (7, 1)]
-    grid.write_tile_fields(sims, np.array([1, 2, 3]), torch.tensor([t[0] for t in targets]),
+    grid.write_tile_fields(backend, np.array([1, 2, 3]), torch.tensor([t[0] for t in targets]),
                            torch.tensor([t[1] for t in targets]))
     reference = {0: compile_tile(grid, 0, 0)}
     for sim, (row, col) in zip([1, 2, 3], targets):
@@ -143,8 +145,9 @@ def test_ball_rests_on_a_box_moved_in_by_write_tile_fields(grid):
     box_col = grid.col_types.index("box")
     flat_col = grid.col_types.index("flat")
     model = _spec_with_ball(grid, 0, flat_col).compile()
-    sims = mjb.Batch(model, nsim=2, nthread=1)
-    grid.write_tile_fields(sims, [1], [9], [box_col])
+    backend = MujocoBatchBackend(model, 2, per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
+    grid.write_tile_fields(backend, [1], [9], [box_col])
     box_x0, box_x1, box_y0, box_y1 = grid.layouts[9][box_col].params["extents"][2]
     top = grid.layouts[9][box_col].params["height"]
     xy = np.array([9 * grid.cfg.tile_length + (box_x0 + box_x1) / 2, box_col * grid.cfg.tile_width + (box_y0 + box_y1) / 2])
@@ -164,8 +167,9 @@ def test_ball_rests_on_a_box_moved_in_by_write_tile_fields(grid):
 def test_batch_ray_casts_see_the_moved_tile(grid):
     pads_col = grid.col_types.index("pads")
     model = compile_tile(grid, 0, 0)
-    sims = mjb.Batch(model, nsim=2, nthread=1)
-    grid.write_tile_fields(sims, [1], [9], [pads_col])
+    backend = MujocoBatchBackend(model, 2, per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
+    grid.write_tile_fields(backend, [1], [9], [pads_col])
     rng = np.random.default_rng(0)
     hs = grid.horizontal_scale
     xy = np.stack([9 * grid.cfg.tile_length + rng.uniform(0, grid.cfg.tile_length, 400),
@@ -186,11 +190,12 @@ def test_pool_ids_rejects_a_model_without_the_pool(grid):
 def test_write_tile_fields_checks_arguments(grid):
     spec = mujoco.MjSpec()
     grid.add_to_spec(spec)
-    sims = mjb.Batch(spec.compile(), nsim=2, nthread=1)
+    backend = MujocoBatchBackend(spec.compile(), 2, per_env_fields=TILE_FIELDS, num_threads=1)
+    sims = backend._batch  # the mujoco.batch.Batch underneath, for its ray casts and bind
     with pytest.raises(ValueError, match="rows"):
-        grid.write_tile_fields(sims, [0], [10], [0])
+        grid.write_tile_fields(backend, [0], [10], [0])
     with pytest.raises(ValueError, match="sim_ids"):
-        grid.write_tile_fields(sims, [0, 1], [1], [0])
+        grid.write_tile_fields(backend, [0, 1], [1], [0])
 
 
 def test_small_grid_pool_is_per_grid():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from typing import Sequence
 
 import mujoco
 import numpy as np
@@ -33,6 +34,8 @@ class MujocoBatchBackend(SimBackend):
     Args:
         model: the compiled model (robot + one tile's terrain pool).
         num_envs: number of simulations.
+        per_env_fields: MjModel fields to give every simulation its own copy of now;
+            :meth:`model_field` expands any other settable field on first use.
         num_threads: C threads stepping them (0: all CPUs).
 
     Examples:
@@ -46,11 +49,12 @@ class MujocoBatchBackend(SimBackend):
         (torch.Size([4, 19]), [False, False, False, False])
     """
 
-    def __init__(self, model: mujoco.MjModel, num_envs: int, num_threads: int = 0):
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        if num_threads < 0:
-            raise ValueError(f"num_threads must be >= 0, got {num_threads}")
+    name = "mujoco_batch"
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, *, per_env_fields: Sequence[str] = (), num_threads: int = 0):
+        self._check_sizes(num_envs, per_env_fields)
+        if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 0:
+            raise ValueError(f"num_threads must be an integer >= 0, got {num_threads!r}")
         self.model = model
         self.num_envs = num_envs
         self._batch = mjbatch.Batch(model, num_envs, num_threads)
@@ -70,10 +74,8 @@ class MujocoBatchBackend(SimBackend):
         # simulation; ``Batch.state`` is the simulations' own storage of that state.
         self._batch.reset(np.zeros(1, dtype=np.int32), stage=mujoco.mjtStage.mjSTAGE_NONE)
         self._default_state = self._batch.state[0].copy()
-
-    @property
-    def native(self) -> mjbatch.Batch:
-        return self._batch
+        for name in per_env_fields:
+            self.model_field(name)
 
     @property
     def num_threads(self) -> int:
@@ -122,3 +124,9 @@ class MujocoBatchBackend(SimBackend):
 
     def refresh_constants(self, env_ids: torch.Tensor) -> None:
         self._batch.set_const(_ids(env_ids))
+
+    def has_model_field(self, name: str) -> bool:
+        return hasattr(self.model, name)
+
+    def env_model(self, env_id: int) -> mujoco.MjModel:
+        return self._batch.get_model(int(env_id))
