@@ -1,0 +1,308 @@
+"""The :class:`SimBackend` over mujoco-warp: every env a world of one ``mjw.Model``/``mjw.Data``.
+
+mujoco-warp (``pip install 'parkour-torchrl[gpu]'``: ``mujoco-warp``, ``warp-lang``)
+runs MuJoCo's pipeline as Warp kernels over all worlds at once, on a CUDA GPU or, much
+more slowly, on the CPU. The state and the per-environment model fields are Warp
+arrays seen as torch tensors without a copy (``wp.to_torch``), so the env reads and
+writes them in place, on the device they live on, in float32 (Warp's precision).
+
+What differs from ``mujoco.batch`` (and why the rollouts of the two agree only to a
+tolerance, see ``tests/envs/test_backend_parity.py``):
+
+* float32 instead of float64 state and arithmetic;
+* Warp's own collision pipeline (broadphase over ``geom_aabb``/``geom_rbound``, no
+  ``bvh_aabb`` midphase, which :meth:`MujocoWarpBackend.has_model_field` reports absent);
+* contacts and constraint rows live in buffers sized at construction (``nconmax``,
+  ``njmax`` per world): a world that overflows them is reported as diverged by
+  :meth:`MujocoWarpBackend.step`, as MuJoCo reports its warnings;
+* ``forward`` and ``refresh_constants`` run over every world (kernels are launched for
+  the whole batch; recomputing an untouched world's outputs or constants at its own
+  state changes nothing it reads later).
+
+Per-environment fields must be named at construction (``per_env_fields``): Warp
+allocates an array with a world dimension only for those (``put_model(batch_sizes=)``);
+the others are one copy shared by every world. Writing body masses or COMs also batches
+the constants ``mj_setConst`` derives from them.
+
+On CUDA the ``nstep`` substeps of :meth:`MujocoWarpBackend.step` are captured once in a
+CUDA graph and replayed (Warp's ``ScopedCapture``), ordered after the torch work
+already queued on torch's current stream, with no host synchronisation.
+
+Warp compiles its kernels the first time a model structure is stepped (about a minute
+on a 2-core CPU for the Go2 on boxes) and caches them on disk (``WARP_CACHE_PATH`` or
+Warp's default, ``~/.cache/warp``): later processes load them in seconds.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Sequence
+
+import mujoco
+import numpy as np
+import torch
+
+from parkour_torchrl.envs.backends.base import SimBackend
+from parkour_torchrl.envs.state import quat_to_matrix
+
+#: Constants ``mj_setConst`` derives from body masses and COMs (warp ``set_const``):
+#: per-environment masses need per-environment copies of these too, or every world
+#: would write its own into one shared array.
+MASS_DERIVED_FIELDS: tuple[str, ...] = ("body_subtreemass", "body_invweight0", "dof_invweight0", "actuator_acc0")
+_MASS_FIELDS = ("body_mass", "body_ipos", "body_inertia", "body_iquat")
+#: MuJoCo C's midphase bounding volumes and same-frame flags: Warp has neither.
+_C_ONLY_FIELDS = ("bvh_aabb", "geom_sameframe")
+#: MuJoCo reports a bad acceleration above this (``mju_isBad``) and resets the simulation.
+_BAD_QACC = 1e10
+
+
+def _import_warp():
+    try:
+        import mujoco_warp as mjw
+        import warp as wp
+    except ImportError as error:
+        raise ImportError(
+            "backend 'mujoco_warp' needs the gpu extra: pip install 'parkour-torchrl[gpu]' "
+            f"(mujoco-warp, warp-lang); import failed: {error}"
+        ) from None
+    return wp, mjw
+
+
+def _warp_device(device: torch.device) -> str:
+    if device.type == "cpu":
+        return "cpu"
+    if device.type == "cuda":
+        return f"cuda:{device.index if device.index is not None else torch.cuda.current_device()}"
+    raise ValueError(f"mujoco_warp runs on 'cpu' or 'cuda[:index]', got device {device}")
+
+
+def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton products of unit quaternions (..., 4), (w, x, y, z) as MuJoCo stores them."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), dim=-1)
+
+
+def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``v`` (..., 3) rotated by unit quaternions ``q`` (..., 4) (w, x, y, z)."""
+    w, xyz = q[..., :1], q[..., 1:]
+    t = 2.0 * torch.cross(xyz, v, dim=-1)
+    return v + w * t + torch.cross(xyz, t, dim=-1)
+
+
+def wp_shared(values: np.ndarray, like: torch.Tensor) -> torch.Tensor:
+    """A model field every world shares, as a (1, ...) tensor that broadcasts over worlds."""
+    return torch.as_tensor(values, dtype=like.dtype, device=like.device)[None]
+
+
+class MujocoWarpBackend(SimBackend):
+    """``num_envs`` worlds of ``model`` stepped by mujoco-warp.
+
+    Args:
+        model: the compiled model (robot + one tile's terrain pool).
+        num_envs: number of worlds.
+        per_env_fields: MjModel fields each world gets its own copy of (tile geometry,
+            randomised friction, masses, gains); :meth:`model_field` serves only these.
+        device: ``"cpu"`` or ``"cuda[:index]"``; ``None``: CUDA when available.
+        nconmax: contacts allocated per world (mujoco-warp's default for this model
+            when ``None``); a world with more is reported diverged.
+        njmax: constraint rows per world (the same).
+        cuda_graph: capture the substeps in a CUDA graph (CUDA only).
+        quiet: silence Warp's line per loaded kernel module (``warp.config.quiet``, a
+            process-wide setting).
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.robots.go2_model import build_go2_model
+        >>> from parkour_torchrl.envs.backends.mujoco_warp import MujocoWarpBackend
+        >>> sim = MujocoWarpBackend(build_go2_model(), num_envs=2, device="cpu")  # doctest: +SKIP
+        >>> sim.qpos.shape, sim.dtype  # doctest: +SKIP
+        (torch.Size([2, 19]), torch.float32)
+    """
+
+    name = "mujoco_warp"
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        num_envs: int,
+        *,
+        per_env_fields: Sequence[str] = (),
+        device: torch.device | str | None = None,
+        nconmax: int | None = None,
+        njmax: int | None = None,
+        cuda_graph: bool = True,
+        quiet: bool = True,
+    ):
+        self._check_sizes(num_envs, per_env_fields)
+        for label, value in (("nconmax", nconmax), ("njmax", njmax)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"{label} must be an integer >= 1 or None, got {value!r}")
+        wp, mjw = _import_warp()
+        self._wp, self._mjw = wp, mjw
+        if quiet:
+            wp.config.quiet = True
+        if device is None:
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self._device = torch.device(device)
+        self._wp_device = _warp_device(self._device)
+        self.model = model
+        self.num_envs = num_envs
+
+        unknown = [f for f in per_env_fields if f not in _C_ONLY_FIELDS and not self._is_batchable(f)]
+        if unknown:
+            raise ValueError(f"per_env_fields {unknown} cannot be set per world by mujoco-warp "
+                             f"(not batched Model fields)")
+        batched = {f for f in per_env_fields if f not in _C_ONLY_FIELDS}
+        if batched & set(_MASS_FIELDS):
+            batched |= set(MASS_DERIVED_FIELDS)
+        self._per_env = frozenset(batched)
+        with wp.ScopedDevice(self._wp_device):
+            self._m = mjw.put_model(model, batch_sizes={f: num_envs for f in sorted(batched)})
+            self._d = mjw.make_data(model, nworld=num_envs, nconmax=nconmax, njmax=njmax)
+        d = self._d
+        self.qpos = wp.to_torch(d.qpos)
+        self.qvel = wp.to_torch(d.qvel)
+        self.ctrl = wp.to_torch(d.ctrl)
+        self.actuator_force = wp.to_torch(d.actuator_force)
+        self.sensordata = wp.to_torch(d.sensordata)
+        self.geom_xpos = wp.to_torch(d.geom_xpos)
+        self._qacc = wp.to_torch(d.qacc)
+        # the rest of MuJoCo's integration state (mjSTATE_INTEGRATION), cleared at reset
+        self._cleared = [wp.to_torch(getattr(d, name)) for name in
+                         ("act", "qacc_warmstart", "qfrc_applied", "xfrc_applied", "time")
+                         if getattr(d, name, None) is not None]
+        self._overflow = wp.to_torch(d.overflow) if getattr(d, "overflow", None) is not None else None
+        self._qpos0 = torch.as_tensor(model.qpos0, dtype=self.qpos.dtype, device=self._device)
+        self._fields = {name: wp.to_torch(getattr(self._m, name)) for name in sorted(self._per_env)}
+        # Warp computes the pose of geoms welded to the world once, in make_data, and
+        # never again (smooth.py, _geom_local_to_global): a tile's pool geoms written
+        # per world must have their world pose rewritten here, at reset and forward.
+        weld = model.body_weldid[model.geom_bodyid]
+        mocap_root = model.body_mocapid[model.body_rootid[model.geom_bodyid]]
+        static = np.flatnonzero((weld == 0) & (mocap_root == -1))
+        moved = self._per_env & {"geom_pos", "geom_quat"}
+        self._static_geoms = torch.as_tensor(static, device=self._device) if moved and static.size else None
+        if self._static_geoms is not None:
+            body = torch.as_tensor(model.geom_bodyid[static], device=self._device)
+            self._geom_xmat = wp.to_torch(d.geom_xmat)
+            # static bodies' world poses, as make_data computed them (world 0's: they are shared)
+            self._static_body_pos = wp.to_torch(d.xpos)[0, body].clone()
+            self._static_body_quat = wp.to_torch(d.xquat)[0, body].clone()
+        self._use_graph = bool(cuda_graph) and self._device.type == "cuda"
+        self._graphs: dict[int, object] = {}
+        self._warm: set[int] = set()
+        self._stream = wp.get_stream(self._wp_device) if self._device.type == "cuda" else None
+
+    @staticmethod
+    def _is_batchable(name: str) -> bool:
+        _, mjw = _import_warp()
+        for field in dataclasses.fields(mjw.Model):
+            if field.name == name:
+                shape = getattr(field.type, "shape", ())
+                return bool(shape) and shape[0] == "*"
+        return False
+
+    @property
+    def device(self) -> torch.device:
+        return self._device
+
+    # ------------------------------------------------------------------ stepping
+    def _launch(self, fn) -> None:
+        """Run ``fn`` (Warp launches) ordered after, and before, the torch work on torch's stream."""
+        wp = self._wp
+        if self._stream is None:
+            with wp.ScopedDevice(self._wp_device):
+                fn()
+            return
+        torch_stream = wp.stream_from_torch(torch.cuda.current_stream(self._device))
+        self._stream.wait_stream(torch_stream)
+        with wp.ScopedDevice(self._wp_device), wp.ScopedStream(self._stream):
+            fn()
+        torch_stream.wait_stream(self._stream)
+
+    def _substeps(self, nstep: int) -> None:
+        for _ in range(nstep):
+            self._mjw.step(self._m, self._d)
+
+    def step(self, nstep: int) -> torch.Tensor:
+        if isinstance(nstep, bool) or not isinstance(nstep, int) or nstep < 1:
+            raise ValueError(f"nstep must be an integer >= 1, got {nstep!r}")
+        if self._overflow is not None:
+            self._overflow.zero_()
+        if not self._use_graph:
+            self._launch(lambda: self._substeps(nstep))
+        elif nstep not in self._warm:
+            # the first call loads (or compiles) every kernel: none may load during a capture
+            self._launch(lambda: self._substeps(nstep))
+            self._warm.add(nstep)
+        else:
+            if nstep not in self._graphs:
+                def capture():
+                    with self._wp.ScopedCapture(stream=self._stream) as captured:
+                        self._substeps(nstep)
+                    self._graphs[nstep] = captured.graph
+                self._launch(capture)  # a capture records, it does not run: launch it below
+            self._launch(lambda: self._wp.capture_launch(self._graphs[nstep]))
+        failed = ~(torch.isfinite(self.qpos).all(dim=1) & torch.isfinite(self.qvel).all(dim=1))
+        failed |= (self._qacc.abs() > _BAD_QACC).any(dim=1)
+        if self._overflow is not None:
+            failed |= self._overflow != 0
+        return failed
+
+    def reset(self, env_ids: torch.Tensor) -> None:
+        ids = env_ids.to(self._device)
+        self.qpos[ids] = self._qpos0
+        for tensor in (self.qvel, self.ctrl, *self._cleared):
+            tensor.index_fill_(0, ids, 0)
+        self._place_static_geoms(ids)
+
+    def forward(self, env_ids: torch.Tensor) -> None:
+        self._place_static_geoms(env_ids.to(self._device))
+        self._launch(lambda: self._mjw.forward(self._m, self._d))
+
+    def _place_static_geoms(self, ids: torch.Tensor) -> None:
+        """World poses of the world-welded geoms of worlds ``ids`` from their (written) local poses."""
+        if self._static_geoms is None or ids.numel() == 0:
+            return
+        geoms = self._static_geoms
+        pos = self._fields["geom_pos"] if "geom_pos" in self._fields else wp_shared(self.model.geom_pos, self.qpos)
+        quat = self._fields["geom_quat"] if "geom_quat" in self._fields else wp_shared(self.model.geom_quat, self.qpos)
+        local_pos = pos[ids[:, None], geoms[None, :]]  # (k, G, 3)
+        local_quat = quat[ids[:, None], geoms[None, :]]  # (k, G, 4) w, x, y, z
+        body_quat = self._static_body_quat.expand_as(local_quat)
+        world_pos = self._static_body_pos + quat_rotate(body_quat, local_pos)
+        world_mat = quat_to_matrix(quat_multiply(body_quat, local_quat).reshape(-1, 4)).reshape(*local_quat.shape[:2], 3, 3)
+        self.geom_xpos[ids[:, None], geoms[None, :]] = world_pos.to(self.geom_xpos.dtype)
+        self._geom_xmat[ids[:, None], geoms[None, :]] = world_mat.to(self._geom_xmat.dtype)
+
+    def refresh_constants(self, env_ids: torch.Tensor) -> None:
+        # restore=True: set_const works in d's buffers and puts the state back
+        self._launch(lambda: self._mjw.set_const(self._m, self._d))
+
+    # ------------------------------------------------------------------ model fields
+    def has_model_field(self, name: str) -> bool:
+        return name not in _C_ONLY_FIELDS and hasattr(self._m, name)
+
+    def model_field(self, name: str) -> torch.Tensor:
+        field = self._fields.get(name)
+        if field is None:
+            if not self.has_model_field(name):
+                raise ValueError(f"model field {name!r} does not exist in mujoco-warp")
+            raise ValueError(f"model field {name!r} is not per environment: name it in per_env_fields "
+                             f"(per environment now: {sorted(self._fields)})")
+        return field
+
+    def env_model(self, env_id: int) -> mujoco.MjModel:
+        if not 0 <= int(env_id) < self.num_envs:
+            raise ValueError(f"env_id must be in [0, {self.num_envs}), got {env_id!r}")
+        model = copy.copy(self.model)  # MjModel's copy is a deep one
+        for name, values in self._fields.items():
+            target = getattr(model, name)
+            target[...] = values[int(env_id)].detach().cpu().numpy().reshape(target.shape)
+        return model
+
+
+__all__ = ["MujocoWarpBackend", "MASS_DERIVED_FIELDS"]
