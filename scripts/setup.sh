@@ -26,6 +26,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   # torch first and pinned, so that no dependency can pull a different (CUDA) build.
   .venv/bin/python -m pip install -q "torch==2.13.0"
-  .venv/bin/python -m pip install -q -e ".[test]"
+  # gpu: mujoco-warp, whose backend the tests run on Warp's CPU kernels
+  .venv/bin/python -m pip install -q -e ".[test,gpu]"
   echo "$want" > "$stamp"
 fi
