@@ -48,4 +48,4 @@ spawn_xy_range: 0.0
 spawn_yaw_range: 0.0
 num_threads: 0
 torch_threads: 1
-backend: mujoco_batch
+backend: mujoco_warp   # mujoco-warp: on device=cuda the paper's 6144 envs (on the CPU it runs, slowly)

@@ -176,3 +176,17 @@ def test_falls_agree_until_chaos_and_in_outcome(long_rollouts):
     assert ((ends_a - ends_b).abs() <= 1).all()
     for x, y in zip(first_done(a["done"]), first_done(b["done"])):
         assert abs(x - y) <= 10
+
+
+def test_on_rough_height_fields_standing_agrees_in_outcome():
+    # Height-field contacts differ in kind between the cores (Warp collides the foot
+    # spheres with the field's prisms through its convex pipeline): measured 2026-12-17,
+    # 40 standing steps on EP's roughness, qpos differed by up to 6e-2 and base heights
+    # by up to 1.3 cm, each robot standing on both. So the outcome is compared, not the path.
+    kwargs = dict(num_envs=NUM_ENVS, num_threads=1, seed=0, curriculum={"max_init_level": 2}, reset_joint_noise=None,
+                  terrain={"num_rows": 3, "num_cols": 2, "types": ("box", "flat"), "weights": (0.5, 0.5),
+                           "roughness": (0.02, 0.06)})
+    a, b = (rollout(ParkourEnv(backend=name, **kwargs), "stand", 40) for name in ("mujoco_warp", "mujoco_batch"))
+    assert not a["done"].any() and not b["done"].any()
+    height_a, height_b = a["qpos"][-1, :, 2], b["qpos"][-1, :, 2]
+    assert (height_a > 0.2).all() and (height_a - height_b).abs().max() < 0.02
