@@ -39,8 +39,9 @@ from parkour_torchrl.envs import terminations as term_fns
 from parkour_torchrl.envs.backends import BACKENDS, SimBackend, make_backend
 from parkour_torchrl.envs.goals import GoalTracker
 from parkour_torchrl.envs.randomization import Randomization, RandomizationWriter, sample_randomization
-from parkour_torchrl.envs.rewards import PAPER_REWARD_SCALES, RewardContext, compute_reward_matrix, validate_reward_scales
+from parkour_torchrl.envs.rewards import PAPER_REWARD_SCALES, validate_reward_scales
 from parkour_torchrl.envs.state import StateReader, index_as_slice, yaw_to_quat
+from parkour_torchrl.envs.step_math import StepMath
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
 from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
@@ -182,6 +183,13 @@ class ParkourEnv(EnvBase):
         num_threads: simulation threads (0: all CPUs).
         torch_threads: intra-op torch threads while the env computes observations and
             rewards (restored afterwards); ``None`` leaves the caller's setting.
+        compile_step_math: run the per-step math after the physics (rewards,
+            terminations, goals, observations: about a hundred small ops) through
+            ``torch.compile`` (:class:`~parkour_torchrl.envs.step_math.StepMath`): one
+            fused graph instead of an op launch each, which matters on a GPU. The first
+            step compiles (10-25 s); on a 2-core CPU it saved ~0.8 ms of a 30 ms step at
+            256 envs (2026-12-17), so it is off by default. (Not TorchRL's own
+            ``compile=`` of EnvBase, which compiles the whole step around MuJoCo.)
         backend: the simulator: a name of
             :data:`~parkour_torchrl.envs.backends.BACKENDS` (``"mujoco_batch"``: MuJoCo C
             on CPU threads, float64; ``"mujoco_warp"``: mujoco-warp on ``device``,
@@ -237,6 +245,7 @@ class ParkourEnv(EnvBase):
         spawn_yaw_range: float = 0.0,
         num_threads: int = 0,
         torch_threads: int | None = 1,
+        compile_step_math: bool = False,
         backend: str | SimBackend = "mujoco_batch",
         device: torch.device | str | None = None,
         seed: int | None = None,
@@ -257,7 +266,8 @@ class ParkourEnv(EnvBase):
         if not isinstance(min_base_height, (int, float)) or not math.isfinite(min_base_height):
             raise ConfigError(f"min_base_height must be a finite number, got {min_base_height!r}")
         for name, flag in (("action_delay", action_delay), ("clip_reward_at_zero", clip_reward_at_zero),
-                           ("random_initial_episode_length", random_initial_episode_length)):
+                           ("random_initial_episode_length", random_initial_episode_length),
+                           ("compile_step_math", compile_step_math)):
             if not isinstance(flag, bool):
                 raise ConfigError(f"{name} must be a bool, got {flag!r}")
         if command_resample_s is not None:
@@ -351,6 +361,12 @@ class ParkourEnv(EnvBase):
         self._level = torch.zeros(n, dtype=torch.long, device=dev)  # self._rows where the step's math runs
         self._tile_index = torch.zeros(n, dtype=torch.long, device=dev)  # row * num_cols + col, the same
         self._scan_offsets = obs_fns.scandot_offsets(f64).to(dev)
+        # everything a step computes after the physics, for all envs at once
+        self._step_math = StepMath(
+            self.reward_scales, self.clip_reward_at_zero, self.dt, compile=compile_step_math, dtype=f64, device=dev,
+            max_roll=self.max_roll, max_pitch=self.max_pitch, min_base_height=self.min_base_height,
+            max_episode_steps=self.max_episode_steps, reach_radius=goal_reach_radius,
+            reach_delay_steps=int(round(goal_reach_delay_s / self.dt)))
         self._global_step = 0
         self._push_steps = None
         if self.randomization.push_interval_s is not None:
@@ -837,12 +853,12 @@ class ParkourEnv(EnvBase):
     def _observe_all(self) -> torch.Tensor:
         return self._observe(None)
 
-    def _observe(self, env_ids: torch.Tensor | None, *, state=None, contact=None, terms=None,
-                 goal_yaws: tuple[torch.Tensor, torch.Tensor] | None = None, refresh: bool = True) -> torch.Tensor:
-        """Packed observation rows of ``env_ids`` (None: all), from the current state.
+    def _observe(self, env_ids: torch.Tensor | None, *, state=None, contact=None) -> torch.Tensor:
+        """Packed observation rows of ``env_ids`` (None: all) of robots just placed, from the current state.
 
-        ``state``, ``contact``, ``terms`` and ``goal_yaws`` (world yaw to the current and
-        next goal) are what the step already computed for all envs; None computes them.
+        The reset path (its batch varies); a step's rows come from :class:`StepMath`.
+        The heading and the scandot heights are refreshed, the reward terms are zero.
+        ``state`` and ``contact`` are what the caller already read; None reads them.
         """
         if state is None:
             state = self._reader.read(self.sim, env_ids)
@@ -856,28 +872,15 @@ class ParkourEnv(EnvBase):
         flat = buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]]
         flat.copy_(obs_fns.concat_proprio(components))
         buf[:, self._proprio_block] = flat
-        if refresh or self._obs_buf is None:
-            if goal_yaws is None:
-                goal_yaws = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
-            buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, *goal_yaws)
-            heights = obs_fns.scan_heights(state.base_pos, state.yaw, self._scan_offsets, self.terrain.height_at)
-            self._scan_heights[sel] = heights
-        else:
-            # EP refreshes the heading and the ground heights under the scandots every
-            # obs_refresh_steps steps, but reads the base height at every step
-            # (legged_robot.py: measured_heights in _post_physics_step_callback, the scan
-            # in compute_observations).
-            heading = slices[(layout.HEADING_KEY,)]
-            buf[:, heading] = self._obs_buf[sel, heading]
-            heights = self._scan_heights[sel]
+        goal_yaws = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
+        buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, *goal_yaws)
+        heights = obs_fns.scan_heights(state.base_pos, state.yaw, self._scan_offsets, self.terrain.height_at)
+        self._scan_heights[sel] = heights
         buf[:, slices[(layout.SCANDOTS_KEY,)]] = obs_fns.scandots_from_heights(state.base_pos, heights)
         buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys[sel]
         buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = obs_fns.priv_robot(state)
         if self._terms_block is not None:
-            if terms is None:
-                buf[:, self._terms_block] = 0.0
-            else:
-                buf[:, self._terms_block] = terms  # (n, num_terms) in reward_scales order
+            buf[:, self._terms_block] = 0.0
         buf[:, slices[("episode_distance",)]] = (state.base_pos[:, :2] - self._spawn[sel, :2]).norm(dim=-1, keepdim=True)
         return buf
 
@@ -926,29 +929,37 @@ class ParkourEnv(EnvBase):
                 self._command_vel[due] = (draw * (high - low) + low).to(self._command_vel)
 
         state = self._reader.read(self.sim)
-        contact, contact_filtered = obs_fns.foot_contact(state.foot_force, self._last_contact)
-        finished = self._goals.update(state.base_pos)
         refresh = self._global_step % self.obs_refresh_steps == 0
-        goal = self._goals.current()
-        yaws = obs_fns.goal_yaws(state.base_pos, goal, self._goals.next())
-        target_yaw = yaws[0]
-
         feet_on_edge = self.terrain.edge_at(state.foot_pos[..., :2].float())
-        ctx = RewardContext(
-            state=state, action=action, last_action=self._last_action, last_joint_vel=self._last_joint_vel,
-            last_joint_torque=self._last_torque, dt=self.dt, default_joint_pos=self._default_q,
-            is_flat=self._is_flat, command_vel=self._command_vel, goal_pos=goal, target_yaw=target_yaw,
-            contact_filtered=contact_filtered, feet_on_edge=feet_on_edge, terrain_level=self._level,
-        )
-        reward, terms = compute_reward_matrix(ctx, self.reward_scales, self.clip_reward_at_zero)
-
-        ground_z = self._spawn[:, 2]
-        terminated = term_fns.failure(state, ground_z, self.max_roll, self.max_pitch, self.min_base_height) | diverged
-        truncated = (term_fns.time_out(self._episode_step, self.max_episode_steps) | finished) & ~terminated
+        if refresh:
+            self._scan_heights.copy_(obs_fns.scan_heights(state.base_pos, state.yaw, self._scan_offsets,
+                                                          self.terrain.height_at))
+        m = self._step_math(state, self._goals, action=action, last_action=self._last_action,
+                            last_joint_vel=self._last_joint_vel, last_joint_torque=self._last_torque,
+                            last_contact=self._last_contact, default_joint_pos=self._default_q, is_flat=self._is_flat,
+                            command_vel=self._command_vel, terrain_level=self._level, feet_on_edge=feet_on_edge,
+                            spawn=self._spawn, episode_step=self._episode_step, scan_heights=self._scan_heights)
+        reward, terminated = m.reward, m.failed | diverged
+        truncated = (m.timed_out | m.finished) & ~terminated
 
         self._last_action = action
         self._action = action
-        buf = self._observe(None, state=state, contact=contact_filtered, terms=terms, goal_yaws=yaws, refresh=refresh)
+        buf = torch.empty(self.num_envs, self._obs_width, device=self._sim_device)
+        slices = self._obs_slices
+        buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]] = m.proprio
+        buf[:, self._proprio_block] = m.proprio
+        heading = slices[(layout.HEADING_KEY,)]
+        # EP refreshes the heading and the ground heights under the scandots every
+        # obs_refresh_steps steps, but reads the base height at every step
+        # (legged_robot.py: measured_heights in _post_physics_step_callback, the scan
+        # in compute_observations).
+        buf[:, heading] = m.heading if refresh else self._obs_buf[:, heading]
+        buf[:, slices[(layout.SCANDOTS_KEY,)]] = m.scandots
+        buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys
+        buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = m.priv_robot
+        if self._terms_block is not None:
+            buf[:, self._terms_block] = m.reward_terms
+        buf[:, slices[("episode_distance",)]] = m.episode_distance
         if diverged.any():
             self.num_diverged += int(diverged.sum())
             reward = torch.where(diverged, torch.zeros_like(reward), reward)
@@ -956,7 +967,7 @@ class ParkourEnv(EnvBase):
         self._obs_buf = buf
         self._last_joint_vel = state.joint_vel
         self._last_torque = state.joint_torque  # the reader's own copy
-        self._last_contact = contact
+        self._last_contact = m.contact
 
         if self._push_steps is not None and self._global_step % self._push_steps == 0:
             v = self.randomization.push_vel_xy

@@ -163,3 +163,25 @@ def test_compiled_reward_terms_match_eager_on_a_small_graph(make_state):
     torch.testing.assert_close(terms, ref_terms, rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(total, ref_total, rtol=1e-12, atol=1e-12)
     assert math.isfinite(float(total.sum()))
+
+
+@pytest.mark.slow
+def test_parkour_env_with_compiled_step_math_matches_eager():
+    from parkour_torchrl.envs import ParkourEnv
+
+    kwargs = dict(num_envs=16, terrain={"num_rows": 2, "num_cols": 6}, num_threads=1, seed=0)
+    outputs = []
+    for compiled in (False, True):
+        env = ParkourEnv(compile_step_math=compiled, **kwargs)
+        td, generator, steps = env.reset(), torch.Generator().manual_seed(0), []
+        for _ in range(30):
+            td["action"] = 4 * (2 * torch.rand(16, 12, generator=generator) - 1)
+            out, td = env.step_and_maybe_reset(td)
+            steps.append(out["next"].clone())
+        outputs.append(torch.stack(steps))
+    eager, compiled = outputs
+    for key in eager.keys(True, True):
+        if eager[key].is_floating_point():
+            torch.testing.assert_close(compiled[key], eager[key], rtol=1e-6, atol=1e-6, msg=lambda m: f"{key}: {m}")
+        else:
+            assert torch.equal(compiled[key], eager[key]), key

@@ -110,8 +110,8 @@ class MujocoWarpBackend(SimBackend):
             when ``None``); a world with more is reported diverged.
         njmax: constraint rows per world (the same).
         cuda_graph: capture the substeps in a CUDA graph (CUDA only).
-        quiet: silence Warp's line per loaded kernel module (``warp.config.quiet``, a
-            process-wide setting).
+        quiet: silence Warp's line per loaded kernel module (``warp.config.log_level``
+            raised to warnings, a process-wide setting).
 
     Examples:
         >>> import torch
@@ -142,8 +142,11 @@ class MujocoWarpBackend(SimBackend):
                 raise ValueError(f"{label} must be an integer >= 1 or None, got {value!r}")
         wp, mjw = _import_warp()
         self._wp, self._mjw = wp, mjw
-        if quiet:
-            wp.config.quiet = True
+        if quiet:  # Warp 1.20 logs by level; older releases had a quiet flag
+            if hasattr(wp, "LOG_WARNING"):
+                wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+            else:
+                wp.config.quiet = True
         if device is None:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self._device = torch.device(device)
