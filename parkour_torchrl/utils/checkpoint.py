@@ -303,6 +303,32 @@ def make_training_checkpoint(
     return payload
 
 
+def weights_only(checkpoint: Mapping[str, Any]) -> dict[str, Any]:
+    """The part of a training checkpoint that evaluation, distillation and export read.
+
+    Keeps the model's state dict (as float32 on the CPU), its rebuild config, the run's
+    config and the iteration; drops the optimizers, random state and curriculum (about
+    two thirds of a teacher checkpoint), so a trained teacher can travel in a repository.
+    Such a file loads with :func:`load_checkpoint` and serves ``recipes/evaluate.py``;
+    it cannot resume training.
+
+    Examples:
+        >>> import torch
+        >>> net = torch.nn.Linear(2, 2); net.config = {"actor_name": "linear", "actor_kwargs": {}}
+        >>> full = make_training_checkpoint(iteration=4, model=net, optimizers={"main": torch.optim.Adam(net.parameters())})
+        >>> sorted(weights_only(full))
+        ['config', 'format_version', 'iteration', 'model', 'model_config', 'weights_only']
+    """
+    missing = [key for key in ("model", "model_config") if key not in checkpoint]
+    if missing:
+        raise CheckpointError(f"not a model checkpoint: it lacks {missing}")
+    model = {name: value.detach().to("cpu", torch.float32) if value.is_floating_point() else value.detach().cpu()
+             for name, value in checkpoint["model"].items()}
+    return {"format_version": checkpoint.get("format_version", CHECKPOINT_FORMAT_VERSION),
+            "iteration": checkpoint.get("iteration"), "model": model,
+            "model_config": dict(checkpoint["model_config"]), "config": checkpoint.get("config"), "weights_only": True}
+
+
 def restore_training_checkpoint(
     checkpoint: Mapping[str, Any],
     *,

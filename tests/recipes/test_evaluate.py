@@ -82,3 +82,19 @@ def test_a_checkpoint_without_its_training_config_is_refused(tmp_path):
                            tmp_path / "last.pt")
     with pytest.raises(ConfigError, match=r"has no saved config\['env'\]"):
         evaluate_recipe.evaluate(_cfg("evaluate", f"checkpoint={path}"), tmp_path)
+
+
+def test_a_weights_only_copy_evaluates_as_the_full_checkpoint(checkpoint, tmp_path):
+    weights = _load_script("weights_only").main([str(checkpoint), str(tmp_path / "teacher.pt")])
+    assert weights.stat().st_size < checkpoint.stat().st_size
+    reports = [evaluate_recipe.evaluate(_cfg("evaluate", f"checkpoint={path}", "seconds=0.5", "num_envs=4"),
+                                        tmp_path / name)
+               for name, path in (("full", checkpoint), ("weights", weights))]
+    assert reports[0]["results"] == reports[1]["results"]
+
+
+def _load_script(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
