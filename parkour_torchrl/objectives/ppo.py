@@ -12,6 +12,7 @@ from tensordict.utils import NestedKey
 from torch import distributions as D
 from torchrl.objectives import ClipPPOLoss
 
+from parkour_torchrl.modules.actors import MOE_NOISE_KEY
 from parkour_torchrl.modules.teacher import (
     ACTOR_PROPRIO_KEY,
     HISTORY_LATENT_KEY,
@@ -152,6 +153,8 @@ class TeacherPPOLoss(ClipPPOLoss):
         self.roa_start = roa_start
         self.roa_ramp = roa_ramp
         self.register_buffer("iteration", torch.zeros((), dtype=torch.long))
+        self._set_roa_active(0)
+        self.register_load_state_dict_post_hook(_after_load)  # the buffer may be loaded rather than set
         self._has_moe = _has_moe(actor_network)
         self._policy_td: TensorDictBase | None = None
 
@@ -160,6 +163,13 @@ class TeacherPPOLoss(ClipPPOLoss):
         if iteration < 0:
             raise ValueError(f"iteration must be >= 0, got {iteration}")
         self.iteration.fill_(int(iteration))
+        self._set_roa_active(int(iteration))
+
+    def _set_roa_active(self, iteration: int) -> None:
+        # On the host, so that forward can tell whether the ROA weight is zero without
+        # reading the iteration buffer, which follows the loss to the GPU.
+        coeff = roa_coefficient(iteration, max_coeff=self.roa_max_coeff, start=self.roa_start, ramp=self.roa_ramp)
+        self._roa_active = bool(coeff > 0)
 
     @property
     def roa_coeff(self) -> torch.Tensor:
@@ -181,6 +191,29 @@ class TeacherPPOLoss(ClipPPOLoss):
     def out_keys(self, values) -> None:
         self._out_keys = values
 
+    @property
+    def minibatch_keys(self) -> list[NestedKey]:
+        """The entries that :meth:`forward` reads from a batch whose advantages are computed.
+
+        torchrl's ``in_keys`` lists what the loss needs to compute the advantage itself
+        (the next observations, rewards and dones) and not the advantage, value target
+        and old value it reads once they are there; :func:`~parkour_torchrl.objectives.ppo_update`
+        gathers these entries, and only these, for each minibatch.
+        """
+        keys = self.tensor_keys
+        wanted: list[NestedKey] = [
+            *self.actor_network.in_keys, *self.critic_network.in_keys,
+            keys.action, keys.sample_log_prob, keys.advantage, keys.value_target, keys.value,
+            keys.loc, keys.scale,
+        ]
+        if self._has_moe:
+            wanted.append(MOE_NOISE_KEY)  # replayed: read in addition to the policy's in_keys
+        if self.history_encoder is not None:
+            wanted += self.history_encoder.in_keys
+        if self.velocity_estimator is not None:
+            wanted += [*self.velocity_estimator.in_keys, keys.velocity_target]
+        return list(dict.fromkeys(_unravel(k) for k in wanted))
+
     def _get_cur_log_prob(self, tensordict: TensorDictBase, params=None):
         # ClipPPOLoss runs the policy here on its own shallow copy of the batch; keep
         # that copy so the extra terms can use the policy's intermediate outputs
@@ -191,7 +224,7 @@ class TeacherPPOLoss(ClipPPOLoss):
         return log_prob, dist, is_composite
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        with _replay_noise(self.actor_network):
+        with _replay_noise(self.actor_network, self._has_moe):
             td_out = super().forward(tensordict)
         policy_td, self._policy_td = self._policy_td, None
         keys = self.tensor_keys
@@ -209,10 +242,18 @@ class TeacherPPOLoss(ClipPPOLoss):
 
         if self.history_encoder is not None:
             z_priv = _require(policy_td, keys.phys_latent, "the ROA term (the policy's privileged latent)")
-            with torch.no_grad():
-                z_hist = self.history_encoder(tensordict.select(*self.history_encoder.in_keys)).get(keys.history_latent)
             coeff = self.roa_coeff.to(z_priv.device)
-            td_out.set("loss_roa", coeff * (z_priv - z_hist).norm(p=2, dim=-1).mean())
+            if self._roa_active:
+                with torch.no_grad():
+                    z_hist = self.history_encoder(tensordict.select(*self.history_encoder.in_keys)).get(
+                        keys.history_latent)
+                loss_roa = coeff * (z_priv - z_hist).norm(p=2, dim=-1).mean()
+            else:
+                # c(it) = 0 (EP: the first 2000 iterations): the term and its gradient are
+                # exactly zero whatever z_hist is, so the history encoder's forward pass is
+                # skipped (7.6 ms of a teacher minibatch's ~85 ms on CPU, measured).
+                loss_roa = z_priv.new_zeros(())
+            td_out.set("loss_roa", loss_roa)
             td_out.set("roa_coeff", coeff)
 
         if self.velocity_estimator is not None:
@@ -238,10 +279,20 @@ def _has_moe(policy) -> bool:
     return any(isinstance(m, MoEActor) for m in policy.modules())
 
 
-def _replay_noise(policy) -> contextlib.AbstractContextManager:
+def _after_load(module: TeacherPPOLoss, incompatible_keys) -> None:
+    # a module-level function, not a lambda: the loss stays picklable
+    module._set_roa_active(int(module.iteration))
+
+
+def _unravel(key: NestedKey) -> NestedKey:
+    # ("a",) and "a" name the same entry: one spelling, so that duplicates collapse
+    return key[0] if isinstance(key, tuple) and len(key) == 1 else key
+
+
+def _replay_noise(policy, has_moe: bool) -> contextlib.AbstractContextManager:
     from parkour_torchrl.modules import replay_routing_noise
 
-    if _has_moe(policy):
+    if has_moe:  # known from construction: the policy's modules are not searched for it per minibatch
         return replay_routing_noise(policy)
     return contextlib.nullcontext()  # MLP actors have no routing noise
 

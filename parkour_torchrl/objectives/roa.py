@@ -98,6 +98,11 @@ class HistoryEncoderLoss(LossModule):
     def out_keys(self) -> list[str]:
         return ["loss_history"]
 
+    @property
+    def minibatch_keys(self) -> list[NestedKey]:
+        """The entries that :meth:`forward` reads (what a minibatch needs to hold)."""
+        return list(dict.fromkeys([*self.physics_encoder.in_keys, *self.history_encoder.in_keys]))
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         td = tensordict.select(*self.physics_encoder.in_keys, *self.history_encoder.in_keys, strict=True)
         with torch.no_grad():

@@ -25,7 +25,8 @@ def minibatches(batch: TensorDictBase, num_minibatches: int, epochs: int = 1) ->
     A fresh ``torch.randperm`` per epoch, split in equal parts (torch's global
     generator drives it, so seeding torch makes it repeat). This is what torchrl's
     ``SamplerWithoutReplacement`` does, without building a replay buffer (and its
-    storage) for data that is used once.
+    storage) for data that is used once. Every entry of ``batch`` is gathered for
+    every minibatch: pass only the entries the loss reads (``batch.select(...)``).
 
     Args:
         batch: a TensorDict with one batch dimension (``data.reshape(-1)``).
@@ -51,7 +52,23 @@ def minibatches(batch: TensorDictBase, num_minibatches: int, epochs: int = 1) ->
     for _ in range(epochs):
         perm = torch.randperm(n).to(batch.device if batch.device is not None else "cpu")
         for idx in perm.split(size):
-            yield batch[idx]
+            # index_select per entry, not ``batch[idx]``: the latter is advanced indexing
+            # (aten::index), 5x slower on CPU for the same rows (measured on the teacher's
+            # minibatch of 768 of 3072 rows: 0.6 ms against 3.0 ms), the same values.
+            yield batch.apply(lambda t: t.index_select(0, idx), batch_size=[idx.numel()])
+
+
+def _loss_inputs(batch: TensorDictBase, loss_module: torch.nn.Module,
+                 keys: Sequence[NestedKey] | None) -> TensorDictBase:
+    """The entries of ``batch`` that the loss reads: ``keys``, else the loss's ``minibatch_keys``, else all."""
+    if keys is None:
+        keys = getattr(loss_module, "minibatch_keys", None)
+    if keys is None:
+        return batch
+    # The collected batch also holds the next observations and every intermediate
+    # output of the policy, ~3x the bytes that the teacher's loss reads, and every
+    # minibatch would gather them all (measured: 10.4 ms of 13 ms of indexing per minibatch).
+    return batch.select(*keys, strict=True)
 
 
 def _gradient_step(
@@ -107,6 +124,7 @@ def ppo_update(
     kl_key: str = "kl",
     extra_optimizers: Mapping[str, torch.optim.Optimizer] | None = None,
     advantage_key: NestedKey | None = "advantage",
+    keys: Sequence[NestedKey] | None = None,
 ) -> dict[str, float]:
     """PPO's optimisation of one collected batch (EP: 5 epochs x 4 minibatches).
 
@@ -134,6 +152,9 @@ def ppo_update(
             same loss (the velocity estimator), clipped and stepped separately.
         advantage_key: the entry normalised over the batch; ``None`` leaves it as it is
             (for a loss that normalises per minibatch itself).
+        keys: the entries the loss reads; only these are gathered per minibatch.
+            ``None`` takes the loss module's ``minibatch_keys`` when it has them (as
+            :class:`~parkour_torchrl.objectives.TeacherPPOLoss` does), else every entry.
 
     Returns:
         The mean over minibatches of every scalar loss output, plus ``loss_total``,
@@ -147,26 +168,35 @@ def ppo_update(
     optimizers = [optimizer, *extra.values()]
     if advantage_key is not None:
         normalize_advantage(batch, advantage_key)
-    stats = []
-    first: dict[str, float] = {}
+    batch = _loss_inputs(batch, loss_module, keys)
+    # Every figure stays a tensor until the end: one host read per update instead of
+    # one per figure and minibatch, which on a GPU would each wait for the device.
+    stats: list[dict[str, torch.Tensor]] = []
+    first: dict[str, torch.Tensor] = {}
     for mb in minibatches(batch, num_minibatches, epochs):
         out = loss_module(mb)
-        if not first:
-            first = {f"first_{k}": float(out[k]) for k in ("mean_ratio", "max_ratio") if k in out.keys()}
+        if not stats:
+            first = {f"first_{k}": out.get(k).detach() for k in ("mean_ratio", "max_ratio") if k in out.keys()}
         if kl_lr is not None:
+            # The one host read per minibatch that remains: the learning rate of this
+            # very step depends on this minibatch's KL (rsl_rl reads it the same way).
             kl_lr.step(out.get(kl_key))
         loss = total_loss(out)
         norms = _gradient_step(loss, optimizers, max_grad_norm)
         row = {k: v.detach() for k, v in out.items() if isinstance(k, str) and v.numel() == 1}
         row["loss_total"] = loss.detach()
         row["grad_norm"] = norms[0].detach()
-        row["clipped"] = torch.tensor(float(max_grad_norm is not None and float(norms[0]) > max_grad_norm))
+        row["clipped"] = (
+            (norms[0].detach() > max_grad_norm).to(loss.dtype) if max_grad_norm is not None
+            else loss.new_zeros(())
+        )
         for name, norm in zip(extra, norms[1:]):
             row[f"grad_norm_{name}"] = norm.detach()
         stats.append(row)
     result = mean_metrics(stats)
     result["lr"] = optimizer.param_groups[0]["lr"]
-    result.update(first)
+    if first:
+        result.update(zip(first, torch.stack(list(first.values())).tolist()))
     return result
 
 
@@ -195,7 +225,7 @@ def history_encoder_update(
         ``{"loss_history": mean over minibatches}``.
     """
     stats = []
-    for mb in minibatches(batch, num_minibatches, epochs):
+    for mb in minibatches(_loss_inputs(batch, history_loss, None), num_minibatches, epochs):
         loss = history_loss(mb)["loss_history"]
         _gradient_step(loss, [optimizer], max_grad_norm)
         stats.append({"loss_history": loss.detach()})

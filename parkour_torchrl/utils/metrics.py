@@ -6,7 +6,6 @@ progress bar) can take it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import torch
@@ -114,14 +113,39 @@ def rollout_metrics(batch: TensorDictBase) -> dict[str, float]:
 def mean_metrics(items: list[Mapping[str, float | torch.Tensor]]) -> dict[str, float]:
     """Averages a list of (loss-output) dicts key by key, ignoring non-finite values.
 
+    Tensor values are reduced where they live and read back in one transfer per
+    device, so averaging a GPU update's per-minibatch losses waits for the device
+    once, not once per value.
+
     Examples:
         >>> mean_metrics([{"a": 1.0}, {"a": 3.0, "b": float("nan")}])
         {'a': 2.0}
     """
-    sums: dict[str, list[float]] = {}
+    columns: dict[str, list[float | torch.Tensor]] = {}
     for item in items:
         for key, value in item.items():
-            v = float(value)
-            if math.isfinite(v):
-                sums.setdefault(key, []).append(v)
-    return {k: sum(v) / len(v) for k, v in sums.items()}
+            columns.setdefault(key, []).append(value)
+    # (sum of the finite values, their count) per key, as a float64 pair on the values' device
+    pairs: dict[str, torch.Tensor] = {}
+    for key, values in columns.items():
+        column = _column(values)
+        finite = column.isfinite()
+        pairs[key] = torch.stack((column.where(finite, 0.0).sum(), finite.sum().to(column.dtype)))
+    by_device: dict[torch.device, list[str]] = {}
+    for key, pair in pairs.items():
+        by_device.setdefault(pair.device, []).append(key)
+    means: dict[str, float] = {}
+    for device_keys in by_device.values():
+        for key, (total, count) in zip(device_keys, torch.stack([pairs[k] for k in device_keys]).tolist()):
+            if count:
+                means[key] = total / count
+    return {key: means[key] for key in columns if key in means}
+
+
+def _column(values: list[float | torch.Tensor]) -> torch.Tensor:
+    """One key's values as a float64 vector: on the tensors' device when they share one, else on the CPU."""
+    tensors = [v.detach().reshape(()) if isinstance(v, torch.Tensor) else None for v in values]
+    devices = {t.device for t in tensors if t is not None}
+    if len(devices) == 1 and all(t is not None for t in tensors):
+        return torch.stack(tensors).to(torch.float64)
+    return torch.tensor([float(v) for v in values], dtype=torch.float64)

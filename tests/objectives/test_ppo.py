@@ -102,3 +102,46 @@ def test_roa_needs_the_policy_latent_key(mlp_batch):
     loss.set_keys(phys_latent=PHYS_LATENT_KEY)
     with pytest.raises(ValueError, match="roa_max_coeff"):
         _loss(model, roa_max_coeff=-1.0)
+
+
+def test_a_zero_roa_weight_skips_the_term_with_the_same_gradients(mlp_batch):
+    # Before roa_start the history encoder is not run (its term is 0 * ...): the
+    # gradients must be those of the term computed and multiplied by zero, to rounding
+    # (1e-10 seen on the physics encoder: the graph differs, and with it the order and
+    # the buffers in which autograd gathers that encoder's gradient).
+    model, batch = mlp_batch
+    flat = batch.reshape(-1)
+    loss = _loss(model)
+    loss.set_iteration(10)
+    grads = []
+    for active in (False, True):
+        loss._roa_active = active
+        model.zero_grad()
+        out = loss(flat)
+        assert float(out["loss_roa"].detach()) == 0.0 and float(out["roa_coeff"]) == 0.0
+        total_loss(out).backward()
+        grads.append([p.grad.clone() for p in model.policy.parameters() if p.grad is not None])
+    assert len(grads[0]) == len(grads[1])
+    for skipped, computed in zip(*grads):
+        torch.testing.assert_close(skipped, computed, rtol=1e-6, atol=1e-9)
+
+
+def test_the_roa_switch_follows_the_iteration_set_or_loaded(mlp_batch):
+    model, _ = mlp_batch
+    loss = _loss(model)
+    assert not loss._roa_active
+    loss.set_iteration(2500)
+    assert loss._roa_active
+    fresh = _loss(model)
+    fresh.load_state_dict(loss.state_dict())
+    assert fresh._roa_active and int(fresh.iteration) == 2500
+    assert not _loss(model, roa_max_coeff=0.0, roa_start=0)._roa_active
+
+
+def test_minibatch_keys_are_what_the_loss_reads(moe_batch):
+    model, batch = moe_batch
+    loss = _loss(model)
+    flat = batch.reshape(-1)
+    torch.testing.assert_close(loss(flat.select(*loss.minibatch_keys, strict=True)).exclude("ESS"),
+                               loss(flat).exclude("ESS"))
+    assert ("next", "reward") not in loss.minibatch_keys and ("moe", "noise") in loss.minibatch_keys

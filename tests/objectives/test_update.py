@@ -106,3 +106,58 @@ def test_advantages_are_normalised_over_the_whole_batch_not_per_minibatch():
     expected = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
     assert sorted(seen.flatten().tolist()) == pytest.approx(sorted(expected.flatten().tolist()))
     assert not TeacherPPOLoss.__init__.__kwdefaults__["normalize_advantage"]  # the loss must not redo it per minibatch
+
+
+def _reference_ppo_update(batch, loss, optimizer, extra, *, epochs, num_minibatches, max_grad_norm, kl_lr):
+    """ppo_update written out plainly: whole-batch indexing, every figure read back per minibatch."""
+    advantage = batch["advantage"]
+    batch["advantage"] = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+    n = batch.shape[0]
+    rows = []
+    for _ in range(epochs):
+        for idx in torch.randperm(n).split(n // num_minibatches):
+            out = loss(batch[idx])
+            kl_lr.step(float(out["kl"]))
+            total = sum(v for k, v in out.items() if k.startswith("loss_"))
+            for opt in (optimizer, extra):
+                opt.zero_grad(set_to_none=True)
+            total.backward()
+            norms = [torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], max_grad_norm)
+                     for opt in (optimizer, extra)]
+            for opt in (optimizer, extra):
+                opt.step()
+            row = {k: float(v.detach()) for k, v in out.items() if v.numel() == 1}
+            row.update(loss_total=float(total.detach()), grad_norm=float(norms[0]), grad_norm_velocity=float(norms[1]),
+                       clipped=float(float(norms[0]) > max_grad_norm))
+            rows.append(row)
+    return {k: sum(r[k] for r in rows) / len(rows) for k in rows[0]}
+
+
+@pytest.mark.parametrize("iteration", [0, 2500])  # the ROA term off and on
+def test_ppo_update_matches_a_plain_reference_loop(moe_batch, iteration):
+    runs = []
+    for update in ("ppo_update", "reference"):
+        model = type(moe_batch[0]).from_config(moe_batch[0].config)
+        model.load_state_dict(moe_batch[0].state_dict())
+        loss = TeacherPPOLoss(model.policy, model.critic, history_encoder=model.history_encoder,
+                              velocity_estimator=model.velocity_estimator)
+        loss.set_iteration(iteration)
+        opt = torch.optim.Adam(model.actor_critic_parameters(), lr=2e-4)
+        velocity_opt = torch.optim.Adam(model.velocity_estimator.parameters(), lr=1e-4)
+        kl = AdaptiveKLLearningRate(opt)
+        batch = moe_batch[1].reshape(-1).clone()
+        torch.manual_seed(0)
+        if update == "ppo_update":
+            stats = ppo_update(batch, loss, opt, epochs=2, num_minibatches=4, max_grad_norm=1.0, kl_lr=kl,
+                               extra_optimizers={"velocity": velocity_opt})
+        else:
+            stats = _reference_ppo_update(batch, loss, opt, velocity_opt, epochs=2, num_minibatches=4,
+                                          max_grad_norm=1.0, kl_lr=kl)
+        runs.append((model.state_dict(), stats, opt.param_groups[0]["lr"]))
+    (params, stats, lr), (ref_params, ref_stats, ref_lr) = runs
+    assert lr == ref_lr
+    for name, value in ref_params.items():
+        torch.testing.assert_close(params[name], value, rtol=1e-6, atol=1e-8, msg=name)
+    for name, value in ref_stats.items():
+        assert stats[name] == pytest.approx(value, rel=1e-5, abs=1e-8), name
+    assert set(stats) == set(ref_stats) | {"lr", "first_mean_ratio", "first_max_ratio"}
