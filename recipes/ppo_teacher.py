@@ -64,6 +64,28 @@ from parkour_torchrl.utils.runs import INTERRUPTED_EXIT, hydra_groups
 register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
 
 
+def make_optimizers(model: TeacherModel, algo: DictConfig) -> dict[str, torch.optim.Optimizer]:
+    """EP's three Adams: actor-critic (its lr adapted to the KL), velocity estimator, history encoder.
+
+    Args:
+        model: the teacher's networks.
+        algo: the ``algo`` section of the config (``lr``, ``velocity_lr``, ``history_lr``).
+
+    Returns:
+        ``{"ppo": ..., "velocity": ..., "history": ...}``, the names the checkpoint stores them under.
+    """
+    # fused: one kernel for all of a group's parameters. torch's default Adam on CPU
+    # loops over them in Python, ~10 kernels each: 25 ms a step for the MoE teacher's
+    # actor-critic, 0.5 s of a 3 s update; fused 2.8 ms, the same update to 2e-8
+    # (measured 2026-12-17). A run resumed from a checkpoint of the unfused Adam takes
+    # its setting back (torch's load_state_dict restores the group's "fused").
+    return {
+        "ppo": torch.optim.Adam(model.actor_critic_parameters(), lr=algo.lr, fused=True),
+        "velocity": torch.optim.Adam(model.velocity_estimator.parameters(), lr=algo.velocity_lr, fused=True),
+        "history": torch.optim.Adam(model.history_encoder.parameters(), lr=algo.history_lr, fused=True),
+    }
+
+
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the PPO teacher described by ``cfg``; returns the per-iteration metrics and how the run ended."""
     check_ppo_teacher_config(cfg)  # before anything is built
@@ -100,11 +122,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     )
     gae = GAE(gamma=algo.gamma, lmbda=algo.lmbda, value_network=model.critic, average_gae=False)
     history_loss = HistoryEncoderLoss(model.physics_encoder, model.history_encoder)
-    # EP's three Adams: actor-critic (its lr adapted to the KL), velocity estimator, history encoder.
-    optimizer = torch.optim.Adam(model.actor_critic_parameters(), lr=algo.lr)
-    velocity_optimizer = torch.optim.Adam(model.velocity_estimator.parameters(), lr=algo.velocity_lr)
-    history_optimizer = torch.optim.Adam(model.history_encoder.parameters(), lr=algo.history_lr)
-    optimizers = {"ppo": optimizer, "velocity": velocity_optimizer, "history": history_optimizer}
+    optimizers = make_optimizers(model, algo)
+    optimizer, velocity_optimizer, history_optimizer = optimizers["ppo"], optimizers["velocity"], optimizers["history"]
     kl_lr = (
         AdaptiveKLLearningRate(optimizer, target_kl=algo.target_kl, min_lr=algo.min_lr, max_lr=algo.max_lr)
         if algo.adaptive_kl else None
