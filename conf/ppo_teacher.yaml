@@ -16,6 +16,7 @@ torch_threads: 1      # intra-op threads of torch on CPU (the simulation has its
 
 algo:
   max_iterations: 100
+  max_minutes: null     # wall-clock budget: stop after the iteration that passes it (checkpoint, plot, evaluation as for a finished run)
   steps_per_env: 24     # policy steps per env per iteration
   epochs: 5
   num_minibatches: 4

@@ -151,7 +151,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     env.base_env.action_delay = delay_always or (delay_from is not None and start >= delay_from)
     bar = tqdm(range(start, algo.max_iterations), desc="ppo_teacher", dynamic_ncols=True)
     try:
-        t_collect = time.perf_counter()
+        t_start = t_collect = time.perf_counter()
         for it, batch in zip(bar, collector):
             collect_s = time.perf_counter() - t_collect
             t_train = time.perf_counter()
@@ -187,6 +187,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                 save_checkpoint(ckpt, ckpt_dir / f"iter_{it + 1:06d}.pt")
             # for the next collection (the resumed run sets it from its start iteration above)
             env.base_env.action_delay = delay_always or (delay_from is not None and it + 1 >= delay_from)
+            if algo.get("max_minutes") is not None and time.perf_counter() - t_start >= 60 * algo.max_minutes:
+                stopped = "time_limit"
+                print(f"algo.max_minutes={algo.max_minutes} reached after iteration {it} ({it + 1 - start} this run); "
+                      f"continue with: python recipes/ppo_teacher.py resume={ckpt_dir / 'last.pt'}")
+                break
             t_collect = time.perf_counter()
     except KeyboardInterrupt:
         # The iteration in progress is dropped: last.pt holds the last completed one.

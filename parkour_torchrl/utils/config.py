@@ -216,6 +216,7 @@ PPO_TEACHER_SCHEMA: dict[str, Rule] = {
     "torch_threads": optional(positive_int),
     "env.num_envs": positive_int,
     "algo.max_iterations": positive_int,
+    "algo.max_minutes": optional(positive_number),
     "algo.steps_per_env": positive_int,
     "algo.epochs": positive_int,
     "algo.num_minibatches": positive_int,

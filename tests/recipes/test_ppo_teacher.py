@@ -230,3 +230,14 @@ def test_action_delay_switches_on_at_its_iteration_and_resumes_so(tmp_path, env_
     resumed, _ = _resume(tmp_path / "branch", f"resume={run / 'checkpoints' / 'iter_000002.pt'}",
                          "algo.max_iterations=4")
     assert [row["env/action_delay"] for row in resumed["history"]] == [1.0, 1.0]
+
+
+def test_max_minutes_stops_after_the_iteration_that_passes_it(tmp_path, env_double, capsys):
+    result = recipe.train(_cfg("model=mlp_small", *TINY[:2], "algo.max_iterations=50", "algo.max_minutes=1e-6",
+                               "logger=csv"), tmp_path)
+    assert result["stopped"] == "time_limit" and len(result["history"]) == 1
+    assert load_checkpoint(tmp_path / "checkpoints" / "last.pt")["iteration"] == 0
+    assert (tmp_path / "learning_curves.png").is_file()
+    assert "resume=" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match="algo.max_minutes"):
+        recipe.train(_cfg("model=mlp_small", *TINY, "algo.max_minutes=0"), tmp_path / "bad")
