@@ -371,7 +371,11 @@ class ParkourEnv(EnvBase):
         self._push_steps = None
         if self.randomization.push_interval_s is not None:
             self._push_steps = max(1, int(round(self.randomization.push_interval_s / self.dt)))
-        self.num_diverged = 0
+        # draws made every step (command resampling, pushes) come from a generator where
+        # the simulation lives: a host draw copied per step would wait for the GPU
+        self._step_generator = torch.Generator(device=dev)
+        self._step_generator.manual_seed(self.initial_seed + 1)
+        self._diverged_count = torch.zeros((), dtype=torch.long, device=dev)  # read only by num_diverged
         self._obs_buf: torch.Tensor | None = None
         self._handed_out: dict | None = None
         self._merge_source: dict | None = None
@@ -465,6 +469,15 @@ class ParkourEnv(EnvBase):
         if not isinstance(value, bool):
             raise ConfigError(f"action_delay must be a bool, got {value!r}")
         self._action_delay = value
+
+    @property
+    def num_diverged(self) -> int:
+        """Count of diverged or non-finite simulations (and non-finite actions) so far."""
+        return int(self._diverged_count)
+
+    @num_diverged.setter
+    def num_diverged(self, value: int) -> None:
+        self._diverged_count.fill_(int(value))
 
     @property
     def terrain_levels(self) -> torch.Tensor:
@@ -905,7 +918,7 @@ class ParkourEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._check_action(tensordict.get("action"))
         bad_action = ~torch.isfinite(action).all(dim=-1)
-        if bad_action.any():
+        if self._sim_device.type != "cpu" or bad_action.any():  # no host sync per step on a GPU
             # A non-finite action never reaches MuJoCo (it would zero the controls of
             # that simulation mid-step): the env terminates as if it diverged.
             action = torch.where(bad_action[:, None], torch.zeros_like(action), action)
@@ -922,11 +935,12 @@ class ParkourEnv(EnvBase):
         self._episode_step += 1
         self._stepped.fill_(True)
         if self._command_resample_steps is not None:
-            due = (self._episode_step % self._command_resample_steps == 0).nonzero().squeeze(-1)
-            if due.numel():
-                low, high = self.randomization.command_vel
-                draw = torch.rand(due.numel(), generator=self._generator, dtype=torch.float64)
-                self._command_vel[due] = (draw * (high - low) + low).to(self._command_vel)
+            # every env draws every step, so that which envs are due needs no host sync
+            low, high = self.randomization.command_vel
+            draw = torch.rand(self.num_envs, generator=self._step_generator, device=self._sim_device,
+                              dtype=self._command_vel.dtype)
+            due = self._episode_step % self._command_resample_steps == 0
+            self._command_vel = torch.where(due, draw * (high - low) + low, self._command_vel)
 
         state = self._reader.read(self.sim)
         refresh = self._global_step % self.obs_refresh_steps == 0
@@ -960,8 +974,8 @@ class ParkourEnv(EnvBase):
         if self._terms_block is not None:
             buf[:, self._terms_block] = m.reward_terms
         buf[:, slices[("episode_distance",)]] = m.episode_distance
-        if diverged.any():
-            self.num_diverged += int(diverged.sum())
+        if self._sim_device.type != "cpu" or diverged.any():  # no host sync per step on a GPU
+            self._diverged_count += diverged.sum()
             reward = torch.where(diverged, torch.zeros_like(reward), reward)
             buf.nan_to_num_(nan=0.0, posinf=0.0, neginf=0.0)
         self._obs_buf = buf
@@ -971,8 +985,9 @@ class ParkourEnv(EnvBase):
 
         if self._push_steps is not None and self._global_step % self._push_steps == 0:
             v = self.randomization.push_vel_xy
-            push = (2 * torch.rand(self.num_envs, 2, generator=self._generator, dtype=torch.float64) - 1) * v
-            self.sim.qvel[:, self.indices.base_qvel : self.indices.base_qvel + 2] = push.to(self.sim.qvel)
+            push = 2 * torch.rand(self.num_envs, 2, generator=self._step_generator, device=self._sim_device,
+                                  dtype=self.sim.qvel.dtype) - 1
+            self.sim.qvel[:, self.indices.base_qvel : self.indices.base_qvel + 2] = push * v
 
         done = terminated | truncated
         out = self._obs_tensordict(buf, {"reward": reward.float()[:, None], "done": done[:, None],
@@ -980,4 +995,6 @@ class ParkourEnv(EnvBase):
         return self._to_device(out)
 
     def _set_seed(self, seed: int | None) -> None:
-        self._generator.manual_seed(_fresh_seed() if seed is None else int(seed))
+        seed = _fresh_seed() if seed is None else int(seed)
+        self._generator.manual_seed(seed)
+        self._step_generator.manual_seed(seed + 1)
