@@ -20,6 +20,7 @@ Run::
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 
@@ -100,6 +101,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--rows", type=int, default=10, help="terrain rows")
     parser.add_argument("--cols", type=int, default=10, help="terrain columns")
     parser.add_argument("--backend", choices=BACKENDS, default="mujoco_batch")
+    parser.add_argument("--compile-step-math", action="store_true", help="ParkourEnv(compile_step_math=True)")
+    parser.add_argument("--json", default=None, help="also write the rows to this JSON file")
     parser.add_argument("--device", default="cpu", help="cpu or cuda (mujoco_warp)")
     parser.add_argument("--roughness", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                         help="EP's roughness range (m), as conf/env/paper.yaml sets it: height-field tiles")
@@ -111,12 +114,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     print(f"{'envs':>6} {'threads':>7} {'env steps/s':>12} {'physics steps/s':>16} {'ratio':>6} {'in-env physics share':>21}")
     for n in args.num_envs:
         env = ParkourEnv(num_envs=n, terrain=terrain, num_threads=args.threads, seed=0, backend=args.backend,
-                         device=args.device)
+                         device=args.device, compile_step_math=args.compile_step_math)
         gen = torch.Generator(device=env.device).manual_seed(0)
         # warm-up into the steady state of falls and partial resets
         _, td = time_env(env, env.reset(), 50, gen)
         clock = _PhysicsClock(env)
         bare = bare_backend(env)
+        time_physics(env, args.steps, bare)  # warm-up: kernel loads, and on CUDA the graph capture
         env_times, phys_times, shares = [], [], []
         for _ in range(args.repeats):
             clock.seconds = 0.0
@@ -129,10 +133,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
         row = {"num_envs": n, "backend": env.backend, "device": str(env.sim.device),
                "threads": getattr(env.sim, "num_threads", 0), "env_steps_per_s": env_rate,
                "physics_steps_per_s": phys_rate, "ratio": env_rate / phys_rate,
-               "physics_share": statistics.median(shares)}
+               "physics_share": statistics.median(shares), "compile_step_math": args.compile_step_math,
+               "steps": args.steps, "repeats": args.repeats}
         results.append(row)
         print(f"{n:>6} {row['threads']:>7} {env_rate:>12.0f} {phys_rate:>16.0f} {row['ratio']:>6.2f}"
               f" {row['physics_share']:>21.2f}", flush=True)
+        del env, bare
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=1)
     return results
 
 
