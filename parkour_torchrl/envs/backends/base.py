@@ -29,6 +29,7 @@ import abc
 from typing import Sequence
 
 import mujoco
+import numpy as np
 import torch
 
 
@@ -105,6 +106,78 @@ class SimBackend(abc.ABC):
         """A standalone :class:`mujoco.MjModel` of environment ``env_id``: the shared model with
         that environment's per-environment fields and derived constants (for rendering,
         ray casts or export of one environment)."""
+
+    def cast_rays(
+        self,
+        origins: torch.Tensor,
+        directions: torch.Tensor,
+        *,
+        exclude_tree: int | None = None,
+        env_ids: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Distances along world-frame rays to the first geom each one hits, per environment.
+
+        Every environment's rays are intersected with that environment's own geoms
+        (its tile's pool geometry included) at their poses of the current state, as
+        ``mj_ray`` does, without changing the state or the outputs listed in the
+        module's conventions: a trajectory is the same with or without ray casts
+        between steps. Geoms that MuJoCo's rays skip (fully transparent ones) are
+        skipped here too.
+
+        Args:
+            origins: (k, R, 3) or (k, 1, 3) ray origins (m, world frame), one row per
+                environment of ``env_ids``.
+            directions: (k, R, 3) unit ray directions (world frame).
+            exclude_tree: a body whose geoms, and those of every body below it, no ray
+                hits (the robot's root body: a sensor mounted on the robot never sees
+                the robot); ``None`` excludes nothing.
+            env_ids: the environments (sorted long tensor), ``None`` for all.
+
+        Returns:
+            (k, R) distances (m) in :attr:`dtype` on :attr:`device`; -1 where a ray
+            hits nothing (MuJoCo's convention).
+
+        Raises:
+            NotImplementedError: a backend that cannot cast rays.
+        """
+        raise NotImplementedError(f"backend {self.name or type(self).__name__!r} does not cast rays")
+
+    def _ray_groups(self, exclude_tree: int | None) -> tuple[list[int], int | None, np.ndarray]:
+        """How rays skip the geoms of ``exclude_tree``: by geom group, MuJoCo's ray filter.
+
+        Returns ``(mask, group, geoms)``: the (mjNGROUP,) include mask of the group of
+        every other geom, and, when the tree's geoms share a group with some other
+        geom, the free group to move them to (``None`` when they need not move) and
+        which geoms those are. Geom groups only select what rays see and what a
+        renderer shows; collisions never read them, so moving a geom changes no
+        physics. A free group visible by default (1 or 2) is preferred, so that a
+        render of :meth:`env_model` still shows the robot.
+        """
+        model = self.model
+        every = np.ones(mujoco.mjNGROUP, dtype=np.uint8)
+        if exclude_tree is None:
+            return every.tolist(), None, np.zeros(0, dtype=np.int64)
+        if isinstance(exclude_tree, bool) or not isinstance(exclude_tree, (int, np.integer)) or not 0 < exclude_tree < model.nbody:
+            raise ValueError(f"exclude_tree must be a body id in [1, {model.nbody}) or None, got {exclude_tree!r}")
+        in_tree = np.zeros(model.nbody, dtype=bool)
+        in_tree[exclude_tree] = True
+        for body in range(exclude_tree + 1, model.nbody):  # MuJoCo numbers a parent before its children
+            in_tree[body] = in_tree[model.body_parentid[body]]
+        tree_geoms = np.flatnonzero(in_tree[model.geom_bodyid])
+        groups = np.clip(model.geom_group, 0, mujoco.mjNGROUP - 1)
+        others = set(groups[~in_tree[model.geom_bodyid]].tolist())
+        mine = set(groups[tree_geoms].tolist())
+        if not mine & others:
+            mask = every.copy()
+            mask[sorted(mine)] = 0
+            return mask.tolist(), None, tree_geoms
+        free = [g for g in (1, 2, 3, 4, 5, 0) if g not in others]
+        if not free:
+            raise ValueError(f"exclude_tree={exclude_tree}: every geom group is used outside that body's tree, "
+                             "so rays cannot skip it; leave one of the groups 0-5 to the robot")
+        mask = every.copy()
+        mask[free[0]] = 0
+        return mask.tolist(), free[0], tree_geoms
 
     def _check_sizes(self, num_envs: int, per_env_fields: Sequence[str]) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:

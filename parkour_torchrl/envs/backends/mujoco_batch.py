@@ -130,3 +130,43 @@ class MujocoBatchBackend(SimBackend):
 
     def env_model(self, env_id: int) -> mujoco.MjModel:
         return self._batch.get_model(int(env_id))
+
+    def cast_rays(
+        self,
+        origins: torch.Tensor,
+        directions: torch.Tensor,
+        *,
+        exclude_tree: int | None = None,
+        env_ids: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """:meth:`SimBackend.cast_rays` by ``Batch.ray``: all simulations in one call on the C threads.
+
+        ``Batch.ray`` runs ``mj_kinematics`` per simulation from its state and leaves
+        the state and the bound outputs (``geom_xpos``, ``sensordata``, ...) as they
+        were; its docstring warns that a persistent simulation's next step then
+        "starts afresh rather than continuing", which here changes nothing:
+        ``tests/sensors`` checks that a rollout with casts between steps is bitwise the
+        rollout without. Measured faster than ``mj_multiRay`` per simulation on a
+        thread pool, which also needs a per-simulation model copy and kinematics
+        (2026-12-18, 64 simulations x 19,200 rays, 2 busy cores). The first call that
+        excludes a tree gives the simulations their own ``geom_group`` (see
+        :meth:`SimBackend._ray_groups`).
+        """
+        mask = self._ray_mask(exclude_tree)
+        ids = None if env_ids is None else _ids(env_ids)
+        pnt = origins.detach().to(device="cpu", dtype=torch.float64).numpy()
+        vec = directions.detach().to(device="cpu", dtype=torch.float64).numpy()
+        try:
+            dist, _ = self._batch.ray(pnt, vec, geomgroup=mask, flg_static=True, ids=ids)
+        except mjbatch.SimulationError as error:
+            raise RuntimeError(f"ray casting failed in simulations {list(error.ids)}: {error}") from None
+        return torch.from_numpy(dist)
+
+    def _ray_mask(self, exclude_tree: int | None) -> np.ndarray:
+        cache = self.__dict__.setdefault("_ray_masks", {})
+        if exclude_tree not in cache:
+            mask, group, geoms = self._ray_groups(exclude_tree)
+            if group is not None:
+                self.model_field("geom_group")[:, torch.from_numpy(geoms)] = group
+            cache[exclude_tree] = np.asarray(mask, dtype=np.uint8)
+        return cache[exclude_tree]

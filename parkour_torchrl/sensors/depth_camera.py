@@ -1,0 +1,355 @@
+"""A pinhole depth camera on the Go2's head, as a set of rays fixed in the camera frame.
+
+The camera is backend-independent: its ray directions, the per-episode pose
+randomisation and the image assembly are torch code here; the only call into the
+simulator is :meth:`~parkour_torchrl.envs.backends.SimBackend.cast_rays`, which every
+backend implements (``mujoco.batch``'s ``Batch.ray`` on CPU threads, mujoco-warp's
+``rays`` kernel on CUDA or CPU). This is mjlab's ``RayCastSensor`` with a pinhole
+pattern, not a rasteriser: a depth camera reports one distance per pixel, which is
+one ray per pixel centre.
+
+Frames. The camera frame has x along the optical axis, y left and z up (the robot's
+body convention), so that the mount angles read as the body's: a positive rotation
+about y pitches the camera down (EP ``legged_robot.py``, ``attach_camera``:
+``Quat.from_euler_zyx(0, radians(angle), 0)`` with "positive pitch down"). The mount
+rotation is intrinsic z-y-x (yaw, then pitch, then roll), as Isaac Gym's
+``from_euler_zyx`` that EP uses. Pixel ``(i, j)`` is row ``i`` from the top and column
+``j`` from the left; its ray passes through the pixel's centre, with square pixels
+and the principal point at the image centre (the focal length follows from the
+horizontal FOV; the vertical FOV from it and the aspect ratio).
+
+Depth. Each pixel holds the metric z-depth: the distance of the hit point along the
+optical axis, which a depth camera (the paper's RealSense D435, Isaac Gym's
+``IMAGE_DEPTH``) reports; the length of the ray is larger by ``1 / cos`` of its
+angle to the axis. Pixels whose ray hits nothing, or whose depth exceeds
+``far``, read ``far``: the far clip of the paper's depth pipeline, so that
+"nothing there" reads as "far away" after it.
+
+Defaults are the paper's Table II camera randomisation (position Gaussian, angles and
+horizontal FOV uniform), mounted on the base body, which carries the head: the
+simplified Go2 has no head body.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Mapping
+
+import mujoco
+import torch
+
+from parkour_torchrl import layout
+from parkour_torchrl.envs.backends.base import SimBackend
+from parkour_torchrl.envs.state import quat_to_matrix
+from parkour_torchrl.robots import go2
+from parkour_torchrl.transforms.depth import MAX_DEPTH_M
+
+__all__ = ["DepthCamera", "DepthCameraConfig", "pinhole_directions", "mount_rotation"]
+
+
+def _pair(name: str, value, *, low: float | None = None, high: float | None = None) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"depth_camera.{name} must be a (low, high) pair, got {value!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b) and a <= b):
+        raise ValueError(f"depth_camera.{name} must be finite with low <= high, got {value!r}")
+    if (low is not None and a <= low) or (high is not None and b >= high):
+        raise ValueError(f"depth_camera.{name} must lie in ({low}, {high}), got {value!r}")
+    return a, b
+
+
+def _triple(name: str, value, *, non_negative: bool = False) -> tuple[float, float, float]:
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"depth_camera.{name} must be three numbers (x, y, z), got {value!r}") from None
+    if len(out) != 3 or not all(math.isfinite(v) and (v >= 0 or not non_negative) for v in out):
+        allowed = "three finite numbers >= 0" if non_negative else "three finite numbers"
+        raise ValueError(f"depth_camera.{name} must be {allowed} (x, y, z), got {value!r}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class DepthCameraConfig:
+    """The camera's image, mount and per-episode randomisation.
+
+    Defaults: a 160 x 120 (W x H) image and the paper's Table II camera terms: position
+    in the base frame x ~ N(0.32, 0.01), y ~ N(-0.0175, 0.0025), z ~ N(0.15, 0.02) m;
+    roll (about x) ~ U[-1, 1], pitch down (about y) ~ U[21.2, 24.6], yaw (about z)
+    ~ U[-1, 1] deg; horizontal FOV ~ U[85, 89] deg. A range with low == high, or a
+    zero standard deviation, fixes that term.
+
+    Attributes:
+        height: image rows.
+        width: image columns.
+        body: the body the camera is mounted on; it must be a free-floating root (its
+            pose is read from its free joint's ``qpos``), and its whole tree (the
+            robot) is invisible to the camera.
+        pos_mean: mean mount position in the body frame (m).
+        pos_std: standard deviation of each coordinate of the mount position (m).
+        roll_deg, pitch_deg, yaw_deg: uniform ranges of the mount angles (deg; pitch
+            positive down).
+        horizontal_fov_deg: uniform range of the horizontal field of view (deg).
+        far: depth of pixels that see nothing or lie beyond it (m).
+        randomize: draw the pose and FOV per episode; ``False`` mounts every camera at
+            the centre of each range (the mean position, pitch 22.9 deg, FOV 87 deg).
+
+    Examples:
+        >>> DepthCameraConfig().pitch_deg
+        (21.2, 24.6)
+        >>> DepthCameraConfig(horizontal_fov_deg=(90.0, 180.0))
+        Traceback (most recent call last):
+        ...
+        ValueError: depth_camera.horizontal_fov_deg must lie in (0.0, 180.0), got (90.0, 180.0)
+    """
+
+    height: int = layout.DEPTH_HEIGHT
+    width: int = layout.DEPTH_WIDTH
+    body: str = go2.BASE_BODY
+    pos_mean: tuple[float, float, float] = (0.32, -0.0175, 0.15)
+    pos_std: tuple[float, float, float] = (0.01, 0.0025, 0.02)
+    roll_deg: tuple[float, float] = (-1.0, 1.0)
+    pitch_deg: tuple[float, float] = (21.2, 24.6)
+    yaw_deg: tuple[float, float] = (-1.0, 1.0)
+    horizontal_fov_deg: tuple[float, float] = (85.0, 89.0)
+    far: float = MAX_DEPTH_M
+    randomize: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("height", "width"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"depth_camera.{name} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.body, str) or not self.body:
+            raise ValueError(f"depth_camera.body must be a body name, got {self.body!r}")
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen)
+        set_("pos_mean", _triple("pos_mean", self.pos_mean))
+        set_("pos_std", _triple("pos_std", self.pos_std, non_negative=True))
+        for name in ("roll_deg", "pitch_deg", "yaw_deg"):
+            set_(name, _pair(name, getattr(self, name), low=-180.0, high=180.0))
+        set_("horizontal_fov_deg", _pair("horizontal_fov_deg", self.horizontal_fov_deg, low=0.0, high=180.0))
+        far = self.far
+        if isinstance(far, bool) or not isinstance(far, (int, float)) or not math.isfinite(far) or far <= 0:
+            raise ValueError(f"depth_camera.far must be a number > 0 (m), got {far!r}")
+        set_("far", float(far))
+        if not isinstance(self.randomize, bool):
+            raise ValueError(f"depth_camera.randomize must be a bool, got {self.randomize!r}")
+
+    @classmethod
+    def from_value(cls, value: "DepthCameraConfig | Mapping | bool | None") -> "DepthCameraConfig | None":
+        """A config from ``True`` (defaults), a dict of fields or a config; ``None``/``False``: no camera.
+
+        Raises:
+            ValueError: an unknown field, a bad value, or another type.
+        """
+        if value is None or value is False:
+            return None
+        if value is True:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, Mapping):
+            names = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - names)
+            if unknown:
+                raise ValueError(f"depth_camera: unknown fields {unknown}; expected some of {sorted(names)}")
+            return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+        raise ValueError(f"depth_camera must be a bool, a DepthCameraConfig, a dict of its fields or None, "
+                         f"got {type(value).__name__}")
+
+
+def mount_rotation(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """(n, 3, 3) camera-to-body rotations ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (rad).
+
+    Examples:
+        >>> r = mount_rotation(*torch.tensor([[0.0], [math.pi / 2], [0.0]], dtype=torch.float64))
+        >>> (r[0] @ torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)).round(decimals=6).tolist()  # pitched down
+        [0.0, 0.0, -1.0]
+    """
+    cr, sr, cp, sp, cy, sy = roll.cos(), roll.sin(), pitch.cos(), pitch.sin(), yaw.cos(), yaw.sin()
+    rows = (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+            -sp, cp * sr, cp * cr)
+    return torch.stack(rows, dim=-1).reshape(*roll.shape, 3, 3)
+
+
+def pinhole_directions(horizontal_fov: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """(n, H*W, 3) camera-frame rays through the pixel centres, optical-axis component 1.
+
+    Row-major pixel order (row 0 at the top); x forward, y left, z up. Normalising a
+    ray gives its unit direction; its norm is ``1 / cos`` of its angle to the axis, so
+    a hit at distance ``t`` along the unit ray lies at z-depth ``t / norm``.
+
+    Examples:
+        >>> d = pinhole_directions(torch.tensor([math.pi / 2]), 2, 2)  # 90 deg: the corners at 45 deg
+        >>> d[0].tolist()
+        [[1.0, 0.5, 0.5], [1.0, -0.5, 0.5], [1.0, 0.5, -0.5], [1.0, -0.5, -0.5]]
+    """
+    dtype, device = horizontal_fov.dtype, horizontal_fov.device
+    # tan of the half FOV spans half the width: pixel centres at (j + 0.5 - W/2) / (W/2)
+    scale = torch.tan(horizontal_fov / 2) / (width / 2)  # (n,) per pixel
+    cols = torch.arange(width, dtype=dtype, device=device) + 0.5 - width / 2
+    rows = torch.arange(height, dtype=dtype, device=device) + 0.5 - height / 2
+    left = -cols.repeat(height)  # (R,) column j: right of the centre is -y
+    up = -rows.repeat_interleave(width)  # row i: below the centre is -z
+    n = horizontal_fov.shape[0]
+    return torch.stack((torch.ones(n, height * width, dtype=dtype, device=device),
+                        scale[:, None] * left, scale[:, None] * up), dim=-1)
+
+
+class DepthCamera:
+    """One depth camera per environment of a backend, mounted on a body, randomised per episode.
+
+    Args:
+        sim: the simulations.
+        config: the camera (defaults: :class:`DepthCameraConfig`).
+        generator: where the per-episode draws come from (a CPU ``torch.Generator``;
+            ``None``: a fresh one seeded from torch's global generator).
+
+    Attributes:
+        position: (n, 3) mount positions in the body frame (m).
+        angles: (n, 3) mount roll, pitch (positive down) and yaw (rad).
+        horizontal_fov: (n,) horizontal fields of view (rad).
+
+    Examples:
+        >>> from parkour_torchrl.envs.backends import make_backend
+        >>> from parkour_torchrl.robots.go2_model import build_go2_model
+        >>> sim = make_backend("mujoco_batch", build_go2_model(), 2, num_threads=1)
+        >>> sim.qpos[:, 2] = 0.42  # the robot above the ground plane, level
+        >>> camera = DepthCamera(sim, DepthCameraConfig(height=12, width=16), generator=torch.Generator().manual_seed(0))
+        >>> depth = camera.render()
+        >>> depth.shape, depth.dtype
+        (torch.Size([2, 1, 12, 16]), torch.float32)
+        >>> bool(depth[:, :, 0].eq(3.0).all()), bool(depth[:, :, -1].lt(1.0).all())  # sky far, ground near
+        (True, True)
+    """
+
+    def __init__(self, sim: SimBackend, config: DepthCameraConfig | None = None, *,
+                 generator: torch.Generator | None = None):
+        self.config = DepthCameraConfig() if config is None else config
+        if not isinstance(self.config, DepthCameraConfig):
+            raise ValueError(f"config must be a DepthCameraConfig, got {type(self.config).__name__}")
+        self.sim = sim
+        self.num_envs = sim.num_envs
+        model = sim.model
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.config.body)
+        if body < 0:
+            raise ValueError(f"depth_camera.body {self.config.body!r} is not a body of the model")
+        joint = int(model.body_jntadr[body])
+        if model.body_parentid[body] != 0 or joint < 0 or model.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"depth_camera.body {self.config.body!r} must be a free-floating root body "
+                             "(a child of the world with a free joint)")
+        self.body_id = body
+        self._qpos_adr = int(model.jnt_qposadr[joint])
+        if generator is None:
+            generator = torch.Generator().manual_seed(int(torch.randint(0, 2**62, (1,))))
+        self.generator = generator
+        dtype, device = sim.dtype, sim.device
+        self.position = torch.zeros(self.num_envs, 3, dtype=dtype, device=device)
+        self.angles = torch.zeros(self.num_envs, 3, dtype=dtype, device=device)
+        self.horizontal_fov = torch.zeros(self.num_envs, dtype=dtype, device=device)
+        self._mount = torch.zeros(self.num_envs, 3, 3, dtype=dtype, device=device)
+        self._rays = torch.zeros(self.num_envs, self.num_pixels, 3, dtype=dtype, device=device)
+        self.reset()
+
+    @property
+    def num_pixels(self) -> int:
+        return self.config.height * self.config.width
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        """(1, H, W): the shape of one environment's image."""
+        return 1, self.config.height, self.config.width
+
+    # ------------------------------------------------------------------ pose
+    def sample(self, k: int) -> dict[str, torch.Tensor]:
+        """Draw ``k`` camera poses from the config (float64, CPU): ``position``, ``angles``, ``horizontal_fov``."""
+        c, gen = self.config, self.generator
+        f64 = torch.float64
+        mean, std = torch.tensor(c.pos_mean, dtype=f64), torch.tensor(c.pos_std, dtype=f64)
+        ranges = torch.tensor([c.roll_deg, c.pitch_deg, c.yaw_deg, c.horizontal_fov_deg], dtype=f64).deg2rad()
+        if not c.randomize:
+            centre = ranges.mean(dim=1).expand(k, 4)
+            return {"position": mean.expand(k, 3).clone(), "angles": centre[:, :3].clone(),
+                    "horizontal_fov": centre[:, 3].clone()}
+        # one draw of each kind for all k, whatever is fixed, so that a seed gives the
+        # same poses whichever ranges are degenerate
+        position = mean + std * torch.randn(k, 3, generator=gen, dtype=f64)
+        u = torch.rand(k, 4, generator=gen, dtype=f64)
+        values = ranges[:, 0] + u * (ranges[:, 1] - ranges[:, 0])
+        return {"position": position, "angles": values[:, :3], "horizontal_fov": values[:, 3]}
+
+    def reset(self, env_ids: torch.Tensor | None = None) -> None:
+        """Draw new camera poses for ``env_ids`` (``None``: all), as at the start of an episode."""
+        ids = torch.arange(self.num_envs) if env_ids is None else torch.as_tensor(env_ids, dtype=torch.long).reshape(-1)
+        if ids.numel() == 0:
+            return
+        self.set_pose(ids, **self.sample(ids.numel()))
+
+    def set_pose(self, env_ids: torch.Tensor, *, position: torch.Tensor | None = None,
+                 angles: torch.Tensor | None = None, horizontal_fov: torch.Tensor | None = None) -> None:
+        """Set the mount of ``env_ids``: position (k, 3) m, angles (k, 3) roll/pitch/yaw rad, FOV (k,) rad.
+
+        Entries left ``None`` keep their values.
+
+        Raises:
+            ValueError: a FOV outside (0, pi).
+        """
+        ids = torch.as_tensor(env_ids, dtype=torch.long, device=self.position.device).reshape(-1)
+        dtype = self.position.dtype
+        if position is not None:
+            self.position[ids] = torch.as_tensor(position).to(self.position).expand(ids.numel(), 3)
+        if angles is not None:
+            self.angles[ids] = torch.as_tensor(angles).to(self.angles).expand(ids.numel(), 3)
+        if horizontal_fov is not None:
+            fov = torch.as_tensor(horizontal_fov, dtype=dtype).to(self.position.device).expand(ids.numel())
+            if not bool(((fov > 0) & (fov < math.pi)).all()):
+                raise ValueError(f"horizontal_fov must lie in (0, pi) rad, got {fov.tolist()}")
+            self.horizontal_fov[ids] = fov
+        roll, pitch, yaw = self.angles[ids].unbind(-1)
+        self._mount[ids] = mount_rotation(roll, pitch, yaw)
+        self._rays[ids] = pinhole_directions(self.horizontal_fov[ids], self.config.height, self.config.width)
+
+    # ------------------------------------------------------------------ rays
+    def world_rays(self, env_ids: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The cameras' rays in the world at the current state.
+
+        Returns:
+            ``(origins (k, 1, 3), directions (k, R, 3) unit, inv_norm (k, R))``: the
+            camera centres, the unit pixel rays, and the cosine of each ray's angle to
+            the optical axis (a distance along the ray times it is the z-depth).
+        """
+        sel = slice(None) if env_ids is None else env_ids.to(self.position.device)
+        base = self.sim.qpos[sel, self._qpos_adr : self._qpos_adr + 7]
+        quat = base[:, 3:]
+        rotation = quat_to_matrix(quat / quat.norm(dim=-1, keepdim=True))  # body -> world
+        origins = base[:, :3] + (rotation @ self.position[sel, :, None])[..., 0]
+        camera = rotation @ self._mount[sel]  # camera -> world
+        rays = self._rays[sel]
+        inv_norm = rays.norm(dim=-1).reciprocal()
+        directions = torch.bmm(rays * inv_norm[..., None], camera.transpose(1, 2))
+        return origins[:, None, :], directions, inv_norm
+
+    def render(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
+        """(k, 1, H, W) float32 z-depth (m) of ``env_ids`` (``None``: all) at the current state.
+
+        ``far`` where a ray hits nothing or the depth exceeds ``far``. The state and
+        the physics are unchanged (see :meth:`SimBackend.cast_rays`).
+        """
+        origins, directions, cosine = self.world_rays(env_ids)
+        distance = self.sim.cast_rays(origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
+        return self.assemble(distance.to(cosine), cosine)
+
+    def assemble(self, distance: torch.Tensor, cosine: torch.Tensor) -> torch.Tensor:
+        """(k, 1, H, W) float32 image from ray distances (k, R) (-1: no hit) and the rays' cosines."""
+        depth = distance * cosine
+        far = self.config.far
+        depth = torch.where((distance < 0) | (depth > far), torch.full_like(depth, far), depth)
+        return depth.to(torch.float32).reshape(-1, *self.image_shape)
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"{type(self).__name__}(num_envs={self.num_envs}, {c.width}x{c.height}, body={c.body!r}, "
+                f"backend={self.sim.name!r}, randomize={c.randomize})")
