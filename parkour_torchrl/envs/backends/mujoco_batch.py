@@ -148,7 +148,7 @@ class MujocoBatchBackend(SimBackend):
         ``tests/sensors`` checks that a rollout with casts between steps is bitwise the
         rollout without. Measured faster than ``mj_multiRay`` per simulation on a
         thread pool, which also needs a per-simulation model copy and kinematics
-        (2026-12-18, 64 simulations x 19,200 rays, 2 busy cores). The first call that
+        (2026-12-17, 64 simulations x 19,200 rays, 2 busy cores). The first call that
         excludes a tree gives the simulations their own ``geom_group`` (see
         :meth:`SimBackend._ray_groups`).
         """

@@ -298,6 +298,77 @@ class MujocoWarpBackend(SimBackend):
                              f"(per environment now: {sorted(self._fields)})")
         return field
 
+    def cast_rays(
+        self,
+        origins: torch.Tensor,
+        directions: torch.Tensor,
+        *,
+        exclude_tree: int | None = None,
+        env_ids: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """:meth:`SimBackend.cast_rays` by ``mjw.rays`` (one kernel over every world and ray).
+
+        The kernel reads ``geom_xpos``/``geom_xmat``: geoms welded to the world hold
+        the poses :meth:`reset` and :meth:`forward` place them at, the others those of
+        the last step's outputs. So when a geom that moves can be hit (one outside
+        ``exclude_tree``) the worlds' kinematics are run first (``mjw.kinematics``:
+        body and geom poses only; the state is untouched and the next step recomputes
+        them, so the trajectory stays the same); a camera on the robot that excludes
+        the robot hits static terrain only and skips it. Every world's rays are cast
+        (kernels run over all worlds); those of ``env_ids`` are returned. The robot's
+        geoms are moved to a ray group of their own in this backend's Warp model (see
+        :meth:`SimBackend._ray_groups`); :meth:`env_model` is unaffected.
+        """
+        wp, mjw = self._wp, self._mjw
+        mask, needs_kinematics = self._ray_setup(exclude_tree)
+        n = self.num_envs
+        num_rays = directions.shape[-2]
+        ids = None if env_ids is None else env_ids.to(self._device)
+        k = n if ids is None else ids.numel()
+        pnt = origins.detach().to(device=self._device, dtype=torch.float32).expand(k, num_rays, 3)
+        vec = directions.detach().to(device=self._device, dtype=torch.float32).expand(k, num_rays, 3)
+        if ids is not None and k < n:
+            # the other worlds cast a ray up from far above everything: it hits nothing
+            full_pnt = pnt.new_zeros(n, num_rays, 3)
+            full_pnt[..., 2] = 1e6
+            full_vec = torch.zeros_like(full_pnt)
+            full_vec[..., 2] = 1.0
+            full_pnt[ids], full_vec[ids] = pnt, vec
+            pnt, vec = full_pnt, full_vec
+        pnt, vec = pnt.contiguous(), vec.contiguous()
+        buffers = self.__dict__.setdefault("_ray_buffers", {})
+        if num_rays not in buffers:
+            with wp.ScopedDevice(self._wp_device):
+                buffers[num_rays] = (wp.full(num_rays, -1, dtype=int), wp.empty((n, num_rays), dtype=float),
+                                     wp.empty((n, num_rays), dtype=int), wp.empty((n, num_rays), dtype=wp.vec3))
+        exclude, dist, geomid, normal = buffers[num_rays]
+        wp_pnt = wp.from_torch(pnt, dtype=wp.vec3)
+        wp_vec = wp.from_torch(vec, dtype=wp.vec3)
+        from mujoco_warp._src.types import vec6  # the type mjw.rays' geomgroup is declared with
+
+        group_mask = vec6(*mask)
+
+        def cast():
+            if needs_kinematics:
+                mjw.kinematics(self._m, self._d)
+            mjw.rays(self._m, self._d, wp_pnt, wp_vec, group_mask, True, exclude, dist, geomid, normal)
+
+        self._launch(cast)
+        out = wp.to_torch(dist)
+        return (out if ids is None else out[ids]).clone()
+
+    def _ray_setup(self, exclude_tree: int | None) -> tuple[list[int], bool]:
+        cache = self.__dict__.setdefault("_ray_setups", {})
+        if exclude_tree not in cache:
+            mask, group, geoms = self._ray_groups(exclude_tree)
+            if group is not None:
+                self._wp.to_torch(self._m.geom_group)[torch.as_tensor(geoms, device=self._device)] = group
+            model = self.model
+            moving = model.body_weldid[model.geom_bodyid] != 0
+            moving[geoms] = False
+            cache[exclude_tree] = (mask, bool(moving.any()))
+        return cache[exclude_tree]
+
     def env_model(self, env_id: int) -> mujoco.MjModel:
         if not 0 <= int(env_id) < self.num_envs:
             raise ValueError(f"env_id must be in [0, {self.num_envs}), got {env_id!r}")
