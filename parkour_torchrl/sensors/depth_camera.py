@@ -251,7 +251,10 @@ class DepthCamera:
         self.angles = torch.zeros(self.num_envs, 3, dtype=dtype, device=device)
         self.horizontal_fov = torch.zeros(self.num_envs, dtype=dtype, device=device)
         self._mount = torch.zeros(self.num_envs, 3, 3, dtype=dtype, device=device)
-        self._rays = torch.zeros(self.num_envs, self.num_pixels, 3, dtype=dtype, device=device)
+        # per env, camera frame: unit pixel rays and their cosines to the optical axis,
+        # computed when the FOV is set, so that a capture only rotates them
+        self._unit_rays = torch.zeros(self.num_envs, self.num_pixels, 3, dtype=dtype, device=device)
+        self._cosine = torch.zeros(self.num_envs, self.num_pixels, dtype=dtype, device=device)
         self.reset()
 
     @property
@@ -310,14 +313,18 @@ class DepthCamera:
             self.horizontal_fov[ids] = fov
         roll, pitch, yaw = self.angles[ids].unbind(-1)
         self._mount[ids] = mount_rotation(roll, pitch, yaw)
-        self._rays[ids] = pinhole_directions(self.horizontal_fov[ids], self.config.height, self.config.width)
+        if horizontal_fov is not None:
+            rays = pinhole_directions(self.horizontal_fov[ids], self.config.height, self.config.width)
+            cosine = rays.norm(dim=-1).reciprocal()
+            self._unit_rays[ids] = rays * cosine[..., None]
+            self._cosine[ids] = cosine
 
     # ------------------------------------------------------------------ rays
     def world_rays(self, env_ids: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The cameras' rays in the world at the current state.
 
         Returns:
-            ``(origins (k, 1, 3), directions (k, R, 3) unit, inv_norm (k, R))``: the
+            ``(origins (k, 1, 3), directions (k, R, 3) unit, cosine (k, R))``: the
             camera centres, the unit pixel rays, and the cosine of each ray's angle to
             the optical axis (a distance along the ray times it is the z-depth).
         """
@@ -327,10 +334,8 @@ class DepthCamera:
         rotation = quat_to_matrix(quat / quat.norm(dim=-1, keepdim=True))  # body -> world
         origins = base[:, :3] + (rotation @ self.position[sel, :, None])[..., 0]
         camera = rotation @ self._mount[sel]  # camera -> world
-        rays = self._rays[sel]
-        inv_norm = rays.norm(dim=-1).reciprocal()
-        directions = torch.bmm(rays * inv_norm[..., None], camera.transpose(1, 2))
-        return origins[:, None, :], directions, inv_norm
+        directions = torch.bmm(self._unit_rays[sel], camera.transpose(1, 2))
+        return origins[:, None, :], directions, self._cosine[sel]
 
     def render(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """(k, 1, H, W) float32 z-depth (m) of ``env_ids`` (``None``: all) at the current state.
