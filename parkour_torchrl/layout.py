@@ -77,6 +77,17 @@ ACTOR_INPUT_LAYOUT: tuple[tuple[str, int], ...] = (
     ("proprio_history", HISTORY_LEN * PROPRIO_DIM),
 )
 ACTOR_INPUT_DIM: int = sum(w for _, w in ACTOR_INPUT_LAYOUT)  # 591
+
+
+def actor_input_slice(name: str) -> slice:
+    """Slice of part ``name`` inside the 591-wide actor input (:data:`ACTOR_INPUT_LAYOUT`)."""
+    start = 0
+    for key, width in ACTOR_INPUT_LAYOUT:
+        if key == name:
+            return slice(start, start + width)
+        start += width
+    raise KeyError(f"unknown actor input part {name!r}; expected one of {[k for k, _ in ACTOR_INPUT_LAYOUT]}")
+
 ACTION_DIM: int = NUM_JOINTS
 
 # Observation noise of paper Table II, in physical units. Multiply by the

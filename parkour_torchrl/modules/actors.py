@@ -30,6 +30,7 @@ from torchrl.modules import MLP
 from parkour_torchrl._attributes import set_attribute
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.layout import ACTION_DIM, ACTOR_INPUT_DIM
+from parkour_torchrl.modules.input_grad import limit_input_gradient
 from parkour_torchrl.modules.moe import SparseMoE
 
 __all__ = [
@@ -135,6 +136,7 @@ def make_actor_net(
     name: str,
     in_features: int = ACTOR_INPUT_DIM,
     out_features: int = ACTION_DIM,
+    input_grad_columns: slice | None = None,
     **moe_kwargs,
 ) -> nn.Module:
     """Build one actor of the zoo as a plain ``nn.Module``.
@@ -143,6 +145,10 @@ def make_actor_net(
         name: one of :data:`ACTOR_NAMES`.
         in_features: input width.
         out_features: output width.
+        input_grad_columns: the input columns that come from trained modules (the
+            teacher's encoder latents): the first layer computes the input gradient
+            of these only (:class:`~parkour_torchrl.modules.input_grad.InputColumnsGradLinear`);
+            ``None``: of every column, as ``nn.Linear``.
         **moe_kwargs: only for ``"moe"``: the :class:`SparseMoE` arguments, so that a
             Hydra ``model`` config can be splatted (``make_actor_net(**cfg.model)``).
             The MLPs accept none (a ValueError names any given), so that a MoE setting
@@ -163,19 +169,21 @@ def make_actor_net(
         torch.Size([2, 12])
     """
     if name == "moe":
-        return MoEActorNet(in_features, out_features, **moe_kwargs)
-    if name in MLP_HIDDEN:
+        net = MoEActorNet(in_features, out_features, **moe_kwargs)
+    elif name in MLP_HIDDEN:
         if moe_kwargs:
             raise ConfigError(
                 f"actor {name!r} is an MLP and takes no MoE arguments, got {sorted(moe_kwargs)}"
             )
-        return MLP(
+        net = MLP(
             in_features=in_features,
             out_features=out_features,
             num_cells=list(MLP_HIDDEN[name]),
             activation_class=nn.ELU,
         )
-    raise ConfigError(f"unknown actor name {name!r}; expected one of {ACTOR_NAMES}")
+    else:
+        raise ConfigError(f"unknown actor name {name!r}; expected one of {ACTOR_NAMES}")
+    return net if input_grad_columns is None else limit_input_gradient(net, input_grad_columns)
 
 
 def count_parameters(net: nn.Module) -> tuple[int, int]:
@@ -321,6 +329,7 @@ def make_actor(
     out_keys: Sequence[NestedKey] = ("loc",),
     in_features: int = ACTOR_INPUT_DIM,
     out_features: int = ACTION_DIM,
+    input_grad_columns: slice | None = None,
     **moe_kwargs,
 ) -> TensorDictModuleBase:
     """Build an actor of the zoo as a TensorDict module writing the action mean.
@@ -331,6 +340,7 @@ def make_actor(
         out_keys: one key, for the action mean.
         in_features: total width of the concatenated input.
         out_features: action width.
+        input_grad_columns: as for :func:`make_actor_net`.
         **moe_kwargs: as for :func:`make_actor_net` (``"moe"`` only).
 
     Returns:
@@ -350,7 +360,8 @@ def make_actor(
     out_keys = list(out_keys)
     if len(out_keys) != 1:
         raise ValueError(f"out_keys must be one key (the action mean), got {out_keys}")
-    net = make_actor_net(name, in_features=in_features, out_features=out_features, **moe_kwargs)
+    net = make_actor_net(name, in_features=in_features, out_features=out_features,
+                         input_grad_columns=input_grad_columns, **moe_kwargs)
     if isinstance(net, MoEActorNet):
         return MoEActor(net, in_keys=in_keys, out_keys=out_keys)
     return TensorDictModule(net, in_keys=list(in_keys), out_keys=out_keys)

@@ -54,6 +54,11 @@ PHYS_LATENT_KEY: NestedKey = "phys_latent"
 HISTORY_LATENT_KEY: NestedKey = "history_latent"
 VELOCITY_ESTIMATE_KEY: NestedKey = "velocity_estimate"
 ACTOR_INPUT_KEY: NestedKey = "actor_input"
+# The actor-input columns that come from encoders trained through the actor (the
+# scandots and physics latents, adjacent in the layout); every other column is an
+# observation, so the actor's first layer computes the input gradient of these only.
+TRAINED_INPUT_COLUMNS: slice = slice(layout.actor_input_slice("perception_latent").start,
+                                     layout.actor_input_slice("phys_latent").stop)
 CRITIC_INPUT_KEY: NestedKey = ("critic", "input")
 
 # Actor-input components in layout order, mapped to the TensorDict key that holds
@@ -216,7 +221,8 @@ def make_teacher_policy(
     actor_input = TensorDictModule(
         Concat(), in_keys=list(PHASE1_ACTOR_INPUT_KEYS.values()), out_keys=[ACTOR_INPUT_KEY]
     )
-    actor = make_actor(actor_name, in_keys=(ACTOR_INPUT_KEY,), out_keys=("loc",), **actor_kwargs)
+    actor = make_actor(actor_name, in_keys=(ACTOR_INPUT_KEY,), out_keys=("loc",),
+                       input_grad_columns=TRAINED_INPUT_COLUMNS, **actor_kwargs)
     scale = TensorDictModule(
         AddStateIndependentNormalScale(
             layout.ACTION_DIM, scale_mapping="exp", init_value=math.log(init_action_std)
