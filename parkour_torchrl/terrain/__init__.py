@@ -30,7 +30,7 @@ Public API::
     )
     grid = TerrainGrid(TerrainConfig(), seed=0)
     spec = go2_spec(); grid.add_to_spec(spec)           # the env's model: robot + pool
-    grid.write_tile_fields(batch, sim_ids, rows, cols)  # per-simulation tile, at reset
+    grid.write_tile_fields(sim, sim_ids, rows, cols)    # per-simulation tile (a SimBackend), at reset
     grid.height_at(xy), grid.edge_at(xy)                # batched torch look-ups
     curriculum = Curriculum(grid.num_rows, grid.num_cols)
     course = make_box_course(0.32)                      # the box benchmark, course.box_extent
