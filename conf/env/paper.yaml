@@ -48,4 +48,5 @@ spawn_xy_range: 0.0
 spawn_yaw_range: 0.0
 num_threads: 0
 torch_threads: 1
+compile_step_math: false   # torch.compile of the step math, meant for the GPU; off until scripts/gpu_check.sh has measured it there
 backend: mujoco_warp   # mujoco-warp: on device=cuda the paper's 6144 envs (on the CPU it runs, slowly)

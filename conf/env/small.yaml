@@ -47,4 +47,5 @@ spawn_xy_range: 0.0
 spawn_yaw_range: 0.0
 num_threads: 0
 torch_threads: 1
+compile_step_math: false   # torch.compile of the step math: ~0.8 ms of a 30 ms step here, 10-25 s to compile (2026-12-17)
 backend: mujoco_batch
