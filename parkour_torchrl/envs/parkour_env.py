@@ -24,7 +24,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from typing import Any, Iterator, Mapping
+from typing import TYPE_CHECKING, Any, Iterator, Mapping
 
 import mujoco
 import torch
@@ -46,6 +46,9 @@ from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
 from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
 from parkour_torchrl.utils.config import resolve_device
+
+if TYPE_CHECKING:
+    from parkour_torchrl.sensors.depth_camera import DepthCamera, DepthCameraConfig
 
 #: The MjModel fields every simulation holds its own copy of: its tile's pool geometry
 #: and the randomised physics.
@@ -190,6 +193,17 @@ class ParkourEnv(EnvBase):
             step compiles (10-25 s); on a 2-core CPU it saved ~0.8 ms of a 30 ms step at
             256 envs (2026-12-17), so it is off by default. (Not TorchRL's own
             ``compile=`` of EnvBase, which compiles the whole step around MuJoCo.)
+        depth_camera: a head depth camera per env (off by default): ``True`` for the
+            paper's (:class:`~parkour_torchrl.sensors.DepthCameraConfig` defaults), a
+            config or a dict of its fields. It adds ``"depth"``: float32 metric z-depth
+            (m) of shape ``(num_envs, 1, 120, 160)``, ``far`` (3 m) where nothing is
+            within reach. The mount pose and FOV are drawn per episode (paper Table II),
+            from a generator of their own, so the camera changes no other draw and no
+            physics. A capture is taken every ``update_interval`` (5) policy steps,
+            10 Hz, and the frame the policy sees lags one capture, as EP's depth buffer
+            feeds the previous one (``legged_robot.py``: ``depth_buffer[:, -2]``); the
+            frame is held between captures. At a reset the new episode's first frame
+            is captured at once and shown (EP fills its buffer with it).
         backend: the simulator: a name of
             :data:`~parkour_torchrl.envs.backends.BACKENDS` (``"mujoco_batch"``: MuJoCo C
             on CPU threads, float64; ``"mujoco_warp"``: mujoco-warp on ``device``,
@@ -246,6 +260,7 @@ class ParkourEnv(EnvBase):
         num_threads: int = 0,
         torch_threads: int | None = 1,
         compile_step_math: bool = False,
+        depth_camera: "bool | DepthCameraConfig | Mapping | None" = None,
         backend: str | SimBackend = "mujoco_batch",
         device: torch.device | str | None = None,
         seed: int | None = None,
@@ -293,6 +308,9 @@ class ParkourEnv(EnvBase):
         try:
             self.reward_scales = validate_reward_scales(scales)
             self.randomization = Randomization.from_dict(randomization)
+            from parkour_torchrl.sensors.depth_camera import DepthCamera, DepthCameraConfig  # imports envs
+
+            camera_config = DepthCameraConfig.from_value(depth_camera)
         except ValueError as error:  # already names the term or field: now marked as bad input
             raise ConfigError(str(error)) from None
         self.clip_reward_at_zero = clip_reward_at_zero
@@ -322,6 +340,14 @@ class ParkourEnv(EnvBase):
         self._reader = StateReader(self.indices, self._sim_device)
         self._sim_tiles = torch.full((num_envs, 2), -1, dtype=torch.long)  # (row, col) each sim holds
         self._randomizer = RandomizationWriter(self.sim, self.indices)
+        # its own generator: drawing camera poses leaves every other draw as without it
+        self.depth_camera: DepthCamera | None = None if camera_config is None else DepthCamera(
+            self.sim, camera_config, generator=torch.Generator().manual_seed(self.initial_seed + 2))
+        # the frame the policy is shown and the latest capture (shown from the next one on);
+        # never handed out themselves, so that a transform writing into an output in place
+        # cannot change a later step's frame
+        self._depth_shown: torch.Tensor | None = None
+        self._depth_last: torch.Tensor | None = None
 
         # --- curriculum -------------------------------------------------------------
         self.curriculum_enabled = curriculum is not False
@@ -451,6 +477,10 @@ class ParkourEnv(EnvBase):
             shape=n,
             device=self.device,
         )
+        if self.depth_camera is not None:
+            self.observation_spec[layout.DEPTH_KEY] = Bounded(
+                0.0, self.depth_camera.config.far, shape=(*n, *self.depth_camera.image_shape), dtype=f32,
+                device=self.device)
         self.action_spec = Bounded(-go2.ACTION_CLIP, go2.ACTION_CLIP, shape=(*n, go2.NUM_JOINTS), dtype=f32, device=self.device)
         self.reward_spec = Unbounded(shape=(*n, 1), dtype=f32, device=self.device)
         self.done_spec = Composite(
@@ -589,6 +619,19 @@ class ParkourEnv(EnvBase):
         for buffer in (self._action, self._last_action, self._last_joint_vel, self._last_torque, self._last_contact,
                        self._episode_step, self._stepped):
             buffer.index_fill_(0, env_ids, 0)
+        if self.depth_camera is not None:
+            self._capture_placed(env_ids)
+
+    def _capture_placed(self, env_ids: torch.Tensor) -> None:
+        """New camera poses for ``env_ids`` and their first frame, both shown and kept as the latest capture."""
+        self.depth_camera.reset(env_ids)
+        everyone = env_ids.numel() == self.num_envs
+        image = self.depth_camera.render(None if everyone else env_ids)
+        if everyone:
+            self._depth_shown, self._depth_last = image, image.clone()
+        else:
+            self._depth_shown[env_ids] = image
+            self._depth_last[env_ids] = image
 
     def _reset_joint_positions(self, k: int) -> torch.Tensor:
         """(k, 12) joint positions of robots being reset: the default pose plus EP's reset noise."""
@@ -857,10 +900,15 @@ class ParkourEnv(EnvBase):
                 node.update(leaves)
         if extra is not None:
             root.update(extra)
+        depth = None if self._depth_shown is None else self._depth_shown.clone()  # held over steps: a copy each
+        if depth is not None:
+            root[layout.DEPTH_KEY] = depth
         out = TensorDict._new_unsafe(root, batch_size=batch_size)
         if buffer is self._obs_buf:
             # remembered so that the next partial reset can tell its input holds these views
             self._handed_out = dict(zip(self._obs_slices, views))
+            if depth is not None:
+                self._handed_out[(layout.DEPTH_KEY,)] = depth
         return out
 
     def _observe_all(self) -> torch.Tensor:
@@ -989,6 +1037,10 @@ class ParkourEnv(EnvBase):
                                   dtype=self.sim.qvel.dtype) - 1
             self.sim.qvel[:, self.indices.base_qvel : self.indices.base_qvel + 2] = push * v
 
+        if self.depth_camera is not None and self._global_step % self.depth_camera.config.update_interval == 0:
+            # EP's depth buffer: the policy is handed the previous capture (one capture of lag)
+            self._depth_shown, self._depth_last = self._depth_last, self.depth_camera.render()
+
         done = terminated | truncated
         out = self._obs_tensordict(buf, {"reward": reward.float()[:, None], "done": done[:, None],
                                          "terminated": terminated[:, None], "truncated": truncated[:, None]})
@@ -998,3 +1050,5 @@ class ParkourEnv(EnvBase):
         seed = _fresh_seed() if seed is None else int(seed)
         self._generator.manual_seed(seed)
         self._step_generator.manual_seed(seed + 1)
+        if self.depth_camera is not None:
+            self.depth_camera.generator.manual_seed(seed + 2)

@@ -95,6 +95,8 @@ class DepthCameraConfig:
         far: depth of pixels that see nothing or lie beyond it (m).
         randomize: draw the pose and FOV per episode; ``False`` mounts every camera at
             the centre of each range (the mean position, pitch 22.9 deg, FOV 87 deg).
+        update_interval: policy steps between captures in an env that refreshes the
+            image (EP ``depth.update_interval = 5``: 10 Hz at the 50 Hz policy rate).
 
     Examples:
         >>> DepthCameraConfig().pitch_deg
@@ -116,9 +118,10 @@ class DepthCameraConfig:
     horizontal_fov_deg: tuple[float, float] = (85.0, 89.0)
     far: float = MAX_DEPTH_M
     randomize: bool = True
+    update_interval: int = 5
 
     def __post_init__(self) -> None:
-        for name in ("height", "width"):
+        for name in ("height", "width", "update_interval"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"depth_camera.{name} must be an integer >= 1, got {value!r}")
@@ -340,7 +343,8 @@ class DepthCamera:
     def render(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """(k, 1, H, W) float32 z-depth (m) of ``env_ids`` (``None``: all) at the current state.
 
-        ``far`` where a ray hits nothing or the depth exceeds ``far``. The state and
+        ``far`` where a ray hits nothing, the depth exceeds ``far`` or is not finite (a
+        diverged simulation's pose). The state and
         the physics are unchanged (see :meth:`SimBackend.cast_rays`).
         """
         origins, directions, cosine = self.world_rays(env_ids)
@@ -351,7 +355,7 @@ class DepthCamera:
         """(k, 1, H, W) float32 image from ray distances (k, R) (-1: no hit) and the rays' cosines."""
         depth = distance * cosine
         far = self.config.far
-        depth = torch.where((distance < 0) | (depth > far), torch.full_like(depth, far), depth)
+        depth = torch.where((distance < 0) | ~(depth <= far), torch.full_like(depth, far), depth)  # NaN too
         return depth.to(torch.float32).reshape(-1, *self.image_shape)
 
     def __repr__(self) -> str:
