@@ -181,9 +181,10 @@ def mount_rotation(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -
 def pinhole_directions(horizontal_fov: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """(n, H*W, 3) camera-frame rays through the pixel centres, optical-axis component 1.
 
-    Row-major pixel order (row 0 at the top); x forward, y left, z up. Normalising a
-    ray gives its unit direction; its norm is ``1 / cos`` of its angle to the axis, so
-    a hit at distance ``t`` along the unit ray lies at z-depth ``t / norm``.
+    Row-major pixel order (row 0 at the top); x forward, y left, z up. A ray's norm
+    is ``1 / cos`` of its angle to the axis; cast as it is (MuJoCo's rays are
+    parametric: the hit is ``origin + t * direction``), its ``t`` is the z-depth.
+    :meth:`DepthCamera.world_rays` gives these rays rotated into the world.
 
     Examples:
         >>> d = pinhole_directions(torch.tensor([math.pi / 2]), 2, 2)  # 90 deg: the corners at 45 deg
@@ -254,10 +255,16 @@ class DepthCamera:
         self.angles = torch.zeros(self.num_envs, 3, dtype=dtype, device=device)
         self.horizontal_fov = torch.zeros(self.num_envs, dtype=dtype, device=device)
         self._mount = torch.zeros(self.num_envs, 3, 3, dtype=dtype, device=device)
-        # per env, camera frame: unit pixel rays and their cosines to the optical axis,
-        # computed when the FOV is set, so that a capture only rotates them
-        self._unit_rays = torch.zeros(self.num_envs, self.num_pixels, 3, dtype=dtype, device=device)
-        self._cosine = torch.zeros(self.num_envs, self.num_pixels, dtype=dtype, device=device)
+        # tan(half FOV) / (W / 2) per env, and the pixel centres' offsets from the image
+        # centre (columns, rows): a ray in the camera frame is (1, -col * scale, -row * scale)
+        self._scale = torch.zeros(self.num_envs, dtype=dtype, device=device)
+        self._col_offsets = torch.arange(self.config.width, dtype=dtype, device=device) + 0.5 - self.config.width / 2
+        self._row_offsets = torch.arange(self.config.height, dtype=dtype, device=device) + 0.5 - self.config.height / 2
+        # the world rays of a whole-batch capture, written in place: a fresh (n, R, 3)
+        # tensor cost more in page faults than the add that fills it (~70 of ~100 ms at
+        # 192 envs, 2026-12-17)
+        self._directions = torch.empty(self.num_envs, self.config.height, self.config.width, 3, dtype=dtype,
+                                       device=device)
         self.reset()
 
     @property
@@ -317,46 +324,51 @@ class DepthCamera:
         roll, pitch, yaw = self.angles[ids].unbind(-1)
         self._mount[ids] = mount_rotation(roll, pitch, yaw)
         if horizontal_fov is not None:
-            rays = pinhole_directions(self.horizontal_fov[ids], self.config.height, self.config.width)
-            cosine = rays.norm(dim=-1).reciprocal()
-            self._unit_rays[ids] = rays * cosine[..., None]
-            self._cosine[ids] = cosine
+            self._scale[ids] = torch.tan(self.horizontal_fov[ids] / 2) / (self.config.width / 2)
 
     # ------------------------------------------------------------------ rays
-    def world_rays(self, env_ids: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The cameras' rays in the world at the current state.
+    def world_rays(self, env_ids: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The cameras' pixel rays in the world at the current state.
 
         Returns:
-            ``(origins (k, 1, 3), directions (k, R, 3) unit, cosine (k, R))``: the
-            camera centres, the unit pixel rays, and the cosine of each ray's angle to
-            the optical axis (a distance along the ray times it is the z-depth).
+            ``(origins (k, 1, 3), directions (k, R, 3))``: the camera centres and, per
+            pixel, the world direction whose optical-axis component is 1 (not a unit
+            vector), so that ``origin + t * direction`` lies at z-depth ``t``. For all
+            envs, ``directions`` is a buffer the next call overwrites.
         """
         sel = slice(None) if env_ids is None else env_ids.to(self.position.device)
         base = self.sim.qpos[sel, self._qpos_adr : self._qpos_adr + 7]
         quat = base[:, 3:]
         rotation = quat_to_matrix(quat / quat.norm(dim=-1, keepdim=True))  # body -> world
         origins = base[:, :3] + (rotation @ self.position[sel, :, None])[..., 0]
-        camera = rotation @ self._mount[sel]  # camera -> world
-        directions = torch.bmm(self._unit_rays[sel], camera.transpose(1, 2))
-        return origins[:, None, :], directions, self._cosine[sel]
+        camera = rotation @ self._mount[sel]  # camera -> world; columns: forward, left, up
+        scale = self._scale[sel, None, None]
+        # (forward + column offset * left) per column plus (row offset * up) per row: one
+        # (k, H, W, 3) broadcast add; a batched 3 x 3 matmul of every pixel's camera-frame
+        # ray measured ~3x slower (160 vs ~50 ms at 192 envs, 2 busy cores, 2026-12-17)
+        columns = camera[:, None, :, 0] - self._col_offsets[None, :, None] * (scale * camera[:, None, :, 1])
+        rows = -self._row_offsets[None, :, None] * (scale * camera[:, None, :, 2])
+        out = self._directions if env_ids is None else None
+        directions = torch.add(columns[:, None, :, :], rows[:, :, None, :], out=out)
+        return origins[:, None, :], directions.reshape(-1, self.num_pixels, 3)
 
     def render(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """(k, 1, H, W) float32 z-depth (m) of ``env_ids`` (``None``: all) at the current state.
 
         ``far`` where a ray hits nothing, the depth exceeds ``far`` or is not finite (a
-        diverged simulation's pose). The state and
-        the physics are unchanged (see :meth:`SimBackend.cast_rays`).
+        diverged simulation's pose). The state and the physics are unchanged (see
+        :meth:`SimBackend.cast_rays`).
         """
-        origins, directions, cosine = self.world_rays(env_ids)
-        distance = self.sim.cast_rays(origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
-        return self.assemble(distance.to(cosine), cosine)
+        origins, directions = self.world_rays(env_ids)
+        # the rays' axis component is 1: the cast's parameter is the z-depth itself
+        depth = self.sim.cast_rays(origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
+        return self.assemble(depth)
 
-    def assemble(self, distance: torch.Tensor, cosine: torch.Tensor) -> torch.Tensor:
-        """(k, 1, H, W) float32 image from ray distances (k, R) (-1: no hit) and the rays' cosines."""
-        depth = distance * cosine
+    def assemble(self, depth: torch.Tensor) -> torch.Tensor:
+        """(k, 1, H, W) float32 image from per-pixel z-depths (k, R), -1 where nothing was hit."""
+        depth = depth.to(torch.float32)
         far = self.config.far
-        depth = torch.where((distance < 0) | ~(depth <= far), torch.full_like(depth, far), depth)  # NaN too
-        return depth.to(torch.float32).reshape(-1, *self.image_shape)
+        return depth.masked_fill((depth < 0) | ~(depth <= far), far).reshape(-1, *self.image_shape)  # NaN too
 
     def __repr__(self) -> str:
         c = self.config

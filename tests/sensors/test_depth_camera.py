@@ -13,7 +13,8 @@ from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.envs.backends import make_backend
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import build_go2_model, go2_spec
-from parkour_torchrl.sensors import DepthCamera, DepthCameraConfig
+from parkour_torchrl.envs.state import quat_to_matrix
+from parkour_torchrl.sensors import DepthCamera, DepthCameraConfig, pinhole_directions
 
 BASE_HEIGHT = 0.42
 FIXED = DepthCameraConfig(randomize=False)
@@ -142,7 +143,7 @@ def test_the_robot_is_invisible_to_its_camera_even_from_inside_the_base():
     depth = camera.render()
     # from the base's centre the first hit is the ground, 0.42 m below, not the base box
     torch.testing.assert_close(_centre_pixels(depth), torch.full((1, 1, 2, 2), BASE_HEIGHT), atol=1e-5, rtol=0)
-    origins, directions, _ = camera.world_rays()
+    origins, directions = camera.world_rays()
     assert (sim.cast_rays(origins, directions) < 0.1).all()  # without the exclusion the base box is hit
     # only the ray group moved: collisions do not read it
     assert sim.env_model(0).geom_group[0] == 0  # the ground plane stays in group 0
@@ -158,6 +159,21 @@ def test_cast_rays_of_some_envs_and_misses():
     assert dist.shape == (2, 2) and dist.dtype == torch.float64
     torch.testing.assert_close(dist[:, 0], torch.tensor([1.0, BASE_HEIGHT], dtype=torch.float64))
     assert (dist[:, 1] == -1).all()  # up: nothing there
+    # rays are parametric, as mj_ray's: a direction twice as long meets the ground at half the t
+    half = sim.cast_rays(origins, 2 * directions)
+    torch.testing.assert_close(half[:, 0], torch.tensor([BASE_HEIGHT, 1.0, BASE_HEIGHT], dtype=torch.float64) / 2)
+
+
+def test_world_rays_are_the_pinhole_rays_rotated_by_body_and_mount():
+    sim = make_backend("mujoco_batch", build_go2_model(), 3, num_threads=1)
+    _place_base(sim, [1.0, 2.0, BASE_HEIGHT], yaw=0.7)
+    sim.qpos[1, 3:7] = torch.tensor([0.9, 0.1, -0.2, 0.3], dtype=torch.float64) / math.sqrt(0.95)  # tilted too
+    camera = DepthCamera(sim, DepthCameraConfig(height=6, width=8), generator=torch.Generator().manual_seed(2))
+    origins, directions = camera.world_rays()
+    body = quat_to_matrix(sim.qpos[:, 3:7])
+    expected = torch.bmm(pinhole_directions(camera.horizontal_fov, 6, 8), (body @ camera._mount).transpose(1, 2))
+    torch.testing.assert_close(directions, expected)
+    torch.testing.assert_close(origins[:, 0], sim.qpos[:, :3] + (body @ camera.position[:, :, None])[..., 0])
 
 
 def test_rendering_between_steps_leaves_the_physics_bitwise_unchanged():

@@ -127,15 +127,17 @@ class SimBackend(abc.ABC):
         Args:
             origins: (k, R, 3) or (k, 1, 3) ray origins (m, world frame), one row per
                 environment of ``env_ids``.
-            directions: (k, R, 3) unit ray directions (world frame).
+            directions: (k, R, 3) ray directions (world frame), not necessarily unit.
             exclude_tree: a body whose geoms, and those of every body below it, no ray
                 hits (the robot's root body: a sensor mounted on the robot never sees
                 the robot); ``None`` excludes nothing.
             env_ids: the environments (sorted long tensor), ``None`` for all.
 
         Returns:
-            (k, R) distances (m) in :attr:`dtype` on :attr:`device`; -1 where a ray
-            hits nothing (MuJoCo's convention).
+            (k, R) in :attr:`dtype` on :attr:`device`: per ray the ``t >= 0`` at which
+            ``origin + t * direction`` first meets a geom (the distance in metres for a
+            unit direction), -1 where it meets none; MuJoCo's ``mj_ray`` convention,
+            which both simulator cores follow for every geom type.
 
         Raises:
             NotImplementedError: a backend that cannot cast rays.
