@@ -18,6 +18,7 @@ from parkour_torchrl.sensors import DepthCamera, DepthCameraConfig, pinhole_dire
 
 BASE_HEIGHT = 0.42
 FIXED = DepthCameraConfig(randomize=False)
+SMALL_GRID = {"num_rows": 2, "num_cols": 6}
 
 
 def _rot_y(angle: float) -> np.ndarray:
@@ -180,7 +181,7 @@ def test_rendering_between_steps_leaves_the_physics_bitwise_unchanged():
     """Batch.ray reruns kinematics in each simulation; the trajectory must not notice."""
 
     def rollout(render: bool) -> tuple[torch.Tensor, int]:
-        env = ParkourEnv(4, terrain={"num_rows": 2, "num_cols": 6}, num_threads=1, seed=0)
+        env = ParkourEnv(4, terrain=SMALL_GRID, num_threads=1, seed=0)
         camera = DepthCamera(env.sim, DepthCameraConfig(height=30, width=40), generator=torch.Generator().manual_seed(0))
         generator = torch.Generator().manual_seed(1)
         td = env.reset()
@@ -226,3 +227,19 @@ def test_config_from_value_and_mount_errors():
         DepthCamera(sim, DepthCameraConfig(body="FL_thigh"))
     with pytest.raises(ValueError, match="'head' is not a body of the model"):
         DepthCamera(sim, DepthCameraConfig(body="head"))
+
+
+@pytest.mark.parametrize("roughness", [None, (0.02, 0.06)], ids=["boxes", "height_fields"])
+def test_the_ray_parameter_is_the_z_depth_on_every_terrain(roughness):
+    """Casting the axis-normalised rays equals casting unit rays and scaling by the cosine."""
+    terrain = dict(SMALL_GRID, **({} if roughness is None else {"roughness": roughness}))
+    env = ParkourEnv(3, terrain=terrain, num_threads=1, seed=0)
+    camera = DepthCamera(env.sim, DepthCameraConfig(height=30, width=40), generator=torch.Generator().manual_seed(0))
+    origins, directions = camera.world_rays()
+    norm = directions.norm(dim=-1)
+    depth = env.sim.cast_rays(origins, directions, exclude_tree=camera.body_id)
+    length = env.sim.cast_rays(origins, directions / norm[..., None], exclude_tree=camera.body_id)
+    hit = length >= 0
+    assert torch.equal(depth >= 0, hit) and hit.float().mean() > 0.5
+    torch.testing.assert_close(depth[hit], length[hit] / norm[hit], atol=1e-9, rtol=0)
+    assert (env.mj_model.nhfield > 0) == (roughness is not None)
