@@ -1,7 +1,8 @@
 # The embedded small CPU default: enough envs on an easy, small grid for a PPO run of
 # minutes on 2 cores that learns to move forward, not to walk. Measured 2026-12-15, the
 # deterministic MoE policy in 10 s episodes on this grid: after the default 100
-# iterations it lurches 1.05 m and falls in 94% of the episodes; after 300 it moves
+# iterations it lurches 1.05 m and falls in 94% of the episodes (2026-12-17's code:
+# 1.57 m, 66%); after 300 it moves
 # 2.12 m and falls in 35% (zero actions: -0.04 m, 1%). See the README's Results.
 # Every key except `name` is a ParkourEnv keyword argument:
 #   ParkourEnv(**cfg_without_name, device=..., seed=...)
