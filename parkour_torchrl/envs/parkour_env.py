@@ -14,7 +14,8 @@ GIL released). The env composes separate parts, each in its own module:
 Observation keys (batch ``[num_envs]``, float32), widths from :mod:`parkour_torchrl.layout`:
 ``("proprio", c)`` for each proprio component, ``"heading"`` (2), ``"scandots"`` (132),
 ``"priv_phys"`` (29), ``"priv_robot"`` (9), ``("critic", "proprio")`` (48, noise-free),
-``("reward_terms", term)`` (1 each) and ``"episode_distance"`` (1). The env itself adds
+``("reward_terms", term)`` (1 each) and ``"episode_distance"`` (1); with ``depth_camera``
+also ``"depth"`` (1, 120, 160). The env itself adds
 no observation noise: the noise of paper Table II is a transform on the actor's keys,
 which leaves ``("critic", "proprio")`` clean.
 """

@@ -327,8 +327,9 @@ class MujocoWarpBackend(SimBackend):
         k = n if ids is None else ids.numel()
         pnt = origins.detach().to(device=self._device, dtype=torch.float32).expand(k, num_rays, 3)
         vec = directions.detach().to(device=self._device, dtype=torch.float32).expand(k, num_rays, 3)
-        if ids is not None and k < n:
-            # the other worlds cast a ray up from far above everything: it hits nothing
+        if ids is not None:
+            # row i of the kernel's input is world i; the worlds not asked for cast a ray
+            # up from far above everything, which hits nothing
             full_pnt = pnt.new_zeros(n, num_rays, 3)
             full_pnt[..., 2] = 1e6
             full_vec = torch.zeros_like(full_pnt)
