@@ -389,11 +389,11 @@ class ParkourEnv(EnvBase):
         self._tile_index = torch.zeros(n, dtype=torch.long, device=dev)  # row * num_cols + col, the same
         self._scan_offsets = obs_fns.scandot_offsets(f64).to(dev)
         # everything a step computes after the physics, for all envs at once
-        self._step_math = StepMath(
-            self.reward_scales, self.clip_reward_at_zero, self.dt, compile=compile_step_math, dtype=f64, device=dev,
-            max_roll=self.max_roll, max_pitch=self.max_pitch, min_base_height=self.min_base_height,
-            max_episode_steps=self.max_episode_steps, reach_radius=goal_reach_radius,
-            reach_delay_steps=int(round(goal_reach_delay_s / self.dt)))
+        self._step_math_kwargs = dict(
+            dtype=f64, device=dev, max_roll=self.max_roll, max_pitch=self.max_pitch,
+            min_base_height=self.min_base_height, max_episode_steps=self.max_episode_steps,
+            reach_radius=goal_reach_radius, reach_delay_steps=int(round(goal_reach_delay_s / self.dt)))
+        self._step_math = self._make_step_math(compile_step_math)
         self._global_step = 0
         self._push_steps = None
         if self.randomization.push_interval_s is not None:
@@ -1046,6 +1046,38 @@ class ParkourEnv(EnvBase):
         out = self._obs_tensordict(buf, {"reward": reward.float()[:, None], "done": done[:, None],
                                          "terminated": terminated[:, None], "truncated": truncated[:, None]})
         return self._to_device(out)
+
+    def _make_step_math(self, compiled: bool) -> StepMath:
+        return StepMath(self.reward_scales, self.clip_reward_at_zero, self.dt, compile=compiled,
+                        **self._step_math_kwargs)
+
+    def compile(self, **kwargs: Any) -> "ParkourEnv":
+        """Compile what of a step torch can trace: the step math (``compile_step_math=True``); returns ``self``.
+
+        TorchRL's ``EnvBase.compile`` (also reached by ``ParkourEnv(..., compile=True)``)
+        would trace the whole ``step_and_maybe_reset``, which breaks its graph at every
+        MuJoCo call; here the math after the physics is compiled into one graph
+        (:class:`~parkour_torchrl.envs.step_math.StepMath`, static shapes, fullgraph)
+        instead. :meth:`eager` undoes it.
+
+        Raises:
+            ConfigError: for any ``torch.compile`` keyword: the step math's settings are fixed.
+        """
+        if kwargs:
+            raise ConfigError(f"ParkourEnv.compile compiles its step math with fixed settings (fullgraph, static "
+                              f"shapes) and takes no torch.compile arguments; got {sorted(kwargs)}")
+        self._step_math = self._make_step_math(True)
+        return self
+
+    def eager(self) -> "ParkourEnv":
+        """Run the step math eagerly again (undoes :meth:`compile`); returns ``self``."""
+        self._step_math = self._make_step_math(False)
+        return self
+
+    @property
+    def step_math_compiled(self) -> bool:
+        """Whether the step math runs through ``torch.compile``."""
+        return self._step_math.compiled
 
     def _set_seed(self, seed: int | None) -> None:
         seed = _fresh_seed() if seed is None else int(seed)

@@ -185,3 +185,17 @@ def test_parkour_env_with_compiled_step_math_matches_eager():
             torch.testing.assert_close(compiled[key], eager[key], rtol=1e-6, atol=1e-6, msg=lambda m: f"{key}: {m}")
         else:
             assert torch.equal(compiled[key], eager[key]), key
+
+
+def test_parkour_env_compile_switches_the_step_math_not_the_whole_step():
+    from parkour_torchrl.envs import ParkourEnv
+    from parkour_torchrl.errors import ConfigError
+
+    env = ParkourEnv(2, terrain={"num_rows": 2, "num_cols": 6}, num_threads=1, seed=0)
+    assert not env.step_math_compiled
+    assert env.compile() is env and env.step_math_compiled
+    assert env.eager() is env and not env.step_math_compiled
+    built = ParkourEnv(2, terrain={"num_rows": 2, "num_cols": 6}, num_threads=1, seed=0, compile=True)
+    assert built.step_math_compiled  # TorchRL's constructor keyword reaches ParkourEnv.compile
+    with pytest.raises(ConfigError, match="mode"):
+        env.compile(mode="reduce-overhead")
