@@ -88,3 +88,21 @@ def test_bad_camera_settings_are_config_errors():
         _env({"pitch_deg": (30.0, 20.0)})
     with pytest.raises(ConfigError, match=r"depth_camera must be a bool, a DepthCameraConfig"):
         _env("yes")
+
+
+def test_the_papers_depth_pipeline_runs_on_the_env_through_partial_resets():
+    from torchrl.envs import TransformedEnv
+
+    from parkour_torchrl.transforms import make_depth_pipeline
+
+    env = TransformedEnv(_env(True, num_envs=4), make_depth_pipeline("train", seed=0))
+    assert env.observation_spec["depth"].shape == (4, 1, 58, 87)
+    generator = torch.Generator().manual_seed(1)
+    td = env.reset()
+    resets = 0
+    for _ in range(40):  # the rollout of the physics test above: envs fall and reset
+        td["action"] = 2.0 * (2 * torch.rand(4, go2.NUM_JOINTS, generator=generator) - 1)
+        out, td = env.step_and_maybe_reset(td)
+        resets += int(out["next", "done"].sum())
+        assert td["depth"].shape == (4, 1, 58, 87) and td["depth"].abs().max() <= 0.5
+    assert resets > 0
