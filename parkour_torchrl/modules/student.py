@@ -1,0 +1,360 @@
+"""The phase-2 (deployable) depth student, distilled from a teacher by DAgger.
+
+The student is a copy of the teacher's actor (MoE or MLP, its weights) reading the
+same 591-wide input (:data:`parkour_torchrl.layout.ACTOR_INPUT_LAYOUT`), with every
+privileged part replaced by an estimate from the robot's own sensors::
+
+    actor_proprio (48, noisy) | heading (2: estimated yaw where |delta_yaw| < 0.6, else oracle)
+    | depth_latent (32, DepthEncoder: CNN + GRU) | phys_latent (20, the teacher's ROA history encoder)
+    | robot_latent (9, the teacher's velocity estimator, zero padded) | proprio_history (480, noisy)
+
+As in Extreme Parkour (EP, ``rsl_rl/runners/on_policy_runner.py``, ``learn_vision``):
+the depth encoder's yaw head estimates the heading, which replaces the oracle
+heading in the actor input only for the envs whose ``delta_yaw_ok`` holds (EP,
+``legged_gym/envs/base/legged_robot.py``, ``step``), and it enters the actor input
+detached (``yaw.detach()``), so that the heading is trained by the yaw loss alone.
+The student acts with the actor's mean (EP's ``depth_actor`` has no sampling).
+
+The GRU's state travels in the tensordict (TorchRL's
+:class:`~torchrl.modules.GRUModule`): add :class:`~torchrl.envs.InitTracker` and
+:meth:`StudentModel.make_tensordict_primer` to the env (:func:`student_env_transforms`
+does both, with the train-mode depth pipeline), and run a loss over ``(envs, time)``
+segments under :func:`torchrl.modules.set_recurrent_mode` (the DAgger loss does).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.envs import Compose, InitTracker, TensorDictPrimer
+
+from parkour_torchrl import layout
+from parkour_torchrl.errors import CheckpointError
+from parkour_torchrl.modules.actors import MoEActor
+from parkour_torchrl.modules.encoders import DepthEncoder
+from parkour_torchrl.modules.teacher import (
+    ACTOR_PROPRIO_KEY,
+    PROPRIO_HISTORY_KEY,
+    Concat,
+    TeacherModel,
+    teacher_env_transforms,
+)
+
+__all__ = [
+    "DEPTH_GRU_STATE_KEY",
+    "DEPTH_LATENT_KEY",
+    "EstimatedHeading",
+    "STUDENT_ACTION_KEY",
+    "STUDENT_ACTOR_INPUT_KEY",
+    "STUDENT_HEADING_KEY",
+    "STUDENT_PHYS_LATENT_KEY",
+    "STUDENT_ROBOT_LATENT_KEY",
+    "StudentModel",
+    "YAW_ESTIMATE_KEY",
+    "YAW_OK_KEY",
+    "YAW_REPLACE_THRESHOLD",
+    "load_teacher_checkpoint",
+    "student_env_transforms",
+]
+
+# EP legged_robot.py, step: extras["delta_yaw_ok"] = delta_yaw < 0.6.
+YAW_REPLACE_THRESHOLD: float = 0.6
+
+DEPTH_LATENT_KEY: NestedKey = "depth_latent"
+YAW_ESTIMATE_KEY: NestedKey = "yaw_estimate"
+DEPTH_GRU_STATE_KEY: NestedKey = "depth_gru_state"
+STUDENT_HEADING_KEY: NestedKey = ("student", "heading")
+YAW_OK_KEY: NestedKey = ("student", "yaw_ok")
+STUDENT_PHYS_LATENT_KEY: NestedKey = ("student", "phys_latent")
+STUDENT_ROBOT_LATENT_KEY: NestedKey = ("student", "robot_latent")
+STUDENT_ACTOR_INPUT_KEY: NestedKey = ("student", "actor_input")
+STUDENT_ACTION_KEY: NestedKey = "action"
+
+# Actor-input components in layout order, mapped to the key that holds each in phase 2.
+PHASE2_ACTOR_INPUT_KEYS: dict[str, NestedKey] = {
+    "proprio": ACTOR_PROPRIO_KEY,
+    "heading": STUDENT_HEADING_KEY,
+    "perception_latent": DEPTH_LATENT_KEY,
+    "phys_latent": STUDENT_PHYS_LATENT_KEY,
+    "robot_latent": STUDENT_ROBOT_LATENT_KEY,
+    "proprio_history": PROPRIO_HISTORY_KEY,
+}
+assert tuple(PHASE2_ACTOR_INPUT_KEYS) == tuple(name for name, _ in layout.ACTOR_INPUT_LAYOUT)
+
+
+class EstimatedHeading(nn.Module):
+    """The student's heading: the estimated yaw where ``|delta_yaw| < threshold``, else the oracle's.
+
+    The test reads the oracle's first entry (delta_yaw to the current goal) and both
+    entries are replaced together, as EP does (``obs_student[delta_yaw_ok, 6:8] =
+    yaw.detach()[delta_yaw_ok]``, ``on_policy_runner.py``, ``learn_vision``). EP's
+    own test is one-sided (``delta_yaw < 0.6``), which also replaces the heading for
+    any large *negative* delta_yaw; here it is symmetric, ``|delta_yaw| < 0.6``. With
+    ``threshold=math.inf`` the estimate is used everywhere (deployment: no oracle).
+
+    Args:
+        threshold: the bound on ``|delta_yaw|`` below which the estimate is used.
+
+    Examples:
+        >>> import torch
+        >>> heading, ok = EstimatedHeading()(torch.tensor([[0.1, 0.2], [1.0, 0.9]]), torch.zeros(2, 2))
+        >>> heading, ok.squeeze(-1)
+        (tensor([[0.0000, 0.0000],
+                [1.0000, 0.9000]]), tensor([ True, False]))
+    """
+
+    def __init__(self, threshold: float = YAW_REPLACE_THRESHOLD) -> None:
+        super().__init__()
+        if not threshold > 0:
+            raise ValueError(f"threshold must be > 0, got {threshold}")
+        self.threshold = float(threshold)
+
+    def forward(self, oracle: torch.Tensor, estimate: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        ok = oracle[..., :1].abs() < self.threshold
+        # detached: EP trains the yaw head by the yaw loss only, not through the actor
+        return torch.where(ok, estimate.detach(), oracle), ok
+
+
+class _PadToRobotLatent(nn.Module):
+    # The velocity estimate (3) padded with zeros to the robot latent (9), as priv_robot is.
+    def __init__(self, estimator: nn.Module) -> None:
+        super().__init__()
+        self.estimator = estimator
+
+    def forward(self, proprio: torch.Tensor) -> torch.Tensor:
+        velocity = self.estimator(proprio)
+        return nn.functional.pad(velocity, (0, layout.ROBOT_LATENT_DIM - velocity.shape[-1]))
+
+
+def load_teacher_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> TeacherModel:
+    """The :class:`TeacherModel` of a teacher-recipe checkpoint, or a :class:`CheckpointError` naming ``path``.
+
+    Refuses a missing or unreadable file, a checkpoint without networks, and one of
+    another kind of model (a student's), before anything else is built.
+
+    Examples:
+        >>> load_teacher_checkpoint("/nonexistent/last.pt")
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.CheckpointNotFoundError: no teacher checkpoint at /nonexistent/last.pt
+    """
+    from parkour_torchrl.errors import CheckpointNotFoundError
+    from parkour_torchrl.utils.checkpoint import load_checkpoint, load_model_state
+
+    if not Path(path).is_file():
+        raise CheckpointNotFoundError(f"no teacher checkpoint at {path}")
+    checkpoint = load_checkpoint(path)
+    config = checkpoint.get("model_config")
+    if not isinstance(config, Mapping) or "model" not in checkpoint:
+        raise CheckpointError(f"{path} is not a teacher checkpoint: it holds no 'model'/'model_config' entry")
+    kind = config.get("kind", "teacher")
+    if kind != "teacher":
+        raise CheckpointError(f"{path} is a {kind} checkpoint, not a teacher checkpoint of recipes/ppo_teacher.py")
+    try:
+        model = TeacherModel.from_config(config)
+    except (ValueError, TypeError) as err:
+        raise CheckpointError(f"{path} is not a teacher checkpoint: its model_config does not build one ({err})") from err
+    load_model_state(model, checkpoint, path=path)
+    return model.to(map_location)
+
+
+class StudentModel(nn.Module):
+    """The depth student: a copy of the teacher's actor on depth, ROA and estimated velocity.
+
+    Attributes:
+        depth_encoder: the :class:`~parkour_torchrl.modules.DepthEncoder` (CNN + GRU
+            hidden 512, Tanh latent 32 and ``1.5 * tanh`` yaw 2; new weights).
+        history_encoder: a copy of the teacher's ROA history encoder, writing
+            :data:`STUDENT_PHYS_LATENT_KEY`; trained by DAgger (EP's ``depth_actor``
+            is a deep copy of the actor, its history encoder included).
+        velocity_estimator: a copy of the teacher's velocity estimator, padded to 9,
+            writing :data:`STUDENT_ROBOT_LATENT_KEY`; frozen (its parameters do not
+            require grad): it was fit to the true velocity in phase 1, and DAgger's
+            action loss would turn its output into something that is no velocity.
+        actor: a copy of the teacher's actor network (MoE or MLP) reading
+            :data:`STUDENT_ACTOR_INPUT_KEY`, writing ``"action"`` (and ``("moe", ...)``).
+        policy: all of the above in order (a :class:`~tensordict.nn.TensorDictSequential`),
+            the module a collector runs.
+        config: the plain-dict configuration accepted by :meth:`from_config`.
+
+    Reads ``"depth"`` (processed, ``(..., 1, 58, 87)``), ``("actor", "proprio")``,
+    ``("actor", "proprio_history")``, ``"heading"`` (the oracle: only where
+    ``|delta_yaw| >= yaw_threshold``), ``"is_init"`` and ``"depth_gru_state"``; writes
+    ``"depth_latent"``, ``"yaw_estimate"``, ``("next", "depth_gru_state")``, the
+    ``("student", ...)`` entries and ``"action"``.
+
+    Args:
+        teacher: the teacher whose networks are copied (left unchanged).
+        hidden_size: the GRU's hidden size (512).
+        yaw_threshold: see :class:`EstimatedHeading`; ``math.inf`` always uses the estimate.
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.modules.teacher import TeacherModel, example_teacher_observation
+        >>> teacher = TeacherModel("mlp_small")
+        >>> student = StudentModel.from_teacher(teacher)
+        >>> td = example_teacher_observation(4)
+        >>> td["depth"] = torch.zeros(4, 1, 58, 87)
+        >>> td["is_init"] = torch.ones(4, 1, dtype=torch.bool)
+        >>> td = student.policy(td)
+        >>> td["action"].shape, td["yaw_estimate"].shape, td["next", "depth_gru_state"].shape
+        (torch.Size([4, 12]), torch.Size([4, 2]), torch.Size([4, 1, 512]))
+        >>> clone = StudentModel.from_config(student.config)
+        >>> clone.load_state_dict(student.state_dict())
+        <All keys matched successfully>
+    """
+
+    def __init__(
+        self,
+        teacher: TeacherModel,
+        *,
+        hidden_size: int = 512,
+        yaw_threshold: float = YAW_REPLACE_THRESHOLD,
+    ) -> None:
+        super().__init__()
+        self.depth_encoder = DepthEncoder(
+            proprio_key=ACTOR_PROPRIO_KEY, latent_key=DEPTH_LATENT_KEY, yaw_key=YAW_ESTIMATE_KEY,
+            recurrent_state_key=DEPTH_GRU_STATE_KEY, hidden_size=hidden_size,
+        )
+        self.history_encoder = TensorDictModule(
+            copy.deepcopy(teacher.history_encoder.module), in_keys=[PROPRIO_HISTORY_KEY],
+            out_keys=[STUDENT_PHYS_LATENT_KEY],
+        )
+        self.velocity_estimator = TensorDictModule(
+            _PadToRobotLatent(copy.deepcopy(teacher.velocity_estimator.module)), in_keys=[ACTOR_PROPRIO_KEY],
+            out_keys=[STUDENT_ROBOT_LATENT_KEY],
+        )
+        self.velocity_estimator.requires_grad_(False)
+        self.heading = TensorDictModule(
+            EstimatedHeading(yaw_threshold), in_keys=[layout.HEADING_KEY, YAW_ESTIMATE_KEY],
+            out_keys=[STUDENT_HEADING_KEY, YAW_OK_KEY],
+        )
+        actor_input = TensorDictModule(
+            Concat(), in_keys=list(PHASE2_ACTOR_INPUT_KEYS.values()), out_keys=[STUDENT_ACTOR_INPUT_KEY]
+        )
+        self.actor = _copy_actor(teacher.actor)
+        self.policy = TensorDictSequential(
+            self.depth_encoder, self.history_encoder, self.velocity_estimator, self.heading, actor_input, self.actor
+        )
+        self.config: dict[str, Any] = {
+            "kind": "student",
+            "actor_name": teacher.config["actor_name"],
+            "actor_kwargs": dict(teacher.config["actor_kwargs"]),
+            "teacher_config": copy.deepcopy(dict(teacher.config)),
+            "hidden_size": hidden_size,
+            "yaw_threshold": float(yaw_threshold),
+        }
+
+    @property
+    def name(self) -> str:
+        return self.config["actor_name"]
+
+    @classmethod
+    def from_teacher(
+        cls,
+        teacher: TeacherModel | str | Path,
+        *,
+        hidden_size: int = 512,
+        yaw_threshold: float = YAW_REPLACE_THRESHOLD,
+    ) -> StudentModel:
+        """A student initialised from a teacher, given as a :class:`TeacherModel` or a checkpoint path.
+
+        Args:
+            teacher: the teacher, or its checkpoint (``checkpoints/last.pt`` of
+                ``recipes/ppo_teacher.py``, or a weights-only copy).
+            hidden_size: the GRU's hidden size.
+            yaw_threshold: see :class:`EstimatedHeading`.
+
+        Raises:
+            CheckpointError: a missing, unreadable or non-teacher checkpoint, naming the path.
+        """
+        if not isinstance(teacher, TeacherModel):
+            teacher = load_teacher_checkpoint(teacher)
+        device = next(teacher.parameters()).device
+        return cls(teacher, hidden_size=hidden_size, yaw_threshold=yaw_threshold).to(device)
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> StudentModel:
+        """Rebuilds the networks described by ``config`` (see :attr:`config`; the weights are new)."""
+        if config.get("kind") != "student" or "teacher_config" not in config:
+            raise ValueError(f"not a student model config: {dict(config)}")
+        return cls(TeacherModel.from_config(config["teacher_config"]), hidden_size=config.get("hidden_size", 512),
+                   yaw_threshold=config.get("yaw_threshold", YAW_REPLACE_THRESHOLD))
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> StudentModel:
+        """The student of a ``recipes/student.py`` checkpoint, with its weights."""
+        from parkour_torchrl.utils.checkpoint import load_checkpoint, load_model_state
+
+        checkpoint = load_checkpoint(path)
+        config = checkpoint.get("model_config")
+        if not isinstance(config, Mapping) or config.get("kind") != "student":
+            raise CheckpointError(f"{path} is not a student checkpoint of recipes/student.py")
+        model = cls.from_config(config)
+        load_model_state(model, checkpoint, path=path)
+        return model.to(map_location)
+
+    def make_tensordict_primer(self) -> TensorDictPrimer:
+        """The :class:`~torchrl.envs.TensorDictPrimer` that puts the zero GRU state in the env's reset."""
+        return self.depth_encoder.make_tensordict_primer()
+
+    def trainable_parameters(self) -> list[nn.Parameter]:
+        """What DAgger trains (EP's ``depth_actor_optimizer``): depth encoder, history encoder and actor."""
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def deploy(self) -> StudentModel:
+        """Switches the heading to the estimate everywhere (no oracle on the robot) and to eval mode."""
+        self.heading.module.threshold = math.inf
+        return self.eval()
+
+
+def _copy_actor(actor: TensorDictModuleBase) -> TensorDictModuleBase:
+    # A copy of the teacher's actor network, rewired to the student's input and "action".
+    # The first layer keeps the teacher's input-gradient columns (perception and physics
+    # latents): those are the student's trained inputs too (the heading enters detached,
+    # the velocity estimator is frozen).
+    if isinstance(actor, MoEActor):
+        return MoEActor(copy.deepcopy(actor.net), in_keys=[STUDENT_ACTOR_INPUT_KEY], out_keys=[STUDENT_ACTION_KEY])
+    if isinstance(actor, TensorDictModule):
+        return TensorDictModule(copy.deepcopy(actor.module), in_keys=[STUDENT_ACTOR_INPUT_KEY],
+                                out_keys=[STUDENT_ACTION_KEY])
+    raise TypeError(f"cannot copy a teacher actor of type {type(actor).__name__}")
+
+
+def student_env_transforms(
+    student: StudentModel,
+    *,
+    noise: bool = True,
+    depth_mode: str = "train",
+    depth_seed: int | None = None,
+) -> Compose:
+    """The env transforms the student needs, after a ``ParkourEnv(depth_camera=True)``.
+
+    In order: the teacher's proprio transforms (:func:`teacher_env_transforms`: the
+    paper's noise and contact flips with ``noise``, the noisy proprio vector and its
+    history, episode return and length), the depth pipeline
+    (:func:`~parkour_torchrl.transforms.make_depth_pipeline`, ``"train"``: EP's noisy
+    depth for DAgger; ``"deploy"``: the robot's), torchrl's
+    :class:`~torchrl.envs.InitTracker` (``"is_init"``, where the GRU state restarts)
+    and the student's GRU-state primer.
+
+    Examples:
+        >>> from parkour_torchrl.modules.teacher import TeacherModel
+        >>> t = student_env_transforms(StudentModel(TeacherModel("mlp_small")))
+        >>> [type(x).__name__ for x in t][-3:]
+        ['DepthPipeline', 'InitTracker', 'TensorDictPrimer']
+    """
+    from parkour_torchrl.transforms import make_depth_pipeline
+
+    transforms = teacher_env_transforms(noise=noise)
+    for transform in (make_depth_pipeline(depth_mode, seed=depth_seed), InitTracker(), student.make_tensordict_primer()):
+        transforms.append(transform)
+    return transforms

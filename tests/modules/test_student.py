@@ -1,0 +1,147 @@
+"""The depth student: a copy of the teacher's actor on the depth encoder, ROA and the velocity estimate."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import step_mdp
+from torchrl.modules import set_recurrent_mode
+
+from parkour_torchrl import layout
+from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError
+from parkour_torchrl.modules.student import (
+    DEPTH_GRU_STATE_KEY,
+    DEPTH_LATENT_KEY,
+    STUDENT_ACTOR_INPUT_KEY,
+    STUDENT_HEADING_KEY,
+    YAW_ESTIMATE_KEY,
+    EstimatedHeading,
+    StudentModel,
+    load_teacher_checkpoint,
+)
+from parkour_torchrl.modules.teacher import ACTOR_PROPRIO_KEY, PROPRIO_HISTORY_KEY, TeacherModel, example_teacher_observation
+from parkour_torchrl.utils import load_checkpoint, make_training_checkpoint, save_checkpoint
+
+
+def _obs(batch):
+    td = example_teacher_observation(batch)
+    td["depth"] = torch.rand(batch, 1, *layout.DEPTH_PROCESSED_HW) - 0.5
+    td["is_init"] = torch.ones(batch, 1, dtype=torch.bool)
+    return td
+
+
+@pytest.mark.parametrize("name", ["moe", "mlp_small"])
+def test_student_copies_the_teachers_networks_and_fills_the_591_layout(name):
+    torch.manual_seed(0)
+    teacher = TeacherModel(name).eval()  # eval: no MoE routing noise
+    student = StudentModel.from_teacher(teacher)
+    teacher_actor = teacher.actor.net if name == "moe" else teacher.actor.module
+    student_actor = student.actor.net if name == "moe" else student.actor.module
+    for (k, a), (_, b) in zip(teacher_actor.state_dict().items(), student_actor.state_dict().items()):
+        assert torch.equal(a, b), k
+        assert a.data_ptr() != b.data_ptr()  # a copy: DAgger leaves the teacher as it was
+    td = student.eval().policy(_obs(5))
+    x = td[STUDENT_ACTOR_INPUT_KEY]
+    assert x.shape == (5, 591) and td["action"].shape == (5, layout.ACTION_DIM)
+    part = {n: layout.actor_input_slice(n) for n, _ in layout.ACTOR_INPUT_LAYOUT}
+    assert torch.equal(x[:, part["proprio"]], td[ACTOR_PROPRIO_KEY])
+    assert torch.equal(x[:, part["perception_latent"]], td[DEPTH_LATENT_KEY])
+    assert torch.equal(x[:, part["proprio_history"]], td[PROPRIO_HISTORY_KEY])
+    with torch.no_grad():
+        phys = teacher.history_encoder.module(td[PROPRIO_HISTORY_KEY])
+        velocity = teacher.velocity_estimator.module(td[ACTOR_PROPRIO_KEY])
+    assert torch.allclose(x[:, part["phys_latent"]], phys)
+    assert torch.allclose(x[:, part["robot_latent"]][:, :3], velocity)
+    assert (x[:, part["robot_latent"]][:, 3:] == 0).all()
+    with torch.no_grad():
+        same_input = teacher_actor(x)
+    same_input = same_input[0] if name == "moe" else same_input
+    assert torch.allclose(td["action"], same_input)  # the teacher's actor, as it was, on the student's input
+
+
+def test_heading_uses_the_estimate_only_where_delta_yaw_is_small():
+    oracle = torch.tensor([[0.59, 1.0], [-0.59, -1.0], [0.61, 0.0], [-0.61, 0.0]])
+    estimate = torch.full((4, 2), 0.25, requires_grad=True)
+    heading, ok = EstimatedHeading()(oracle, estimate)
+    assert ok.squeeze(-1).tolist() == [True, True, False, False]
+    assert torch.equal(heading[:2], estimate[:2].detach()) and torch.equal(heading[2:], oracle[2:])
+    assert not heading.requires_grad  # the estimate enters the actor detached (EP)
+    heading, ok = EstimatedHeading(math.inf)(oracle, estimate)
+    assert ok.all() and torch.equal(heading, estimate.detach())
+    with pytest.raises(ValueError, match="threshold"):
+        EstimatedHeading(0.0)
+
+
+def test_deploy_always_uses_the_estimate():
+    student = StudentModel(TeacherModel("mlp_small")).deploy()
+    td = _obs(3)
+    td["heading"] = torch.full((3, 2), 2.0)
+    td = student.policy(td)
+    assert torch.equal(td[STUDENT_HEADING_KEY], td[YAW_ESTIMATE_KEY]) and not student.training
+
+
+def test_trainable_parameters_are_the_depth_encoder_history_encoder_and_actor():
+    student = StudentModel(TeacherModel("moe"))
+    trainable = {id(p) for p in student.trainable_parameters()}
+    for module in (student.depth_encoder, student.history_encoder, student.actor):
+        assert all(id(p) in trainable for p in module.parameters())
+    assert not any(id(p) in trainable for p in student.velocity_estimator.parameters())
+
+
+def test_sequence_replay_equals_the_step_by_step_rollout_across_episode_starts():
+    """The GRU in recurrent mode over (envs, time), restarting at is_init, equals stepping it one step at a time."""
+    torch.manual_seed(0)
+    student = StudentModel(TeacherModel("mlp_small"), hidden_size=16).eval()
+    envs, steps = 3, 6
+    is_init = torch.zeros(envs, steps, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    is_init[1, 3] = is_init[2, 4] = True
+    td = _obs(envs)
+    td[DEPTH_GRU_STATE_KEY] = torch.zeros(envs, 1, 16)
+    frames = []
+    with torch.no_grad():
+        for t in range(steps):
+            obs = _obs(envs)
+            obs["is_init"] = is_init[:, t]
+            obs[DEPTH_GRU_STATE_KEY] = torch.where(is_init[:, t, :, None], 0.0, td[DEPTH_GRU_STATE_KEY])
+            out = student.policy(obs)
+            frames.append(out.clone())
+            td = step_mdp(out, keep_other=False, exclude_action=False)
+        stepped = torch.stack(frames, dim=1)
+        with set_recurrent_mode(True):
+            replayed = student.policy(stepped.exclude("action", "next", DEPTH_LATENT_KEY).clone())
+    assert torch.allclose(replayed["action"], stepped["action"], atol=1e-6)
+    assert torch.allclose(replayed[YAW_ESTIMATE_KEY], stepped[YAW_ESTIMATE_KEY], atol=1e-6)
+
+
+def test_config_rebuilds_and_checkpoint_round_trip(tmp_path):
+    student = StudentModel(TeacherModel("moe", top_k=2), hidden_size=32, yaw_threshold=0.5)
+    path = save_checkpoint(make_training_checkpoint(iteration=3, model=student, optimizers={}), tmp_path / "s.pt")
+    loaded = StudentModel.from_checkpoint(path)
+    assert loaded.config == student.config and loaded.config["actor_kwargs"] == {"top_k": 2}
+    for (k, a), (_, b) in zip(student.state_dict().items(), loaded.state_dict().items()):
+        assert torch.equal(a, b), k
+
+
+def test_from_teacher_checkpoint_and_its_errors(tmp_path):
+    teacher = TeacherModel("mlp_small")
+    path = save_checkpoint(make_training_checkpoint(iteration=0, model=teacher, optimizers={}), tmp_path / "t.pt")
+    student = StudentModel.from_teacher(path)
+    assert student.config["teacher_config"] == teacher.config
+    assert torch.equal(student.actor.module[0].weight, teacher.actor.module[0].weight)
+
+    with pytest.raises(CheckpointNotFoundError, match="no teacher checkpoint at .*missing.pt"):
+        StudentModel.from_teacher(tmp_path / "missing.pt")
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="corrupt.pt cannot be read"):
+        StudentModel.from_teacher(corrupt)
+    other = save_checkpoint({"iteration": 0, "weights": torch.ones(1)}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="other.pt is not a teacher checkpoint"):
+        load_teacher_checkpoint(other)
+    student_path = save_checkpoint(make_training_checkpoint(iteration=0, model=student, optimizers={}),
+                                   tmp_path / "student.pt")
+    with pytest.raises(CheckpointError, match="student.pt is a student checkpoint, not a teacher"):
+        StudentModel.from_teacher(student_path)
+    assert load_checkpoint(path)["iteration"] == 0
