@@ -9,7 +9,9 @@
 #      actions) at ENV_SIZES envs, against a bare backend stepping the same model, tiles
 #      and state (python -m parkour_torchrl.envs.benchmark); then at 4096 envs with the
 #      step math compiled;
-#   2. the actors' inference times (recipes/benchmark_inference.py, paper Table I);
+#   2. the actors' inference times (recipes/benchmark_inference.py, paper Table I), and
+#      the depth camera's images/s and camera-on/off env steps/s at CAMERA_ENVS envs
+#      against the bare ray cast (python -m parkour_torchrl.sensors.benchmark);
 #   3. the MoE teacher trained at paper scale (conf/env/paper.yaml, TRAIN_ENVS envs) for
 #      TRAIN_MINUTES of wall clock (algo.max_minutes), CSV logs and learning curves;
 #   4. its deterministic evaluation against zero actions on the same envs (levels spread
@@ -23,12 +25,12 @@
 #
 # Settings (environment variables; the defaults are the check on one GPU):
 #   DEVICE=cuda ENV_SIZES="1024 4096 8192" TRAIN_ENVS=6144 TRAIN_MINUTES=4 EVAL_ENVS=1024
-#   BENCH_STEPS=50 BENCH_REPEATS=3 INFERENCE_REPEATS=300 PYTHON=python
+#   BENCH_STEPS=50 BENCH_REPEATS=3 INFERENCE_REPEATS=300 CAMERA_ENVS=192 PYTHON=python
 #   WHEELS=<dir>: first install the dependencies the machine lacks from the wheels there
 #   into SITE (scripts/gpu_wheels.sh makes that folder and says how it travels).
 # On a CPU it runs the same steps at sizes that finish in minutes, to test the script:
 #   DEVICE=cpu ENV_SIZES=16 TRAIN_ENVS=16 TRAIN_MINUTES=0.3 EVAL_ENVS=8 BENCH_STEPS=5 \
-#     INFERENCE_REPEATS=5 bash scripts/gpu_check.sh /tmp/gpu_check_cpu
+#     INFERENCE_REPEATS=5 CAMERA_ENVS=8 bash scripts/gpu_check.sh /tmp/gpu_check_cpu
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=$(python3 -c 'import os, sys; print(os.path.abspath(sys.argv[1]))' "${1:?usage: scripts/gpu_check.sh OUT_DIR}")
@@ -42,6 +44,7 @@ EVAL_ENVS=${EVAL_ENVS:-1024}
 BENCH_STEPS=${BENCH_STEPS:-50}
 BENCH_REPEATS=${BENCH_REPEATS:-3}
 INFERENCE_REPEATS=${INFERENCE_REPEATS:-300}
+CAMERA_ENVS=${CAMERA_ENVS:-192}
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=${MUJOCO_GL:-egl}
 log() { echo "[gpu_check $(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
 step() {  # step NAME COMMAND...: run, keep its output, go on if it fails (the summary says what is missing)
@@ -85,6 +88,8 @@ COMPILED_SIZE=$(echo "$ENV_SIZES" | tr ' ' '\n' | grep -x 4096 || echo "$ENV_SIZ
 step env_benchmark_compiled "$PY" -m parkour_torchrl.envs.benchmark --backend mujoco_warp --device "$DEVICE" \
   --num-envs "$COMPILED_SIZE" --compile-step-math "${PAPER_GRID[@]}" --json "$OUT/env_benchmark_compiled.json"
 step inference "$PY" recipes/benchmark_inference.py --device "$DEVICE" --repeats "$INFERENCE_REPEATS"
+step camera_benchmark "$PY" -m parkour_torchrl.sensors.benchmark --backend mujoco_warp --device "$DEVICE" \
+  --num-envs "$CAMERA_ENVS" --repeats "$BENCH_REPEATS" --json "$OUT/camera_benchmark.json"
 
 step train "$PY" recipes/ppo_teacher.py model=moe env=paper device="$DEVICE" env.num_envs="$TRAIN_ENVS" \
   algo.max_iterations=1000000 algo.max_minutes="$TRAIN_MINUTES" checkpoint.every=1000000 logger=csv \

@@ -100,6 +100,12 @@ def summarize(out: Path) -> str:
     inference = out / "inference.txt"
     lines += ["## Inference (paper Table I)", "", "```", inference.read_text().strip() if inference.is_file()
               else "not measured", "```", ""]
+    camera = _load(out / "camera_benchmark.json")
+    lines += ["## Depth camera (120 x 160, mujoco_warp ray casts)", ""]
+    if camera:
+        lines += ["```", json.dumps(camera, indent=1), "```", ""]
+    else:
+        lines += ["not measured", ""]
     lines += training_section(out) + evaluation_section(out)
     return "\n".join(lines)
 
