@@ -5,9 +5,14 @@ Phase 1 (the privileged PPO teacher): :class:`TeacherPPOLoss` (torchrl's
 velocity estimator's MSE), :class:`HistoryEncoderLoss` (the periodic ROA
 history-encoder update), :func:`roa_coefficient` and
 :class:`AdaptiveKLLearningRate` (EP's KL-tracking learning rate).
+
+Phase 2 (the depth student): :class:`DAggerLoss` (the student's action against the
+frozen teacher's deterministic one, the yaw estimate against the heading, the MoE
+load-balancing loss).
 """
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
+from parkour_torchrl.objectives.dagger import DAggerLoss
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
 from parkour_torchrl.objectives.update import history_encoder_update, minibatches, normalize_advantage, ppo_update
 from parkour_torchrl.objectives.roa import (
@@ -21,6 +26,7 @@ from parkour_torchrl.objectives.roa import (
 
 __all__ = [
     "AdaptiveKLLearningRate",
+    "DAggerLoss",
     "HISTORY_UPDATE_EVERY",
     "HistoryEncoderLoss",
     "ROA_MAX_COEFF",
