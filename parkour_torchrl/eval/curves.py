@@ -15,6 +15,14 @@ DEFAULT_PANELS: tuple[tuple[str, str], ...] = (
     ("reward_terms/", "reward terms (mean per step)"),
 )
 
+#: The depth student's panels (recipes/student.py): the DAgger terms, then how its envs fare.
+STUDENT_PANELS: tuple[tuple[str, str], ...] = (
+    ("train/loss_action", "action MSE to the teacher"),
+    ("train/loss_yaw", "yaw MSE to the heading"),
+    ("train/yaw_ok_fraction", "share of steps on the estimated yaw"),
+    ("episode/return", "mean episode return (student acting)"),
+)
+
 COMPARISON_METRICS: tuple[tuple[str, str], ...] = (
     ("episode/return", "mean episode return"),
     ("reward_terms/tracking_goal_vel", "tracking_goal_vel (mean per step)"),

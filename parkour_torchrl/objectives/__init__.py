@@ -12,7 +12,7 @@ load-balancing loss).
 """
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
-from parkour_torchrl.objectives.dagger import DAggerLoss
+from parkour_torchrl.objectives.dagger import DAggerLoss, dagger_update
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
 from parkour_torchrl.objectives.update import history_encoder_update, minibatches, normalize_advantage, ppo_update
 from parkour_torchrl.objectives.roa import (
@@ -27,6 +27,7 @@ from parkour_torchrl.objectives.roa import (
 __all__ = [
     "AdaptiveKLLearningRate",
     "DAggerLoss",
+    "dagger_update",
     "HISTORY_UPDATE_EVERY",
     "HistoryEncoderLoss",
     "ROA_MAX_COEFF",

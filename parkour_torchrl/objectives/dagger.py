@@ -24,7 +24,7 @@ from parkour_torchrl import layout
 from parkour_torchrl.modules.actors import MOE_AUX_LOSS_KEY
 from parkour_torchrl.modules.student import STUDENT_ACTION_KEY, YAW_ESTIMATE_KEY, YAW_OK_KEY
 
-__all__ = ["DAggerLoss"]
+__all__ = ["DAggerLoss", "dagger_update"]
 
 
 def _restart_states_at_episode_starts(tensordict: TensorDictBase, module: TensorDictModuleBase) -> None:
@@ -212,3 +212,52 @@ class DAggerLoss(LossModule):
         if ok is not None:
             td_out.set("yaw_ok_fraction", ok.float().mean().detach())
         return td_out
+
+
+def dagger_update(
+    segment: TensorDictBase,
+    loss: DAggerLoss,
+    optimizer: torch.optim.Optimizer,
+    *,
+    max_grad_norm: float | None = 1.0,
+) -> dict[str, float]:
+    """One DAgger step on an iteration's ``(envs, time)`` segment, as EP's ``update_depth_actor``.
+
+    One gradient step on the sum of the loss terms over the whole segment (the GRU
+    unrolled over it), the gradient norm of the optimizer's parameters clipped to
+    ``max_grad_norm`` (EP clips the depth actor's and encoder's at 1.0).
+
+    Args:
+        segment: the collector's batch, shape ``(envs, time)``.
+        loss: the :class:`DAggerLoss`.
+        optimizer: over the student's trainable parameters
+            (:meth:`~parkour_torchrl.modules.student.StudentModel.trainable_parameters`).
+        max_grad_norm: the clip; ``None`` does not clip.
+
+    Returns:
+        The loss entries as floats, plus ``loss`` (their sum) and ``grad_norm`` (before clipping).
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.modules.student import StudentModel
+        >>> from parkour_torchrl.modules.teacher import TeacherModel, example_teacher_observation
+        >>> teacher = TeacherModel("mlp_small")
+        >>> student = StudentModel.from_teacher(teacher, hidden_size=16)
+        >>> td = example_teacher_observation(2 * 3).reshape(2, 3)
+        >>> td["depth"] = torch.zeros(2, 3, 1, 58, 87)
+        >>> td["is_init"] = torch.zeros(2, 3, 1, dtype=torch.bool)
+        >>> optimizer = torch.optim.Adam(student.trainable_parameters(), lr=1e-3)
+        >>> sorted(dagger_update(td, DAggerLoss(student.policy, teacher.policy), optimizer))
+        ['grad_norm', 'loss', 'loss_action', 'loss_yaw', 'yaw_ok_fraction']
+    """
+    out = loss(segment)
+    total = sum(out.get(key) for key in loss.loss_keys)
+    optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
+    norm = torch.nn.utils.clip_grad_norm_(params, max_grad_norm if max_grad_norm is not None else float("inf"))
+    optimizer.step()
+    metrics = {key: float(value) for key, value in out.detach().items()}
+    metrics["loss"] = float(total.detach())
+    metrics["grad_norm"] = float(norm)
+    return metrics

@@ -16,12 +16,19 @@ from parkour_torchrl.utils.config import (
     PPO_TEACHER_SCHEMA,
     check_positive,
     check_ppo_teacher_config,
+    check_student_config,
     config_for_resume,
     resolve_device,
     validate_config,
 )
 from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, keep_scalars_through, log_metrics, make_loggers
-from parkour_torchrl.utils.runs import exit_on_config_error, prepare_run_dir, register_resolvers, resume_config
+from parkour_torchrl.utils.runs import (
+    exit_on_config_error,
+    newest_teacher_checkpoint,
+    prepare_run_dir,
+    register_resolvers,
+    resume_config,
+)
 from parkour_torchrl.utils.metrics import (
     curriculum_metrics,
     expert_utilisation,
@@ -35,8 +42,10 @@ __all__ = [
     "check_model_matches",
     "check_positive",
     "check_ppo_teacher_config",
+    "check_student_config",
     "config_for_resume",
     "exit_on_config_error",
+    "newest_teacher_checkpoint",
     "keep_scalars_through",
     "prepare_run_dir",
     "register_resolvers",

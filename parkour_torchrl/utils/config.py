@@ -21,10 +21,12 @@ from parkour_torchrl.errors import ConfigError
 
 __all__ = [
     "PPO_TEACHER_SCHEMA",
+    "STUDENT_SCHEMA",
     "Rule",
     "boolean",
     "check_positive",
     "check_ppo_teacher_config",
+    "check_student_config",
     "config_for_resume",
     "non_negative_int",
     "non_negative_number",
@@ -277,6 +279,54 @@ def check_ppo_teacher_config(cfg: Mapping[str, Any]) -> None:
     experts, top_k = _lookup(cfg, "model.num_experts"), _lookup(cfg, "model.top_k")
     if _MISSING not in (experts, top_k) and top_k > experts:
         raise ConfigError(f"model.top_k must be <= model.num_experts = {experts}, got {top_k}")
+
+
+# The depth student recipe's settings (conf/student.yaml). The model is the teacher
+# checkpoint's; the env group's fields are checked by ParkourEnv, as for the teacher.
+STUDENT_SCHEMA: dict[str, Rule] = {
+    "seed": non_negative_int,
+    "device": text,
+    "exp_name": text,
+    "teacher": optional(text),
+    "resume": optional(text),
+    "noise": boolean,
+    "depth_mode": one_of("train", "deploy"),
+    "torch_threads": optional(positive_int),
+    "env.num_envs": positive_int,
+    "student.hidden_size": positive_int,
+    "student.yaw_threshold": positive_number,
+    "algo.max_iterations": positive_int,
+    "algo.max_minutes": optional(positive_number),
+    "algo.steps_per_env": positive_int,
+    "algo.lr": positive_number,
+    "algo.max_grad_norm": optional(positive_number),
+    "algo.action_coeff": non_negative_number,
+    "algo.yaw_coeff": non_negative_number,
+    "algo.moe_aux_coeff": non_negative_number,
+    "algo.loss_function": one_of("l2", "l1", "smooth_l1"),
+    "checkpoint.every": positive_int,
+    "logger.kind": one_of("csv", "wandb"),
+    "logger.mode": one_of("offline", "online", "disabled"),
+    "logger.project": optional(text),
+}
+
+
+def check_student_config(cfg: Mapping[str, Any]) -> None:
+    """Every check of the student recipe's settings that needs no env and no checkpoint.
+
+    Raises:
+        ConfigError: naming the first bad field.
+
+    Examples:
+        >>> check_student_config({"algo": {"lr": 0}})
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: algo.lr must be a finite number > 0, got 0
+    """
+    validate_config(cfg, STUDENT_SCHEMA)
+    camera = _lookup(cfg, "env.depth_camera")
+    if camera is not _MISSING and camera in (None, False):
+        raise ConfigError(f"env.depth_camera must be true or a camera config (the student sees depth), got {camera!r}")
 
 
 def run_dir_of_checkpoint(checkpoint: str | Path | None) -> Path | None:

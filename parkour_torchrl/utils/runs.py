@@ -27,7 +27,17 @@ from parkour_torchrl.utils.checkpoint import load_checkpoint
 from parkour_torchrl.utils.config import config_for_resume, run_dir_of_checkpoint
 from parkour_torchrl.utils.loggers import csv_scalars_dir, keep_scalars_through
 
-__all__ = ["exit_on_config_error", "hydra_groups", "prepare_run_dir", "register_resolvers", "resume_config"]
+__all__ = [
+    "exit_on_config_error",
+    "hydra_groups",
+    "newest_teacher_checkpoint",
+    "prepare_run_dir",
+    "register_resolvers",
+    "resume_config",
+]
+
+#: Where the teacher recipe writes its runs' last checkpoints (conf/ppo_teacher.yaml's hydra.run.dir).
+TEACHER_CHECKPOINT_GLOB = "outputs/ppo_teacher/*/*/checkpoints/last.pt"
 
 #: Exit status of a recipe stopped by bad input (argparse's convention).
 CONFIG_ERROR_EXIT = 2
@@ -120,6 +130,28 @@ def prepare_run_dir(checkpoint: dict[str, Any], resume: str | os.PathLike, run_d
         keep_scalars_through(csv_scalars_dir(origin, exp_name), iteration, csv_scalars_dir(run_dir, exp_name))
         return f"resuming {origin} after iteration {iteration} as a new run in {run_dir} (its CSV up to there copied)"
     return f"resuming after iteration {iteration} as a new run in {run_dir}"
+
+
+def newest_teacher_checkpoint(root: str | os.PathLike = ".") -> Path:
+    """The most recently written ``outputs/ppo_teacher/*/*/checkpoints/last.pt`` under ``root``.
+
+    Raises:
+        ConfigError: when there is none, saying how to train one.
+
+    Examples:
+        >>> import tempfile
+        >>> newest_teacher_checkpoint(tempfile.mkdtemp())
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: teacher is not set and there is no outputs/ppo_teacher/*/*/checkpoints/last.pt to default to; train one with `python recipes/ppo_teacher.py model=moe`, or pass teacher=<checkpoint>
+    """
+    found = [p for p in Path(root).glob(TEACHER_CHECKPOINT_GLOB) if p.is_file()]
+    if not found:
+        raise ConfigError(
+            f"teacher is not set and there is no {TEACHER_CHECKPOINT_GLOB} to default to; train one with "
+            "`python recipes/ppo_teacher.py model=moe`, or pass teacher=<checkpoint>"
+        )
+    return max(found, key=lambda p: p.stat().st_mtime)
 
 
 def hydra_groups(choices: Mapping[str, Any]) -> list[str]:

@@ -1,0 +1,50 @@
+# Phase 2: the depth student distilled from a teacher checkpoint by DAgger (EP: rsl_rl
+# on_policy_runner.py, learn_vision; ppo.py, update_depth_actor). The student's networks
+# are the teacher checkpoint's (its actor, ROA history encoder and velocity estimator),
+# so there is no model group. `python recipes/student.py` is the small CPU run from the
+# newest outputs/ppo_teacher/*/*/checkpoints/last.pt; `teacher=<checkpoint>` picks one.
+defaults:
+  - env: small
+  - logger: wandb
+  - _self_
+
+seed: 0
+device: cpu
+exp_name: student
+teacher: null         # a teacher checkpoint (recipes/ppo_teacher.py's checkpoints/last.pt or a weights-only copy); null: the newest under outputs/ppo_teacher
+resume: null          # a student checkpoint to continue from: its config (and its teacher, stored in it), these overrides on top, in its run folder
+noise: true           # paper Table II noise and contact flips on the proprio the student reads
+depth_mode: train     # the depth pipeline's mode: train (EP's noisy depth for DAgger) or deploy
+torch_threads: 1      # intra-op threads of torch on CPU (the simulation has its own); null: torch's default
+
+env:
+  # The small env group with the head camera. Its CNN on every step's image is the cost
+  # of a student iteration on a CPU, hence fewer envs than the teacher's 128; the paper's
+  # student (EP) uses 192 camera envs: env=paper env.num_envs=192 device=cuda.
+  num_envs: 16
+  depth_camera: true
+
+student:
+  hidden_size: 512      # the depth GRU's hidden size (SPEC section 8 figure; EP 512)
+  yaw_threshold: 0.6    # the estimated yaw replaces the oracle heading where |delta_yaw| < this (EP: 0.6)
+
+algo:
+  max_iterations: 60
+  max_minutes: null     # wall-clock budget: stop after the iteration that passes it (checkpoint and plot as for a finished run)
+  steps_per_env: 24     # policy steps per env per iteration: the segment the GRU is unrolled over
+  lr: 1.0e-3            # EP's depth actor Adam
+  max_grad_norm: 1.0    # EP clips the depth actor's and encoder's gradient norm
+  action_coeff: 1.0
+  yaw_coeff: 1.0
+  moe_aux_coeff: 1.0    # the MoE layer's importance loss is already weighted by model importance_weight (0.1)
+  loss_function: l2     # l2 (mean squared error), l1 or smooth_l1; EP uses the per-step Euclidean norm
+
+checkpoint:
+  every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
+
+hydra:
+  run:
+    dir: ${resume_run_dir:${resume},outputs/student/${now:%Y-%m-%d_%H-%M-%S}}
+  output_subdir: ${resume_output_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S}}
+  job:
+    chdir: false

@@ -1,0 +1,211 @@
+"""Phase 2: distil the depth student from a teacher checkpoint by DAgger.
+
+    python recipes/student.py                                   # small CPU run, newest teacher under outputs/ppo_teacher
+    python recipes/student.py teacher=outputs/ppo_teacher/moe/<time>/checkpoints/last.pt
+    python recipes/student.py teacher=<ckpt> env.num_envs=8 algo.max_iterations=2 seed=0 logger=csv   # smoke run
+    python recipes/student.py resume=outputs/student/<time>/checkpoints/last.pt algo.max_iterations=200
+
+As Extreme Parkour (EP, ``rsl_rl/runners/on_policy_runner.py``, ``learn_vision``): the
+student acts on the camera envs (noisy depth from the train-mode pipeline, noisy
+proprio), the frozen teacher labels the same states deterministically from its
+privileged observations, and each iteration takes one Adam step (lr 1e-3) on action
+MSE + yaw MSE (+ the MoE load-balancing loss) over the iteration's segment, the GRU
+unrolled over it from the state the collector carried over, restarting at episode
+starts.
+
+The run directory receives ``checkpoints/last.pt`` (every iteration, with the teacher's
+weights, so that a resumed run needs no teacher file) and ``checkpoints/iter_<n>.pt``,
+the CSV scalars, the W&B offline run and ``learning_curves.png``. Resume, Ctrl-C and bad
+input behave as in ``recipes/ppo_teacher.py``; a missing, corrupt or non-teacher
+teacher checkpoint is refused, naming it, before any env is built.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+from tqdm import tqdm
+
+from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.errors import CheckpointError, ConfigError
+from parkour_torchrl.eval import plot_learning_curves
+from parkour_torchrl.eval.curves import STUDENT_PANELS
+from parkour_torchrl.modules.student import StudentModel, load_teacher_checkpoint, student_env_transforms
+from parkour_torchrl.modules.teacher import TeacherModel
+from parkour_torchrl.objectives import DAggerLoss, dagger_update
+from parkour_torchrl.utils import (
+    check_student_config,
+    close_loggers,
+    csv_scalars_dir,
+    curriculum_metrics,
+    exit_on_config_error,
+    load_checkpoint,
+    log_metrics,
+    make_loggers,
+    make_training_checkpoint,
+    newest_teacher_checkpoint,
+    prepare_run_dir,
+    register_resolvers,
+    resolve_device,
+    restore_random_state,
+    restore_training_checkpoint,
+    resume_config,
+    rollout_metrics,
+    save_checkpoint,
+)
+from parkour_torchrl.utils.runs import INTERRUPTED_EXIT, hydra_groups
+
+register_resolvers()  # conf/student.yaml's hydra.run.dir continues a resumed run in its folder
+
+
+def teacher_of_student_checkpoint(checkpoint: dict[str, Any], path: str | Path) -> TeacherModel:
+    """The teacher a student checkpoint of this recipe stored (its config and weights)."""
+    extra = checkpoint.get("extra") or {}
+    if "teacher_config" not in extra or "teacher_model" not in extra:
+        raise CheckpointError(f"{path} is not a student checkpoint of recipes/student.py: it stores no teacher")
+    teacher = TeacherModel.from_config(extra["teacher_config"])
+    teacher.load_state_dict(extra["teacher_model"])
+    return teacher
+
+
+def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
+    """Runs the DAgger student described by ``cfg``; returns the per-iteration metrics and how the run ended."""
+    check_student_config(cfg)  # before anything is built
+    device = resolve_device(cfg.device)
+    run_dir = Path(run_dir)
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    algo = cfg.algo
+    checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
+    if checkpoint is not None:
+        if checkpoint.get("model_config", {}).get("kind") != "student":
+            raise CheckpointError(f"{cfg.resume} is not a student checkpoint of recipes/student.py")
+        saved_teacher = (checkpoint.get("config") or {}).get("teacher")
+        if cfg.teacher != saved_teacher:
+            raise ConfigError(f"teacher={cfg.teacher} but {cfg.resume} was distilled from {saved_teacher}, which "
+                              f"it stores; a resumed run keeps its teacher (start a new run for another)")
+        if checkpoint["iteration"] + 1 >= algo.max_iterations:
+            print(f"nothing to do: {cfg.resume} completed {checkpoint['iteration'] + 1} of algo.max_iterations="
+                  f"{algo.max_iterations} iterations; raise algo.max_iterations to train further")
+            return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
+                    "stopped": "complete"}
+        print(prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
+        teacher = teacher_of_student_checkpoint(checkpoint, cfg.resume)
+    else:
+        # The teacher first: a missing, corrupt or non-teacher checkpoint fails before the (slow) env is built.
+        teacher_path = Path(cfg.teacher) if cfg.teacher else newest_teacher_checkpoint()
+        teacher = load_teacher_checkpoint(teacher_path)
+        cfg.teacher = str(teacher_path)  # the saved config names the teacher actually used
+        print(f"teacher: {teacher_path} ({teacher.name})")
+    teacher = teacher.to(device)
+    student = StudentModel.from_teacher(teacher, hidden_size=cfg.student.hidden_size,
+                                        yaw_threshold=cfg.student.yaw_threshold)
+    env_kwargs = {k: v for k, v in cfg.env.items() if k != "name"}
+    env = TransformedEnv(
+        ParkourEnv(device=device, seed=cfg.seed, **env_kwargs),
+        student_env_transforms(student, noise=cfg.noise, depth_mode=cfg.depth_mode, depth_seed=cfg.seed),
+    )
+    loss = DAggerLoss(student.policy, teacher.policy, action_coeff=algo.action_coeff, yaw_coeff=algo.yaw_coeff,
+                      moe_aux_coeff=algo.moe_aux_coeff, loss_function=algo.loss_function)
+    # fused: one kernel for all parameters (see recipes/ppo_teacher.py, make_optimizers)
+    optimizers = {"dagger": torch.optim.Adam(student.trainable_parameters(), lr=algo.lr, fused=True)}
+
+    start = 0
+    if checkpoint is not None:
+        start = restore_training_checkpoint(checkpoint, model=student, optimizers=optimizers, env=env,
+                                            path=cfg.resume)
+    frames_per_batch = cfg.env.num_envs * algo.steps_per_env
+    remaining = algo.max_iterations - start
+    plain_cfg = OmegaConf.to_container(cfg, resolve=True)
+    teacher_extra = {"teacher_config": dict(teacher.config),
+                     "teacher_model": {k: v.detach().cpu() for k, v in teacher.state_dict().items()}}
+    loggers = make_loggers(cfg.logger.kind, run_dir, exp_name=cfg.exp_name,
+                           wandb_mode=cfg.logger.mode, wandb_project=cfg.logger.project, config=plain_cfg)
+    history: list[dict[str, float]] = []
+    ckpt_dir = run_dir / "checkpoints"
+    stopped = "done"
+    # The collector keeps the env's last tensordict between batches, the GRU state in
+    # it: each segment starts from the state the previous one ended with (detached).
+    collector = Collector(
+        env, student.policy, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * remaining,
+        device=device, auto_register_policy_transforms=False,
+    )
+    if checkpoint is not None:  # after the collector's env reset (see restore_random_state)
+        restore_random_state(checkpoint, env)
+    bar = tqdm(range(start, algo.max_iterations), desc="student", dynamic_ncols=True)
+    try:
+        t_start = t_collect = time.perf_counter()
+        for it, batch in zip(bar, collector):
+            collect_s = time.perf_counter() - t_collect
+            t_train = time.perf_counter()
+            metrics = {f"train/{k}": v for k, v in dagger_update(
+                batch, loss, optimizers["dagger"], max_grad_norm=algo.max_grad_norm).items()}
+            train_s = time.perf_counter() - t_train
+            metrics.update(rollout_metrics(batch))
+            metrics.update(curriculum_metrics(env))
+            metrics["time/collect_steps_per_s"] = frames_per_batch / collect_s
+            metrics["time/steps_per_s"] = frames_per_batch / (collect_s + train_s)
+            metrics["time/train_s"] = train_s
+            metrics["time/env_steps"] = float(frames_per_batch * (it + 1))
+            log_metrics(loggers, metrics, step=it)
+            history.append(metrics)
+            bar.set_postfix(action=f"{metrics['train/loss_action']:.4f}", yaw=f"{metrics['train/loss_yaw']:.4f}",
+                            steps_s=f"{metrics['time/steps_per_s']:.0f}")
+
+            ckpt = make_training_checkpoint(iteration=it, model=student, optimizers=optimizers,
+                                            config=plain_cfg, env=env, extra=teacher_extra)
+            save_checkpoint(ckpt, ckpt_dir / "last.pt")
+            if (it + 1) % cfg.checkpoint.every == 0:
+                save_checkpoint(ckpt, ckpt_dir / f"iter_{it + 1:06d}.pt")
+            if algo.get("max_minutes") is not None and time.perf_counter() - t_start >= 60 * algo.max_minutes:
+                stopped = "time_limit"
+                print(f"algo.max_minutes={algo.max_minutes} reached after iteration {it} ({it + 1 - start} this run); "
+                      f"continue with: python recipes/student.py resume={ckpt_dir / 'last.pt'}")
+                break
+            t_collect = time.perf_counter()
+    except KeyboardInterrupt:
+        # The iteration in progress is dropped: last.pt holds the last completed one.
+        stopped = "interrupted"
+    finally:
+        bar.close()
+        collector.shutdown()
+        close_loggers(loggers)
+        env.close()
+        scalars = csv_scalars_dir(run_dir, cfg.exp_name)
+        if scalars.is_dir() and any(scalars.rglob("*.csv")):
+            plot_learning_curves(scalars, run_dir / "learning_curves.png", panels=STUDENT_PANELS,
+                                 title=f"DAgger student ({teacher.name} teacher)")
+    if stopped == "interrupted":
+        done = start + len(history)
+        where = (f"last.pt holds iteration {done - 1}; continue with: python recipes/student.py "
+                 f"resume={ckpt_dir / 'last.pt'}") if done > 0 else "no iteration completed, no checkpoint written"
+        print(f"interrupted: {where} (plot: {run_dir / 'learning_curves.png'})")
+    return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped,
+            "teacher": cfg.teacher}
+
+
+@hydra.main(config_path="../conf", config_name="student", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    hydra_cfg = HydraConfig.get()
+    try:
+        with exit_on_config_error("student"):
+            cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
+            result = train(cfg, hydra_cfg.runtime.output_dir)
+    except KeyboardInterrupt:  # before the first iteration began: nothing to save
+        print("interrupted before training started; nothing written")
+        raise SystemExit(INTERRUPTED_EXIT) from None
+    if result["stopped"] == "interrupted":
+        raise SystemExit(INTERRUPTED_EXIT)
+
+
+if __name__ == "__main__":
+    main()

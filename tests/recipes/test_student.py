@@ -1,0 +1,173 @@
+"""The DAgger student recipe, through Hydra's compose API, from a teacher trained in a fixture."""
+
+import importlib.util
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError, ConfigError
+from parkour_torchrl.modules.student import StudentModel
+from parkour_torchrl.utils import load_checkpoint, newest_teacher_checkpoint, resume_config
+
+ROOT = Path(__file__).parents[2]
+TEACHER_TINY = ["model=mlp_small", "env.num_envs=4", "algo.steps_per_env=8", "algo.max_iterations=2", "seed=0",
+                "logger=csv", "algo.epochs=2", "algo.num_minibatches=2"]
+TINY = ["env.num_envs=4", "algo.steps_per_env=6", "student.hidden_size=32", "seed=0", "logger=csv"]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"{name}_recipe", ROOT / "recipes" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+recipe = _load("student")
+
+
+def _cfg(config_name, *overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name=config_name, overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def teacher(tmp_path_factory):
+    """checkpoints/last.pt of a 2-iteration teacher run on 4 envs."""
+    run_dir = tmp_path_factory.mktemp("teacher")
+    _load("ppo_teacher").train(_cfg("ppo_teacher", *TEACHER_TINY), run_dir)
+    return run_dir / "checkpoints" / "last.pt"
+
+
+@pytest.fixture
+def no_env(monkeypatch):
+    """Fails the test if the recipe builds an env (the checks must come first)."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an env was built")
+
+    monkeypatch.setattr(recipe, "ParkourEnv", refuse)
+
+
+def test_smoke_run_writes_checkpoint_csv_and_curves(teacher, tmp_path):
+    result = recipe.train(_cfg("student", f"teacher={teacher}", "env.num_envs=8", "algo.max_iterations=2", "seed=0",
+                               "logger=csv"), tmp_path)
+    assert len(result["history"]) == 2 and result["teacher"] == str(teacher)
+    for row in result["history"]:
+        for key in ("train/loss_action", "train/loss_yaw", "train/grad_norm", "train/yaw_ok_fraction",
+                    "rollout/reward", "time/steps_per_s"):
+            assert torch.isfinite(torch.tensor(row[key])), key
+        assert "train/loss_moe_aux" not in row  # an MLP teacher, so an MLP student
+    ckpt = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert ckpt["iteration"] == 1 and ckpt["model_config"]["kind"] == "student"
+    assert ckpt["config"]["teacher"] == str(teacher) and ckpt["config"]["env"]["depth_camera"] is True
+    assert set(ckpt["extra"]) == {"teacher_config", "teacher_model"}
+    student = StudentModel.from_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert student.name == "mlp_small"
+    scalars = tmp_path / "csv" / "student" / "scalars"
+    assert (scalars / "train" / "loss_action.csv").read_text().count("\n") == 2
+    assert (tmp_path / "learning_curves.png").stat().st_size > 5000
+
+
+def test_the_student_learns_and_the_teacher_is_unchanged(teacher, tmp_path):
+    result = recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=6"), tmp_path)
+    losses = [row["train/loss_action"] for row in result["history"]]
+    assert min(losses[-2:]) < losses[0]
+    saved = load_checkpoint(tmp_path / "checkpoints" / "last.pt")["extra"]["teacher_model"]
+    for key, value in load_checkpoint(teacher)["model"].items():
+        assert torch.equal(saved[key], value), key
+
+
+def _resume(run_dir, *overrides):
+    cfg = resume_config(_cfg("student", *overrides), list(overrides), ["env", "logger"])
+    return recipe.train(cfg, run_dir)
+
+
+def test_resume_continues_with_the_stored_teacher_and_config(teacher, tmp_path):
+    run = tmp_path / "run"
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=2"), run)
+    last = run / "checkpoints" / "last.pt"
+    resumed = _resume(run, f"resume={last}", "algo.max_iterations=3")
+    assert resumed["start_iteration"] == 2 and len(resumed["history"]) == 1
+    ckpt = load_checkpoint(last)
+    assert ckpt["iteration"] == 2 and ckpt["config"]["env"]["num_envs"] == 4 and ckpt["config"]["teacher"] == str(teacher)
+    assert (run / "csv" / "student" / "scalars" / "train" / "loss_action.csv").read_text().count("\n") == 3
+    done = _resume(run, f"resume={last}", "algo.max_iterations=3")
+    assert done["stopped"] == "complete" and not done["history"]
+    with pytest.raises(ConfigError, match="a resumed run keeps its teacher"):
+        _resume(run, f"resume={last}", "algo.max_iterations=4", f"teacher={tmp_path}/other.pt")
+
+
+def test_a_missing_corrupt_or_non_teacher_checkpoint_fails_before_any_env_naming_it(teacher, tmp_path, no_env):
+    missing = tmp_path / "missing" / "last.pt"
+    with pytest.raises(CheckpointNotFoundError, match=f"no teacher checkpoint at {missing}"):
+        recipe.train(_cfg("student", f"teacher={missing}", *TINY), tmp_path / "a")
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(teacher.read_bytes()[:4096])
+    with pytest.raises(CheckpointError, match=f"checkpoint {corrupt} cannot be read"):
+        recipe.train(_cfg("student", f"teacher={corrupt}", *TINY), tmp_path / "b")
+    not_a_model = tmp_path / "not_a_model.pt"
+    torch.save({"iteration": 3}, not_a_model)
+    with pytest.raises(CheckpointError, match=f"{not_a_model} is not a teacher checkpoint"):
+        recipe.train(_cfg("student", f"teacher={not_a_model}", *TINY), tmp_path / "c")
+
+
+def test_a_student_checkpoint_is_not_a_teacher(teacher, tmp_path):
+    run = tmp_path / "run"
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=1"), run)
+    student = run / "checkpoints" / "last.pt"
+    with pytest.raises(CheckpointError, match=f"{student} is a student checkpoint, not a teacher"):
+        recipe.train(_cfg("student", f"teacher={student}", *TINY), tmp_path / "b")
+    with pytest.raises(CheckpointError, match=f"{teacher} is not a student checkpoint"):
+        recipe.train(_cfg("student", f"resume={teacher}", *TINY), tmp_path / "c")
+
+
+def test_without_teacher_the_newest_teacher_run_is_used_and_none_is_one_line(teacher, tmp_path, monkeypatch, no_env,
+                                                                             capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError, match=r"^teacher is not set and there is no outputs/ppo_teacher/\*/\*/checkpoints/"
+                                          r"last.pt to default to; train one with `python recipes/ppo_teacher.py"):
+        recipe.train(_cfg("student", *TINY), tmp_path / "run")
+    paths = []
+    for i, name in enumerate(["moe/2026-01-01_00-00-00", "mlp_small/2026-01-02_00-00-00"]):
+        path = tmp_path / "outputs" / "ppo_teacher" / name / "checkpoints" / "last.pt"
+        path.parent.mkdir(parents=True)
+        path.write_bytes(teacher.read_bytes())
+        os.utime(path, (time.time() - 100 * (1 - i), time.time() - 100 * (1 - i)))
+        paths.append(path)
+    assert newest_teacher_checkpoint() == Path("outputs/ppo_teacher/mlp_small/2026-01-02_00-00-00/checkpoints/last.pt")
+    os.utime(paths[0], (time.time() + 100, time.time() + 100))  # now the first is the newest
+    assert newest_teacher_checkpoint().parts[2] == "moe"
+    with pytest.raises(AssertionError, match="an env was built"):  # the default teacher loaded
+        recipe.train(_cfg("student", *TINY), tmp_path / "run")
+    assert "teacher: outputs/ppo_teacher/moe/2026-01-01_00-00-00/checkpoints/last.pt (mlp_small)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("override, field", [("algo.lr=0", "algo.lr"), ("env.num_envs=0", "env.num_envs"),
+                                             ("depth_mode=noisy", "depth_mode"), ("env.depth_camera=false", "env.depth_camera"),
+                                             ("student.yaw_threshold=-1", "student.yaw_threshold")])
+def test_nonsense_values_fail_before_anything_is_read(tmp_path, override, field, no_env):
+    with pytest.raises(ConfigError, match=f"^{field} must be"):
+        recipe.train(_cfg("student", f"teacher={tmp_path}/never_read.pt", override), tmp_path)
+
+
+def test_defaults_are_eps_dagger_settings():
+    cfg = _cfg("student")
+    assert cfg.algo.lr == 1e-3 and cfg.algo.max_grad_norm == 1.0 and cfg.student.hidden_size == 512
+    assert cfg.student.yaw_threshold == 0.6 and cfg.depth_mode == "train" and cfg.noise is True
+    assert cfg.env.depth_camera is True and cfg.teacher is None and cfg.logger.kind == "wandb"
+
+
+def test_bad_teacher_from_the_command_line_is_one_line_and_exit_status_2(tmp_path):
+    env = dict(os.environ, HYDRA_FULL_ERROR="0")
+    missing = tmp_path / "missing.pt"
+    out = subprocess.run([sys.executable, str(ROOT / "recipes" / "student.py"), f"teacher={missing}",
+                          f"hydra.run.dir={tmp_path}/run"], capture_output=True, text=True, cwd=tmp_path, env=env,
+                         timeout=300)
+    assert out.returncode == 2
+    assert out.stderr.strip() == f"student: error: no teacher checkpoint at {missing}"
