@@ -20,6 +20,11 @@ The GRU's state travels in the tensordict (TorchRL's
 :meth:`StudentModel.make_tensordict_primer` to the env (:func:`student_env_transforms`
 does both, with the train-mode depth pipeline), and run a loss over ``(envs, time)``
 segments under :func:`torchrl.modules.set_recurrent_mode` (the DAgger loss does).
+
+One difference from EP: EP steps its depth encoder only on the policy steps that bring
+a new frame (every 5th, ``if infos["depth"] != None``) and holds the latent and yaw in
+between; here the GRU steps on every policy step, on the frame the env holds (TorchRL's
+``GRUModule`` has no conditional step), so it sees each capture five times.
 """
 
 from __future__ import annotations

@@ -171,3 +171,25 @@ def test_bad_teacher_from_the_command_line_is_one_line_and_exit_status_2(tmp_pat
                          timeout=300)
     assert out.returncode == 2
     assert out.stderr.strip() == f"student: error: no teacher checkpoint at {missing}"
+
+
+def test_ctrl_c_stops_cleanly_and_max_minutes_stops_after_its_iteration(teacher, tmp_path, monkeypatch, capsys):
+    real_update, calls, closed = recipe.dagger_update, [], []
+
+    def update_then_interrupt(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_update(*args, **kwargs)
+
+    monkeypatch.setattr(recipe, "dagger_update", update_then_interrupt)
+    monkeypatch.setattr(recipe, "close_loggers", lambda loggers: closed.append(loggers))
+    result = recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=5"), tmp_path / "a")
+    assert result["stopped"] == "interrupted" and len(result["history"]) == 1 and closed
+    assert load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")["iteration"] == 0
+    assert (tmp_path / "a" / "learning_curves.png").is_file()
+    assert "continue with: python recipes/student.py resume=" in capsys.readouterr().out
+    monkeypatch.setattr(recipe, "dagger_update", real_update)
+    result = recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=50",
+                               "algo.max_minutes=1e-6"), tmp_path / "b")
+    assert result["stopped"] == "time_limit" and len(result["history"]) == 1
