@@ -12,6 +12,7 @@ seed: 0
 device: cpu
 exp_name: student
 teacher: null         # a teacher checkpoint (recipes/ppo_teacher.py's checkpoints/last.pt or a weights-only copy); null: the newest under outputs/ppo_teacher
+teacher_physics: privileged  # the labelling teacher's physics latent: privileged (priv_phys, how it was trained to act) or history (its ROA history encoder, as EP labels; sound once ROA has run, EP's 2000 iterations on)
 resume: null          # a student checkpoint to continue from: its config (and its teacher, stored in it), these overrides on top, in its run folder
 noise: true           # paper Table II noise and contact flips on the proprio the student reads
 depth_mode: train     # the depth pipeline's mode: train (EP's noisy depth for DAgger) or deploy

@@ -38,7 +38,12 @@ from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.errors import CheckpointError, ConfigError
 from parkour_torchrl.eval import plot_learning_curves
 from parkour_torchrl.eval.curves import STUDENT_PANELS
-from parkour_torchrl.modules.student import StudentModel, load_teacher_checkpoint, student_env_transforms
+from parkour_torchrl.modules.student import (
+    StudentModel,
+    load_teacher_checkpoint,
+    make_teacher_labeler,
+    student_env_transforms,
+)
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.objectives import DAggerLoss, dagger_update
 from parkour_torchrl.utils import (
@@ -114,7 +119,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         ParkourEnv(device=device, seed=cfg.seed, **env_kwargs),
         student_env_transforms(student, noise=cfg.noise, depth_mode=cfg.depth_mode, depth_seed=cfg.seed),
     )
-    loss = DAggerLoss(student.policy, teacher.policy, action_coeff=algo.action_coeff, yaw_coeff=algo.yaw_coeff,
+    labeler = make_teacher_labeler(teacher, physics=cfg.teacher_physics)
+    loss = DAggerLoss(student.policy, labeler, action_coeff=algo.action_coeff, yaw_coeff=algo.yaw_coeff,
                       moe_aux_coeff=algo.moe_aux_coeff, loss_function=algo.loss_function)
     # fused: one kernel for all parameters (see recipes/ppo_teacher.py, make_optimizers)
     optimizers = {"dagger": torch.optim.Adam(student.trainable_parameters(), lr=algo.lr, fused=True)}

@@ -19,6 +19,7 @@ DEFAULT_PANELS: tuple[tuple[str, str], ...] = (
 STUDENT_PANELS: tuple[tuple[str, str], ...] = (
     ("train/loss_action", "action MSE to the teacher"),
     ("train/loss_yaw", "yaw MSE to the heading"),
+    ("train/yaw_error_where_used", "yaw MSE where the estimate is used"),
     ("train/yaw_ok_fraction", "share of steps on the estimated yaw"),
     ("episode/return", "mean episode return (student acting)"),
 )

@@ -67,6 +67,7 @@ __all__ = [
     "YAW_OK_KEY",
     "YAW_REPLACE_THRESHOLD",
     "load_teacher_checkpoint",
+    "make_teacher_labeler",
     "student_env_transforms",
 ]
 
@@ -319,6 +320,42 @@ class StudentModel(nn.Module):
         """Switches the heading to the estimate everywhere (no oracle on the robot) and to eval mode."""
         self.heading.module.threshold = math.inf
         return self.eval()
+
+
+def make_teacher_labeler(teacher: TeacherModel, physics: str = "privileged") -> TensorDictSequential:
+    """The teacher's networks that label the student's states: its action mean at ``"loc"``.
+
+    The teacher's own modules (not copies): the scandots encoder, the physics latent,
+    the 591-wide input and the actor, without the Gaussian head (the label is the
+    mean, the deterministic action).
+
+    Args:
+        teacher: the teacher.
+        physics: where the teacher's physics latent comes from: ``"privileged"``
+            (its physics encoder on ``priv_phys``, as the teacher was trained to act)
+            or ``"history"`` (its ROA history encoder on the proprio history, as EP
+            labels: ``act_inference(obs, hist_encoding=True)`` in ``learn_vision``;
+            sound once ROA has run, EP's 2000 iterations on, but not for a teacher
+            of a few hundred iterations, whose history encoder has had few updates).
+
+    Examples:
+        >>> from parkour_torchrl.modules.teacher import example_teacher_observation
+        >>> teacher = TeacherModel("mlp_small")
+        >>> labeler = make_teacher_labeler(teacher, physics="history")
+        >>> labeler(example_teacher_observation(3))["loc"].shape
+        torch.Size([3, 12])
+    """
+    from parkour_torchrl.modules.teacher import PHYS_LATENT_KEY
+
+    if physics == "privileged":
+        physics_module = teacher.physics_encoder
+    elif physics == "history":
+        physics_module = TensorDictModule(teacher.history_encoder.module, in_keys=[PROPRIO_HISTORY_KEY],
+                                          out_keys=[PHYS_LATENT_KEY])
+    else:
+        raise ValueError(f"physics must be 'privileged' or 'history', got {physics!r}")
+    scandots, actor_input = teacher.policy[0], teacher.policy[2]
+    return TensorDictSequential(scandots, physics_module, actor_input, teacher.actor)
 
 
 def _copy_actor(actor: TensorDictModuleBase) -> TensorDictModuleBase:

@@ -50,7 +50,7 @@ class DAggerLoss(LossModule):
 
     * ``loss_action``: ``action_coeff * mean((a_student - sg(a_teacher))**2)``, the
       teacher run on the same states from its privileged observations, in eval mode
-      (no MoE routing noise), its mean action (``ExplorationType.DETERMINISTIC``),
+      (no MoE routing noise), its mean action (``teacher_output``, ``"loc"``),
       without gradients. The labels are also written into the input tensordict at
       ``teacher_action``;
     * ``loss_yaw``: ``yaw_coeff * mean((yaw_estimate - heading)**2)``, the depth
@@ -59,7 +59,10 @@ class DAggerLoss(LossModule):
     * ``loss_moe_aux``: the MoE student's load-balancing loss (``("moe", "aux_loss")``,
       already weighted by the layer's ``importance_weight``), times ``moe_aux_coeff``;
       absent for an MLP student;
-    * ``yaw_ok_fraction`` (no gradient): the share of steps whose heading was the estimate.
+    * ``yaw_ok_fraction`` (no gradient): the share of steps whose heading was the estimate;
+    * ``yaw_error_where_used`` (no gradient): the yaw term's ``loss_function`` over those
+      steps only (the whole-batch term also counts robots turned far from their goal,
+      whose ``|delta_yaw|`` the ``1.5 * tanh`` head cannot reach).
 
     Sum the ``loss_*`` entries and backpropagate once. EP's distance is the per-step
     Euclidean norm (``(a_t - a_s).norm(p=2, dim=1).mean()``); here it is
@@ -79,8 +82,10 @@ class DAggerLoss(LossModule):
             <parkour_torchrl.modules.student.StudentModel>`), writing ``action``,
             ``yaw_estimate`` (and ``("moe", "aux_loss")``).
         teacher: the teacher policy (:attr:`TeacherModel.policy
-            <parkour_torchrl.modules.teacher.TeacherModel>`); kept in eval mode and
-            never given gradients. ``None``: the labels are read from ``teacher_action``.
+            <parkour_torchrl.modules.teacher.TeacherModel>`, or
+            :func:`~parkour_torchrl.modules.student.make_teacher_labeler` for EP's
+            history-encoder physics latent); kept in eval mode and never given
+            gradients. ``None``: the labels are read from ``teacher_action``.
 
     Keyword Args:
         action_coeff: weight of the action term.
@@ -112,6 +117,9 @@ class DAggerLoss(LossModule):
 
         Attributes:
             action: the student's action (written by the student).
+            teacher_output: the teacher's entry read as its deterministic action (its
+                Gaussian mean, ``"loc"``, written by the teacher policy and by
+                :func:`~parkour_torchrl.modules.student.make_teacher_labeler`).
             teacher_action: where the teacher's labels are written (read when no teacher is given).
             yaw: the student's yaw estimate (written by the student).
             yaw_target: the oracle heading (the env's ``"heading"``).
@@ -120,6 +128,7 @@ class DAggerLoss(LossModule):
         """
 
         action: NestedKey = STUDENT_ACTION_KEY
+        teacher_output: NestedKey = "loc"
         teacher_action: NestedKey = "teacher_action"
         yaw: NestedKey = YAW_ESTIMATE_KEY
         yaw_target: NestedKey = layout.HEADING_KEY
@@ -173,7 +182,7 @@ class DAggerLoss(LossModule):
 
     @property
     def out_keys(self) -> list[str]:
-        return [*self.loss_keys, "yaw_ok_fraction"]
+        return [*self.loss_keys, "yaw_ok_fraction", "yaw_error_where_used"]
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -188,7 +197,7 @@ class DAggerLoss(LossModule):
             return tensordict.get(self.tensor_keys.teacher_action)
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             out = self.teacher(tensordict.select(*self.teacher.in_keys, strict=True))
-        labels = out.get("action")
+        labels = out.get(self.tensor_keys.teacher_output)
         tensordict.set(self.tensor_keys.teacher_action, labels)
         return labels
 
@@ -211,6 +220,12 @@ class DAggerLoss(LossModule):
         ok = out.get(keys.yaw_ok, None)
         if ok is not None:
             td_out.set("yaw_ok_fraction", ok.float().mean().detach())
+            # The yaw error where the estimate is used: the whole-batch figure is dominated
+            # by robots turned far from their goal (|delta_yaw| beyond the head's 1.5 rad).
+            with torch.no_grad():
+                error = distance_loss(out.get(keys.yaw), tensordict.get(keys.yaw_target), self.loss_function)
+                mask = ok.expand_as(error)
+                td_out.set("yaw_error_where_used", error[mask].mean() if mask.any() else error.new_zeros(()))
         return td_out
 
 
@@ -248,7 +263,7 @@ def dagger_update(
         >>> td["is_init"] = torch.zeros(2, 3, 1, dtype=torch.bool)
         >>> optimizer = torch.optim.Adam(student.trainable_parameters(), lr=1e-3)
         >>> sorted(dagger_update(td, DAggerLoss(student.policy, teacher.policy), optimizer))
-        ['grad_norm', 'loss', 'loss_action', 'loss_yaw', 'yaw_ok_fraction']
+        ['grad_norm', 'loss', 'loss_action', 'loss_yaw', 'yaw_error_where_used', 'yaw_ok_fraction']
     """
     out = loss(segment)
     total = sum(out.get(key) for key in loss.loss_keys)

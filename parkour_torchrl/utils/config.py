@@ -288,6 +288,7 @@ STUDENT_SCHEMA: dict[str, Rule] = {
     "device": text,
     "exp_name": text,
     "teacher": optional(text),
+    "teacher_physics": one_of("privileged", "history"),
     "resume": optional(text),
     "noise": boolean,
     "depth_mode": one_of("train", "deploy"),

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from parkour_torchrl import layout
-from parkour_torchrl.modules.student import DEPTH_GRU_STATE_KEY, StudentModel
+from parkour_torchrl.modules.student import DEPTH_GRU_STATE_KEY, StudentModel, make_teacher_labeler
 from parkour_torchrl.modules.teacher import TeacherModel, example_teacher_observation
 from parkour_torchrl.objectives.dagger import DAggerLoss
 
@@ -39,11 +39,14 @@ def test_keys_are_exposed_and_configurable():
     assert loss.tensor_keys.action == "action" and loss.tensor_keys.yaw_target == "heading"
     assert loss.tensor_keys.teacher_action == "teacher_action" and loss.tensor_keys.yaw == "yaw_estimate"
     assert loss.loss_keys == ["loss_action", "loss_yaw", "loss_moe_aux"]
-    assert loss.out_keys == [*loss.loss_keys, "yaw_ok_fraction"]
+    assert loss.out_keys == [*loss.loss_keys, "yaw_ok_fraction", "yaw_error_where_used"]
     assert {"depth", "is_init", DEPTH_GRU_STATE_KEY, "scandots", "priv_phys", "heading"} <= set(loss.in_keys)
     out = loss(_segment())
     assert set(out.keys()) == set(loss.out_keys)
     assert 0.0 <= float(out["yaw_ok_fraction"]) <= 1.0
+    td = _segment()
+    td["heading"][..., 0] = 2.0  # nowhere used
+    assert float(loss(td)["yaw_error_where_used"]) == 0.0 and float(loss(td)["yaw_ok_fraction"]) == 0.0
 
     mlp_teacher, mlp_student = _models("mlp_small")
     mlp_loss = DAggerLoss(mlp_student.policy, mlp_teacher.policy)
@@ -132,3 +135,22 @@ def test_bad_arguments():
         DAggerLoss(student.policy, teacher.policy, yaw_coeff=-1.0)
     with pytest.raises(ValueError, match="loss_function"):
         DAggerLoss(student.policy, teacher.policy, loss_function="huber")
+
+
+def test_eps_labels_read_the_teachers_history_encoder_instead_of_priv_phys():
+    teacher, student = _models("mlp_small")
+    td = _segment()
+    privileged = DAggerLoss(student.policy, make_teacher_labeler(teacher))
+    history = DAggerLoss(student.policy, make_teacher_labeler(teacher, physics="history"))
+    assert "priv_phys" in privileged.in_keys and "priv_phys" not in history.in_keys
+    a, b = td.clone(), td.clone()
+    privileged(a)
+    history(b)
+    with torch.no_grad():
+        expected = teacher.policy(td.select(*teacher.policy.in_keys).clone())["loc"]
+        x = teacher.policy[2](teacher.policy[0](td.clone()).set(
+            "phys_latent", teacher.history_encoder.module(td["actor", "proprio_history"])))["actor_input"]
+    assert torch.allclose(a["teacher_action"], expected)
+    assert torch.allclose(b["teacher_action"], teacher.actor.module(x))
+    with pytest.raises(ValueError, match="physics must be"):
+        make_teacher_labeler(teacher, physics="oracle")

@@ -150,7 +150,8 @@ def test_without_teacher_the_newest_teacher_run_is_used_and_none_is_one_line(tea
 
 @pytest.mark.parametrize("override, field", [("algo.lr=0", "algo.lr"), ("env.num_envs=0", "env.num_envs"),
                                              ("depth_mode=noisy", "depth_mode"), ("env.depth_camera=false", "env.depth_camera"),
-                                             ("student.yaw_threshold=-1", "student.yaw_threshold")])
+                                             ("student.yaw_threshold=-1", "student.yaw_threshold"),
+                                             ("teacher_physics=scandots", "teacher_physics")])
 def test_nonsense_values_fail_before_anything_is_read(tmp_path, override, field, no_env):
     with pytest.raises(ConfigError, match=f"^{field} must be"):
         recipe.train(_cfg("student", f"teacher={tmp_path}/never_read.pt", override), tmp_path)
@@ -161,6 +162,7 @@ def test_defaults_are_eps_dagger_settings():
     assert cfg.algo.lr == 1e-3 and cfg.algo.max_grad_norm == 1.0 and cfg.student.hidden_size == 512
     assert cfg.student.yaw_threshold == 0.6 and cfg.depth_mode == "train" and cfg.noise is True
     assert cfg.env.depth_camera is True and cfg.teacher is None and cfg.logger.kind == "wandb"
+    assert cfg.teacher_physics == "privileged"
 
 
 def test_bad_teacher_from_the_command_line_is_one_line_and_exit_status_2(tmp_path):
