@@ -66,6 +66,7 @@ __all__ = [
     "YAW_ESTIMATE_KEY",
     "YAW_OK_KEY",
     "YAW_REPLACE_THRESHOLD",
+    "constant_depth_policy",
     "load_teacher_checkpoint",
     "make_teacher_labeler",
     "student_env_transforms",
@@ -356,6 +357,38 @@ def make_teacher_labeler(teacher: TeacherModel, physics: str = "privileged") -> 
         raise ValueError(f"physics must be 'privileged' or 'history', got {physics!r}")
     scandots, actor_input = teacher.policy[0], teacher.policy[2]
     return TensorDictSequential(scandots, physics_module, actor_input, teacher.actor)
+
+
+class _ConstantImage(nn.Module):
+    def __init__(self, value: float) -> None:
+        super().__init__()
+        self.value = float(value)
+
+    def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        return torch.full_like(depth, self.value)
+
+
+def constant_depth_policy(policy: TensorDictModuleBase, value: float = 0.5,
+                          depth_key: NestedKey = layout.DEPTH_KEY) -> TensorDictSequential:
+    """``policy`` with its (processed) depth image replaced by a constant: does the student use its camera?
+
+    Args:
+        policy: the student policy.
+        value: the constant, in the processed image's units (``[-0.5, 0.5]``; 0.5 is
+            the far clip everywhere: a scene with nothing in sight).
+        depth_key: the image entry, overwritten in the tensordict the policy reads.
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.modules.teacher import TeacherModel, example_teacher_observation
+        >>> student = StudentModel(TeacherModel("mlp_small"))
+        >>> td = example_teacher_observation(2)
+        >>> td["depth"], td["is_init"] = torch.rand(2, 1, 58, 87), torch.ones(2, 1, dtype=torch.bool)
+        >>> bool((constant_depth_policy(student.policy)(td)["depth"] == 0.5).all())
+        True
+    """
+    return TensorDictSequential(TensorDictModule(_ConstantImage(value), in_keys=[depth_key], out_keys=[depth_key]),
+                                policy)
 
 
 def _copy_actor(actor: TensorDictModuleBase) -> TensorDictModuleBase:
