@@ -145,3 +145,32 @@ def test_from_teacher_checkpoint_and_its_errors(tmp_path):
     with pytest.raises(CheckpointError, match="student.pt is a student checkpoint, not a teacher"):
         StudentModel.from_teacher(student_path)
     assert load_checkpoint(path)["iteration"] == 0
+
+
+def test_on_the_camera_env_the_collector_carries_the_gru_state_and_a_replay_gives_the_collected_actions():
+    """Through TorchRL's tools only (InitTracker, the primer, the collector): the state carried from one batch to
+    the next, zeroed at resets, and the recurrent-mode replay of a batch equal to its step-by-step collection."""
+    from torchrl.collectors import Collector
+    from torchrl.envs import TransformedEnv
+
+    from parkour_torchrl.envs import ParkourEnv
+    from parkour_torchrl.modules.student import student_env_transforms
+
+    torch.manual_seed(0)
+    student = StudentModel(TeacherModel("mlp_small"), hidden_size=16)
+    env = TransformedEnv(ParkourEnv(num_envs=3, terrain={"num_rows": 2, "num_cols": 6}, seed=0, depth_camera=True,
+                                    episode_length_s=0.2),  # 10 steps: a reset inside the second batch
+                         student_env_transforms(student))
+    collector = Collector(env, student.policy, frames_per_batch=3 * 8, total_frames=3 * 16,
+                          auto_register_policy_transforms=False)
+    first, second = [batch.clone() for batch in collector]
+    collector.shutdown()
+    env.close()
+    assert first["depth"].shape == (3, 8, 1, *layout.DEPTH_PROCESSED_HW)
+    assert torch.equal(second[DEPTH_GRU_STATE_KEY][:, 0], first["next", DEPTH_GRU_STATE_KEY][:, -1])
+    starts = second["is_init"].squeeze(-1)
+    assert starts[:, 2].all() and not starts[:, :2].any()  # step 10 of each episode-of-10 is a fresh start
+    assert (second[DEPTH_GRU_STATE_KEY][starts] == 0).all()
+    with torch.no_grad(), set_recurrent_mode(True):
+        replayed = student.policy(second.exclude("action", "next").clone())
+    assert torch.allclose(replayed["action"], second["action"], atol=1e-5)
