@@ -26,7 +26,7 @@ env:
   depth_camera: true
 
 student:
-  hidden_size: 512      # the depth GRU's hidden size (SPEC section 8 figure; EP 512)
+  hidden_size: 512      # the depth GRU's hidden size (EP depth_backbone.py, RecurrentDepthBackbone: 512)
   yaw_threshold: 0.6    # the estimated yaw replaces the oracle heading where |delta_yaw| < this (EP: 0.6)
 
 algo:
