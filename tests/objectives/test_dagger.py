@@ -102,7 +102,7 @@ def test_loss_decreases_on_a_fixed_batch():
     for _ in range(40):
         out = loss(td.clone())
         total = _total(out, loss)
-        first = (out["loss_action"].item(), out["loss_yaw"].item()) if first is None else first
+        first = (out["loss_action"].detach().item(), out["loss_yaw"].detach().item()) if first is None else first
         optimizer.zero_grad()
         total.backward()
         optimizer.step()
