@@ -107,7 +107,7 @@ def test_loss_decreases_on_a_fixed_batch():
         total.backward()
         optimizer.step()
     out = loss(td.clone())
-    assert float(out["loss_action"]) < 0.5 * first[0] and float(out["loss_yaw"]) < 0.5 * first[1]
+    assert float(out["loss_action"].detach()) < 0.5 * first[0] and float(out["loss_yaw"].detach()) < 0.5 * first[1]
 
 
 def test_a_segment_unrolls_the_gru_from_its_first_stored_state():
