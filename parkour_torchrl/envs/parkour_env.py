@@ -591,19 +591,18 @@ class ParkourEnv(EnvBase):
         spawn, yaw = spawn.to(self._default_q), yaw.to(self._default_q)
         i = self.indices
         qpos = self.sim.qpos
-        env_ids = ids
-        qpos[env_ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT]).to(spawn)
-        qpos[env_ids, i.base_qpos + 3 : i.base_qpos + 7] = yaw_to_quat(yaw)
+        qpos[ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT]).to(spawn)
+        qpos[ids, i.base_qpos + 3 : i.base_qpos + 7] = yaw_to_quat(yaw)
         joints = self._reset_joint_positions(k)
         if self._jnt_slice is not None:
-            qpos[env_ids, self._jnt_slice] = joints
+            qpos[ids, self._jnt_slice] = joints
         else:
-            qpos[env_ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long, device=self._sim_device)] = joints
+            qpos[ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long, device=self._sim_device)] = joints
         # sim.reset zeroed the velocities
         if self._act_slice is not None:
-            self.sim.ctrl[env_ids, self._act_slice] = self._default_q
+            self.sim.ctrl[ids, self._act_slice] = self._default_q
         else:
-            self.sim.ctrl[env_ids[:, None], self._act_idx] = self._default_q
+            self.sim.ctrl[ids[:, None], self._act_idx] = self._default_q
         # set_const here, right before the forward when there is one: the simulation
         # threads sleep between calls and each wake-up costs ~0.3 ms (measured: forward
         # of 6 sims 0.08 ms right after another call, 0.4 ms after 1 ms of Python).
@@ -611,17 +610,17 @@ class ParkourEnv(EnvBase):
         if stale_constants.numel():
             self.sim.refresh_constants(stale_constants)
         if self._forward_on_reset:
-            self.sim.forward(env_ids)
-        self._spawn[env_ids] = spawn
+            self.sim.forward(ids)
+        self._spawn[ids] = spawn
 
-        self._goals.reset(env_ids, self.terrain.goals[rows, cols])
+        self._goals.reset(ids, self.terrain.goals[rows, cols])
         # index_fill_: a scalar written through x[ids] = 0 goes through index_put_'s
         # broadcasting path, about twice the cost
         for buffer in (self._action, self._last_action, self._last_joint_vel, self._last_torque, self._last_contact,
                        self._episode_step, self._stepped):
-            buffer.index_fill_(0, env_ids, 0)
+            buffer.index_fill_(0, ids, 0)
         if self.depth_camera is not None:
-            self._capture_placed(env_ids)
+            self._capture_placed(ids)
 
     def _capture_placed(self, env_ids: torch.Tensor) -> None:
         """New camera poses for ``env_ids`` and their first frame, both shown and kept as the latest capture."""
@@ -927,23 +926,31 @@ class ParkourEnv(EnvBase):
         sel = slice(None) if env_ids is None else env_ids
         if contact is None:
             contact = obs_fns.foot_contact(state.foot_force, self._last_contact[sel])[1]
-        n = state.base_pos.shape[0]
-        buf = torch.empty(n, self._obs_width, device=self._sim_device)
-        slices = self._obs_slices
         components = obs_fns.proprio_components(state, self._command_vel[sel], self._default_q, self._last_action[sel], contact)
-        flat = buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]]
-        flat.copy_(obs_fns.concat_proprio(components))
-        buf[:, self._proprio_block] = flat
         goal_yaws = obs_fns.goal_yaws(state.base_pos, self._goals.current()[sel], self._goals.next()[sel])
-        buf[:, slices[(layout.HEADING_KEY,)]] = obs_fns.heading(state.yaw, *goal_yaws)
         heights = obs_fns.scan_heights(state.base_pos, state.yaw, self._scan_offsets, self.terrain.height_at)
         self._scan_heights[sel] = heights
-        buf[:, slices[(layout.SCANDOTS_KEY,)]] = obs_fns.scandots_from_heights(state.base_pos, heights)
-        buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys[sel]
-        buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = obs_fns.priv_robot(state)
+        return self._pack_observation(
+            proprio=obs_fns.concat_proprio(components), heading=obs_fns.heading(state.yaw, *goal_yaws),
+            scandots=obs_fns.scandots_from_heights(state.base_pos, heights), priv_phys=self._priv_phys[sel],
+            priv_robot=obs_fns.priv_robot(state), reward_terms=0.0,
+            episode_distance=(state.base_pos[:, :2] - self._spawn[sel, :2]).norm(dim=-1, keepdim=True))
+
+    def _pack_observation(self, *, proprio: torch.Tensor, heading: torch.Tensor, scandots: torch.Tensor,
+                          priv_phys: torch.Tensor, priv_robot: torch.Tensor, reward_terms: torch.Tensor | float,
+                          episode_distance: torch.Tensor) -> torch.Tensor:
+        """One (n, D) float32 buffer of observation rows in the layout of :meth:`_make_obs_layout`."""
+        buf = torch.empty(proprio.shape[0], self._obs_width, device=self._sim_device)
+        slices = self._obs_slices
+        buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]] = proprio
+        buf[:, self._proprio_block] = proprio
+        buf[:, slices[(layout.HEADING_KEY,)]] = heading
+        buf[:, slices[(layout.SCANDOTS_KEY,)]] = scandots
+        buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = priv_phys
+        buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = priv_robot
         if self._terms_block is not None:
-            buf[:, self._terms_block] = 0.0
-        buf[:, slices[("episode_distance",)]] = (state.base_pos[:, :2] - self._spawn[sel, :2]).norm(dim=-1, keepdim=True)
+            buf[:, self._terms_block] = reward_terms  # (n, num_terms) in reward_scales order
+        buf[:, slices[("episode_distance",)]] = episode_distance
         return buf
 
     def _to_device(self, td: TensorDict) -> TensorDict:
@@ -1007,22 +1014,14 @@ class ParkourEnv(EnvBase):
 
         self._last_action = action
         self._action = action
-        buf = torch.empty(self.num_envs, self._obs_width, device=self._sim_device)
-        slices = self._obs_slices
-        buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]] = m.proprio
-        buf[:, self._proprio_block] = m.proprio
-        heading = slices[(layout.HEADING_KEY,)]
         # EP refreshes the heading and the ground heights under the scandots every
         # obs_refresh_steps steps, but reads the base height at every step
         # (legged_robot.py: measured_heights in _post_physics_step_callback, the scan
         # in compute_observations).
-        buf[:, heading] = m.heading if refresh else self._obs_buf[:, heading]
-        buf[:, slices[(layout.SCANDOTS_KEY,)]] = m.scandots
-        buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys
-        buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = m.priv_robot
-        if self._terms_block is not None:
-            buf[:, self._terms_block] = m.reward_terms
-        buf[:, slices[("episode_distance",)]] = m.episode_distance
+        heading = m.heading if refresh else self._obs_buf[:, self._obs_slices[(layout.HEADING_KEY,)]]
+        buf = self._pack_observation(proprio=m.proprio, heading=heading, scandots=m.scandots,
+                                     priv_phys=self._priv_phys, priv_robot=m.priv_robot,
+                                     reward_terms=m.reward_terms, episode_distance=m.episode_distance)
         if self._sim_device.type != "cpu" or diverged.any():  # no host sync per step on a GPU
             self._diverged_count += diverged.sum()
             reward = torch.where(diverged, torch.zeros_like(reward), reward)
