@@ -23,6 +23,7 @@ import argparse
 import json
 import statistics
 import time
+from typing import Any, Callable
 
 import torch
 from tensordict import TensorDictBase
@@ -32,9 +33,19 @@ from parkour_torchrl.envs.parkour_env import PER_ENV_FIELDS, ParkourEnv
 from parkour_torchrl.robots import go2
 
 
-def _sync(device: torch.device) -> None:
+def synchronize(device: torch.device) -> None:
+    """Wait for the work queued on ``device`` (CUDA runs asynchronously; the CPU needs no wait)."""
     if device.type == "cuda":
         torch.cuda.synchronize(device)
+
+
+def timed(fn: Callable[[], Any], device: torch.device) -> tuple[float, Any]:
+    """``(seconds, fn())``: the wall time of ``fn`` including the device work it queued."""
+    synchronize(device)
+    start = time.perf_counter()
+    out = fn()
+    synchronize(device)
+    return time.perf_counter() - start, out
 
 
 class _PhysicsClock:
@@ -57,15 +68,16 @@ class _PhysicsClock:
 def time_env(env: ParkourEnv, td: TensorDictBase, steps: int, generator: torch.Generator) -> tuple[float, TensorDictBase]:
     """Seconds for ``steps`` random-policy steps with auto-reset, continuing from ``td``."""
     low, high = env.action_spec.space.low, env.action_spec.space.high
-    _sync(env.device)
-    start = time.perf_counter()
-    for _ in range(steps):
-        # drawn where the env lives (the generator's device): a host draw copied per
-        # step would time the copy
-        td.set("action", low + (high - low) * torch.rand(low.shape, generator=generator, device=generator.device))
-        _, td = env.step_and_maybe_reset(td)
-    _sync(env.device)
-    return time.perf_counter() - start, td
+
+    def run(td: TensorDictBase = td) -> TensorDictBase:
+        for _ in range(steps):
+            # drawn where the env lives (the generator's device): a host draw copied per
+            # step would time the copy
+            td.set("action", low + (high - low) * torch.rand(low.shape, generator=generator, device=generator.device))
+            _, td = env.step_and_maybe_reset(td)
+        return td
+
+    return timed(run, env.device)
 
 
 def bare_backend(env: ParkourEnv, **options):
@@ -85,11 +97,8 @@ def time_physics(env: ParkourEnv, steps: int, bare=None) -> float:
     bare = bare_backend(env) if bare is None else bare
     for name in ("qpos", "qvel", "ctrl"):
         getattr(bare, name).copy_(getattr(env.sim, name))
-    _sync(bare.device)
-    start = time.perf_counter()
-    bare.step(steps * go2.DECIMATION)  # a simulation that fails still cost its time
-    _sync(bare.device)
-    return time.perf_counter() - start
+    # a simulation that fails still cost its time
+    return timed(lambda: bare.step(steps * go2.DECIMATION), bare.device)[0]
 
 
 def main(argv: list[str] | None = None) -> list[dict]:

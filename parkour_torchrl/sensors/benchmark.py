@@ -28,27 +28,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import time
 
 import torch
 
 from parkour_torchrl.envs.backends import BACKENDS
-from parkour_torchrl.envs.benchmark import bare_backend, time_env
+from parkour_torchrl.envs.benchmark import bare_backend, time_env, timed
 from parkour_torchrl.envs.parkour_env import ParkourEnv
 from parkour_torchrl.sensors.depth_camera import DepthCamera
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-def _seconds(fn, device: torch.device) -> float:
-    _sync(device)
-    start = time.perf_counter()
-    fn()
-    _sync(device)
-    return time.perf_counter() - start
 
 
 def _env_rates(args: argparse.Namespace, n: int, off: ParkourEnv) -> tuple[float, float]:
@@ -103,8 +89,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         device = env.sim.device
         camera_times, bound_times = [], []
         for _ in range(args.repeats):
-            camera_times.append(_seconds(camera.render, device))
-            bound_times.append(_seconds(bound, device))
+            camera_times.append(timed(camera.render, device)[0])
+            bound_times.append(timed(bound, device)[0])
         camera_rate = n / statistics.median(camera_times)
         bound_rate = n / statistics.median(bound_times)
         row = {"num_envs": n, "backend": env.backend, "device": str(device),
