@@ -22,7 +22,6 @@ from typing import Any
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
@@ -30,7 +29,7 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from parkour_torchrl.envs import ParkourEnv
-from parkour_torchrl.eval import plot_learning_curves
+from parkour_torchrl.eval import plot_run_curves
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
 from parkour_torchrl.objectives import (
     AdaptiveKLLearningRate,
@@ -42,24 +41,24 @@ from parkour_torchrl.objectives import (
 from parkour_torchrl.utils import (
     check_ppo_teacher_config,
     close_loggers,
-    csv_scalars_dir,
     curriculum_metrics,
     load_checkpoint,
     load_model_state,
     log_metrics,
     make_loggers,
-    exit_on_config_error,
     make_training_checkpoint,
     prepare_run_dir,
     register_resolvers,
     resolve_device,
     restore_random_state,
     restore_training_checkpoint,
-    resume_config,
+    resume_is_complete,
     rollout_metrics,
-    save_checkpoint,
+    run_recipe,
+    save_iteration_checkpoint,
+    stop_report,
+    time_budget_spent,
 )
-from parkour_torchrl.utils.runs import INTERRUPTED_EXIT, hydra_groups
 
 register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
 
@@ -97,9 +96,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     algo = cfg.algo
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
     if checkpoint is not None:
-        if checkpoint["iteration"] + 1 >= algo.max_iterations:
-            print(f"nothing to do: {cfg.resume} completed {checkpoint['iteration'] + 1} of algo.max_iterations="
-                  f"{algo.max_iterations} iterations; raise algo.max_iterations to train further")
+        if resume_is_complete(checkpoint, cfg.resume, algo.max_iterations):
             return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
                     "stopped": "complete"}
         print(prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
@@ -182,15 +179,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
             ckpt = make_training_checkpoint(iteration=it, model=model, optimizers=optimizers,
                                             config=plain_cfg, env=env)
-            save_checkpoint(ckpt, ckpt_dir / "last.pt")
-            if (it + 1) % cfg.checkpoint.every == 0:
-                save_checkpoint(ckpt, ckpt_dir / f"iter_{it + 1:06d}.pt")
+            save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
             # for the next collection (the resumed run sets it from its start iteration above)
             env.base_env.action_delay = delay_always or (delay_from is not None and it + 1 >= delay_from)
-            if algo.get("max_minutes") is not None and time.perf_counter() - t_start >= 60 * algo.max_minutes:
+            if time_budget_spent(t_start, algo.get("max_minutes")):
                 stopped = "time_limit"
-                print(f"algo.max_minutes={algo.max_minutes} reached after iteration {it} ({it + 1 - start} this run); "
-                      f"continue with: python recipes/ppo_teacher.py resume={ckpt_dir / 'last.pt'}")
                 break
             t_collect = time.perf_counter()
     except KeyboardInterrupt:
@@ -201,29 +194,17 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         collector.shutdown()
         close_loggers(loggers)
         env.close()
-        scalars = csv_scalars_dir(run_dir, cfg.exp_name)
-        if scalars.is_dir() and any(scalars.rglob("*.csv")):
-            plot_learning_curves(scalars, run_dir / "learning_curves.png", title=f"PPO teacher ({cfg.model.name})")
-    if stopped == "interrupted":
-        done = start + len(history)
-        where = (f"last.pt holds iteration {done - 1}; continue with: python recipes/ppo_teacher.py "
-                 f"resume={ckpt_dir / 'last.pt'}") if done > 0 else "no iteration completed, no checkpoint written"
-        print(f"interrupted: {where} (plot: {run_dir / 'learning_curves.png'})")
+        plot_run_curves(run_dir, cfg.exp_name, title=f"PPO teacher ({cfg.model.name})")
+    report = stop_report("ppo_teacher", stopped, completed=start + len(history), this_run=len(history),
+                         checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"))
+    if report:
+        print(report)
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped}
 
 
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    hydra_cfg = HydraConfig.get()
-    try:
-        with exit_on_config_error("ppo_teacher"):
-            cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
-            result = train(cfg, hydra_cfg.runtime.output_dir)
-    except KeyboardInterrupt:  # before the first iteration began: nothing to save
-        print("interrupted before training started; nothing written")
-        raise SystemExit(INTERRUPTED_EXIT) from None
-    if result["stopped"] == "interrupted":
-        raise SystemExit(INTERRUPTED_EXIT)
+    run_recipe("ppo_teacher", train, cfg)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,6 @@ from typing import Any
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
@@ -36,7 +35,7 @@ from tqdm import tqdm
 
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.errors import CheckpointError, ConfigError
-from parkour_torchrl.eval import plot_learning_curves
+from parkour_torchrl.eval import plot_run_curves
 from parkour_torchrl.eval.curves import STUDENT_PANELS
 from parkour_torchrl.modules.student import (
     StudentModel,
@@ -49,9 +48,7 @@ from parkour_torchrl.objectives import DAggerLoss, dagger_update
 from parkour_torchrl.utils import (
     check_student_config,
     close_loggers,
-    csv_scalars_dir,
     curriculum_metrics,
-    exit_on_config_error,
     load_checkpoint,
     log_metrics,
     make_loggers,
@@ -62,11 +59,13 @@ from parkour_torchrl.utils import (
     resolve_device,
     restore_random_state,
     restore_training_checkpoint,
-    resume_config,
+    resume_is_complete,
     rollout_metrics,
-    save_checkpoint,
+    run_recipe,
+    save_iteration_checkpoint,
+    stop_report,
+    time_budget_spent,
 )
-from parkour_torchrl.utils.runs import INTERRUPTED_EXIT, hydra_groups
 
 register_resolvers()  # conf/student.yaml's hydra.run.dir continues a resumed run in its folder
 
@@ -98,9 +97,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         if cfg.teacher != saved_teacher:
             raise ConfigError(f"teacher={cfg.teacher} but {cfg.resume} was distilled from {saved_teacher}, which "
                               f"it stores; a resumed run keeps its teacher (start a new run for another)")
-        if checkpoint["iteration"] + 1 >= algo.max_iterations:
-            print(f"nothing to do: {cfg.resume} completed {checkpoint['iteration'] + 1} of algo.max_iterations="
-                  f"{algo.max_iterations} iterations; raise algo.max_iterations to train further")
+        if resume_is_complete(checkpoint, cfg.resume, algo.max_iterations):
             return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
                     "stopped": "complete"}
         print(prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
@@ -169,13 +166,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
             ckpt = make_training_checkpoint(iteration=it, model=student, optimizers=optimizers,
                                             config=plain_cfg, env=env, extra=teacher_extra)
-            save_checkpoint(ckpt, ckpt_dir / "last.pt")
-            if (it + 1) % cfg.checkpoint.every == 0:
-                save_checkpoint(ckpt, ckpt_dir / f"iter_{it + 1:06d}.pt")
-            if algo.get("max_minutes") is not None and time.perf_counter() - t_start >= 60 * algo.max_minutes:
+            save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
+            if time_budget_spent(t_start, algo.get("max_minutes")):
                 stopped = "time_limit"
-                print(f"algo.max_minutes={algo.max_minutes} reached after iteration {it} ({it + 1 - start} this run); "
-                      f"continue with: python recipes/student.py resume={ckpt_dir / 'last.pt'}")
                 break
             t_collect = time.perf_counter()
     except KeyboardInterrupt:
@@ -186,31 +179,19 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         collector.shutdown()
         close_loggers(loggers)
         env.close()
-        scalars = csv_scalars_dir(run_dir, cfg.exp_name)
-        if scalars.is_dir() and any(scalars.rglob("*.csv")):
-            plot_learning_curves(scalars, run_dir / "learning_curves.png", panels=STUDENT_PANELS,
+        plot_run_curves(run_dir, cfg.exp_name, panels=STUDENT_PANELS,
                                  title=f"DAgger student ({teacher.name} teacher)")
-    if stopped == "interrupted":
-        done = start + len(history)
-        where = (f"last.pt holds iteration {done - 1}; continue with: python recipes/student.py "
-                 f"resume={ckpt_dir / 'last.pt'}") if done > 0 else "no iteration completed, no checkpoint written"
-        print(f"interrupted: {where} (plot: {run_dir / 'learning_curves.png'})")
+    report = stop_report("student", stopped, completed=start + len(history), this_run=len(history),
+                         checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"))
+    if report:
+        print(report)
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped,
             "teacher": cfg.teacher}
 
 
 @hydra.main(config_path="../conf", config_name="student", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    hydra_cfg = HydraConfig.get()
-    try:
-        with exit_on_config_error("student"):
-            cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
-            result = train(cfg, hydra_cfg.runtime.output_dir)
-    except KeyboardInterrupt:  # before the first iteration began: nothing to save
-        print("interrupted before training started; nothing written")
-        raise SystemExit(INTERRUPTED_EXIT) from None
-    if result["stopped"] == "interrupted":
-        raise SystemExit(INTERRUPTED_EXIT)
+    run_recipe("student", train, cfg)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,13 @@
 """Evaluation helpers: learning-curve plots, the random and standing baselines, the locomotion evaluation."""
 
 from parkour_torchrl.eval.baseline import gaussian_random_policy, random_policy_metrics, zero_action_policy
-from parkour_torchrl.eval.curves import COMPARISON_METRICS, plot_learning_curves, plot_run_comparison, read_scalars
+from parkour_torchrl.eval.curves import (
+    COMPARISON_METRICS,
+    plot_learning_curves,
+    plot_run_comparison,
+    plot_run_curves,
+    read_scalars,
+)
 from parkour_torchrl.eval.locomotion import (
     LEVELS,
     LOCOMOTION_METRICS,
@@ -22,6 +28,7 @@ __all__ = [
     "locomotion_table",
     "parkour_base_env",
     "plot_learning_curves",
+    "plot_run_curves",
     "plot_run_comparison",
     "random_policy_metrics",
     "read_scalars",

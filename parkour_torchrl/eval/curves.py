@@ -79,6 +79,20 @@ def read_scalars(scalars_dir: str | os.PathLike) -> dict[str, np.ndarray]:
     return out
 
 
+def plot_run_curves(run_dir: str | os.PathLike, exp_name: str, **kwargs) -> Path | None:
+    """``<run_dir>/learning_curves.png`` from a run's CSV scalars, if it has written any.
+
+    What a recipe draws when its run ends, however it ended; ``kwargs`` go to
+    :func:`plot_learning_curves` (``panels``, ``title``).
+    """
+    from parkour_torchrl.utils.loggers import csv_scalars_dir
+
+    scalars = csv_scalars_dir(run_dir, exp_name)
+    if not (scalars.is_dir() and any(scalars.rglob("*.csv"))):
+        return None
+    return plot_learning_curves(scalars, Path(run_dir) / "learning_curves.png", **kwargs)
+
+
 def plot_learning_curves(
     scalars_dir: str | os.PathLike,
     out_path: str | os.PathLike,

@@ -28,6 +28,11 @@ from parkour_torchrl.utils.runs import (
     prepare_run_dir,
     register_resolvers,
     resume_config,
+    resume_is_complete,
+    run_recipe,
+    save_iteration_checkpoint,
+    stop_report,
+    time_budget_spent,
 )
 from parkour_torchrl.utils.metrics import (
     curriculum_metrics,
@@ -51,6 +56,11 @@ __all__ = [
     "register_resolvers",
     "resolve_device",
     "resume_config",
+    "resume_is_complete",
+    "run_recipe",
+    "save_iteration_checkpoint",
+    "stop_report",
+    "time_budget_spent",
     "validate_config",
     "close_loggers",
     "csv_scalars_dir",

@@ -11,6 +11,9 @@ same in each:
   CSV so that it continues without gaps or duplicated rows.
 * :func:`exit_on_config_error`: a :class:`~parkour_torchrl.errors.ConfigError` becomes
   one line on stderr and exit status 2; other exceptions keep their traceback.
+* the loop's bookkeeping: :func:`resume_is_complete`, :func:`save_iteration_checkpoint`,
+  :func:`time_budget_spent` (``algo.max_minutes``), :func:`stop_report` (the line that
+  says how to continue a stopped run) and :func:`run_recipe` (a recipe's Hydra main).
 """
 
 from __future__ import annotations
@@ -18,12 +21,13 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-from collections.abc import Iterator, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.utils.checkpoint import load_checkpoint
+from parkour_torchrl.utils.checkpoint import load_checkpoint, save_checkpoint
 from parkour_torchrl.utils.config import config_for_resume, run_dir_of_checkpoint
 from parkour_torchrl.utils.loggers import csv_scalars_dir, keep_scalars_through
 
@@ -34,6 +38,11 @@ __all__ = [
     "prepare_run_dir",
     "register_resolvers",
     "resume_config",
+    "resume_is_complete",
+    "run_recipe",
+    "save_iteration_checkpoint",
+    "stop_report",
+    "time_budget_spent",
 ]
 
 #: Where the teacher recipe writes its runs' last checkpoints (conf/ppo_teacher.yaml's hydra.run.dir).
@@ -175,3 +184,66 @@ def exit_on_config_error(program: str) -> Iterator[None]:
     except ConfigError as error:
         print(f"{program}: error: {error}", file=sys.stderr)
         raise SystemExit(CONFIG_ERROR_EXIT) from None
+
+
+def resume_is_complete(checkpoint: Mapping[str, Any], resume: str | os.PathLike, max_iterations: int) -> bool:
+    """Whether the run ``resume`` continues already reached ``max_iterations`` (and says so, with what to raise)."""
+    done = checkpoint["iteration"] + 1
+    if done < max_iterations:
+        return False
+    print(f"nothing to do: {resume} completed {done} of algo.max_iterations={max_iterations} iterations; "
+          "raise algo.max_iterations to train further")
+    return True
+
+
+def save_iteration_checkpoint(payload: Mapping[str, Any], checkpoint_dir: Path, iteration: int, every: int) -> None:
+    """``last.pt`` after every iteration, and ``iter_<n>.pt`` every ``every`` iterations (both atomic)."""
+    save_checkpoint(payload, checkpoint_dir / "last.pt")
+    if (iteration + 1) % every == 0:
+        save_checkpoint(payload, checkpoint_dir / f"iter_{iteration + 1:06d}.pt")
+
+
+def time_budget_spent(start: float, max_minutes: float | None) -> bool:
+    """Whether ``max_minutes`` (None: no budget) have passed since ``start`` (``time.perf_counter()``)."""
+    return max_minutes is not None and time.perf_counter() - start >= 60 * max_minutes
+
+
+def stop_report(recipe: str, stopped: str, *, completed: int, this_run: int, checkpoint_dir: Path,
+                run_dir: Path, max_minutes: float | None = None) -> str | None:
+    """The line a recipe prints when a run stopped early, with the command that continues it.
+
+    Args:
+        recipe: the recipe's file stem (``ppo_teacher``, ``student``).
+        stopped: ``"interrupted"``, ``"time_limit"``, or anything else (no line).
+        completed: iterations completed in all, resumed ones included.
+        this_run: iterations completed by this run.
+    """
+    resume = f"continue with: python recipes/{recipe}.py resume={checkpoint_dir / 'last.pt'}"
+    if stopped == "time_limit":
+        return (f"algo.max_minutes={max_minutes} reached after iteration {completed - 1} ({this_run} this run); "
+                f"{resume}")
+    if stopped == "interrupted":
+        where = f"last.pt holds iteration {completed - 1}; {resume}" if completed > 0 else \
+            "no iteration completed, no checkpoint written"
+        return f"interrupted: {where} (plot: {run_dir / 'learning_curves.png'})"
+    return None
+
+
+def run_recipe(program: str, train: Callable[[Any, str], Mapping[str, Any]], cfg: Any) -> None:
+    """A recipe's Hydra ``main``: resume its config, train, and exit as the recipes do.
+
+    A :class:`ConfigError` is one line and exit status 2; Ctrl-C before the first iteration
+    says nothing was written, and an interrupted run exits with status 130.
+    """
+    from hydra.core.hydra_config import HydraConfig
+
+    hydra_cfg = HydraConfig.get()
+    try:
+        with exit_on_config_error(program):
+            cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
+            result = train(cfg, hydra_cfg.runtime.output_dir)
+    except KeyboardInterrupt:  # before the first iteration began: nothing to save
+        print("interrupted before training started; nothing written")
+        raise SystemExit(INTERRUPTED_EXIT) from None
+    if result["stopped"] == "interrupted":
+        raise SystemExit(INTERRUPTED_EXIT)

@@ -1,0 +1,28 @@
+from pathlib import Path
+
+from parkour_torchrl.utils import load_checkpoint, save_iteration_checkpoint, stop_report, time_budget_spent
+
+
+def test_save_iteration_checkpoint_refreshes_last_and_keeps_every_nth(tmp_path):
+    for iteration in range(5):
+        save_iteration_checkpoint({"iteration": iteration}, tmp_path, iteration, every=2)
+    assert load_checkpoint(tmp_path / "last.pt")["iteration"] == 4
+    assert sorted(p.name for p in tmp_path.glob("iter_*.pt")) == ["iter_000002.pt", "iter_000004.pt"]
+
+
+def test_stop_report_names_the_command_that_continues_the_run():
+    ckpt, run = Path("run/checkpoints"), Path("run")
+    assert stop_report("student", "done", completed=3, this_run=3, checkpoint_dir=ckpt, run_dir=run) is None
+    limit = stop_report("ppo_teacher", "time_limit", completed=7, this_run=2, checkpoint_dir=ckpt, run_dir=run,
+                        max_minutes=0.5)
+    assert limit == ("algo.max_minutes=0.5 reached after iteration 6 (2 this run); "
+                     "continue with: python recipes/ppo_teacher.py resume=run/checkpoints/last.pt")
+    assert stop_report("student", "interrupted", completed=0, this_run=0, checkpoint_dir=ckpt,
+                       run_dir=run).startswith("interrupted: no iteration completed")
+    assert "last.pt holds iteration 2" in stop_report("student", "interrupted", completed=3, this_run=1,
+                                                      checkpoint_dir=ckpt, run_dir=run)
+
+
+def test_time_budget_spent():
+    assert not time_budget_spent(0.0, None)
+    assert time_budget_spent(0.0, 1e-9)
