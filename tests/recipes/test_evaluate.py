@@ -1,42 +1,22 @@
 """recipes/evaluate.py on a checkpoint of the teacher recipe's tiny smoke run."""
 
-import importlib.util
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 from parkour_torchrl.errors import ConfigError
+from tests.recipes.recipe_helpers import ROOT, compose_config, load_recipe, load_script, train_tiny_teacher
 
-ROOT = Path(__file__).parents[2]
-TINY = ["env.num_envs=4", "algo.steps_per_env=8", "algo.max_iterations=2", "seed=0", "logger=csv",
-        "algo.epochs=2", "algo.num_minibatches=2"]
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"{name}_recipe", ROOT / "recipes" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-evaluate_recipe = _load("evaluate")
-
-
-def _cfg(config_name, *overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(config_name=config_name, overrides=list(overrides))
+evaluate_recipe = load_recipe("evaluate")
+_cfg = compose_config
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     """checkpoints/last.pt of a 2-iteration teacher run on 4 envs."""
-    run_dir = tmp_path_factory.mktemp("teacher")
-    _load("ppo_teacher").train(_cfg("ppo_teacher", "model=mlp_small", *TINY), run_dir)
-    return run_dir / "checkpoints" / "last.pt"
+    return train_tiny_teacher(tmp_path_factory.mktemp("teacher"))
 
 
 def test_evaluates_policy_and_zero_actions_on_the_same_envs_and_writes_the_json(checkpoint, tmp_path, capsys):
@@ -85,16 +65,9 @@ def test_a_checkpoint_without_its_training_config_is_refused(tmp_path):
 
 
 def test_a_weights_only_copy_evaluates_as_the_full_checkpoint(checkpoint, tmp_path):
-    weights = _load_script("weights_only").main([str(checkpoint), str(tmp_path / "teacher.pt")])
+    weights = load_script("weights_only").main([str(checkpoint), str(tmp_path / "teacher.pt")])
     assert weights.stat().st_size < checkpoint.stat().st_size
     reports = [evaluate_recipe.evaluate(_cfg("evaluate", f"checkpoint={path}", "seconds=0.5", "num_envs=4"),
                                         tmp_path / name)
                for name, path in (("full", checkpoint), ("weights", weights))]
     assert reports[0]["results"] == reports[1]["results"]
-
-
-def _load_script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module

@@ -1,38 +1,23 @@
 """The PPO teacher recipe, through Hydra's compose API."""
 
-import importlib.util
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils import load_checkpoint, resume_config
 from tests.objectives.parkour_env_double import ParkourEnvDouble
+from tests.recipes.recipe_helpers import ROOT, TINY, compose_config, load_recipe
 
-ROOT = Path(__file__).parents[2]
-
-
-def _load_recipe():
-    spec = importlib.util.spec_from_file_location("ppo_teacher_recipe", ROOT / "recipes" / "ppo_teacher.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-recipe = _load_recipe()
-TINY = ["env.num_envs=4", "algo.steps_per_env=8", "algo.max_iterations=2", "seed=0", "logger=csv",
-        "algo.epochs=2", "algo.num_minibatches=2"]
+recipe = load_recipe("ppo_teacher")
 
 
 def _cfg(*overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(config_name="ppo_teacher", overrides=list(overrides))
+    return compose_config("ppo_teacher", *overrides)
 
 
 @pytest.fixture

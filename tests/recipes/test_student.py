@@ -1,6 +1,5 @@
 """The DAgger student recipe, through Hydra's compose API, from a teacher trained in a fixture."""
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -9,39 +8,22 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError, ConfigError
 from parkour_torchrl.modules.student import StudentModel
 from parkour_torchrl.utils import load_checkpoint, newest_teacher_checkpoint, resume_config
+from tests.recipes.recipe_helpers import ROOT, compose_config, load_recipe, train_tiny_teacher
 
-ROOT = Path(__file__).parents[2]
-TEACHER_TINY = ["model=mlp_small", "env.num_envs=4", "algo.steps_per_env=8", "algo.max_iterations=2", "seed=0",
-                "logger=csv", "algo.epochs=2", "algo.num_minibatches=2"]
 TINY = ["env.num_envs=4", "algo.steps_per_env=6", "student.hidden_size=32", "seed=0", "logger=csv"]
 
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"{name}_recipe", ROOT / "recipes" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-recipe = _load("student")
-
-
-def _cfg(config_name, *overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(config_name=config_name, overrides=list(overrides))
+recipe = load_recipe("student")
+_cfg = compose_config
 
 
 @pytest.fixture(scope="module")
 def teacher(tmp_path_factory):
     """checkpoints/last.pt of a 2-iteration teacher run on 4 envs."""
-    run_dir = tmp_path_factory.mktemp("teacher")
-    _load("ppo_teacher").train(_cfg("ppo_teacher", *TEACHER_TINY), run_dir)
-    return run_dir / "checkpoints" / "last.pt"
+    return train_tiny_teacher(tmp_path_factory.mktemp("teacher"))
 
 
 @pytest.fixture
@@ -200,7 +182,7 @@ def test_ctrl_c_stops_cleanly_and_max_minutes_stops_after_its_iteration(teacher,
 def test_evaluate_a_student_checkpoint_against_its_teacher_constant_depth_and_zero_actions(teacher, tmp_path):
     run = tmp_path / "run"
     recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=1"), run)
-    report = _load("evaluate").evaluate(_cfg("evaluate", f"checkpoint={run}/checkpoints/last.pt", "seconds=0.2"),
+    report = load_recipe("evaluate").evaluate(_cfg("evaluate", f"checkpoint={run}/checkpoints/last.pt", "seconds=0.2"),
                                         tmp_path / "eval")
     assert report["kind"] == "student" and report["model"] == "mlp_small" and report["env"]["depth_camera"] is True
     results = report["results"]
