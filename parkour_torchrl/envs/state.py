@@ -63,6 +63,36 @@ def squared_norm(vec: torch.Tensor) -> torch.Tensor:
     return total
 
 
+def quat_rotate(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
+    """Rotate ``vec`` (..., 3) given in the frame of unit ``quat`` (..., 4) (w, x, y, z) into the world.
+
+    Examples:
+        >>> import torch
+        >>> yaw90 = torch.tensor([[0.7071068, 0.0, 0.0, 0.7071068]])
+        >>> quat_rotate(yaw90, torch.tensor([[1.0, 0.0, 0.0]])).round(decimals=4)
+        tensor([[0., 1., 0.]])
+    """
+    w = quat[..., :1]
+    u = quat[..., 1:]
+    # v' = v (2w^2 - 1) + 2w (u x v) + 2u (u . v)
+    return vec * (2.0 * w * w - 1.0) + 2.0 * w * torch.cross(u, vec, dim=-1) + 2.0 * u * (u * vec).sum(-1, keepdim=True)
+
+
+def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton products ``a * b`` of quaternions (..., 4) (w, x, y, z), as MuJoCo stores them.
+
+    Examples:
+        >>> import torch
+        >>> yaw90 = torch.tensor([0.7071068, 0.0, 0.0, 0.7071068])
+        >>> quat_multiply(yaw90, yaw90).round(decimals=4)  # 180 degrees about z
+        tensor([0., 0., 0., 1.])
+    """
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), dim=-1)
+
+
 def quat_rotate_inverse(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
     """Rotate world-frame ``vec`` (..., 3) into the frame of unit ``quat`` (..., 4) (w, x, y, z).
 

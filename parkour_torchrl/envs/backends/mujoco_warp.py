@@ -44,7 +44,7 @@ import numpy as np
 import torch
 
 from parkour_torchrl.envs.backends.base import SimBackend
-from parkour_torchrl.envs.state import quat_to_matrix
+from parkour_torchrl.envs.state import quat_multiply, quat_rotate, quat_to_matrix
 
 #: Constants ``mj_setConst`` derives from body masses and COMs (warp ``set_const``):
 #: per-environment masses need per-environment copies of these too, or every world
@@ -77,22 +77,7 @@ def _warp_device(device: torch.device) -> str:
     raise ValueError(f"mujoco_warp runs on 'cpu' or 'cuda[:index]', got device {device}")
 
 
-def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton products of unit quaternions (..., 4), (w, x, y, z) as MuJoCo stores them."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), dim=-1)
-
-
-def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """``v`` (..., 3) rotated by unit quaternions ``q`` (..., 4) (w, x, y, z)."""
-    w, xyz = q[..., :1], q[..., 1:]
-    t = 2.0 * torch.cross(xyz, v, dim=-1)
-    return v + w * t + torch.cross(xyz, t, dim=-1)
-
-
-def wp_shared(values: np.ndarray, like: torch.Tensor) -> torch.Tensor:
+def _shared_field(values: np.ndarray, like: torch.Tensor) -> torch.Tensor:
     """A model field every world shares, as a (1, ...) tensor that broadcasts over worlds."""
     return torch.as_tensor(values, dtype=like.dtype, device=like.device)[None]
 
@@ -271,8 +256,8 @@ class MujocoWarpBackend(SimBackend):
         if self._static_geoms is None or ids.numel() == 0:
             return
         geoms = self._static_geoms
-        pos = self._fields["geom_pos"] if "geom_pos" in self._fields else wp_shared(self.model.geom_pos, self.qpos)
-        quat = self._fields["geom_quat"] if "geom_quat" in self._fields else wp_shared(self.model.geom_quat, self.qpos)
+        pos = self._fields["geom_pos"] if "geom_pos" in self._fields else _shared_field(self.model.geom_pos, self.qpos)
+        quat = self._fields["geom_quat"] if "geom_quat" in self._fields else _shared_field(self.model.geom_quat, self.qpos)
         local_pos = pos[ids[:, None], geoms[None, :]]  # (k, G, 3)
         local_quat = quat[ids[:, None], geoms[None, :]]  # (k, G, 4) w, x, y, z
         body_quat = self._static_body_quat.expand_as(local_quat)
