@@ -1,6 +1,7 @@
-"""Evaluation helpers: learning-curve plots, the random and standing baselines, the locomotion evaluation."""
+"""Evaluation helpers: learning-curve plots, the random and standing baselines, the locomotion evaluation, the box benchmark."""
 
 from parkour_torchrl.eval.baseline import gaussian_random_policy, random_policy_metrics, zero_action_policy
+from parkour_torchrl.eval.box_benchmark import BoxTrialResult, box_trial_outcome, success_interval
 from parkour_torchrl.eval.curves import (
     COMPARISON_METRICS,
     plot_learning_curves,
@@ -20,9 +21,11 @@ from parkour_torchrl.eval.locomotion import (
 )
 
 __all__ = [
+    "BoxTrialResult",
     "COMPARISON_METRICS",
     "LEVELS",
     "LOCOMOTION_METRICS",
+    "box_trial_outcome",
     "evaluate_locomotion",
     "gaussian_random_policy",
     "locomotion_table",
@@ -33,6 +36,7 @@ __all__ = [
     "random_policy_metrics",
     "read_scalars",
     "spread_levels",
+    "success_interval",
     "summarize_locomotion",
     "training_env_kwargs",
     "zero_action_policy",

@@ -1,0 +1,138 @@
+"""The box benchmark: the trial judge on hand-built traces, the Wilson interval, the batched benchmark."""
+
+import math
+
+import pytest
+import torch
+
+from parkour_torchrl.eval.box_benchmark import (
+    FACE_MARGIN,
+    box_trial_outcome,
+    success_interval,
+)
+from parkour_torchrl.robots import go2
+from parkour_torchrl.terrain import make_box_course
+
+COURSE = make_box_course(0.32)  # box x in [2.5, 3.5], y in [1.2, 2.8], top 0.32 m
+GROUND, TOP = go2.FOOT_RADIUS, 0.32 + go2.FOOT_RADIUS
+DT = 0.02
+
+
+def _feet(x: float, z: float, *, front_z: float | None = None) -> torch.Tensor:
+    """Four feet of a robot whose base is over (x, 2.0): front feet 0.2 m ahead, rear 0.2 m behind."""
+    fz = z if front_z is None else front_z
+    return torch.tensor([[x + 0.2, 1.9, fz], [x + 0.2, 2.1, fz], [x - 0.2, 1.9, z], [x - 0.2, 2.1, z]],
+                        dtype=torch.float64)
+
+
+def _trace(frames: list[torch.Tensor], contact: torch.Tensor | None = None):
+    feet = torch.stack(frames)
+    base = feet.mean(1) + torch.tensor([0.0, 0.0, 0.28], dtype=torch.float64)
+    if contact is None:
+        contact = torch.ones(len(frames), 4, dtype=torch.bool)
+    return base, feet, contact
+
+
+def _climb(approach: int = 10, scramble: int = 25, on_top: int = 10, after: int = 10) -> list[torch.Tensor]:
+    """Walks up to the box, front feet on the face for ``scramble`` steps, on top, then beyond the far side."""
+    frames = [_feet(1.0 + 1.2 * i / approach, GROUND) for i in range(approach)]           # to x = 2.2
+    frames += [_feet(2.28, GROUND, front_z=0.15) for _ in range(scramble)]                 # front feet on the face
+    frames += [_feet(3.0, TOP) for _ in range(on_top)]                                     # all four on top
+    frames += [_feet(4.0 + 0.1 * i, GROUND) for i in range(after)]                         # down beyond x_max
+    return frames
+
+
+def _judge(trace, **kwargs):
+    base, feet, contact = trace
+    options = dict(fell=False, final_goal_reached=True, dt=DT, time_limit=20.0)
+    options.update(kwargs)
+    return box_trial_outcome(COURSE, base, feet, contact, **options)
+
+
+def test_a_climb_and_dismount_succeeds_and_times_the_scramble_from_the_face_contact():
+    result = _judge(_trace(_climb(approach=10, scramble=25)))
+    assert result.success and result.reached_top and not result.fell
+    # first face contact at step 10, all four on top first at step 35
+    assert result.scrambling_time == pytest.approx(25 * DT)
+    assert result.time == pytest.approx(55 * DT)
+
+
+def test_without_the_dismount_the_final_goal_or_with_a_fall_it_fails():
+    climbed_only = _climb(after=0)
+    result = _judge(_trace(climbed_only))
+    assert not result.success and result.reached_top and result.scrambling_time == pytest.approx(25 * DT)
+    assert not _judge(_trace(_climb()), final_goal_reached=False).success
+    fallen = _judge(_trace(_climb()), fell=True)
+    assert not fallen.success and fallen.fell and fallen.reached_top
+
+
+def test_feet_beyond_the_box_without_having_been_on_top_is_no_success():
+    # e.g. walking around the box: never on top, so no scrambling time either
+    frames = [_feet(1.0 + 0.1 * i, GROUND) for i in range(40)]
+    frames = [f + torch.tensor([0.0, 1.5, 0.0], dtype=torch.float64) for f in frames]  # y 3.4-3.6: beside it
+    result = _judge(_trace(frames))
+    assert not result.success and not result.reached_top and result.scrambling_time is None
+
+
+def test_three_feet_on_top_is_not_on_top():
+    three_up = torch.cat([_feet(3.0, TOP)[:3], torch.tensor([[2.8, 2.1, GROUND + 0.1]], dtype=torch.float64)])
+    result = _judge(_trace(_climb(after=0, on_top=0) + [three_up] * 5))
+    assert not result.reached_top and result.scrambling_time is None and not result.success
+
+
+def test_the_face_contact_needs_a_foot_in_contact_at_the_box_and_off_the_ground():
+    steps_to_top = 35
+    # front feet in the air at the face (no contact flag) for the first 20 scramble steps
+    contact = torch.ones(45, 4, dtype=torch.bool)
+    contact[10:30, :2] = False
+    result = _judge(_trace(_climb(after=0), contact))
+    assert result.scrambling_time == pytest.approx((steps_to_top - 30) * DT)
+    # feet on the ground right in front of the face are not a face contact
+    frames = [_feet(2.25 + FACE_MARGIN / 2, GROUND) for _ in range(10)] + [_feet(3.0, TOP)] * 5
+    assert _judge(_trace(frames)).scrambling_time == pytest.approx(0.0)
+
+
+def test_a_trace_longer_than_the_time_limit_or_of_the_wrong_shape_is_refused():
+    base, feet, contact = _trace(_climb())
+    with pytest.raises(ValueError, match="longer than time_limit"):
+        box_trial_outcome(COURSE, base, feet, contact, fell=False, final_goal_reached=True, dt=DT, time_limit=0.5)
+    with pytest.raises(ValueError, match="foot_pos must be"):
+        box_trial_outcome(COURSE, base, feet[:, :3], contact, fell=False, final_goal_reached=True, dt=DT,
+                          time_limit=20.0)
+    with pytest.raises(ValueError, match="foot_contact must be"):
+        box_trial_outcome(COURSE, base, feet, contact[:-1], fell=False, final_goal_reached=True, dt=DT,
+                          time_limit=20.0)
+
+
+def test_a_lower_box_is_judged_on_its_own_height():
+    low = make_box_course(0.10)
+    frames = [_feet(2.0, GROUND)] * 3 + [_feet(3.0, 0.10 + GROUND)] * 3 + [_feet(4.2, GROUND)] * 3
+    base, feet, contact = _trace(frames)
+    result = box_trial_outcome(low, base, feet, contact, fell=False, final_goal_reached=True, dt=DT, time_limit=1.0)
+    assert result.success
+    # the same trace is not on top of the 32 cm box
+    assert not box_trial_outcome(COURSE, base, feet, contact, fell=False, final_goal_reached=True, dt=DT,
+                                 time_limit=1.0).reached_top
+
+
+@pytest.mark.parametrize("successes, trials", [(0, 20), (3, 20), (10, 20), (20, 20), (1, 1)])
+def test_the_wilson_interval_holds_the_rate_and_matches_the_closed_form(successes, trials):
+    low, high = success_interval(successes, trials)
+    p = successes / trials
+    assert 0.0 <= low <= p <= high <= 1.0 and low < high
+    z = 1.959963984540054
+    if 0 < successes < trials:  # the Wilson centre, pulled from p towards 1/2
+        assert (low + high) / 2 == pytest.approx((p + z * z / (2 * trials)) / (1 + z * z / trials))
+    # the Wilson bounds solve |p - b| = z sqrt(b (1 - b) / n)
+    for bound in (b for b in (low, high) if 0.0 < b < 1.0):
+        assert abs(p - bound) == pytest.approx(z * math.sqrt(bound * (1 - bound) / trials))
+
+
+def test_the_wilson_interval_narrows_with_trials_and_widens_with_confidence():
+    assert success_interval(50, 100)[1] - success_interval(50, 100)[0] < success_interval(5, 10)[1] - success_interval(5, 10)[0]
+    assert success_interval(5, 10, 0.99)[0] < success_interval(5, 10, 0.95)[0]
+    for bad in ((-1, 10), (11, 10), (0, 0)):
+        with pytest.raises(ValueError):
+            success_interval(*bad)
+    with pytest.raises(ValueError, match="confidence"):
+        success_interval(1, 2, 1.0)
