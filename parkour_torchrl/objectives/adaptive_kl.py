@@ -13,6 +13,8 @@ from typing import Any
 
 import torch
 
+from parkour_torchrl.utils.distributed import all_reduce_mean
+
 
 class AdaptiveKLLearningRate:
     """Scales the learning rate of some optimizer parameter groups to track a KL target.
@@ -32,6 +34,10 @@ class AdaptiveKLLearningRate:
         min_lr: lower bound (EP 1e-5).
         max_lr: upper bound (EP 1e-2).
         param_groups: indices of the param groups to adapt; ``None`` adapts all.
+        distributed: in a ``torch.distributed`` job, each :meth:`step` first averages
+            the KL over the ranks (rsl_rl's multi-GPU ``PPO.update`` does the same), so
+            that every rank moves its learning rate the same way; every rank must call
+            :meth:`step` together. Alone, it changes nothing.
 
     Examples:
         >>> import torch
@@ -54,6 +60,7 @@ class AdaptiveKLLearningRate:
         min_lr: float = 1e-5,
         max_lr: float = 1e-2,
         param_groups: Sequence[int] | None = None,
+        distributed: bool = False,
     ) -> None:
         if not target_kl > 0:
             raise ValueError(f"target_kl must be > 0, got {target_kl}")
@@ -71,6 +78,7 @@ class AdaptiveKLLearningRate:
         self.factor = factor
         self.min_lr = min_lr
         self.max_lr = max_lr
+        self.distributed = bool(distributed)
 
     @property
     def lr(self) -> float:
@@ -78,8 +86,8 @@ class AdaptiveKLLearningRate:
         return self.optimizer.param_groups[self.param_groups[0]]["lr"]
 
     def step(self, kl: float | torch.Tensor) -> float:
-        """Adapts the learning rate to the measured ``kl``; returns the new value."""
-        kl = float(kl)
+        """Adapts the learning rate to the measured ``kl`` (averaged over the ranks if ``distributed``); returns the new value."""
+        kl = float(all_reduce_mean(kl)) if self.distributed else float(kl)
         lr = self.lr
         if kl > 2.0 * self.target_kl:
             lr = max(self.min_lr, lr / self.factor)

@@ -16,6 +16,7 @@ from torchrl.objectives import LossModule
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
 from parkour_torchrl.objectives.ppo import total_loss
+from parkour_torchrl.utils.distributed import average_gradients, global_mean_std
 from parkour_torchrl.utils.metrics import mean_metrics
 
 
@@ -71,18 +72,44 @@ def _loss_inputs(batch: TensorDictBase, loss_module: torch.nn.Module,
     return batch.select(*keys, strict=True)
 
 
-def _gradient_step(
+def gradient_step(
     loss: torch.Tensor,
     optimizers: Sequence[torch.optim.Optimizer],
     max_grad_norm: float | None,
+    *,
+    distributed: bool = False,
 ) -> list[torch.Tensor]:
     """Backward once, then per optimizer: gradient-norm clip (when ``max_grad_norm`` is set) and step.
 
-    Returns each optimizer's pre-clip gradient norm.
+    With ``distributed``, every optimizer's gradients are averaged over the ranks of
+    the ``torch.distributed`` job (one all-reduce,
+    :func:`~parkour_torchrl.utils.distributed.average_gradients`) between the
+    backward pass and the clip, so that each rank clips the same mean gradient and
+    takes the same step: the parameters stay identical on every rank.
+
+    Args:
+        loss: the scalar to differentiate.
+        optimizers: each clipped on its own parameters' norm, then stepped.
+        max_grad_norm: the clip; ``None`` does not clip.
+        distributed: average the gradients over the ranks first.
+
+    Returns:
+        Each optimizer's pre-clip gradient norm (of the averaged gradient, with ``distributed``).
+
+    Examples:
+        >>> import torch
+        >>> w = torch.nn.Parameter(torch.tensor([3.0, 4.0]))
+        >>> opt = torch.optim.SGD([w], lr=0.1)
+        >>> [float(n) for n in gradient_step((w ** 2).sum() / 2, [opt], max_grad_norm=1.0)]
+        [5.0]
+        >>> [round(v, 4) for v in w.tolist()]  # the gradient (3, 4) clipped to norm 1, times lr 0.1
+        [2.94, 3.92]
     """
     for optimizer in optimizers:
         optimizer.zero_grad(set_to_none=True)
     loss.backward()
+    if distributed:
+        average_gradients(p for optimizer in optimizers for group in optimizer.param_groups for p in group["params"])
     norms = []
     for optimizer in optimizers:
         params = [p for group in optimizer.param_groups for p in group["params"]]
@@ -94,12 +121,16 @@ def _gradient_step(
     return norms
 
 
-def normalize_advantage(batch: TensorDictBase, key: NestedKey = "advantage", eps: float = 1e-8) -> None:
+def normalize_advantage(batch: TensorDictBase, key: NestedKey = "advantage", eps: float = 1e-8, *,
+                        distributed: bool = False) -> None:
     """Normalises ``batch[key]`` in place to zero mean and unit std over the whole batch.
 
     rsl_rl (EP's ``RolloutStorage.compute_returns``) normalises once over the
     collected batch; torchrl's ``ClipPPOLoss(normalize_advantage=True)`` would do it
-    per minibatch, with a different mean and scale in each.
+    per minibatch, with a different mean and scale in each. With ``distributed`` the
+    mean and std are those of every rank's batch together
+    (:func:`~parkour_torchrl.utils.distributed.global_mean_std`), as one process on the
+    concatenated batch would compute them (rsl_rl's multi-GPU runs normalise per GPU).
 
     Examples:
         >>> import torch
@@ -109,6 +140,10 @@ def normalize_advantage(batch: TensorDictBase, key: NestedKey = "advantage", eps
         [-1.0, 0.0, 1.0]
     """
     advantage = batch.get(key)
+    if distributed:
+        mean, std = global_mean_std(advantage)
+        batch.set(key, (advantage - mean) / (std + eps))
+        return
     batch.set(key, (advantage - advantage.mean()) / (advantage.std() + eps))
 
 
@@ -125,6 +160,7 @@ def ppo_update(
     extra_optimizers: Mapping[str, torch.optim.Optimizer] | None = None,
     advantage_key: NestedKey | None = "advantage",
     keys: Sequence[NestedKey] | None = None,
+    distributed: bool = False,
 ) -> dict[str, float]:
     """PPO's optimisation of one collected batch (EP: 5 epochs x 4 minibatches).
 
@@ -155,6 +191,16 @@ def ppo_update(
         keys: the entries the loss reads; only these are gathered per minibatch.
             ``None`` takes the loss module's ``minibatch_keys`` when it has them (as
             :class:`~parkour_torchrl.objectives.TeacherPPOLoss` does), else every entry.
+        distributed: this rank's ``batch`` is its share of a ``torch.distributed`` job's:
+            the advantages are normalised over all ranks' batches, the gradients
+            averaged over the ranks before each clip (:func:`gradient_step`), and
+            ``kl_lr`` must be built with ``distributed=True`` (the KL averaged over the
+            ranks, one learning rate on all). Each rank draws its own minibatches of
+            its own batch, so a step's gradient is that of the union of the ranks'
+            minibatches, the mean of their losses. A loss that is not a mean over
+            samples (the MoE's importance loss, a squared coefficient of variation over
+            the minibatch) is balanced per rank's minibatch, as data-parallel MoE
+            training does per device.
 
     Returns:
         The mean over minibatches of every scalar loss output, plus ``loss_total``,
@@ -166,8 +212,11 @@ def ppo_update(
     """
     extra = dict(extra_optimizers or {})
     optimizers = [optimizer, *extra.values()]
+    if distributed and kl_lr is not None and not kl_lr.distributed:
+        raise ValueError("ppo_update(distributed=True) needs AdaptiveKLLearningRate(..., distributed=True): "
+                         "each rank would adapt its learning rate to its own KL and the ranks would drift apart")
     if advantage_key is not None:
-        normalize_advantage(batch, advantage_key)
+        normalize_advantage(batch, advantage_key, distributed=distributed)
     batch = _loss_inputs(batch, loss_module, keys)
     # Every figure stays a tensor until the end: one host read per update instead of
     # one per figure and minibatch, which on a GPU would each wait for the device.
@@ -182,7 +231,7 @@ def ppo_update(
             # very step depends on this minibatch's KL (rsl_rl reads it the same way).
             kl_lr.step(out.get(kl_key))
         loss = total_loss(out)
-        norms = _gradient_step(loss, optimizers, max_grad_norm)
+        norms = gradient_step(loss, optimizers, max_grad_norm, distributed=distributed)
         row = {k: v.detach() for k, v in out.items() if isinstance(k, str) and v.numel() == 1}
         row["loss_total"] = loss.detach()
         row["grad_norm"] = norms[0].detach()
@@ -208,6 +257,7 @@ def history_encoder_update(
     epochs: int = 5,
     num_minibatches: int = 4,
     max_grad_norm: float | None = 1.0,
+    distributed: bool = False,
 ) -> dict[str, float]:
     """The ROA history-encoder update over a batch (EP's ``update_dagger``, every 20 iterations).
 
@@ -220,6 +270,7 @@ def history_encoder_update(
         epochs: passes over the batch.
         num_minibatches: minibatches per pass.
         max_grad_norm: gradient-norm clip; ``None`` disables it.
+        distributed: average the gradients over the ``torch.distributed`` ranks before each clip.
 
     Returns:
         ``{"loss_history": mean over minibatches}``.
@@ -227,6 +278,6 @@ def history_encoder_update(
     stats = []
     for mb in minibatches(_loss_inputs(batch, history_loss, None), num_minibatches, epochs):
         loss = history_loss(mb)["loss_history"]
-        _gradient_step(loss, [optimizer], max_grad_norm)
+        gradient_step(loss, [optimizer], max_grad_norm, distributed=distributed)
         stats.append({"loss_history": loss.detach()})
     return mean_metrics(stats)
