@@ -1,6 +1,7 @@
 """The actor zoo of paper Table I: the MoE actor and four sequential MLP baselines.
 
-Layouts (input 591, output 12, ELU between layers; SPEC.md section 8):
+Layouts (input 591, output 12, ELU between layers; paper Sec. "Mixture of Experts" and
+Table I, the widths those of Table I's parameter counts with a 591 input):
 
 ================  ============================================================  =============
 name              hidden layers                                                 total/active
@@ -13,6 +14,11 @@ name              hidden layers                                                 
 ================  ============================================================  =============
 
 Each count rounds to the figure of Table I at one decimal of a million.
+
+The zoo is a convenience, not a limit: :class:`~parkour_torchrl.modules.TeacherModel`
+takes any network from the actor input to the action mean (``TeacherModel(my_net)``),
+and an actor's auxiliary losses reach the losses through the interface of
+:mod:`parkour_torchrl.modules.auxiliary` (``examples/custom_actor.py``).
 """
 
 from __future__ import annotations
@@ -226,6 +232,11 @@ class MoEActor(TensorDictModuleBase):
       ``(*batch, num_experts)``: a fresh N(0, 1) sample per call in training mode,
       zeros in eval mode or without noisy gating.
 
+    It declares its auxiliary loss and its recorded noise through the interface of
+    :mod:`parkour_torchrl.modules.auxiliary` (``aux_loss_keys = {"moe_aux": ("moe",
+    "aux_loss")}``, ``replay_keys = [("moe", "noise")]``), which is how the PPO and
+    DAgger losses find them.
+
     Replay: with :attr:`replay_noise` set (see :func:`replay_routing_noise`) the module
     reads ``("moe", "noise")`` from the input instead of drawing, so that a PPO loss
     recomputes the gates and log-probabilities of collection exactly. It is off by
@@ -270,6 +281,9 @@ class MoEActor(TensorDictModuleBase):
         self.in_keys = in_keys
         self.out_keys = [*out_keys, MOE_GATES_KEY, MOE_AUX_LOSS_KEY, MOE_NOISE_KEY]
         self.replay_noise = False
+        # The interface of parkour_torchrl.modules.auxiliary, read by the losses.
+        self.aux_loss_keys: dict[str, NestedKey] = {"moe_aux": MOE_AUX_LOSS_KEY}
+        self.replay_keys: list[NestedKey] = [MOE_NOISE_KEY]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         pieces = [tensordict.get(key) for key in self.in_keys]

@@ -1,4 +1,4 @@
-"""Encoders and estimators around the actor (SPEC.md section 8; EP's layouts).
+"""Encoders and estimators around the actor (paper Sec. "Observation and Two-Phase Training"; EP's layouts).
 
 ============================  ==========================================  =============
 module                        input                                        output

@@ -42,8 +42,9 @@ from torch import nn
 from torchrl.envs import Compose, InitTracker, TensorDictPrimer
 
 from parkour_torchrl import layout
-from parkour_torchrl.errors import CheckpointError
+from parkour_torchrl.errors import CheckpointError, ConfigError
 from parkour_torchrl.modules.actors import MoEActor
+from parkour_torchrl.modules.auxiliary import NetworkActor
 from parkour_torchrl.modules.encoders import DepthEncoder
 from parkour_torchrl.modules.teacher import (
     ACTOR_PROPRIO_KEY,
@@ -141,11 +142,14 @@ class _PadToRobotLatent(nn.Module):
         return nn.functional.pad(velocity, (0, layout.ROBOT_LATENT_DIM - velocity.shape[-1]))
 
 
-def load_teacher_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> TeacherModel:
+def load_teacher_checkpoint(
+    path: str | Path, map_location: str | torch.device = "cpu", *, actor: nn.Module | None = None
+) -> TeacherModel:
     """The :class:`TeacherModel` of a teacher-recipe checkpoint, or a :class:`CheckpointError` naming ``path``.
 
     Refuses a missing or unreadable file, a checkpoint without networks, and one of
-    another kind of model (a student's), before anything else is built.
+    another kind of model (a student's), before anything else is built. ``actor``: for a
+    teacher whose actor is a network, a fresh one of its class (:meth:`TeacherModel.from_config`).
 
     Examples:
         >>> load_teacher_checkpoint("/nonexistent/last.pt")
@@ -166,8 +170,10 @@ def load_teacher_checkpoint(path: str | Path, map_location: str | torch.device =
     if kind != "teacher":
         raise CheckpointError(f"{path} is a {kind} checkpoint, not a teacher checkpoint of recipes/ppo_teacher.py")
     try:
-        model = TeacherModel.from_config(config)
+        model = TeacherModel.from_config(config, actor=actor)
     except (ValueError, TypeError) as err:
+        if isinstance(err, ConfigError) and ("actor_module" in config or actor is not None):
+            raise  # the network actor is missing or of another class: the error says which
         raise CheckpointError(f"{path} is not a teacher checkpoint: its model_config does not build one ({err})") from err
     load_model_state(model, checkpoint, path=path)
     return model.to(map_location)
@@ -186,7 +192,7 @@ class StudentModel(nn.Module):
             writing :data:`STUDENT_ROBOT_LATENT_KEY`; frozen (its parameters do not
             require grad): it was fit to the true velocity in phase 1, and DAgger's
             action loss would turn its output into something that is no velocity.
-        actor: a copy of the teacher's actor network (MoE or MLP) reading
+        actor: a copy of the teacher's actor network (MoE, MLP or the teacher's own network) reading
             :data:`STUDENT_ACTOR_INPUT_KEY`, writing ``"action"`` (and ``("moe", ...)``).
         policy: all of the above in order (a :class:`~tensordict.nn.TensorDictSequential`),
             the module a collector runs.
@@ -197,6 +203,10 @@ class StudentModel(nn.Module):
     ``|delta_yaw| >= yaw_threshold``), ``"is_init"`` and ``"depth_gru_state"``; writes
     ``"depth_latent"``, ``"yaw_estimate"``, ``("next", "depth_gru_state")``, the
     ``("student", ...)`` entries and ``"action"``.
+
+    A teacher whose actor is a network (``TeacherModel(my_net)``) gives a student with a
+    copy of that network; reloading such a student takes a fresh network of its class,
+    as the teacher does: ``StudentModel.from_checkpoint(path, actor=MyNet())``.
 
     Args:
         teacher: the teacher whose networks are copied (left unchanged).
@@ -271,6 +281,7 @@ class StudentModel(nn.Module):
         *,
         hidden_size: int = 512,
         yaw_threshold: float = YAW_REPLACE_THRESHOLD,
+        actor: nn.Module | None = None,
     ) -> StudentModel:
         """A student initialised from a teacher, given as a :class:`TeacherModel` or a checkpoint path.
 
@@ -279,33 +290,41 @@ class StudentModel(nn.Module):
                 ``recipes/ppo_teacher.py``, or a weights-only copy).
             hidden_size: the GRU's hidden size.
             yaw_threshold: see :class:`EstimatedHeading`.
+            actor: for a checkpoint of a teacher whose actor is a network, a fresh
+                network of its class (see :meth:`TeacherModel.from_config`).
 
         Raises:
             CheckpointError: a missing, unreadable or non-teacher checkpoint, naming the path.
         """
         if not isinstance(teacher, TeacherModel):
-            teacher = load_teacher_checkpoint(teacher)
+            teacher = load_teacher_checkpoint(teacher, actor=actor)
         device = next(teacher.parameters()).device
         return cls(teacher, hidden_size=hidden_size, yaw_threshold=yaw_threshold).to(device)
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any]) -> StudentModel:
-        """Rebuilds the networks described by ``config`` (see :attr:`config`; the weights are new)."""
+    def from_config(cls, config: Mapping[str, Any], *, actor: nn.Module | None = None) -> StudentModel:
+        """Rebuilds the networks described by ``config`` (see :attr:`config`; the weights are new).
+
+        ``actor``: for a student of a network actor, a fresh network of its class.
+        """
         if config.get("kind") != "student" or "teacher_config" not in config:
             raise ValueError(f"not a student model config: {dict(config)}")
-        return cls(TeacherModel.from_config(config["teacher_config"]), hidden_size=config.get("hidden_size", 512),
+        teacher = TeacherModel.from_config(config["teacher_config"], actor=actor)
+        return cls(teacher, hidden_size=config.get("hidden_size", 512),
                    yaw_threshold=config.get("yaw_threshold", YAW_REPLACE_THRESHOLD))
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, map_location: str | torch.device = "cpu") -> StudentModel:
-        """The student of a ``recipes/student.py`` checkpoint, with its weights."""
+    def from_checkpoint(
+        cls, path: str | Path, map_location: str | torch.device = "cpu", *, actor: nn.Module | None = None
+    ) -> StudentModel:
+        """The student of a ``recipes/student.py`` checkpoint, with its weights (``actor``: see :meth:`from_config`)."""
         from parkour_torchrl.utils.checkpoint import load_checkpoint, load_model_state
 
         checkpoint = load_checkpoint(path)
         config = checkpoint.get("model_config")
         if not isinstance(config, Mapping) or config.get("kind") != "student":
             raise CheckpointError(f"{path} is not a student checkpoint of recipes/student.py")
-        model = cls.from_config(config)
+        model = cls.from_config(config, actor=actor)
         load_model_state(model, checkpoint, path=path)
         return model.to(map_location)
 
@@ -398,6 +417,8 @@ def _copy_actor(actor: TensorDictModuleBase) -> TensorDictModuleBase:
     # the velocity estimator is frozen).
     if isinstance(actor, MoEActor):
         return MoEActor(copy.deepcopy(actor.net), in_keys=[STUDENT_ACTOR_INPUT_KEY], out_keys=[STUDENT_ACTION_KEY])
+    if isinstance(actor, NetworkActor):
+        return actor.with_keys([STUDENT_ACTOR_INPUT_KEY], [STUDENT_ACTION_KEY])
     if isinstance(actor, TensorDictModule):
         return TensorDictModule(copy.deepcopy(actor.module), in_keys=[STUDENT_ACTOR_INPUT_KEY],
                                 out_keys=[STUDENT_ACTION_KEY])

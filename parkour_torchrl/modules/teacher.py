@@ -1,6 +1,6 @@
 """The phase-1 (privileged) teacher: its observation pipeline, policy and critic.
 
-The actor reads the 591-dim input of the paper (SPEC section 3), assembled from
+The actor reads the 591-dim input of the paper (Sec. "Observation and Two-Phase Training"), assembled from
 TensorDict entries in the order of :data:`parkour_torchrl.layout.ACTOR_INPUT_LAYOUT`::
 
     actor_proprio (48, noisy) | heading (2) | perception_latent (32, ScandotsEncoder)
@@ -178,7 +178,7 @@ def _noise_transforms() -> list[Transform]:
 
 
 def make_teacher_policy(
-    actor_name: str = "moe",
+    actor: str | nn.Module = "moe",
     *,
     init_action_std: float = 1.0,
     **actor_kwargs: Any,
@@ -188,15 +188,21 @@ def make_teacher_policy(
     Reads the env's ``scandots``, ``priv_phys``, ``priv_robot``, ``heading`` and the
     transforms' :data:`ACTOR_PROPRIO_KEY` / :data:`PROPRIO_HISTORY_KEY`; writes
     ``perception_latent``, ``phys_latent``, ``actor_input``, ``loc``, ``scale``,
-    ``action`` and its log-probability (plus the MoE's ``("moe", ...)`` entries).
+    ``action`` and its log-probability (plus the actor's own entries: the MoE's
+    ``("moe", ...)``, a network's ``("aux_loss", name)``).
     The action std is a learned, state-independent parameter starting at
     ``init_action_std`` (EP: 1.0).
 
     Args:
-        actor_name: one of :data:`parkour_torchrl.modules.ACTOR_NAMES`.
+        actor: one of :data:`parkour_torchrl.modules.ACTOR_NAMES`, or a network
+            mapping the actor input ``(..., 591)`` to the action mean ``(..., 12)``,
+            used as it is (not copied) inside a
+            :class:`~parkour_torchrl.modules.auxiliary.NetworkActor`; such a network
+            may declare auxiliary losses (``aux_loss_names``, see that class).
         init_action_std: initial standard deviation of the action distribution.
-        **actor_kwargs: forwarded to :func:`parkour_torchrl.modules.make_actor`
-            (MoE fields: num_experts, top_k, importance_weight, ...).
+        **actor_kwargs: for a zoo name, forwarded to
+            :func:`parkour_torchrl.modules.make_actor` (MoE fields: num_experts, top_k,
+            importance_weight, ...); none for a network.
 
     Returns:
         A :class:`~tensordict.nn.ProbabilisticTensorDictSequential`.
@@ -208,7 +214,8 @@ def make_teacher_policy(
         >>> td["action"].shape
         torch.Size([4, 12])
     """
-    from parkour_torchrl.modules import PhysicsEncoder, ScandotsEncoder, make_actor
+    from parkour_torchrl.modules import ACTOR_NAMES, PhysicsEncoder, ScandotsEncoder, make_actor
+    from parkour_torchrl.modules.auxiliary import NetworkActor
 
     if not init_action_std > 0:
         raise ConfigError(f"init_action_std must be > 0, got {init_action_std}")
@@ -221,8 +228,18 @@ def make_teacher_policy(
     actor_input = TensorDictModule(
         Concat(), in_keys=list(PHASE1_ACTOR_INPUT_KEYS.values()), out_keys=[ACTOR_INPUT_KEY]
     )
-    actor = make_actor(actor_name, in_keys=(ACTOR_INPUT_KEY,), out_keys=("loc",),
-                       input_grad_columns=TRAINED_INPUT_COLUMNS, **actor_kwargs)
+    if isinstance(actor, str):
+        actor_module = make_actor(actor, in_keys=(ACTOR_INPUT_KEY,), out_keys=("loc",),
+                                  input_grad_columns=TRAINED_INPUT_COLUMNS, **actor_kwargs)
+    elif isinstance(actor, nn.Module):
+        if actor_kwargs:
+            raise ConfigError(
+                f"actor arguments {sorted(actor_kwargs)} apply to zoo names only; the network "
+                f"{type(actor).__name__} is used as it is given"
+            )
+        actor_module = NetworkActor(actor, in_keys=(ACTOR_INPUT_KEY,), out_keys=("loc",))
+    else:
+        raise ConfigError(f"actor must be a zoo name ({', '.join(ACTOR_NAMES)}) or an nn.Module, got {actor!r}")
     scale = TensorDictModule(
         AddStateIndependentNormalScale(
             layout.ACTION_DIM, scale_mapping="exp", init_value=math.log(init_action_std)
@@ -238,7 +255,7 @@ def make_teacher_policy(
         default_interaction_type=InteractionType.RANDOM,
     )
     return ProbabilisticTensorDictSequential(
-        scandots_encoder, physics_encoder, actor_input, actor, scale, head
+        scandots_encoder, physics_encoder, actor_input, actor_module, scale, head
     )
 
 
@@ -249,7 +266,7 @@ def make_teacher_critic(hidden: Sequence[int] | None = None) -> TensorDictSequen
     priv_phys, priv_robot: 220 features) and writes ``state_value``.
 
     Args:
-        hidden: hidden sizes; ``None`` uses ``make_critic_net``'s default (SPEC: 512-256-128).
+        hidden: hidden sizes; ``None`` uses ``make_critic_net``'s default (512-256-128, EP's critic).
 
     Examples:
         >>> critic = make_teacher_critic()
@@ -297,6 +314,24 @@ def make_velocity_estimator() -> TensorDictModule:
 class TeacherModel(nn.Module):
     """Every network of phase 1, with the configuration that rebuilds it.
 
+    The actor is a name of the zoo of paper Table I (:data:`parkour_torchrl.modules.ACTOR_NAMES`)
+    or any network mapping the 591-wide actor input to the 12 action means
+    (``TeacherModel(MyNet())``, ``examples/custom_actor.py``). A network may declare
+    auxiliary losses (``aux_loss_names``, returned after the action mean: see
+    :class:`~parkour_torchrl.modules.auxiliary.NetworkActor`); the PPO and DAgger losses
+    add them to their totals.
+
+    Saving and reloading: :attr:`config` holds everything needed to rebuild a zoo model
+    (``actor_name``, ``actor_kwargs``, ``init_action_std``). A network's constructor and
+    its arguments are the user's, so for a network the config records its ``actor_name``
+    (``name``, by default the class name) and its class (``actor_module``), and rebuilding
+    takes the network again: ``TeacherModel.from_checkpoint(path, actor=MyNet())`` (or
+    :meth:`from_config` likewise) builds the model around a fresh ``MyNet()`` and loads
+    every weight, the network's included, from the checkpoint. Without ``actor``, or with
+    a network of another class, it raises a :class:`~parkour_torchrl.errors.ConfigError`
+    naming the class the checkpoint needs; weights that do not fit raise a
+    :class:`~parkour_torchrl.errors.CheckpointError`.
+
     Attributes:
         policy: the stochastic policy (:func:`make_teacher_policy`).
         critic: the value network (:func:`make_teacher_critic`).
@@ -306,20 +341,48 @@ class TeacherModel(nn.Module):
         config: the plain-dict configuration accepted by :meth:`from_config`.
 
     Args:
-        actor_name: one of :data:`parkour_torchrl.modules.ACTOR_NAMES`.
+        actor: a zoo name, or a network (used as it is, not copied).
         init_action_std: initial action standard deviation.
-        **actor_kwargs: forwarded to ``make_actor`` (MoE fields).
+        name: for a network, the name recorded in :attr:`config` and shown by
+            :attr:`name` (default: its class name); a zoo actor's name is its own.
+        **actor_kwargs: for a zoo name, forwarded to ``make_actor`` (MoE fields).
 
     Examples:
         >>> model = TeacherModel("mlp_small")
         >>> clone = TeacherModel.from_config(model.config)
         >>> clone.load_state_dict(model.state_dict())
         <All keys matched successfully>
+        >>> import torch
+        >>> net = torch.nn.Sequential(torch.nn.Linear(591, 64), torch.nn.ELU(), torch.nn.Linear(64, 12))
+        >>> custom = TeacherModel(net, name="tiny")
+        >>> custom.name, custom.config["actor_module"]
+        ('tiny', 'Sequential')
+        >>> again = TeacherModel.from_config(custom.config, actor=torch.nn.Sequential(
+        ...     torch.nn.Linear(591, 64), torch.nn.ELU(), torch.nn.Linear(64, 12)))
+        >>> again.load_state_dict(custom.state_dict())
+        <All keys matched successfully>
     """
 
-    def __init__(self, actor_name: str = "moe", *, init_action_std: float = 1.0, **actor_kwargs: Any) -> None:
+    def __init__(
+        self,
+        actor: str | nn.Module = "moe",
+        *,
+        init_action_std: float = 1.0,
+        name: str | None = None,
+        **actor_kwargs: Any,
+    ) -> None:
         super().__init__()
-        self.policy = make_teacher_policy(actor_name, init_action_std=init_action_std, **actor_kwargs)
+        if isinstance(actor, str):
+            if name is not None and name != actor:
+                raise ConfigError(f"name={name!r} is for a network actor; the zoo actor {actor!r} is named by itself")
+            actor_name = actor
+        elif isinstance(actor, nn.Module):
+            actor_name = type(actor).__qualname__ if name is None else name
+            if not isinstance(actor_name, str) or not actor_name:
+                raise ConfigError(f"name must be a non-empty str, got {name!r}")
+        else:
+            raise ConfigError(f"actor must be a zoo name or an nn.Module, got {actor!r}")
+        self.policy = make_teacher_policy(actor, init_action_std=init_action_std, **actor_kwargs)
         self.critic = make_teacher_critic()
         self.history_encoder = make_history_encoder()
         self.velocity_estimator = make_velocity_estimator()
@@ -328,6 +391,8 @@ class TeacherModel(nn.Module):
             "init_action_std": init_action_std,
             "actor_kwargs": dict(actor_kwargs),
         }
+        if not isinstance(actor, str):
+            self.config["actor_module"] = type(actor).__qualname__
 
     @property
     def physics_encoder(self) -> TensorDictModule:
@@ -335,7 +400,7 @@ class TeacherModel(nn.Module):
 
     @property
     def actor(self) -> nn.Module:
-        """The actor network module (the MoE / MLP reading ``actor_input``)."""
+        """The actor TensorDict module (the MoE / MLP / network reading ``actor_input``)."""
         return self.policy[3]
 
     @property
@@ -343,24 +408,50 @@ class TeacherModel(nn.Module):
         return self.config["actor_name"]
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any]) -> TeacherModel:
-        """Rebuilds the networks described by ``config`` (see :attr:`config`)."""
+    def from_config(cls, config: Mapping[str, Any], *, actor: nn.Module | None = None) -> TeacherModel:
+        """Rebuilds the networks described by ``config`` (see :attr:`config`; the weights are new).
+
+        Args:
+            config: a :attr:`config`.
+            actor: for a config of a network actor (one with ``actor_module``), a fresh
+                network of that class; ``None`` for a zoo actor.
+
+        Raises:
+            ConfigError: ``actor`` is missing for a network actor, of another class, or
+                given for a zoo actor.
+        """
         missing = {"actor_name", "actor_kwargs"} - set(config)
         if missing:
             raise ValueError(f"teacher model config lacks {sorted(missing)}; got keys {sorted(config)}")
-        return cls(
-            config["actor_name"],
-            init_action_std=config.get("init_action_std", 1.0),
-            **dict(config["actor_kwargs"]),
-        )
+        init_action_std = config.get("init_action_std", 1.0)
+        needed = config.get("actor_module")
+        if needed is None:
+            if actor is not None:
+                raise ConfigError(
+                    f"this model's actor is the zoo's {config['actor_name']!r}, rebuilt from its name; "
+                    f"do not pass actor= ({type(actor).__name__})"
+                )
+            return cls(config["actor_name"], init_action_std=init_action_std, **dict(config["actor_kwargs"]))
+        if actor is None:
+            raise ConfigError(
+                f"this model's actor is a {needed} network ({config['actor_name']!r}), which cannot be rebuilt "
+                f"from a name: pass a fresh one, actor={needed}(...)"
+            )
+        if type(actor).__qualname__ != needed:
+            raise ConfigError(f"this model's actor is a {needed} network, got actor={type(actor).__qualname__}")
+        return cls(actor, init_action_std=init_action_std, name=config["actor_name"])
 
     @classmethod
-    def from_checkpoint(cls, path, map_location: str | torch.device = "cpu") -> TeacherModel:
+    def from_checkpoint(
+        cls, path, map_location: str | torch.device = "cpu", *, actor: nn.Module | None = None
+    ) -> TeacherModel:
         """Rebuilds the networks recorded in a training checkpoint and loads their weights.
 
         Args:
             path: a checkpoint written by the teacher recipe (``checkpoints/last.pt``).
             map_location: where to put the weights.
+            actor: for a model whose actor is a network, a fresh network of its class
+                (its weights are loaded from the checkpoint); see :meth:`from_config`.
 
         Examples:
             >>> import tempfile, torch
@@ -376,7 +467,7 @@ class TeacherModel(nn.Module):
         checkpoint = load_checkpoint(path)
         if "model_config" not in checkpoint:
             raise ConfigError(f"checkpoint {path} has no 'model_config' entry to rebuild the networks from")
-        model = cls.from_config(checkpoint["model_config"])
+        model = cls.from_config(checkpoint["model_config"], actor=actor)
         load_model_state(model, checkpoint, path=path)
         return model.to(map_location)
 

@@ -21,7 +21,7 @@ from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
 from parkour_torchrl import layout
-from parkour_torchrl.modules.actors import MOE_AUX_LOSS_KEY
+from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms
 from parkour_torchrl.modules.student import STUDENT_ACTION_KEY, YAW_ESTIMATE_KEY, YAW_OK_KEY
 
 __all__ = ["DAggerLoss", "dagger_update"]
@@ -56,9 +56,10 @@ class DAggerLoss(LossModule):
     * ``loss_yaw``: ``yaw_coeff * mean((yaw_estimate - heading)**2)``, the depth
       encoder's yaw head against the oracle heading (every step, whether or not the
       estimate replaced the oracle in the actor input);
-    * ``loss_moe_aux``: the MoE student's load-balancing loss (``("moe", "aux_loss")``,
-      already weighted by the layer's ``importance_weight``), times ``moe_aux_coeff``;
-      absent for an MLP student;
+    * ``loss_<name>`` for every auxiliary loss the student's modules declare
+      (:mod:`parkour_torchrl.modules.auxiliary`), times ``aux_coeff``: for a MoE student
+      ``loss_moe_aux``, its load-balancing loss (``("moe", "aux_loss")``, already
+      weighted by the layer's ``importance_weight``); none for an MLP student;
     * ``yaw_ok_fraction`` (no gradient): the share of steps whose heading was the estimate;
     * ``yaw_error_where_used`` (no gradient): the yaw term's ``loss_function`` over those
       steps only (the whole-batch term also counts robots turned far from their goal,
@@ -90,7 +91,10 @@ class DAggerLoss(LossModule):
     Keyword Args:
         action_coeff: weight of the action term.
         yaw_coeff: weight of the yaw term.
-        moe_aux_coeff: weight of the MoE load-balancing term.
+        aux_coeff: weight of the student's auxiliary losses (the MoE's load-balancing
+            term for the zoo).
+        moe_aux_coeff: the former name of ``aux_coeff``, kept for existing callers
+            (give one of the two).
         loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"``.
 
     Examples:
@@ -124,7 +128,6 @@ class DAggerLoss(LossModule):
             yaw: the student's yaw estimate (written by the student).
             yaw_target: the oracle heading (the env's ``"heading"``).
             yaw_ok: whether the estimate replaced the oracle (written by the student).
-            moe_aux_loss: the MoE student's auxiliary loss (written by the student).
         """
 
         action: NestedKey = STUDENT_ACTION_KEY
@@ -133,7 +136,6 @@ class DAggerLoss(LossModule):
         yaw: NestedKey = YAW_ESTIMATE_KEY
         yaw_target: NestedKey = layout.HEADING_KEY
         yaw_ok: NestedKey = YAW_OK_KEY
-        moe_aux_loss: NestedKey = MOE_AUX_LOSS_KEY
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -145,10 +147,14 @@ class DAggerLoss(LossModule):
         *,
         action_coeff: float = 1.0,
         yaw_coeff: float = 1.0,
-        moe_aux_coeff: float = 1.0,
+        aux_coeff: float | None = None,
+        moe_aux_coeff: float | None = None,
         loss_function: str = "l2",
     ) -> None:
-        for name, value in (("action_coeff", action_coeff), ("yaw_coeff", yaw_coeff), ("moe_aux_coeff", moe_aux_coeff)):
+        if aux_coeff is not None and moe_aux_coeff is not None:
+            raise ValueError(f"give aux_coeff or its former name moe_aux_coeff, not both ({aux_coeff}, {moe_aux_coeff})")
+        aux_coeff = next((c for c in (aux_coeff, moe_aux_coeff) if c is not None), 1.0)
+        for name, value in (("action_coeff", action_coeff), ("yaw_coeff", yaw_coeff), ("aux_coeff", aux_coeff)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0, got {value}")
         if loss_function not in ("l2", "l1", "smooth_l1"):
@@ -158,9 +164,9 @@ class DAggerLoss(LossModule):
         self.teacher = teacher
         self.action_coeff = float(action_coeff)
         self.yaw_coeff = float(yaw_coeff)
-        self.moe_aux_coeff = float(moe_aux_coeff)
+        self.aux_coeff = float(aux_coeff)
         self.loss_function = loss_function
-        self._has_moe = any(MOE_AUX_LOSS_KEY == key for key in getattr(student, "out_keys", []))
+        self._aux_loss_keys = aux_loss_keys(student)
         if teacher is not None:
             teacher.eval()
 
@@ -176,9 +182,14 @@ class DAggerLoss(LossModule):
         pass
 
     @property
+    def moe_aux_coeff(self) -> float:
+        """The former name of :attr:`aux_coeff`."""
+        return self.aux_coeff
+
+    @property
     def loss_keys(self) -> list[str]:
         """The ``loss_*`` entries of the output (what to sum and backpropagate)."""
-        return ["loss_action", "loss_yaw", *(["loss_moe_aux"] if self._has_moe else [])]
+        return ["loss_action", "loss_yaw", *(f"loss_{name}" for name in self._aux_loss_keys)]
 
     @property
     def out_keys(self) -> list[str]:
@@ -215,8 +226,8 @@ class DAggerLoss(LossModule):
         loss_action = distance_loss(action, target.detach(), self.loss_function).mean()
         loss_yaw = distance_loss(out.get(keys.yaw), tensordict.get(keys.yaw_target).detach(), self.loss_function).mean()
         td_out = TensorDict({"loss_action": self.action_coeff * loss_action, "loss_yaw": self.yaw_coeff * loss_yaw})
-        if self._has_moe:
-            td_out.set("loss_moe_aux", self.moe_aux_coeff * out.get(keys.moe_aux_loss).mean())
+        for name, term in aux_loss_terms(out, self._aux_loss_keys).items():
+            td_out.set(name, self.aux_coeff * term)
         ok = out.get(keys.yaw_ok, None)
         if ok is not None:
             td_out.set("yaw_ok_fraction", ok.float().mean().detach())

@@ -12,7 +12,7 @@ from tensordict.utils import NestedKey
 from torch import distributions as D
 from torchrl.objectives import ClipPPOLoss
 
-from parkour_torchrl.modules.actors import MOE_NOISE_KEY
+from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms, replay_keys, replay_recorded_noise
 from parkour_torchrl.modules.teacher import (
     ACTOR_PROPRIO_KEY,
     HISTORY_LATENT_KEY,
@@ -27,7 +27,7 @@ from parkour_torchrl.objectives.roa import (
 )
 from parkour_torchrl import layout
 
-# EP's PPO hyperparameters (SPEC section 9).
+# EP's PPO hyperparameters (legged_gym/envs/base/legged_robot_config.py, LeggedRobotCfgPPO.algorithm).
 EP_CLIP_EPSILON: float = 0.2
 EP_ENTROPY_COEFF: float = 0.01
 EP_CRITIC_COEFF: float = 1.0
@@ -42,11 +42,14 @@ class TeacherPPOLoss(ClipPPOLoss):
     advantage is *not* normalised per minibatch: :func:`~parkour_torchrl.objectives.ppo_update`
     normalises it once over the whole batch, as rsl_rl does), the output holds:
 
-    * ``loss_moe_aux``: the MoE's load-balancing loss, read from the policy's
-      ``("moe", "aux_loss")`` entry (absent for MLP actors). The policy runs under
-      :func:`parkour_torchrl.modules.replay_routing_noise`, so the gates use the
-      routing noise recorded at collection and the importance ratio of a fresh
-      batch is exactly 1;
+    * ``loss_<name>`` for every auxiliary loss the policy's modules declare
+      (:mod:`parkour_torchrl.modules.auxiliary`), read from the policy's own pass over
+      the minibatch: for the MoE actor ``loss_moe_aux``, its load-balancing loss
+      (``("moe", "aux_loss")``; absent for MLP actors). Modules that declare
+      ``replay_keys`` (the MoE: its routing noise) replay what they recorded at
+      collection (:func:`~parkour_torchrl.modules.auxiliary.replay_recorded_noise`),
+      so the gates are those of collection and the importance ratio of a fresh batch
+      is exactly 1;
     * ``loss_roa``: ``c(it) * ||z_priv - sg(z_hist)||_2`` with
       ``c = roa_max_coeff * clip((it - roa_start) / roa_ramp, 0, 1)``, where the
       iteration is set with :meth:`set_iteration`; ``roa_coeff`` is logged;
@@ -94,7 +97,6 @@ class TeacherPPOLoss(ClipPPOLoss):
 
         Attributes:
             loc, scale: the behaviour policy's Gaussian parameters, stored at collection.
-            moe_aux_loss: the MoE's auxiliary loss written by the policy.
             phys_latent: the privileged physics latent written by the policy.
             history_latent: written by the history encoder.
             velocity_estimate: written by the velocity estimator.
@@ -103,7 +105,6 @@ class TeacherPPOLoss(ClipPPOLoss):
 
         loc: NestedKey = "loc"
         scale: NestedKey = "scale"
-        moe_aux_loss: NestedKey = ("moe", "aux_loss")
         phys_latent: NestedKey = PHYS_LATENT_KEY
         history_latent: NestedKey = HISTORY_LATENT_KEY
         velocity_estimate: NestedKey = VELOCITY_ESTIMATE_KEY
@@ -155,7 +156,9 @@ class TeacherPPOLoss(ClipPPOLoss):
         self.register_buffer("iteration", torch.zeros((), dtype=torch.long))
         self._set_roa_active(0)
         self.register_load_state_dict_post_hook(_after_load)  # the buffer may be loaded rather than set
-        self._has_moe = _has_moe(actor_network)
+        # What the actor declares (modules.auxiliary), read once: not searched per minibatch.
+        self._aux_loss_keys = aux_loss_keys(actor_network)
+        self._replay_keys = replay_keys(actor_network)
         self._policy_td: TensorDictBase | None = None
 
     def set_iteration(self, iteration: int) -> None:
@@ -178,8 +181,7 @@ class TeacherPPOLoss(ClipPPOLoss):
     @property
     def out_keys(self) -> list[str]:
         keys = list(super().out_keys)
-        if getattr(self, "_has_moe", False):
-            keys.append("loss_moe_aux")
+        keys += [f"loss_{name}" for name in getattr(self, "_aux_loss_keys", {})]
         keys.append("kl")
         if getattr(self, "history_encoder", None) is not None:
             keys += ["loss_roa", "roa_coeff"]
@@ -206,8 +208,7 @@ class TeacherPPOLoss(ClipPPOLoss):
             keys.action, keys.sample_log_prob, keys.advantage, keys.value_target, keys.value,
             keys.loc, keys.scale,
         ]
-        if self._has_moe:
-            wanted.append(MOE_NOISE_KEY)  # replayed: read in addition to the policy's in_keys
+        wanted += self._replay_keys  # replayed: read in addition to the policy's in_keys
         if self.history_encoder is not None:
             wanted += self.history_encoder.in_keys
         if self.velocity_estimator is not None:
@@ -224,14 +225,13 @@ class TeacherPPOLoss(ClipPPOLoss):
         return log_prob, dist, is_composite
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        with _replay_noise(self.actor_network, self._has_moe):
+        with replay_recorded_noise(self.actor_network) if self._replay_keys else contextlib.nullcontext():
             td_out = super().forward(tensordict)
         policy_td, self._policy_td = self._policy_td, None
         keys = self.tensor_keys
 
-        aux = policy_td.get(keys.moe_aux_loss, None)
-        if aux is not None:
-            td_out.set("loss_moe_aux", aux.mean())
+        for name, term in aux_loss_terms(policy_td, self._aux_loss_keys).items():
+            td_out.set(name, term)
 
         with torch.no_grad():
             old_loc = _require(tensordict, keys.loc, "the KL to the behaviour policy")
@@ -273,12 +273,6 @@ def _require(td: TensorDictBase, key: NestedKey, purpose: str) -> torch.Tensor:
     return value
 
 
-def _has_moe(policy) -> bool:
-    from parkour_torchrl.modules import MoEActor
-
-    return any(isinstance(m, MoEActor) for m in policy.modules())
-
-
 def _after_load(module: TeacherPPOLoss, incompatible_keys) -> None:
     # a module-level function, not a lambda: the loss stays picklable
     module._set_roa_active(int(module.iteration))
@@ -287,14 +281,6 @@ def _after_load(module: TeacherPPOLoss, incompatible_keys) -> None:
 def _unravel(key: NestedKey) -> NestedKey:
     # ("a",) and "a" name the same entry: one spelling, so that duplicates collapse
     return key[0] if isinstance(key, tuple) and len(key) == 1 else key
-
-
-def _replay_noise(policy, has_moe: bool) -> contextlib.AbstractContextManager:
-    from parkour_torchrl.modules import replay_routing_noise
-
-    if has_moe:  # known from construction: the policy's modules are not searched for it per minibatch
-        return replay_routing_noise(policy)
-    return contextlib.nullcontext()  # MLP actors have no routing noise
 
 
 def total_loss(loss_td: TensorDictBase) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Regularised online adaptation (ROA, EP / SPEC section 9).
+"""Regularised online adaptation (ROA; EP, rsl_rl/algorithms/ppo.py, ``PPO.update`` and ``update_dagger``).
 
 Two pieces:
 

@@ -122,7 +122,7 @@ FOOT_OFFSET: tuple[float, float, float] = (-0.002, 0.0, -0.213)  # calf -> foot 
 FOOT_RADIUS: float = 0.022
 BASE_HALF_SIZE: tuple[float, float, float] = (0.188, 0.047, 0.057)  # collision box
 
-# Timing (SPEC section 1).
+# Timing (EP, legged_gym/envs/base/legged_robot_config.py: sim.dt, control.decimation).
 SIM_DT: float = 0.005
 DECIMATION: int = 4
 POLICY_DT: float = SIM_DT * DECIMATION  # 0.02 s, 50 Hz

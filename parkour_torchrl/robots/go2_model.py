@@ -5,8 +5,9 @@
 
 * every body's mass, centre of mass, principal inertia and principal-axes orientation
   from Unitree's Go2 figures (:data:`go2.BASE_INERTIA`, :data:`go2.HIP_COM`, ...);
-* the PD law of SPEC section 1 as 12 MuJoCo *general* actuators, so that it acts at
-  every physics substep inside ``mj_step`` with no Python in between::
+* the PD law of EP (``legged_gym/envs/base/legged_robot.py``, ``_compute_torques``) as 12
+  MuJoCo *general* actuators, so that it acts at every physics substep inside ``mj_step``
+  with no Python in between::
 
       tau = clip(s_p*Kp*ctrl - s_p*Kp*q - s_d*Kd*qdot, -tau_max, tau_max)
 
