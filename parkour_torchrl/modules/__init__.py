@@ -1,4 +1,18 @@
-"""Networks: the sparse MoE layer, the actor zoo of paper Table I and the encoders."""
+"""Networks: the sparse MoE layer, the actor zoo of paper Table I, the encoders and the models.
+
+What an extension needs:
+
+- :class:`TeacherModel` (and :class:`StudentModel`, distilled from it) takes a zoo name
+  or any network from the 591-wide actor input to the 12 action means
+  (``TeacherModel(my_net)``; ``examples/custom_actor.py``);
+- :mod:`parkour_torchrl.modules.auxiliary` is how an actor declares auxiliary losses
+  (``aux_loss_keys`` on a TensorDict module, ``aux_loss_names`` on a network wrapped by
+  :class:`NetworkActor`) and recorded noise (``replay_keys``); the PPO and DAgger losses
+  read it. The MoE actor is its first user.
+
+``dense_moe_reference`` (the slow all-experts MoE that checks :class:`SparseMoE`) stays
+in :mod:`parkour_torchrl.modules.moe`.
+"""
 
 from parkour_torchrl.modules.actors import (
     ACTOR_NAMES,
@@ -13,6 +27,14 @@ from parkour_torchrl.modules.actors import (
     make_actor_net,
     replay_routing_noise,
 )
+from parkour_torchrl.modules.auxiliary import (
+    AuxiliaryLosses,
+    NetworkActor,
+    aux_loss_keys,
+    aux_loss_terms,
+    replay_keys,
+    replay_recorded_noise,
+)
 from parkour_torchrl.modules.encoders import (
     DEPTH_YAW_SCALE,
     DepthBackbone,
@@ -23,29 +45,38 @@ from parkour_torchrl.modules.encoders import (
     VelocityEstimator,
     make_critic_net,
 )
-from parkour_torchrl.modules.moe import SparseMoE, cv_squared, dense_moe_reference
+from parkour_torchrl.modules.moe import SparseMoE, cv_squared
+from parkour_torchrl.modules.teacher import TeacherModel
+from parkour_torchrl.modules.student import StudentModel
 
 __all__ = [
     "ACTOR_NAMES",
+    "AuxiliaryLosses",
     "DEPTH_YAW_SCALE",
     "DepthBackbone",
     "DepthEncoder",
     "HistoryEncoder",
-    "PhysicsEncoder",
-    "ScandotsEncoder",
-    "VelocityEstimator",
-    "make_critic_net",
     "MLP_HIDDEN",
     "MOE_AUX_LOSS_KEY",
     "MOE_GATES_KEY",
     "MOE_NOISE_KEY",
     "MoEActor",
     "MoEActorNet",
+    "NetworkActor",
+    "PhysicsEncoder",
+    "ScandotsEncoder",
     "SparseMoE",
+    "StudentModel",
+    "TeacherModel",
+    "VelocityEstimator",
+    "aux_loss_keys",
+    "aux_loss_terms",
     "count_parameters",
     "cv_squared",
-    "dense_moe_reference",
     "make_actor",
     "make_actor_net",
+    "make_critic_net",
+    "replay_keys",
+    "replay_recorded_noise",
     "replay_routing_noise",
 ]

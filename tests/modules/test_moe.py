@@ -3,7 +3,8 @@ import math
 import pytest
 import torch
 
-from parkour_torchrl.modules import SparseMoE, cv_squared, dense_moe_reference
+from parkour_torchrl.modules import SparseMoE, cv_squared
+from parkour_torchrl.modules.moe import dense_moe_reference
 
 
 def _randomise_gating(moe: SparseMoE, scale: float = 0.5, seed: int = 0) -> None:
