@@ -1,4 +1,4 @@
-"""Goal tracking of SPEC section 7: 8 goals per tile, switched when reached.
+"""Goal tracking as EP's (``legged_robot.py``, ``LeggedRobot._update_goals``): 8 goals per tile, switched when reached.
 
 A goal counts as reached while the base is within ``reach_radius`` (0.2 m) of it in
 xy; after it has been reached for ``reach_delay_s`` (0.1 s) the next goal becomes

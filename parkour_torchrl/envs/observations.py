@@ -44,7 +44,7 @@ def foot_contact(foot_force: torch.Tensor, last_contact: torch.Tensor,
 
 def proprio_components(state: RobotState, command_vel: torch.Tensor, default_joint_pos: torch.Tensor,
                        last_action: torch.Tensor, contact_filtered: torch.Tensor) -> dict[str, torch.Tensor]:
-    """The proprioceptive components of SPEC section 3, scaled as ``layout.PROPRIO_SCALES``.
+    """The proprioceptive components of the paper's o_t^proprio (EP ``compute_observations``), scaled as ``layout.PROPRIO_SCALES``.
 
     Args:
         state: the robot state.

@@ -36,47 +36,24 @@ from torchrl.envs import EnvBase
 from parkour_torchrl import layout
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.envs import observations as obs_fns
-from parkour_torchrl.envs import terminations as term_fns
-from parkour_torchrl.envs.backends import BACKENDS, SimBackend, make_backend
+from parkour_torchrl.envs.backends import SimBackend, make_backend
+from parkour_torchrl.envs.config import ParkourEnvConfig
 from parkour_torchrl.envs.goals import GoalTracker
-from parkour_torchrl.envs.randomization import Randomization, RandomizationWriter, sample_randomization
-from parkour_torchrl.envs.rewards import PAPER_REWARD_SCALES, validate_reward_scales
+from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
+from parkour_torchrl.envs.rewards import RewardTerm, context_inputs
+from parkour_torchrl.envs.terminations import TerminationTerm
 from parkour_torchrl.envs.state import StateReader, index_as_slice, yaw_to_quat
 from parkour_torchrl.envs.step_math import StepMath
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
 from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
-from parkour_torchrl.utils.config import resolve_device
 
 if TYPE_CHECKING:
-    from parkour_torchrl.sensors.depth_camera import DepthCamera, DepthCameraConfig
+    from parkour_torchrl.sensors.depth_camera import DepthCamera
 
 #: The MjModel fields every simulation holds its own copy of: its tile's pool geometry
 #: and the randomised physics.
 PER_ENV_FIELDS: tuple[str, ...] = TILE_FIELDS + RandomizationWriter.FIELDS
-_CURRICULUM_KEYS = ("max_init_level", "promote_distance_ratio", "demote_distance_ratio")
-
-
-def _positive(name: str, value: Any, *, integer: bool = False, allow_zero: bool = False) -> Any:
-    ok_type = isinstance(value, int) and not isinstance(value, bool) if integer else isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not ok_type or not math.isfinite(value) or (value < 0 if allow_zero else value <= 0):
-        kind = "an integer" if integer else "a number"
-        raise ConfigError(f"{name} must be {kind} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-    return value
-
-
-def _check_joint_noise(noise: Any) -> tuple[float, float] | None:
-    if noise is None:
-        return None
-    try:
-        low, high = (float(v) for v in noise)
-    except (TypeError, ValueError):
-        raise ConfigError(f"reset_joint_noise must be (low, high) in rad or None, got {noise!r}") from None
-    if not (math.isfinite(low) and math.isfinite(high) and low <= high):
-        raise ConfigError(f"reset_joint_noise must be finite with low <= high, got {noise!r}")
-    return (low, high) if (low, high) != (0.0, 0.0) else None
-
-
 def _fresh_seed() -> int:
     # OS entropy, not torch's global RNG: ParallelEnv workers are fresh processes whose
     # global RNG starts from the same default seed.
@@ -148,82 +125,32 @@ class ParkourEnv(EnvBase):
 
     Control at 50 Hz: each step applies joint-position targets ``q_default + 0.25 * a``
     (``a`` clipped to +-4.8) through the PD law, which MuJoCo evaluates at each of the 4
-    physics substeps of 5 ms. Rewards follow paper Table III, terminations SPEC section
-    1, goals and curriculum SPEC section 7, randomisation paper Table II.
+    physics substeps of 5 ms. Rewards follow paper Table III (:mod:`.rewards`),
+    terminations EP's ``LeggedRobot.check_termination`` (:mod:`.terminations`), goals and
+    curriculum EP's (``legged_robot.py``: ``_update_goals``, ``_update_terrain_curriculum``),
+    randomisation paper Table II.
 
     Args:
         num_envs: number of environments.
-        terrain: a :class:`TerrainGrid`, or a dict of :class:`TerrainConfig` fields (plus
-            an optional ``seed``), or ``None`` for the default grid.
-        robot_mjcf: an MJCF file of a Go2 instead of the built-in model (see
-            :func:`parkour_torchrl.robots.go2_model.go2_spec`).
-        rewards: coefficients per reward term, merged over
-            :data:`~parkour_torchrl.envs.rewards.PAPER_REWARD_SCALES`; a term set to
-            ``None`` is dropped.
-        clip_reward_at_zero: clip the total reward at 0 from below (EP).
-        randomization: a :class:`Randomization` or a dict of its fields.
-        curriculum: dict with any of ``max_init_level``, ``promote_distance_ratio``,
-            ``demote_distance_ratio``, or ``False`` to keep every env on its initial tile.
-        episode_length_s: time-out (s), a truncation.
-        action_delay: apply the previous step's action (one policy step of delay). An
-            attribute too: EP switches it on part-way through training
-            (``delay_update_global_steps``), which a recipe does by setting it.
-        reset_joint_noise: ``(low, high)`` rad: at every reset each joint starts at its
-            default plus u[low, high] (EP ``_reset_dofs``: u[0, 0.9]), clipped to the
-            joint's range; ``None`` starts every episode in the default pose.
-        random_initial_episode_length: the first reset of every env after construction
-            starts it at a uniformly random step of its episode, so that time-outs do not
-            come in lockstep (rsl_rl ``OnPolicyRunner.learn(init_at_random_ep_len=True)``).
-        command_resample_s: the forward-velocity command is resampled from
-            ``randomization.command_vel`` every this many seconds of an episode (EP
-            ``commands.resampling_time = 6``); ``None`` keeps it for the whole episode.
-        obs_refresh_steps: heading and scandots are refreshed every this many steps (EP: 5).
-        goal_reach_radius: a goal is reached within this xy distance (m).
-        goal_reach_delay_s: the next goal activates after the goal has been reached this long.
-        max_roll, max_pitch: terminate beyond these angles (rad).
-        min_base_height: terminate when the base is this far below the tile origin (m, negative).
-        spawn_xy_range: spawn points are jittered by u[-r, r] in x and y (m).
-        spawn_yaw_range: initial yaw u[-r, r] (rad).
-        num_threads: simulation threads (0: all CPUs).
-        torch_threads: intra-op torch threads while the env computes observations and
-            rewards (restored afterwards); ``None`` leaves the caller's setting.
-        compile_step_math: run the per-step math after the physics (rewards,
-            terminations, goals, observations: about a hundred small ops) through
-            ``torch.compile`` (:class:`~parkour_torchrl.envs.step_math.StepMath`): one
-            fused graph instead of an op launch each, which matters on a GPU. The first
-            step compiles (10-25 s); on a 2-core CPU it saved ~0.8 ms of a 30 ms step at
-            256 envs (2026-12-17), so it is off by default. (Not TorchRL's own
-            ``compile=`` of EnvBase, which compiles the whole step around MuJoCo.)
-        depth_camera: a head depth camera per env (off by default): ``True`` for the
-            paper's (:class:`~parkour_torchrl.sensors.DepthCameraConfig` defaults), a
-            config or a dict of its fields. It adds ``"depth"``: float32 metric z-depth
-            (m) of shape ``(num_envs, 1, 120, 160)``, ``far`` (3 m) where nothing is
-            within reach. The mount pose and FOV are drawn per episode (paper Table II),
-            from a generator of their own, so the camera changes no other draw and no
-            physics. A capture is taken every ``update_interval`` (5) policy steps,
-            10 Hz, and the frame the policy sees lags one capture, as EP's depth buffer
-            feeds the previous one (``legged_robot.py``: ``depth_buffer[:, -2]``); the
-            frame is held between captures. At a reset the new episode's first frame
-            is captured at once and shown (EP fills its buffer with it).
-        backend: the simulator: a name of
-            :data:`~parkour_torchrl.envs.backends.BACKENDS` (``"mujoco_batch"``: MuJoCo C
-            on CPU threads, float64; ``"mujoco_warp"``: mujoco-warp on ``device``,
-            float32), or a :class:`SimBackend` built over :func:`compose_model` of this
-            ``terrain`` with ``num_envs`` simulations holding :data:`PER_ENV_FIELDS`.
-        device: where output tensors live; ``"cpu"``, ``"cuda"`` or ``"cuda:<index>"``
-            of this machine. With ``mujoco_warp`` the simulation and all of the env's
-            tensor work run there too; ``mujoco_batch`` simulates on the CPU and moves
-            the outputs.
-        seed: seed of the env's generator (randomisation, spawn, curriculum) and, unless
-            ``terrain`` names its own, of the terrain. ``None`` draws a fresh seed from
-            the OS, as unseeded torch and TorchRL do, so the workers of a ``ParallelEnv``
-            built without ``set_seed`` differ; :attr:`initial_seed` tells which was used.
+        config: a :class:`~parkour_torchrl.envs.config.ParkourEnvConfig` (default: its
+            defaults); e.g. ``ParkourEnvConfig.paper()``.
+        **settings: any field of :class:`~parkour_torchrl.envs.config.ParkourEnvConfig`
+            (``terrain``, ``rewards``, ``terminations``, ``randomization``, ``backend``,
+            ``device``, ``seed``, ...; documented there), replacing the config's.
+
+    Raises:
+        ConfigError: naming the setting, for an unknown setting or a bad value.
 
     Attributes:
         mj_model: the compiled :class:`mujoco.MjModel` that is stepped.
         terrain: the :class:`TerrainGrid`.
+        config: the :class:`~parkour_torchrl.envs.config.ParkourEnvConfig` it was built from.
+        reward_terms: name -> :class:`~parkour_torchrl.envs.rewards.RewardTerm`, in the order
+            of ``("reward_terms", name)``; ``reward_scales``: name -> weight.
+        termination_terms: name -> :class:`~parkour_torchrl.envs.terminations.TerminationTerm`.
         num_diverged: count of diverged or non-finite simulations so far.
-        initial_seed: the seed the env was built with (drawn from the OS for ``seed=None``).
+        initial_seed: the seed the env was built with (drawn from the OS for ``seed=None``;
+            the workers of a ``ParallelEnv`` built without ``set_seed`` differ).
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -235,103 +162,46 @@ class ParkourEnv(EnvBase):
         ['action_rate', 'ang_vel_xy', 'collision']
     """
 
-    def __init__(
-        self,
-        num_envs: int = 16,
-        *,
-        terrain: TerrainGrid | Mapping | None = None,
-        robot_mjcf: str | None = None,
-        rewards: Mapping[str, float | None] | None = None,
-        clip_reward_at_zero: bool = True,
-        randomization: Randomization | Mapping | None = None,
-        curriculum: Mapping | bool | None = None,
-        episode_length_s: float = go2.EPISODE_LENGTH_S,
-        action_delay: bool = False,
-        reset_joint_noise: tuple[float, float] | None = go2.RESET_JOINT_NOISE,
-        random_initial_episode_length: bool = False,
-        command_resample_s: float | None = go2.COMMAND_RESAMPLE_S,
-        obs_refresh_steps: int = 5,
-        goal_reach_radius: float = 0.2,
-        goal_reach_delay_s: float = 0.1,
-        max_roll: float = term_fns.MAX_ROLL,
-        max_pitch: float = term_fns.MAX_PITCH,
-        min_base_height: float = term_fns.MIN_BASE_HEIGHT,
-        spawn_xy_range: float = 0.0,
-        spawn_yaw_range: float = 0.0,
-        num_threads: int = 0,
-        torch_threads: int | None = 1,
-        compile_step_math: bool = False,
-        depth_camera: "bool | DepthCameraConfig | Mapping | None" = None,
-        backend: str | SimBackend = "mujoco_batch",
-        device: torch.device | str | None = None,
-        seed: int | None = None,
-    ):
-        _positive("num_envs", num_envs, integer=True)
-        _positive("episode_length_s", episode_length_s)
-        _positive("obs_refresh_steps", obs_refresh_steps, integer=True)
-        _positive("goal_reach_radius", goal_reach_radius)
-        _positive("goal_reach_delay_s", goal_reach_delay_s, allow_zero=True)
-        _positive("max_roll", max_roll)
-        _positive("max_pitch", max_pitch)
-        _positive("spawn_xy_range", spawn_xy_range, allow_zero=True)
-        _positive("spawn_yaw_range", spawn_yaw_range, allow_zero=True)
-        _positive("num_threads", num_threads, integer=True, allow_zero=True)
-        if torch_threads is not None:
-            _positive("torch_threads", torch_threads, integer=True)
-        self.torch_threads = torch_threads
-        if not isinstance(min_base_height, (int, float)) or not math.isfinite(min_base_height):
-            raise ConfigError(f"min_base_height must be a finite number, got {min_base_height!r}")
-        for name, flag in (("action_delay", action_delay), ("clip_reward_at_zero", clip_reward_at_zero),
-                           ("random_initial_episode_length", random_initial_episode_length),
-                           ("compile_step_math", compile_step_math)):
-            if not isinstance(flag, bool):
-                raise ConfigError(f"{name} must be a bool, got {flag!r}")
-        if command_resample_s is not None:
-            _positive("command_resample_s", command_resample_s)
-        self._reset_joint_noise = _check_joint_noise(reset_joint_noise)
-        if not isinstance(backend, SimBackend) and backend not in BACKENDS:
-            raise ConfigError(f"backend must be one of {BACKENDS} or a SimBackend instance, got {backend!r}")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise ConfigError(f"seed must be an integer >= 0 or None, got {seed!r}")
-        device = torch.device("cpu") if device is None else resolve_device(device)
-        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+    def __init__(self, num_envs: int | None = None, *, config: ParkourEnvConfig | None = None, **settings: Any):
+        if num_envs is not None:
+            settings["num_envs"] = num_envs
+        cfg = ParkourEnvConfig.from_kwargs(config, **settings)  # every check, before anything is built
+        self.config = cfg
+        num_envs, seed = cfg.num_envs, cfg.seed
+        self.torch_threads = cfg.torch_threads
+        self._reset_joint_noise = cfg.reset_joint_noise
+        super().__init__(device=cfg.device, batch_size=torch.Size([num_envs]))
         self.num_envs = num_envs
 
-        scales = dict(PAPER_REWARD_SCALES)
-        if rewards is not None:
-            if not isinstance(rewards, Mapping):
-                raise ConfigError(f"rewards must be a dict of term -> coefficient, got {type(rewards).__name__}")
-            for name, value in rewards.items():
-                if value is None:
-                    scales.pop(name, None)
-                else:
-                    scales[name] = value
-        try:
-            self.reward_scales = validate_reward_scales(scales)
-            self.randomization = Randomization.from_dict(randomization)
-            from parkour_torchrl.sensors.depth_camera import DepthCamera, DepthCameraConfig  # imports envs
+        self.reward_terms: dict[str, RewardTerm] = dict(cfg.reward_terms)
+        self.reward_scales: dict[str, float] = {name: term.weight for name, term in self.reward_terms.items()}
+        self.termination_terms: dict[str, TerminationTerm] = dict(cfg.termination_terms)
+        # the values the terms declared they read, computed after the physics of every step
+        self._context_inputs = context_inputs(self.reward_terms, self.termination_terms)
+        self.randomization = cfg.randomization
+        from parkour_torchrl.sensors.depth_camera import DepthCamera  # imports envs
 
-            camera_config = DepthCameraConfig.from_value(depth_camera)
-        except ValueError as error:  # already names the term or field: now marked as bad input
-            raise ConfigError(str(error)) from None
-        self.clip_reward_at_zero = clip_reward_at_zero
+        camera_config = cfg.depth_camera
+        self.clip_reward_at_zero = cfg.clip_reward_at_zero
         self.dt = go2.POLICY_DT
-        self.max_episode_steps = int(round(episode_length_s / self.dt))
-        self.action_delay = action_delay
-        self._randomize_episode_start = random_initial_episode_length
-        self._command_resample_steps = (None if command_resample_s is None
-                                        else max(1, int(round(command_resample_s / self.dt))))
-        self.obs_refresh_steps = obs_refresh_steps
-        self.max_roll, self.max_pitch, self.min_base_height = float(max_roll), float(max_pitch), float(min_base_height)
-        self.spawn_xy_range, self.spawn_yaw_range = float(spawn_xy_range), float(spawn_yaw_range)
+        self.max_episode_steps = int(round(cfg.episode_length_s / self.dt))
+        self.action_delay = cfg.action_delay
+        self._randomize_episode_start = cfg.random_initial_episode_length
+        self._command_resample_steps = (None if cfg.command_resample_s is None
+                                        else max(1, int(round(cfg.command_resample_s / self.dt))))
+        self.obs_refresh_steps = cfg.obs_refresh_steps
+        self.max_roll, self.max_pitch = float(cfg.max_roll), float(cfg.max_pitch)
+        self.min_base_height = float(cfg.min_base_height)
+        self.spawn_xy_range, self.spawn_yaw_range = float(cfg.spawn_xy_range), float(cfg.spawn_yaw_range)
+        device = cfg.device
 
         self.initial_seed = _fresh_seed() if seed is None else seed
         self._generator = torch.Generator()
         self._generator.manual_seed(self.initial_seed)
 
         # --- model: robot + one tile's pool of terrain boxes --------------------------
-        self.terrain = _make_terrain(terrain, self.initial_seed)
-        self.sim: SimBackend = self._make_sim(backend, num_envs, robot_mjcf, num_threads, device)
+        self.terrain = _make_terrain(cfg.terrain, self.initial_seed)
+        self.sim: SimBackend = self._make_sim(cfg.backend, num_envs, cfg.robot_mjcf, cfg.num_threads, device)
         self.mj_model: mujoco.MjModel = self.sim.model
         self.indices = Go2Indices.from_model(self.mj_model)
         # every per-env tensor lives with the simulation state, in its precision
@@ -351,13 +221,9 @@ class ParkourEnv(EnvBase):
         self._depth_last: torch.Tensor | None = None
 
         # --- curriculum -------------------------------------------------------------
-        self.curriculum_enabled = curriculum is not False
-        if curriculum is not None and not isinstance(curriculum, (bool, Mapping)):
-            raise ConfigError(f"curriculum must be a dict of {_CURRICULUM_KEYS}, a bool or None, got {curriculum!r}")
-        ccfg = dict(curriculum) if isinstance(curriculum, Mapping) else {}
-        if set(ccfg) - set(_CURRICULUM_KEYS):
-            raise ConfigError(f"curriculum: unknown keys {sorted(set(ccfg) - set(_CURRICULUM_KEYS))}; expected some of {_CURRICULUM_KEYS}")
-        self.curriculum = Curriculum(self.terrain.num_rows, self.terrain.num_cols, episode_length_s=float(episode_length_s), **ccfg)
+        self.curriculum_enabled = cfg.curriculum is not False
+        self.curriculum = Curriculum(self.terrain.num_rows, self.terrain.num_cols,
+                                     episode_length_s=float(cfg.episode_length_s), **(cfg.curriculum or {}))
         rows, cols = self.curriculum.initial_levels(num_envs, self._generator)
         self._rows, self._cols = rows.long(), cols.long()
 
@@ -367,8 +233,8 @@ class ParkourEnv(EnvBase):
         self._act_idx = torch.as_tensor(self.indices.actuators, dtype=torch.long, device=dev)
         self._act_slice = index_as_slice(self.indices.actuators)
         self._jnt_slice = index_as_slice(self.indices.joint_qpos)
-        self._goals = GoalTracker(n, NUM_GOALS, goal_reach_radius, int(round(goal_reach_delay_s / self.dt)),
-                                  dtype=f64, device=dev)
+        reach_delay_steps = int(round(cfg.goal_reach_delay_s / self.dt))
+        self._goals = GoalTracker(n, NUM_GOALS, cfg.goal_reach_radius, reach_delay_steps, dtype=f64, device=dev)
         self._action = torch.zeros(n, go2.NUM_JOINTS, device=dev)
         self._last_action = torch.zeros(n, go2.NUM_JOINTS, device=dev)
         self._last_joint_vel = torch.zeros(n, go2.NUM_JOINTS, dtype=f64, device=dev)
@@ -390,10 +256,9 @@ class ParkourEnv(EnvBase):
         self._scan_offsets = obs_fns.scandot_offsets(f64).to(dev)
         # everything a step computes after the physics, for all envs at once
         self._step_math_kwargs = dict(
-            dtype=f64, device=dev, max_roll=self.max_roll, max_pitch=self.max_pitch,
-            min_base_height=self.min_base_height, max_episode_steps=self.max_episode_steps,
-            reach_radius=goal_reach_radius, reach_delay_steps=int(round(goal_reach_delay_s / self.dt)))
-        self._step_math = self._make_step_math(compile_step_math)
+            termination_terms=self.termination_terms, dtype=f64, device=dev, max_episode_steps=self.max_episode_steps,
+            reach_radius=cfg.goal_reach_radius, reach_delay_steps=reach_delay_steps)
+        self._step_math = self._make_step_math(cfg.compile_step_math)
         self._global_step = 0
         self._push_steps = None
         if self.randomization.push_interval_s is not None:
@@ -1008,7 +873,8 @@ class ParkourEnv(EnvBase):
                             last_joint_vel=self._last_joint_vel, last_joint_torque=self._last_torque,
                             last_contact=self._last_contact, default_joint_pos=self._default_q, is_flat=self._is_flat,
                             command_vel=self._command_vel, terrain_level=self._level, feet_on_edge=feet_on_edge,
-                            spawn=self._spawn, episode_step=self._episode_step, scan_heights=self._scan_heights)
+                            spawn=self._spawn, episode_step=self._episode_step, scan_heights=self._scan_heights,
+                            extras={name: fn(self, state) for name, fn in self._context_inputs.items()})
         reward, terminated = m.reward, m.failed | diverged
         truncated = (m.timed_out | m.finished) & ~terminated
 
@@ -1047,7 +913,7 @@ class ParkourEnv(EnvBase):
         return self._to_device(out)
 
     def _make_step_math(self, compiled: bool) -> StepMath:
-        return StepMath(self.reward_scales, self.clip_reward_at_zero, self.dt, compile=compiled,
+        return StepMath(self.reward_terms, self.clip_reward_at_zero, self.dt, compile=compiled,
                         **self._step_math_kwargs)
 
     def compile(self, **kwargs: Any) -> "ParkourEnv":

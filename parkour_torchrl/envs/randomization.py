@@ -1,4 +1,4 @@
-"""Per-environment domain randomisation (paper Table II, SPEC section 4).
+"""Per-environment domain randomisation (paper Table II; EP ``legged_robot.py``, ``_process_rigid_shape_props``, ``_process_rigid_body_props``).
 
 :class:`Randomization` holds the ranges; :func:`sample_randomization` draws one value
 set per environment; :class:`RandomizationWriter` writes a set into the backend's

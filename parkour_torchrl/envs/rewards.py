@@ -1,22 +1,74 @@
-"""Reward terms of paper Table III (SPEC section 6), one small named function each.
+"""Reward terms of paper Table III, one small named function each, and the term type that names them.
 
-Each term is a function of a :class:`RewardContext` returning an unscaled (n,) value;
-:func:`compute_rewards` multiplies each by its coefficient and by the policy dt (as EP
-does), sums them and clips the total at 0 (EP's ``only_positive_rewards``). The
-per-term values it returns are the scaled ones, so that they add up to the total
-before clipping.
+A term is a :class:`RewardTerm`: a function of a :class:`RewardContext` (plus its
+``params``) returning an unscaled (n,) value, and its weight. The env computes the
+terms of a name -> term mapping (:data:`PAPER_REWARD_TERMS` by default; the env's
+``rewards`` argument sets a weight, drops a term with ``None`` or adds a
+:class:`RewardTerm` of your own), multiplies each by its weight and by the policy dt
+(as EP's ``LeggedRobot.compute_reward`` does), sums them and clips the total at 0 (EP's
+``only_positive_rewards``). The per-term values it returns are the scaled ones, so that
+they add up to the total before clipping, and the env hands them out as
+``("reward_terms", name)``.
+
+A term that reads something the context lacks declares it in ``inputs``: a name and a
+function ``(env, state) -> (n,) tensor`` that the env evaluates after the physics of
+every step; the term reads the value as ``ctx.input(name)``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-from dataclasses import dataclass
-from typing import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import torch
 
 from parkour_torchrl.envs.state import RobotState, index_as_slice, squared_norm, wrap_to_pi
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
+from parkour_torchrl.utils.config import finite_number, require
+
+if TYPE_CHECKING:
+    from parkour_torchrl.envs.parkour_env import ParkourEnv
+
+#: What a term's ``inputs`` map a name to: computed by the env from itself and the state
+#: read after the physics, every step, before the terms run.
+ContextInput = Callable[["ParkourEnv", RobotState], torch.Tensor]
+
+
+def _check_inputs(owner: str, inputs: Any) -> dict[str, ContextInput]:
+    if not isinstance(inputs, Mapping) or not all(isinstance(k, str) and callable(v) for k, v in inputs.items()):
+        raise ConfigError(f"{owner}.inputs must be a dict of name -> function (env, state) -> tensor, got {inputs!r}")
+    return dict(inputs)
+
+
+def context_inputs(*term_sets: Mapping[str, Any]) -> dict[str, ContextInput]:
+    """The union of the ``inputs`` that the terms of ``term_sets`` declare, one function per name.
+
+    Raises:
+        ConfigError: when two terms declare different functions under one name.
+
+    Examples:
+        >>> height = lambda env, state: state.base_pos[:, 2]
+        >>> term = RewardTerm(lambda ctx: ctx.input("height"), 1.0, inputs={"height": height})
+        >>> list(context_inputs({"tall": term}))
+        ['height']
+    """
+    out: dict[str, ContextInput] = {}
+    for terms in term_sets:
+        for term_name, term in terms.items():
+            for name, fn in term.inputs.items():
+                if out.setdefault(name, fn) is not fn:
+                    raise ConfigError(f"term {term_name!r} declares input {name!r} with another function than an "
+                                      f"earlier term: one function per input name")
+    return out
+
+
+def missing_input(name: str, extras: Mapping[str, torch.Tensor]) -> KeyError:
+    """The error a context raises for an input no term declared."""
+    return KeyError(f"context input {name!r} is not computed: declare it in the term's inputs "
+                    f"(RewardTerm/TerminationTerm(..., inputs={{{name!r}: fn}})); computed: {sorted(extras)}")
 
 
 @dataclass
@@ -39,6 +91,7 @@ class RewardContext:
         feet_on_edge: (n, 4) bool, the foot stands on an edge cell of the terrain.
         terrain_level: (n,) long, the env's terrain row.
         feet_edge_min_level: feet_edge applies only above this level (EP: 3).
+        extras: the values of the terms' declared ``inputs``, by name (read with :meth:`input`).
     """
 
     state: RobotState
@@ -56,6 +109,63 @@ class RewardContext:
     feet_on_edge: torch.Tensor
     terrain_level: torch.Tensor
     feet_edge_min_level: int = 3
+    extras: Mapping[str, torch.Tensor] = field(default_factory=dict)
+
+    def input(self, name: str) -> torch.Tensor:
+        """The value of the declared input ``name`` (see :class:`RewardTerm`'s ``inputs``).
+
+        Raises:
+            KeyError: naming the input, when no term of the env declared it.
+        """
+        try:
+            return self.extras[name]
+        except KeyError:
+            raise missing_input(name, self.extras) from None
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """One reward term: ``weight * func(ctx, **params)``, scaled by the policy dt.
+
+    Args:
+        func: ``(ctx: RewardContext, **params) -> (n,)`` tensor, the unscaled value.
+            Free of data-dependent Python control flow, so that ``compile_step_math``
+            can trace it.
+        weight: the coefficient (paper Table III's column), a finite number.
+        params: keyword arguments of ``func``.
+        inputs: values ``func`` reads from ``ctx.input(name)`` that the context does not
+            carry: name -> ``(env, state) -> (n, ...)`` tensor, evaluated by the env after
+            the physics of every step (terrain look-ups and the like belong here).
+
+    Examples:
+        >>> import torch
+        >>> term = RewardTerm(lambda ctx, target: -(ctx.state.base_pos[:, 2] - target).square(), -1.0,
+        ...                   params={"target": 0.3})
+        >>> term.weight, term.with_weight(2.0).weight
+        (-1.0, 2.0)
+    """
+
+    func: Callable[..., torch.Tensor]
+    weight: float
+    params: Mapping[str, Any] = field(default_factory=dict)
+    inputs: Mapping[str, ContextInput] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not callable(self.func):
+            raise ConfigError(f"RewardTerm.func must be a function of a RewardContext, got {self.func!r}")
+        object.__setattr__(self, "weight", float(require("RewardTerm.weight", self.weight, finite_number)))
+        if not isinstance(self.params, Mapping):
+            raise ConfigError(f"RewardTerm.params must be a dict of keyword arguments, got {self.params!r}")
+        object.__setattr__(self, "params", dict(self.params))
+        object.__setattr__(self, "inputs", _check_inputs("RewardTerm", self.inputs))
+
+    def __call__(self, ctx: RewardContext) -> torch.Tensor:
+        """The unscaled value of the term, (n,)."""
+        return self.func(ctx, **self.params)
+
+    def with_weight(self, weight: float) -> "RewardTerm":
+        """The same term with another weight."""
+        return dataclasses.replace(self, weight=weight)
 
 
 def tracking_goal_vel(ctx: RewardContext) -> torch.Tensor:
@@ -139,6 +249,7 @@ def feet_edge(ctx: RewardContext) -> torch.Tensor:
     return torch.where(ctx.terrain_level > ctx.feet_edge_min_level, count, torch.zeros_like(count))
 
 
+#: The built-in term functions by name.
 REWARD_TERMS: dict[str, Callable[[RewardContext], torch.Tensor]] = {
     f.__name__: f
     for f in (tracking_goal_vel, tracking_yaw, lin_vel_z, ang_vel_xy, orientation, dof_acc, collision,
@@ -163,9 +274,52 @@ PAPER_REWARD_SCALES: dict[str, float] = {
     "feet_edge": -1.0,
 }
 
+#: The env's default reward: every paper Table III term with its weight, in this order.
+PAPER_REWARD_TERMS: dict[str, RewardTerm] = {
+    name: RewardTerm(REWARD_TERMS[name], weight) for name, weight in PAPER_REWARD_SCALES.items()
+}
+
+
+def resolve_reward_terms(overrides: Mapping[str, "float | RewardTerm | None"] | None = None,
+                         base: Mapping[str, RewardTerm] = PAPER_REWARD_TERMS) -> dict[str, RewardTerm]:
+    """The terms an env computes: ``base`` with ``overrides`` applied, in order.
+
+    Args:
+        overrides: per name, a number (the weight of that term of ``base``), ``None``
+            (drop it) or a :class:`RewardTerm` (replace it, or add it after the others).
+        base: the term set to start from.
+
+    Raises:
+        ConfigError: naming the term, for a weight of a term ``base`` lacks or a value of
+            another kind.
+
+    Examples:
+        >>> terms = resolve_reward_terms({"torques": -2e-5, "feet_edge": None})
+        >>> terms["torques"].weight, "feet_edge" in terms, len(terms)
+        (-2e-05, False, 13)
+    """
+    terms = dict(base)
+    if overrides is None:
+        return terms
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(f"rewards must be a dict of term -> weight, None or RewardTerm, got {type(overrides).__name__}")
+    for name, value in overrides.items():
+        if not isinstance(name, str):
+            raise ConfigError(f"rewards: term names must be strings, got {name!r}")
+        if value is None:
+            terms.pop(name, None)
+        elif isinstance(value, RewardTerm):
+            terms[name] = value
+        elif name not in terms:
+            raise ConfigError(f"rewards: unknown term {name!r}; expected some of {sorted(terms)}, "
+                              f"or a RewardTerm to add one")
+        else:
+            terms[name] = terms[name].with_weight(require(f"rewards.{name}", value, finite_number))
+    return terms
+
 
 def validate_reward_scales(scales: Mapping[str, float]) -> dict[str, float]:
-    """Check that every key names a term and every value is a finite number.
+    """Check that every key names a built-in term and every value is a finite number.
 
     Raises:
         ValueError: naming the unknown term or the bad coefficient.
@@ -173,28 +327,29 @@ def validate_reward_scales(scales: Mapping[str, float]) -> dict[str, float]:
     out = {}
     for name, value in scales.items():
         if name not in REWARD_TERMS:
-            raise ValueError(f"rewards: unknown term {name!r}; expected some of {sorted(REWARD_TERMS)}")
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"rewards.{name} must be a number, got {value!r}") from None
-        if value != value or abs(value) == float("inf"):
-            raise ValueError(f"rewards.{name} must be finite, got {value}")
-        out[name] = value
+            raise ConfigError(f"rewards: unknown term {name!r}; expected some of {sorted(REWARD_TERMS)}")
+        out[name] = float(require(f"rewards.{name}", value, finite_number))
     return out
 
 
-def compute_rewards(ctx: RewardContext, scales: Mapping[str, float],
+def _as_terms(scales: Mapping[str, "float | RewardTerm"]) -> dict[str, RewardTerm]:
+    """Name -> term, a number standing for that built-in term with that weight."""
+    return {name: value if isinstance(value, RewardTerm) else RewardTerm(REWARD_TERMS[name], float(value))
+            for name, value in scales.items()}
+
+
+def compute_rewards(ctx: RewardContext, scales: Mapping[str, "float | RewardTerm"],
                     clip_at_zero: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Total reward and the scaled per-term values.
 
     Args:
         ctx: the reward context.
-        scales: coefficient per term; terms not listed are not computed.
+        scales: per term name, a :class:`RewardTerm` or the weight of the built-in term
+            of that name; terms not listed are not computed.
         clip_at_zero: clip the total from below at 0 (EP).
 
     Returns:
-        ``(total, terms)``: (n,) and a dict of (n,) tensors, term = coefficient * dt * value
+        ``(total, terms)``: (n,) and a dict of (n,) tensors, term = weight * dt * value
         (views of one (n, num_terms) tensor, in ``scales`` order).
 
     Examples:
@@ -217,33 +372,34 @@ def compute_rewards(ctx: RewardContext, scales: Mapping[str, float],
 
 
 @functools.lru_cache(maxsize=16)
-def _coefficients(named_scales: tuple[tuple[str, float], ...], dt: float, dtype: torch.dtype,
-                  device: torch.device) -> torch.Tensor:
-    """coefficient * dt per term, built once per configuration (and per dtype and device)."""
-    return torch.tensor([scale * dt for _, scale in named_scales], dtype=dtype, device=device)
+def _coefficients(weights: tuple[float, ...], dt: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """weight * dt per term, built once per configuration (and per dtype and device)."""
+    return torch.tensor([weight * dt for weight in weights], dtype=dtype, device=device)
 
 
-def reward_coefficients(scales: Mapping[str, float], dt: float, dtype: torch.dtype = torch.float64,
+def reward_coefficients(scales: Mapping[str, "float | RewardTerm"], dt: float, dtype: torch.dtype = torch.float64,
                         device: torch.device | str | None = None) -> torch.Tensor:
-    """(num_terms,) coefficient * dt per term of ``scales``, in ``scales`` order.
+    """(num_terms,) weight * dt per term of ``scales`` (terms or weights), in ``scales`` order.
 
     What :func:`reward_matrix` multiplies the term values by; built once by a caller
     that keeps it (a compiled step takes it as an input, not as a cached constant).
     """
-    return torch.tensor([float(scales[name]) * dt for name in scales], dtype=dtype, device=device)
+    return torch.tensor([term.weight * dt for term in _as_terms(scales).values()], dtype=dtype, device=device)
 
 
-def reward_matrix(ctx: RewardContext, names: tuple[str, ...], coefficients: torch.Tensor,
+def reward_matrix(ctx: RewardContext, terms: Sequence["RewardTerm | str"], coefficients: torch.Tensor,
                   clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """Total reward and the scaled terms (n, num_terms) of ``names``, given :func:`reward_coefficients`.
+    """Total reward and the scaled terms (n, num_terms), given :func:`reward_coefficients`.
 
-    Free of data-dependent control flow: the terms computed depend only on ``names``, so
-    ``torch.compile`` traces it into one graph (see :mod:`parkour_torchrl.envs.step_math`).
+    ``terms`` are :class:`RewardTerm` s or names of built-in terms. Free of data-dependent
+    control flow: the terms computed depend only on ``terms``, so ``torch.compile``
+    traces it into one graph (see :mod:`parkour_torchrl.envs.step_math`).
     """
     base = ctx.state.base_pos
-    if not names:
+    if not terms:
         return base.new_zeros(base.shape[0]), base.new_zeros(base.shape[0], 0)
-    values = torch.stack([REWARD_TERMS[name](ctx) for name in names], dim=-1).to(base.dtype)
+    values = torch.stack([term(ctx) if isinstance(term, RewardTerm) else REWARD_TERMS[term](ctx) for term in terms],
+                         dim=-1).to(base.dtype)
     # one op scales every term, one sums them
     scaled = values * coefficients
     total = scaled.sum(-1)
@@ -252,11 +408,11 @@ def reward_matrix(ctx: RewardContext, names: tuple[str, ...], coefficients: torc
     return total, scaled
 
 
-def compute_reward_matrix(ctx: RewardContext, scales: Mapping[str, float],
+def compute_reward_matrix(ctx: RewardContext, scales: Mapping[str, "float | RewardTerm"],
                           clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     """As :func:`compute_rewards`, with the scaled terms as one (n, num_terms) tensor in ``scales`` order."""
-    names = tuple(scales)
+    terms = _as_terms(scales)
     base = ctx.state.base_pos
-    coefficients = _coefficients(tuple((name, float(scales[name])) for name in names), float(ctx.dt),
-                                 base.dtype, base.device) if names else None
-    return reward_matrix(ctx, names, coefficients, clip_at_zero)
+    coefficients = _coefficients(tuple(t.weight for t in terms.values()), float(ctx.dt), base.dtype,
+                                 base.device) if terms else None
+    return reward_matrix(ctx, tuple(terms.values()), coefficients, clip_at_zero)

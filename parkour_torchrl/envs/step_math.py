@@ -31,7 +31,7 @@ import torch
 from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs import terminations as term_fns
 from parkour_torchrl.envs.goals import GoalTracker, advance_goals, goal_at
-from parkour_torchrl.envs.rewards import RewardContext, reward_coefficients, reward_matrix
+from parkour_torchrl.envs.rewards import RewardContext, RewardTerm, _as_terms, reward_coefficients, reward_matrix
 from parkour_torchrl.envs.state import RobotState
 
 
@@ -41,9 +41,10 @@ class StepMathConfig:
 
     Attributes:
         reward_names: the reward terms computed, in the env's ``reward_scales`` order.
+        reward_terms: the :class:`~parkour_torchrl.envs.rewards.RewardTerm` of each name.
         clip_reward_at_zero: clip the total reward at 0 from below.
         dt: the policy step (s).
-        max_roll, max_pitch, min_base_height: the failure limits (rad, rad, m).
+        termination_terms: the :class:`~parkour_torchrl.envs.terminations.TerminationTerm` s checked.
         max_episode_steps: the time-out, in policy steps.
         reach_radius: goal reach radius (m).
         reach_delay_steps: steps a goal must stay reached before the next one activates.
@@ -51,11 +52,10 @@ class StepMathConfig:
     """
 
     reward_names: tuple[str, ...]
+    reward_terms: tuple[RewardTerm, ...]
     clip_reward_at_zero: bool
     dt: float
-    max_roll: float = term_fns.MAX_ROLL
-    max_pitch: float = term_fns.MAX_PITCH
-    min_base_height: float = term_fns.MIN_BASE_HEIGHT
+    termination_terms: tuple[term_fns.TerminationTerm, ...] = tuple(term_fns.EP_TERMINATION_TERMS.values())
     max_episode_steps: int = 1000
     reach_radius: float = 0.2
     reach_delay_steps: int = 5
@@ -73,8 +73,9 @@ class StepMathOutput(NamedTuple):
         target_yaw, next_target_yaw: (n,) world yaw to the active and the next goal.
         reward: (n,) total reward (clipped as configured).
         reward_terms: (n, num_terms) scaled terms in ``reward_names`` order.
-        failed: (n,) bool roll, pitch or height termination.
-        timed_out: (n,) bool, the episode has run ``max_episode_steps``.
+        failed: (n,) bool, a failure term ended the episode (EP: roll, pitch or height).
+        timed_out: (n,) bool, a time-out term ended it (EP: ``max_episode_steps`` run, or
+            the last goal passed).
         proprio: (n, 48) the proprio vector (``layout.PROPRIO_LAYOUT``), this step's action
             as its last action.
         heading: (n, 2) wrapped yaw errors to the active and the next goal.
@@ -122,6 +123,7 @@ def post_physics_math(
     episode_step: torch.Tensor,
     scan_heights: torch.Tensor,
     reward_coefficients: torch.Tensor,
+    extras: Mapping[str, torch.Tensor] | None = None,
 ) -> StepMathOutput:
     """The post-physics math of one all-envs step, in the env's order, from the functions it calls.
 
@@ -144,6 +146,7 @@ def post_physics_math(
         scan_heights: (n, 132) ground under the scandots (this step's on a refresh step,
             else the last refresh's).
         reward_coefficients: (num_terms,) :func:`~parkour_torchrl.envs.rewards.reward_coefficients`.
+        extras: the values of the terms' declared inputs, by name (both contexts' ``extras``).
 
     Returns:
         A :class:`StepMathOutput`.
@@ -153,15 +156,19 @@ def post_physics_math(
                                                       config.reach_radius, config.reach_delay_steps)
     goal = goal_at(goals, goal_index)
     target_yaw, next_target_yaw = obs_fns.goal_yaws(state.base_pos, goal, goal_at(goals, goal_index + 1))
+    extras = {} if extras is None else extras
     ctx = RewardContext(
         state=state, action=action, last_action=last_action, last_joint_vel=last_joint_vel,
         last_joint_torque=last_joint_torque, dt=config.dt, default_joint_pos=default_joint_pos, is_flat=is_flat,
         command_vel=command_vel, goal_pos=goal, target_yaw=target_yaw, contact_filtered=contact_filtered,
         feet_on_edge=feet_on_edge, terrain_level=terrain_level, feet_edge_min_level=config.feet_edge_min_level,
+        extras=extras,
     )
-    reward, terms = reward_matrix(ctx, config.reward_names, reward_coefficients, config.clip_reward_at_zero)
-    failed = term_fns.failure(state, spawn[:, 2], config.max_roll, config.max_pitch, config.min_base_height)
-    timed_out = term_fns.time_out(episode_step, config.max_episode_steps)
+    reward, terms = reward_matrix(ctx, config.reward_terms, reward_coefficients, config.clip_reward_at_zero)
+    ending = term_fns.TerminationContext(state=state, spawn=spawn, episode_step=episode_step,
+                                         max_episode_steps=config.max_episode_steps, goals_passed=finished,
+                                         extras=extras)
+    failed, timed_out = term_fns.termination_flags(ending, config.termination_terms)
     components = obs_fns.proprio_components(state, command_vel, default_joint_pos, action, contact_filtered)
     return StepMathOutput(
         contact=contact, contact_filtered=contact_filtered, goal_index=goal_index, reach_timer=reach_timer,
@@ -172,6 +179,13 @@ def post_physics_math(
         priv_robot=obs_fns.priv_robot(state),
         episode_distance=(state.base_pos[:, :2] - spawn[:, :2]).norm(dim=-1, keepdim=True),
     )
+
+
+def _contiguous(value):
+    """A tensor, or each tensor of a dict (the terms' inputs), made contiguous."""
+    if isinstance(value, Mapping):
+        return {name: tensor.contiguous() for name, tensor in value.items()}
+    return value.contiguous() if isinstance(value, torch.Tensor) else value
 
 
 def inductor_available() -> bool:
@@ -188,9 +202,12 @@ class StepMath:
     """:func:`post_physics_math` bound to one env's constants, eager or ``torch.compile``-d.
 
     Args:
-        reward_scales: coefficient per reward term (the env's validated ``reward_scales``).
+        reward_terms: the reward terms by name (:class:`~parkour_torchrl.envs.rewards.RewardTerm`,
+            or the weight of the built-in term of that name).
         clip_reward_at_zero: clip the total reward at 0 from below.
         dt: the policy step (s).
+        termination_terms: the termination terms by name (``None``: EP's,
+            :data:`~parkour_torchrl.envs.terminations.EP_TERMINATION_TERMS`).
         compile: run the math through ``torch.compile`` (inductor, one graph, static
             shapes). The first call compiles (tens of seconds on a small CPU; inductor's
             on-disk cache makes later processes faster); each further call with the same
@@ -206,16 +223,19 @@ class StepMath:
         (False, ('tracking_goal_vel', 'tracking_yaw'))
     """
 
-    def __init__(self, reward_scales: Mapping[str, float], clip_reward_at_zero: bool, dt: float, *,
-                 compile: bool = False, dtype: torch.dtype = torch.float64, device: torch.device | str | None = None,
-                 **constants):
+    def __init__(self, reward_terms: Mapping[str, "RewardTerm | float"], clip_reward_at_zero: bool, dt: float, *,
+                 termination_terms: Mapping[str, term_fns.TerminationTerm] | None = None, compile: bool = False,
+                 dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **constants):
         if not isinstance(compile, bool):
             raise ValueError(f"compile must be a bool, got {compile!r}")
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
-        self.config = StepMathConfig(reward_names=tuple(reward_scales), clip_reward_at_zero=clip_reward_at_zero,
-                                     dt=float(dt), **constants)
-        self.reward_coefficients = reward_coefficients(reward_scales, float(dt), dtype, device)
+        terms = _as_terms(reward_terms)
+        endings = term_fns.EP_TERMINATION_TERMS if termination_terms is None else termination_terms
+        self.config = StepMathConfig(reward_names=tuple(terms), reward_terms=tuple(terms.values()),
+                                     clip_reward_at_zero=clip_reward_at_zero, dt=float(dt),
+                                     termination_terms=tuple(endings.values()), **constants)
+        self.reward_coefficients = reward_coefficients(terms, float(dt), dtype, device)
         self.compiled = compile
         if compile:
             # fullgraph: a graph break would silently fall back to eager per op; dynamic=False:
@@ -231,12 +251,13 @@ class StepMath:
             state: the state read after the step.
             goals: the env's tracker; its goal index and reach timer are updated from the output.
             **inputs: the other keyword arguments of :func:`post_physics_math` except
-                ``goals``, ``goal_index``, ``reach_timer`` and ``reward_coefficients``.
+                ``goals``, ``goal_index``, ``reach_timer`` and ``reward_coefficients``
+                (``extras``: a dict of the terms' declared inputs).
         """
         if self.compiled:
             # inductor specialises on strides: the env's first-step buffers are fresh
             # (contiguous) where later steps pass views of the state, which would compile twice
-            inputs = {name: value.contiguous() for name, value in inputs.items()}
+            inputs = {name: _contiguous(value) for name, value in inputs.items()}
         out = self._fn(self.config, state, goals=goals.goals, goal_index=goals.goal_index,
                        reach_timer=goals.reach_timer, reward_coefficients=self.reward_coefficients, **inputs)
         goals.assign(out.goal_index, out.reach_timer)

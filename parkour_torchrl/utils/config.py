@@ -28,12 +28,14 @@ __all__ = [
     "check_ppo_teacher_config",
     "check_student_config",
     "config_for_resume",
+    "finite_number",
     "non_negative_int",
     "non_negative_number",
     "one_of",
     "optional",
     "positive_int",
     "positive_number",
+    "require",
     "resolve_device",
     "run_dir_of_checkpoint",
     "text",
@@ -66,6 +68,11 @@ def non_negative_int(value: Any) -> str | None:
 def positive_number(value: Any) -> str | None:
     """A finite number > 0."""
     return None if _is_number(value) and value > 0 else "a finite number > 0"
+
+
+def finite_number(value: Any) -> str | None:
+    """A finite number (not a bool)."""
+    return None if _is_number(value) else "a finite number"
 
 
 def non_negative_number(value: Any) -> str | None:
@@ -124,6 +131,26 @@ def optional(rule: Rule) -> Rule:
     return allow_none
 
 
+def require(name: str, value: Any, rule: Rule) -> Any:
+    """``value`` if ``rule`` accepts it, else a :class:`ConfigError` naming ``name``, what is allowed and the value.
+
+    The one check of a single setting (the env's arguments, a term's weight): the same
+    rules and the same message as :func:`validate_config`.
+
+    Examples:
+        >>> require("num_envs", 4, positive_int)
+        4
+        >>> require("max_roll", True, positive_number)
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: max_roll must be a finite number > 0, got True
+    """
+    allowed = rule(value)
+    if allowed is not None:
+        raise ConfigError(f"{name} must be {allowed}, got {value!r}")
+    return value
+
+
 def _lookup(cfg: Mapping[str, Any], dotted: str) -> Any:
     node: Any = cfg
     for part in dotted.split("."):
@@ -154,9 +181,7 @@ def validate_config(cfg: Mapping[str, Any], schema: Mapping[str, Rule]) -> None:
         value = _lookup(cfg, field)
         if value is _MISSING:
             continue
-        allowed = rule(value)
-        if allowed is not None:
-            raise ConfigError(f"{field} must be {allowed}, got {value!r}")
+        require(field, value, rule)
 
 
 def check_positive(cfg: Mapping[str, Any], fields: Iterable[str], *, integer: bool = True) -> None:

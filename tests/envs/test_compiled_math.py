@@ -70,13 +70,15 @@ def _separate_calls(state, tracker, inputs):
         goal_pos=goal, target_yaw=yaws[0], contact_filtered=filtered, feet_on_edge=inputs["feet_on_edge"],
         terrain_level=inputs["terrain_level"])
     reward, terms = R.compute_reward_matrix(ctx, R.PAPER_REWARD_SCALES, True)
+    ending = T.TerminationContext(state, inputs["spawn"], inputs["episode_step"], MAX_STEPS, finished)
+    failed = T.roll_exceeded(ending) | T.pitch_exceeded(ending) | T.fell_below_terrain(ending)
+    timed_out = T.time_out(ending) | finished
     proprio = O.concat_proprio(O.proprio_components(state, inputs["command_vel"], inputs["default_joint_pos"],
                                                     inputs["action"], filtered))
     return dict(
         contact=contact, contact_filtered=filtered, goal_index=tracker.goal_index.clone(),
         reach_timer=tracker.reach_timer.clone(), finished=finished, target_yaw=yaws[0], next_target_yaw=yaws[1],
-        reward=reward, reward_terms=terms, failed=T.failure(state, inputs["spawn"][:, 2]),
-        timed_out=T.time_out(inputs["episode_step"], MAX_STEPS), proprio=proprio,
+        reward=reward, reward_terms=terms, failed=failed, timed_out=timed_out, proprio=proprio,
         heading=O.heading(state.yaw, *yaws), scandots=O.scandots_from_heights(state.base_pos, inputs["scan_heights"]),
         priv_robot=O.priv_robot(state),
         episode_distance=(state.base_pos[:, :2] - inputs["spawn"][:, :2]).norm(dim=-1, keepdim=True),
