@@ -1,16 +1,24 @@
 from pathlib import Path
 
 import pytest
-import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
-from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.envs import ParkourEnv, ParkourEnvConfig
 
-CONF = Path(__file__).resolve().parents[2] / "conf" / "env"
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+def _env_group(name: str) -> dict:
+    """conf/env/<name>.yaml as Hydra composes it for the teacher recipe (its defaults list applied)."""
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="ppo_teacher", overrides=[f"env={name}"])
+    return OmegaConf.to_container(cfg.env)
 
 
 @pytest.mark.parametrize("name", ["small", "paper"])
 def test_env_config_keys_are_parkour_env_arguments(name):
-    cfg = yaml.safe_load((CONF / f"{name}.yaml").read_text())
+    cfg = _env_group(name)
     assert cfg.pop("name") == name
     cfg["num_envs"] = 2  # the figures are checked, not the size
     if name == "paper":
@@ -18,3 +26,14 @@ def test_env_config_keys_are_parkour_env_arguments(name):
     env = ParkourEnv(**cfg, device="cpu", seed=0)
     td = env.rollout(2)
     assert td.batch_size == (2, 2)
+
+
+def test_paper_yaml_is_small_with_its_differences_and_equals_the_paper_preset():
+    small, paper = _env_group("small"), _env_group("paper")
+    differ = {key for key in paper if paper[key] != small[key]}
+    assert differ == {"name", "num_envs", "terrain", "randomization", "curriculum", "episode_length_s", "backend"}
+    assert {k for k in paper["terrain"] if paper["terrain"][k] != small["terrain"][k]} == {
+        "num_rows", "num_cols", "types", "weights", "roughness"}
+    del paper["name"]
+    assert ParkourEnvConfig(**paper) == ParkourEnvConfig.paper()
+    assert ParkourEnvConfig.paper(num_envs=8).num_envs == 8
