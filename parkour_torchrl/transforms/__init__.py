@@ -8,7 +8,8 @@
   :class:`DepthResize`, :class:`DepthNormalize`), and :func:`make_depth_pipeline`
   that composes them into a :class:`DepthPipeline` (a ``Compose`` that fuses
   clip+contour+crop and blur+resize when run whole); :func:`process_depth_frame`
-  is the deploy pipeline on a numpy frame with OpenCV.
+  is the deploy pipeline on a numpy frame with OpenCV. They live in the package
+  :mod:`parkour_torchrl.transforms.depth`, one module per concern.
 - :func:`disable_noise` switches every stochastic transform in a stack off for
   evaluation; :func:`set_noise_seed` seeds them all.
 
@@ -26,7 +27,6 @@ from parkour_torchrl.transforms.depth import (
     DepthPipelineConfig,
     DepthRectangleArtifacts,
     DepthResize,
-    area_resize_matrix,
     gaussian_kernel_weights,
     make_depth_pipeline,
     process_depth_frame,
@@ -51,7 +51,6 @@ __all__ = [
     "FootContactFlip",
     "ObservationNoise",
     "StochasticTransform",
-    "area_resize_matrix",
     "disable_noise",
     "gaussian_kernel_weights",
     "make_depth_pipeline",

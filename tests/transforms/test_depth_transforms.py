@@ -20,12 +20,13 @@ from parkour_torchrl.transforms import (
     DepthPipelineConfig,
     DepthRectangleArtifacts,
     DepthResize,
-    area_resize_matrix,
     disable_noise,
     make_depth_pipeline,
     process_depth_frame,
 )
-from parkour_torchrl.transforms.depth import DepthPipeline, _bernoulli_positions
+from parkour_torchrl.transforms.depth import DepthPipeline
+from parkour_torchrl.transforms.depth.artifacts import _bernoulli_positions
+from parkour_torchrl.transforms.depth.resampling import area_resize_matrix
 
 RAW_SHAPE = (1, layout.DEPTH_HEIGHT, layout.DEPTH_WIDTH)
 
