@@ -1,20 +1,25 @@
 """Losses and optimisation helpers for training the parkour policies.
 
 Phase 1 (the privileged PPO teacher): :class:`TeacherPPOLoss` (torchrl's
-``ClipPPOLoss`` plus the MoE load-balancing loss, the ROA regulariser and the
-velocity estimator's MSE), :class:`HistoryEncoderLoss` (the periodic ROA
+``ClipPPOLoss`` plus the actor's auxiliary losses, such as the MoE's load-balancing
+loss, the ROA regulariser and the velocity estimator's MSE), :class:`HistoryEncoderLoss` (the periodic ROA
 history-encoder update), :func:`roa_coefficient` and
 :class:`AdaptiveKLLearningRate` (EP's KL-tracking learning rate).
 
 Phase 2 (the depth student): :class:`DAggerLoss` (the student's action against the
-frozen teacher's deterministic one, the yaw estimate against the heading, the MoE
-load-balancing loss).
+frozen teacher's deterministic one, the yaw estimate against the heading, the
+actor's auxiliary losses).
+
+Both read an actor's auxiliary losses through :mod:`parkour_torchrl.modules.auxiliary`
+(the MoE's load-balancing loss is one), so a new actor needs no change here.
+``minibatches`` (the shuffled split behind :func:`ppo_update`) stays in
+:mod:`parkour_torchrl.objectives.update`.
 """
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
 from parkour_torchrl.objectives.dagger import DAggerLoss, dagger_update
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
-from parkour_torchrl.objectives.update import history_encoder_update, minibatches, normalize_advantage, ppo_update
+from parkour_torchrl.objectives.update import history_encoder_update, normalize_advantage, ppo_update
 from parkour_torchrl.objectives.roa import (
     HISTORY_UPDATE_EVERY,
     ROA_MAX_COEFF,
@@ -35,7 +40,6 @@ __all__ = [
     "ROA_START_ITERATION",
     "TeacherPPOLoss",
     "history_encoder_update",
-    "minibatches",
     "normalize_advantage",
     "ppo_update",
     "roa_coefficient",

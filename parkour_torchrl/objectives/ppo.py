@@ -14,7 +14,6 @@ from torchrl.objectives import ClipPPOLoss
 
 from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms, replay_keys, replay_recorded_noise
 from parkour_torchrl.modules.teacher import (
-    ACTOR_PROPRIO_KEY,
     HISTORY_LATENT_KEY,
     PHYS_LATENT_KEY,
     VELOCITY_ESTIMATE_KEY,

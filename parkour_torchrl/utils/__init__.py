@@ -1,4 +1,9 @@
-"""Checkpointing, logging and metric helpers shared by the recipes."""
+"""Checkpointing, logging and metric helpers shared by the recipes.
+
+The generators' state is saved and restored with a checkpoint
+(:func:`make_training_checkpoint`, :func:`restore_random_state`); the two functions
+behind them, ``rng_state`` and ``set_rng_state``, stay in :mod:`parkour_torchrl.utils.checkpoint`.
+"""
 
 from parkour_torchrl.utils.checkpoint import (
     check_model_matches,
@@ -8,9 +13,7 @@ from parkour_torchrl.utils.checkpoint import (
     restore_random_state,
     restore_training_checkpoint,
     weights_only,
-    rng_state,
     save_checkpoint,
-    set_rng_state,
 )
 from parkour_torchrl.utils.config import (
     PPO_TEACHER_SCHEMA,
@@ -75,9 +78,7 @@ __all__ = [
     "weights_only",
     "make_loggers",
     "mean_metrics",
-    "rng_state",
     "rollout_metrics",
     "save_checkpoint",
-    "set_rng_state",
     "terrain_level_metrics",
 ]

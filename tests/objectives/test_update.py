@@ -7,9 +7,9 @@ from parkour_torchrl.objectives import (
     HistoryEncoderLoss,
     TeacherPPOLoss,
     history_encoder_update,
-    minibatches,
     ppo_update,
 )
+from parkour_torchrl.objectives.update import minibatches
 
 
 def test_minibatches_cover_the_batch_once_per_epoch():

@@ -10,10 +10,9 @@ from parkour_torchrl.utils import (
     make_training_checkpoint,
     restore_random_state,
     restore_training_checkpoint,
-    rng_state,
     save_checkpoint,
-    set_rng_state,
 )
+from parkour_torchrl.utils.checkpoint import rng_state, set_rng_state
 
 
 class _Net(torch.nn.Module):
