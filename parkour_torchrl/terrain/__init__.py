@@ -23,10 +23,17 @@ lies EP's flat border at 0 m. With EP's roughness (``TerrainConfig(roughness=(0.
 7.5 cm scale) the tile and its ring are one MuJoCo height field instead, one per tile
 in the model, and a simulation moves by switching its height-field geom's
 ``geom_dataid``.
+Every terrain type, built in or the user's own, is one dataclass subclass of
+:class:`TerrainType` (its parameters, its generator, its worst-case footprint) registered
+by name with :func:`register_terrain_type`; :class:`TerrainConfig` holds the grid-level
+settings and ``type_configs``, the config of each type (``examples/custom_terrain_type.py``
+defines one outside the package).
+
 Public API::
 
     from parkour_torchrl.terrain import (
         TerrainConfig, TerrainGrid, TileLayout, Curriculum, make_box_course, TERRAIN_TYPES,
+        TerrainType, Footprint, TileBuilder, register_terrain_type, ramp_param, range_param,
     )
     grid = TerrainGrid(TerrainConfig(), seed=0)
     spec = go2_spec(); grid.add_to_spec(spec)           # the env's model: robot + pool
@@ -35,27 +42,76 @@ Public API::
     curriculum = Curriculum(grid.num_rows, grid.num_cols)
     course = make_box_course(0.32)                      # the box benchmark, course.box_extent
 
+    @register_terrain_type("my_type")                   # a type of your own
+    @dataclass
+    class MyTerrain(TerrainType):
+        height: Ramp = ramp_param((0.1, 0.3))
+        def generate(self, tile: TileBuilder) -> TileLayout: ...
+        def footprint(self, grid: TerrainConfig) -> Footprint: ...
+    TerrainConfig(types=("my_type", "flat"), weights=(1, 1), type_configs={"my_type": {"height": [0.1, 0.4]}})
+
 ``python -m parkour_torchrl.terrain.benchmark`` measures what the terrain costs a
 simulation; ``examples/render_terrain.py`` draws the grid.
 """
 
+from parkour_torchrl.terrain.builtin_types import (
+    BoxTerrain,
+    FlatTerrain,
+    GapTerrain,
+    HurdleTerrain,
+    PadsTerrain,
+    StepTerrain,
+)
 from parkour_torchrl.terrain.config import GEOMETRIES, NUM_GOALS, TERRAIN_TYPES, TerrainConfig
 from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 from parkour_torchrl.terrain.curriculum import Curriculum
 from parkour_torchrl.terrain.grid import TILE_FIELDS, TerrainGrid
-from parkour_torchrl.terrain.tiles import TileLayout, make_tile, roughness_field
+from parkour_torchrl.terrain.terrain_type import (
+    NUM_OBSTACLES,
+    Footprint,
+    Ramp,
+    Range,
+    TerrainType,
+    lerp,
+    positive_param,
+    ramp_param,
+    range_param,
+    register_terrain_type,
+    registered_terrain_types,
+    terrain_type_class,
+)
+from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout, make_tile, roughness_field
 
 __all__ = [
     "TERRAIN_TYPES",
     "GEOMETRIES",
     "NUM_GOALS",
+    "NUM_OBSTACLES",
     "TILE_FIELDS",
     "TerrainConfig",
     "TerrainGrid",
     "TileLayout",
+    "TileBuilder",
     "make_tile",
     "roughness_field",
     "Curriculum",
     "BoxCourse",
     "make_box_course",
+    "TerrainType",
+    "Footprint",
+    "Ramp",
+    "Range",
+    "lerp",
+    "ramp_param",
+    "range_param",
+    "positive_param",
+    "register_terrain_type",
+    "registered_terrain_types",
+    "terrain_type_class",
+    "BoxTerrain",
+    "StepTerrain",
+    "GapTerrain",
+    "HurdleTerrain",
+    "PadsTerrain",
+    "FlatTerrain",
 ]

@@ -1,42 +1,44 @@
-"""Configuration of the procedural parkour terrain.
+"""Configuration of the procedural parkour terrain: the grid, and the configs of its terrain types.
 
-Every figure of the terrain lives here. Parameters that grow with difficulty are
-*ramps* ``(value at difficulty 0, value at difficulty 1)``, interpolated linearly;
-random parameters are *ranges* ``(low, high)`` drawn uniformly. Where a random
-draw has bounds that move with difficulty, the two bounds are two ramps
-(``*_low`` and ``*_high``). Defaults follow Extreme Parkour (Cheng et al. 2024,
-"EP", ``legged_gym/utils/terrain.py``, ``Terrain.make_terrain``), except for the
-``box`` type, which EP does not have (see :attr:`TerrainConfig.box_height`).
+:class:`TerrainConfig` holds what every tile shares (grid size, tile and cell size, start
+platform, roughness, geometry, edge mask, safety floor, ring) and ``type_configs``, the
+config of each terrain type the grid uses. A terrain type is a
+:class:`~parkour_torchrl.terrain.terrain_type.TerrainType` registered by name
+(:func:`~parkour_torchrl.terrain.terrain_type.register_terrain_type`); the built-in ones
+(:mod:`parkour_torchrl.terrain.builtin_types`) follow Extreme Parkour (Cheng et al. 2024,
+"EP", ``legged_gym/utils/terrain.py``, ``Terrain.make_terrain``), and a type of the
+user's own is defined the same way in the user's own file.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
+from typing import Any, Mapping
 
-TERRAIN_TYPES: tuple[str, ...] = ("box", "step", "gap", "hurdle", "pads", "flat")
-"""Terrain types a grid column can hold."""
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.terrain.builtin_types import BUILTIN_TERRAIN_TYPES
+from parkour_torchrl.terrain.terrain_type import (
+    NUM_GOALS,
+    NUM_OBSTACLES,
+    Footprint,
+    Ramp,
+    Range,
+    TerrainType,
+    legacy_parameter_names,
+    lerp,
+    terrain_type_class,
+)
+
+TERRAIN_TYPES: tuple[str, ...] = tuple(cls.name for cls in BUILTIN_TERRAIN_TYPES)
+"""The built-in terrain types, the default grid's columns. Every type a grid can hold,
+the user's own included, is in the registry
+(:func:`~parkour_torchrl.terrain.terrain_type.registered_terrain_types`)."""
 
 GEOMETRIES: tuple[str, ...] = ("boxes", "hfield")
 """How a simulation holds its tile: a pool of boxes, or one height field (see :class:`TerrainConfig`)."""
-
-NUM_GOALS: int = 8
-"""Goals per tile: the start, one per obstacle (6), the final goal."""
-NUM_OBSTACLES: int = NUM_GOALS - 2
-
-Ramp = tuple[float, float]
-Range = tuple[float, float]
-
-
-def lerp(ramp: Ramp, difficulty: float) -> float:
-    """Value of ``ramp`` at ``difficulty`` (linear between its two ends).
-
-    Examples:
-        >>> lerp((0.12, 0.48), 0.5)
-        0.3
-    """
-    return ramp[0] + (ramp[1] - ramp[0]) * difficulty
 
 
 @dataclass
@@ -51,6 +53,22 @@ class TerrainConfig:
 
     The default (10 x 10 tiles) suits a small CPU run; :meth:`paper` gives EP's
     10 x 40 grid.
+
+    **Terrain types.** ``types`` names registered
+    :class:`~parkour_torchrl.terrain.terrain_type.TerrainType` s (built in: ``box``,
+    ``step``, ``gap``, ``hurdle``, ``pads``, ``flat``, see
+    :mod:`~parkour_torchrl.terrain.builtin_types`; or the user's own), and
+    ``type_configs`` maps a type's name to its config: an instance
+    (``{"box": BoxTerrain(height=(0.1, 0.3))}``) or a dict of its parameters
+    (``{"box": {"height": [0.1, 0.3]}}``, as a yaml file gives it). A type it leaves
+    out gets its defaults. A dict may name the registered type with a ``"type"`` key,
+    so that one type appears under two names with two configs
+    (``{"tall_box": {"type": "box", "height": [0.4, 0.6]}}``, ``types=("box",
+    "tall_box")``). After construction ``type_configs`` holds the config of every type
+    in ``types``. The built-in types' parameters are also taken by their older flat
+    names (``box_height=(0.1, 0.3)``, ``pit_depth=...``: each type's
+    ``legacy_names``), which override ``type_configs``, and read back the same way
+    (``cfg.box_height``).
 
     **Roughness** is EP's (``legged_gym/utils/terrain.py``, ``Terrain.add_roughness``,
     which calls Isaac Gym's ``terrain_utils.random_uniform_terrain`` on every parkour
@@ -72,15 +90,11 @@ class TerrainConfig:
     EP's trimesh turns slopes over ``slope_treshold`` into vertical walls.
     ``None`` (default) picks ``"hfield"`` when roughness is on, else ``"boxes"``.
 
-    Box heights (the type of the paper's 32 cm real-world test) grow linearly
-    with the row, ``box_height = (0.12, 0.48)``: with 10 rows, row ``r`` gives
-    ``0.12 + 0.04 r`` m, so **row 5 gives the paper's 0.32 m box** and row 9
-    0.48 m.
-
     Args:
         num_rows: difficulty levels (>= 1).
         num_cols: columns (>= 1).
-        types: terrain type of each weight, a subset of :data:`TERRAIN_TYPES`.
+        types: the grid's terrain types, one per weight, registered names (default: the
+            built-in :data:`TERRAIN_TYPES`).
         weights: share of columns per type; non-negative, positive sum.
         tile_length: tile size along x (m); a multiple of ``horizontal_scale``.
         tile_width: tile size along y (m); a multiple of ``horizontal_scale``.
@@ -101,42 +115,6 @@ class TerrainConfig:
         ground_thickness: thickness of ground slabs below ``z = 0`` (m), and of the
             solid base under a height field's lowest vertex.
         lateral_offset: obstacle corridors are offset in y by ``u[-o, o]`` (m).
-        box_height: ramp, box height (m) (deterministic, so a row has a known box).
-        box_length: range, box size along x (m).
-        box_width: range, box size along y (m).
-        box_spacing: range, flat ground between boxes (m).
-        step_height: ramp, rise of each step (m); EP's steps climb 3 rises up and
-            3 down.
-        step_length: range, step tread (m), plus the step height (EP).
-        step_half_width: range, half width of the step corridor (m).
-        gap_width: ramp, gap size along x (m).
-        gap_depth: range, depth of the pit under the gaps (m).
-        gap_segment_length: range, walkway between gaps (m), plus the gap width.
-        gap_half_width: range, half width of the walkway (m).
-        hurdle_height_low: ramp, lower bound of the hurdle height (m).
-        hurdle_height_high: ramp, upper bound of the hurdle height (m).
-        hurdle_thickness: ramp, hurdle size along x (m).
-        hurdle_spacing: range, distance between hurdles (m).
-        hurdle_half_width: range, half width of the hurdles (m).
-        pad_length_low: ramp, lower bound of the pad length along x (m).
-        pad_length_high: ramp, upper bound of the pad length along x (m).
-        pad_width: pad size along y (m).
-        pad_thickness: thickness of a pad slab (m). A pad is a box rolled about
-            x, so the side face under its raised edge leans out past the edge by
-            ``pad_thickness * sin(roll)``; that overhang must stay under half a
-            cell, where the height map (the upper surface at cell centres) puts
-            the drop to the pit, as EP's height-field pads have it (vertical walls
-            at the pad's last cell, ``legged_gym/utils/terrain.py``,
-            ``parkour_terrain``). 0.05 m at the steepest default tilt: 2.2 cm.
-        pad_gap_low: ramp, lower bound of the x gap between pads (m; may be
-            negative: pads then overlap in x, as in EP).
-        pad_gap_high: ramp, upper bound of the x gap between pads (m).
-        pad_lateral_low: ramp, lower bound of the alternating lateral offset (m).
-        pad_lateral_high: ramp, upper bound of the alternating lateral offset (m).
-        pad_incline: ramp, height (m) of a pad's raised side edge above its centre
-            (the opposite edge is as much below); the tilt alternates sign.
-        pit_depth: range, depth of the pit under the pads (m).
-        flat_spacing: range, distance between goals on flat tiles (m).
         edge_threshold: an x-direction height jump above this (m) marks an edge.
         edge_dilation: the edge mask is dilated by this many cells along x.
         safety_floor_z: height of the plane that catches robots leaving the tile.
@@ -151,13 +129,22 @@ class TerrainConfig:
             ``hypot(1.2, 0.75) = 1.415`` m from the base, so the default 2 m keeps
             them true while the base is within 0.58 m of its tile; 0 turns the
             ring off.
+        type_configs: keyword only; ``{type name: config}``, see above.
+
+    Raises:
+        ConfigError: a bad value (the message names it and what is allowed), an
+            unknown type, or a grid that cannot hold a type's worst-case course
+            (its :meth:`~parkour_torchrl.terrain.terrain_type.TerrainType.footprint`).
 
     Examples:
         >>> cfg = TerrainConfig(num_rows=4, num_cols=6)
         >>> cfg.column_types()
         ('box', 'step', 'gap', 'hurdle', 'pads', 'flat')
-        >>> round(cfg.box_height_at(5 / 9), 3)
-        0.32
+        >>> cfg.type_configs["box"].height, round(cfg.box_height_at(5 / 9), 3)
+        ((0.12, 0.48), 0.32)
+        >>> low = TerrainConfig(types=("box", "flat"), weights=(1, 1), type_configs={"box": {"height": [0.1, 0.2]}})
+        >>> low.type_configs["box"].height == low.box_height == (0.1, 0.2)
+        True
     """
 
     num_rows: int = 10
@@ -176,61 +163,18 @@ class TerrainConfig:
     final_margin: float = 0.5
     ground_thickness: float = 0.5
     lateral_offset: float = 0.4
-    # box
-    box_height: Ramp = (0.12, 0.48)
-    box_length: Range = (0.8, 1.2)
-    box_width: Range = (1.0, 1.6)
-    box_spacing: Range = (0.8, 1.2)
-    # step (EP parkour_step)
-    step_height: Ramp = (0.1, 0.45)
-    step_length: Range = (0.3, 1.5)
-    step_half_width: Range = (0.5, 1.0)
-    # gap (EP parkour_gap)
-    gap_width: Ramp = (0.1, 0.8)
-    gap_depth: Range = (0.2, 1.0)
-    gap_segment_length: Range = (0.8, 1.5)
-    gap_half_width: Range = (0.6, 1.2)
-    # hurdle (EP parkour_hurdle)
-    hurdle_height_low: Ramp = (0.1, 0.2)
-    hurdle_height_high: Ramp = (0.15, 0.4)
-    hurdle_thickness: Ramp = (0.1, 0.4)
-    hurdle_spacing: Range = (1.2, 2.2)
-    hurdle_half_width: Range = (0.4, 0.8)
-    # pads (EP parkour)
-    pad_length_low: Ramp = (0.9, 0.6)
-    pad_length_high: Ramp = (1.0, 0.8)
-    pad_width: float = 1.0
-    pad_thickness: float = 0.05
-    pad_gap_low: Ramp = (-0.1, -0.1)
-    pad_gap_high: Ramp = (0.1, 0.4)
-    pad_lateral_low: Ramp = (0.2, 0.2)
-    pad_lateral_high: Ramp = (0.3, 0.4)
-    pad_incline: Ramp = (0.0, 0.25)
-    pit_depth: Range = (0.2, 1.0)
-    # flat
-    flat_spacing: Range = (1.5, 2.4)
     # edge mask (EP: slope threshold 1.5 x 0.05 m cells, one-cell dilation)
     edge_threshold: float = 0.075
     edge_dilation: int = 1
     safety_floor_z: float = -3.0
     ring_width: float = 2.0
+    type_configs: dict[str, TerrainType] = dataclasses.field(default_factory=dict, kw_only=True)
 
     _positive_fields = (
         "tile_length", "tile_width", "horizontal_scale", "roughness_scale", "roughness_step", "platform_length",
-        "spawn_x", "ground_thickness", "pad_width", "pad_thickness", "edge_threshold",
+        "spawn_x", "ground_thickness", "edge_threshold",
     )
     _non_negative_fields = ("final_margin", "lateral_offset", "ring_width")
-    _ramp_fields = (
-        "box_height", "step_height", "gap_width", "hurdle_height_low", "hurdle_height_high",
-        "hurdle_thickness", "pad_length_low", "pad_length_high", "pad_lateral_low",
-        "pad_lateral_high", "pad_incline",
-    )
-    _signed_ramp_fields = ("pad_gap_low", "pad_gap_high")
-    _range_fields = (
-        "roughness", "box_length", "box_width", "box_spacing", "step_length", "step_half_width", "gap_depth",
-        "gap_segment_length", "gap_half_width", "hurdle_spacing", "hurdle_half_width",
-        "pit_depth", "flat_spacing",
-    )
 
     def __post_init__(self) -> None:
         if isinstance(self.roughness, (int, float)) and not isinstance(self.roughness, bool):
@@ -240,124 +184,121 @@ class TerrainConfig:
         for name in ("num_rows", "num_cols"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"TerrainConfig.{name} must be an integer >= 1, got {value!r}")
-        unknown = [t for t in self.types if t not in TERRAIN_TYPES]
-        if unknown or not self.types:
-            raise ValueError(
-                f"TerrainConfig.types has unknown or no types {unknown or list(self.types)!r};"
-                f" allowed: {TERRAIN_TYPES}"
-            )
+                raise ConfigError(f"TerrainConfig.{name} must be an integer >= 1, got {value!r}")
+        if not self.types:
+            raise ConfigError("TerrainConfig.types must name at least one terrain type, got ()")
         if len(set(self.types)) != len(self.types):
-            raise ValueError(f"TerrainConfig.types must not repeat a type, got {self.types}")
+            raise ConfigError(f"TerrainConfig.types must not repeat a type, got {self.types}")
+        self.type_configs = self._resolve_type_configs()
         if len(self.weights) != len(self.types):
-            raise ValueError(
+            raise ConfigError(
                 f"TerrainConfig.weights needs one weight per type ({len(self.types)}),"
                 f" got {len(self.weights)}"
             )
         if any(not math.isfinite(w) or w < 0 for w in self.weights) or sum(self.weights) <= 0:
-            raise ValueError(
+            raise ConfigError(
                 f"TerrainConfig.weights must be finite, non-negative and sum to a positive"
                 f" number, got {self.weights}"
             )
         for name in self._positive_fields:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
-                raise ValueError(f"TerrainConfig.{name} must be positive, got {value!r}")
+                raise ConfigError(f"TerrainConfig.{name} must be positive, got {value!r}")
         for name in self._non_negative_fields:
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
-                raise ValueError(f"TerrainConfig.{name} must be >= 0, got {value!r}")
-        for name in self._ramp_fields + self._signed_ramp_fields + self._range_fields:
-            value = tuple(float(v) for v in getattr(self, name))
-            setattr(self, name, value)
-            if len(value) != 2 or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"TerrainConfig.{name} must be two finite numbers, got {value!r}")
-            if name not in self._signed_ramp_fields and min(value) < 0:
-                raise ValueError(f"TerrainConfig.{name} must not be negative, got {value!r}")
-            if name in self._range_fields and value[0] > value[1]:
-                raise ValueError(f"TerrainConfig.{name} must be (low, high) with low <= high, got {value!r}")
+                raise ConfigError(f"TerrainConfig.{name} must be >= 0, got {value!r}")
+        roughness = tuple(float(v) for v in self.roughness)
+        self.roughness = roughness
+        if len(roughness) != 2 or not all(math.isfinite(v) for v in roughness):
+            raise ConfigError(f"TerrainConfig.roughness must be two finite numbers, got {roughness!r}")
+        if min(roughness) < 0 or roughness[0] > roughness[1]:
+            raise ConfigError(f"TerrainConfig.roughness must be (low, high) with 0 <= low <= high, got {roughness!r}")
         if self.geometry not in GEOMETRIES + (None,):
-            raise ValueError(f"TerrainConfig.geometry must be one of {GEOMETRIES} or None, got {self.geometry!r}")
+            raise ConfigError(f"TerrainConfig.geometry must be one of {GEOMETRIES} or None, got {self.geometry!r}")
         if self.geometry == "boxes" and self.rough:
-            raise ValueError(
+            raise ConfigError(
                 f"TerrainConfig.roughness {self.roughness} needs geometry 'hfield' (or None), got 'boxes':"
                 " box terrain is smooth (the former box patches of random height cost 20x the physics"
                 " per substep and made 0.5 m terraces, not EP's 7.5 cm noise)"
             )
         if self.roughness_scale < self.horizontal_scale - 1e-12:
-            raise ValueError(
+            raise ConfigError(
                 f"TerrainConfig.roughness_scale ({self.roughness_scale}) must be >= horizontal_scale"
                 f" ({self.horizontal_scale}): the height map cannot hold finer noise"
             )
         if not isinstance(self.edge_dilation, int) or self.edge_dilation < 0:
-            raise ValueError(f"TerrainConfig.edge_dilation must be an integer >= 0, got {self.edge_dilation!r}")
+            raise ConfigError(f"TerrainConfig.edge_dilation must be an integer >= 0, got {self.edge_dilation!r}")
         for name in ("tile_length", "tile_width", "platform_length"):
             cells = getattr(self, name) / self.horizontal_scale
             if abs(cells - round(cells)) > 1e-6:
-                raise ValueError(
+                raise ConfigError(
                     f"TerrainConfig.{name} ({getattr(self, name)}) must be a multiple of"
                     f" horizontal_scale ({self.horizontal_scale})"
                 )
         if self.spawn_x >= self.platform_length:
-            raise ValueError(
+            raise ConfigError(
                 f"TerrainConfig.spawn_x ({self.spawn_x}) must lie on the start platform"
                 f" (< platform_length {self.platform_length})"
             )
-        if self.safety_floor_z >= -max(self.gap_depth[1], self.pit_depth[1], self.ground_thickness):
-            raise ValueError(
+        deepest = max([self.ground_thickness] + [self.type_configs[t].max_depth() for t in self.types])
+        if self.safety_floor_z >= -deepest:
+            raise ConfigError(
                 f"TerrainConfig.safety_floor_z ({self.safety_floor_z}) must lie below the deepest"
-                " pit and the ground slabs"
+                f" pit and the ground slabs ({-deepest} m)"
             )
-        steepest = math.atan2(max(self.pad_incline), self.pad_width / 2)
-        overhang = self.pad_thickness * math.sin(steepest)
-        if overhang >= self.horizontal_scale / 2:
-            raise ValueError(
-                f"TerrainConfig.pad_thickness ({self.pad_thickness}): at the steepest pad tilt"
-                f" ({math.degrees(steepest):.1f} deg) the slab's side leans {overhang:.4f} m out past"
-                f" the pad's edge, over the pit; it must stay under half a cell"
-                f" (horizontal_scale / 2 = {self.horizontal_scale / 2}), e.g. pad_thickness <"
-                f" {self.horizontal_scale / 2 / max(math.sin(steepest), 1e-12):.4f}"
-            )
+        for terrain_type in self.types:
+            self.type_configs[terrain_type].check(self)
         self._check_fits()
 
+    def _resolve_type_configs(self) -> dict[str, TerrainType]:
+        """``type_configs`` as ``{name: TerrainType}``: every type of ``types`` (defaults where not given), then the rest given."""
+        given = {} if self.type_configs is None else self.type_configs
+        if not isinstance(given, Mapping):
+            raise ConfigError(
+                "TerrainConfig.type_configs must map terrain type names to TerrainType configs or dicts of"
+                f" their parameters, got {type(given).__name__}"
+            )
+        names = list(self.types) + [name for name in given if name not in self.types]
+        return {name: _type_config(name, given.get(name)) for name in names}
+
     def _check_fits(self) -> None:
-        """Raise if the worst-case obstacle course of a type overruns the tile."""
+        """Raise if the worst-case course of a type overruns the tile (its :meth:`TerrainType.footprint`)."""
         usable = self.tile_length - self.final_margin
-        n = NUM_OBSTACLES
-        worst = {
-            "box": ("box_length", self.platform_length
-                    + n * (self.box_length[1] + self.box_spacing[1])),
-            "step": ("step_length", self.platform_length
-                     + n * (self.step_length[1] + max(self.step_height))),
-            "gap": ("gap_segment_length", self.platform_length
-                    + n * (self.gap_segment_length[1] + max(self.gap_width))
-                    + max(self.gap_width) / 2),
-            "hurdle": ("hurdle_spacing", self.platform_length + n * self.hurdle_spacing[1]
-                       + max(self.hurdle_thickness)),
-            "pads": ("pad_length_high", self.platform_length
-                     + n * (max(self.pad_length_high) + max(self.pad_gap_high))
-                     + max(self.pad_length_high)),
-            "flat": ("flat_spacing", self.platform_length + n * self.flat_spacing[1]),
-        }
         for terrain_type in self.types:
-            name, extent = worst[terrain_type]
-            if extent > usable:
-                raise ValueError(
-                    f"TerrainConfig.{name}: the worst-case {terrain_type!r} course is {extent:.2f} m"
-                    f" long, more than tile_length - final_margin = {usable:.2f} m"
+            config = self.type_configs[terrain_type]
+            footprint = config.footprint(self)
+            if not isinstance(footprint, Footprint):
+                raise TypeError(f"terrain type {terrain_type!r}: footprint must return a Footprint,"
+                                f" got {type(footprint).__name__}")
+            if footprint.length > usable:
+                where = config._label(footprint.length_param) if footprint.length_param else f"type {terrain_type!r}"
+                raise ConfigError(
+                    f"{where}: the worst-case {terrain_type!r} course is {footprint.length:.2f} m"
+                    f" long, more than TerrainConfig.tile_length - final_margin = {usable:.2f} m"
                 )
-        half_widths = {
-            "box": self.box_width[1] / 2, "step": self.step_half_width[1],
-            "gap": self.gap_half_width[1], "hurdle": self.hurdle_half_width[1],
-            "pads": max(self.pad_lateral_high) + self.pad_width / 2, "flat": 0.0,
-        }
-        for terrain_type in self.types:
-            reach = half_widths[terrain_type] + (0.0 if terrain_type == "pads" else self.lateral_offset)
-            if reach > self.tile_width / 2:
-                raise ValueError(
+            if footprint.half_width > self.tile_width / 2:
+                raise ConfigError(
                     f"TerrainConfig.tile_width ({self.tile_width}) is too narrow for the"
-                    f" {terrain_type!r} corridor (needs {2 * reach:.2f} m)"
+                    f" {terrain_type!r} corridor (needs {2 * footprint.half_width:.2f} m)"
                 )
+
+    def type_config(self, name: str) -> TerrainType:
+        """The config of terrain type ``name``: this grid's, or else the registered type's defaults.
+
+        Examples:
+            >>> TerrainConfig(types=("gap",), weights=(1,)).type_config("box").height
+            (0.12, 0.48)
+        """
+        config = self.type_configs.get(name)
+        return config if config is not None else terrain_type_class(name)()
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached when normal look-up fails: the built-in types' older flat names (cfg.box_height)
+        entry = legacy_parameter_names().get(name) if not name.startswith("_") else None
+        if entry is None:
+            raise AttributeError(f"'TerrainConfig' object has no attribute {name!r}")
+        return getattr(self.type_config(entry[0]), entry[1])
 
     @classmethod
     def paper(cls, **overrides) -> "TerrainConfig":
@@ -389,8 +330,8 @@ class TerrainConfig:
         return row / (self.num_rows - 1) if self.num_rows > 1 else 0.0
 
     def box_height_at(self, difficulty: float) -> float:
-        """Height (m) of the boxes of a ``box`` tile at ``difficulty``."""
-        return lerp(self.box_height, difficulty)
+        """Height (m) of the boxes of a ``box`` tile at ``difficulty`` (:meth:`BoxTerrain.height_at`)."""
+        return self.type_config("box").height_at(difficulty)
 
     def column_types(self) -> tuple[str, ...]:
         """Terrain type of every column, by EP's cumulative-proportion rule."""
@@ -414,4 +355,66 @@ class TerrainConfig:
         return dataclasses.replace(self, **changes)
 
 
-__all__ = ["TERRAIN_TYPES", "GEOMETRIES", "NUM_GOALS", "NUM_OBSTACLES", "TerrainConfig", "lerp"]
+def _type_config(name: str, given: Any) -> TerrainType:
+    """One entry of ``TerrainConfig.type_configs`` as a :class:`TerrainType` (see there)."""
+    where = f"TerrainConfig.type_configs[{name!r}]"
+    if given is None:
+        try:
+            return terrain_type_class(name)()
+        except ConfigError as error:
+            raise ConfigError(f"TerrainConfig.types: {error}, or give its config in type_configs") from None
+    if isinstance(given, TerrainType):
+        if not dataclasses.is_dataclass(given):
+            raise ConfigError(f"{where}: {type(given).__name__} must be a dataclass")
+        return given
+    if isinstance(given, Mapping):
+        params = dict(given)
+        cls = terrain_type_class(params.pop("type", name))
+        try:
+            return cls(**params)
+        except TypeError as error:  # a misspelt or missing parameter
+            raise ConfigError(f"{where}: {error}") from None
+    raise ConfigError(f"{where} must be a TerrainType config or a dict of its parameters, got {type(given).__name__}")
+
+
+def _with_legacy_parameters(init):
+    """``TerrainConfig.__init__`` that also takes the built-in types' flat parameter names (``box_height``).
+
+    They are folded into ``type_configs`` before the dataclass's own ``__init__`` runs,
+    over any config given there, so ``TerrainConfig(...)``, ``dataclasses.replace`` and
+    :meth:`TerrainConfig.replace` take them alike.
+    """
+
+    @functools.wraps(init)  # keeps the dataclass's signature and doc for inspect and help()
+    def __init__(self, *args, **kwargs):
+        index = legacy_parameter_names()
+        flat = {key: kwargs.pop(key) for key in list(kwargs) if key in index}
+        if flat:
+            configs = kwargs.get("type_configs")
+            configs = {} if configs is None else configs
+            if not isinstance(configs, Mapping):
+                raise ConfigError(f"TerrainConfig.type_configs must be a mapping, got {type(configs).__name__}")
+            configs = dict(configs)
+            changes: dict[str, dict[str, Any]] = {}
+            for key, value in flat.items():
+                name, param = index[key]
+                changes.setdefault(name, {})[param] = value
+            for name, params in changes.items():
+                current = configs.get(name)
+                if isinstance(current, TerrainType):
+                    try:
+                        configs[name] = dataclasses.replace(current, **params)
+                    except TypeError as error:
+                        raise ConfigError(f"TerrainConfig: {sorted(flat)} do not apply to"
+                                          f" type_configs[{name!r}]: {error}") from None
+                else:
+                    configs[name] = {**(current or {}), **params}
+            kwargs["type_configs"] = configs
+        init(self, *args, **kwargs)
+
+    return __init__
+
+
+TerrainConfig.__init__ = _with_legacy_parameters(TerrainConfig.__init__)
+
+__all__ = ["TERRAIN_TYPES", "GEOMETRIES", "NUM_GOALS", "NUM_OBSTACLES", "TerrainConfig", "lerp", "Ramp", "Range"]

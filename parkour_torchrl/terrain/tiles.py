@@ -1,21 +1,28 @@
-"""One tile of parkour terrain as a list of boxes, and the generators of each type.
+"""One tile of parkour terrain as a list of boxes, and the builder terrain types draw it with.
 
 A tile is described in its own frame: ``x`` in ``[0, tile_length]`` along the
 course, ``y`` in ``[0, tile_width]``, ground at ``z = 0``. Everything is a box
 (MuJoCo's cheapest static geom for contact and ray casts); the only rotation used
-is a roll about ``x``, for the tilted stepping pads. The generators snap every
+is a roll about ``x``, for the tilted stepping pads. :class:`TileBuilder` snaps every
 ``x``/``y`` boundary to the height-map cell size, as EP's height-field terrain is,
-so that the height map of a tile is exact away from obstacle edges.
+so that the height map of a tile is exact away from obstacle edges. The generators
+of the types are their :class:`~parkour_torchrl.terrain.TerrainType`'s ``generate``
+(:mod:`parkour_torchrl.terrain.builtin_types` for the built-in ones).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from parkour_torchrl.terrain.config import NUM_GOALS, NUM_OBSTACLES, TerrainConfig, lerp
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.terrain.terrain_type import NUM_GOALS, lerp
+
+if TYPE_CHECKING:  # the config module imports the built-in types, which import this one
+    from parkour_torchrl.terrain.config import TerrainConfig
 
 
 @dataclass
@@ -150,13 +157,41 @@ def _upper_envelope(ys: np.ndarray, center_yz: np.ndarray, half_yz: np.ndarray, 
     return out
 
 
-class _TileBuilder:
-    """Collects boxes in cell units (x, y) and metres (z) for one tile."""
+class TileBuilder:
+    """Collects the boxes of one tile, in cell units along x and y and metres in z.
 
-    def __init__(self, cfg: TerrainConfig, rng: np.random.Generator, difficulty: float):
+    A :class:`~parkour_torchrl.terrain.TerrainType`'s ``generate`` receives one and returns
+    :meth:`finish`. Cell ``i`` along x covers ``[i hs, (i + 1) hs]`` (``hs`` the grid's
+    ``horizontal_scale``), so every box edge lies on a cell boundary and the height map
+    is exact away from edges, as EP's height-field terrain is.
+
+    Args:
+        cfg: the grid's :class:`~parkour_torchrl.terrain.TerrainConfig` (tile size, cell
+            size, start platform, lateral offset, ground thickness, goal margin).
+        rng: the tile's random generator; draw only from it.
+        difficulty: the tile's difficulty in [0, 1].
+        terrain_type: the type's name in the grid (the layout's ``terrain_type``).
+
+    Attributes:
+        nx, ny: cells along x and y; ``mid``: the centre line's cell along y;
+        ``platform``: the start platform's length in cells; ``hs``: the cell size (m).
+
+    Examples:
+        >>> import numpy as np
+        >>> from parkour_torchrl.terrain import TerrainConfig
+        >>> tile = TileBuilder(TerrainConfig(), np.random.default_rng(0), 0.5, "sketch")
+        >>> tile.ground(0, tile.nx, 0, tile.ny, -0.5)
+        >>> tile.slab(60, 80, tile.mid - 10, tile.mid + 10, 0.3, -0.5)  # a 1 m box, 0.3 m high
+        >>> layout = tile.finish([tile.start_goal()] + [(70 + 20 * k, tile.mid) for k in range(7)])
+        >>> layout.num_boxes, round(float(layout.tops().max()), 3)
+        (2, 0.3)
+    """
+
+    def __init__(self, cfg: TerrainConfig, rng: np.random.Generator, difficulty: float, terrain_type: str = ""):
         self.cfg = cfg
         self.rng = rng
-        self.d = difficulty
+        self.difficulty = difficulty
+        self.terrain_type = terrain_type
         self.hs = cfg.horizontal_scale
         self.nx = int(round(cfg.tile_length / self.hs))
         self.ny = int(round(cfg.tile_width / self.hs))
@@ -168,24 +203,29 @@ class _TileBuilder:
 
     # random draws -----------------------------------------------------------
     def cells(self, metres: float) -> int:
+        """``metres`` in whole cells (rounded)."""
         return int(round(metres / self.hs))
 
     def uniform(self, bounds: tuple[float, float]) -> float:
+        """A draw from ``u[bounds]`` (m)."""
         return float(self.rng.uniform(bounds[0], bounds[1]))
 
     def uniform_cells(self, bounds: tuple[float, float], minimum: int = 1) -> int:
+        """A draw from ``u[bounds]`` (m) in whole cells, at least ``minimum``."""
         return max(minimum, self.cells(self.uniform(bounds)))
 
-    def ramp_range(self, low, high) -> tuple[float, float]:
-        lo, hi = lerp(low, self.d), lerp(high, self.d)
+    def ramp_range(self, low: tuple[float, float], high: tuple[float, float]) -> tuple[float, float]:
+        """The range ``(low, high)`` at this difficulty, from its two bounds' ramps."""
+        lo, hi = lerp(low, self.difficulty), lerp(high, self.difficulty)
         return (min(lo, hi), max(lo, hi))
 
     def lateral(self) -> int:
+        """An offset (cells) from the centre line, ``u[-lateral_offset, lateral_offset]``."""
         return self.cells(self.uniform((-self.cfg.lateral_offset, self.cfg.lateral_offset)))
 
     # geometry ---------------------------------------------------------------
     def slab(self, x0: int, x1: int, y0: int, y1: int, top: float, bottom: float) -> None:
-        """An axis-aligned box over cells [x0, x1) x [y0, y1) from bottom to top."""
+        """An axis-aligned box over cells [x0, x1) x [y0, y1) from bottom to top, clipped to the tile."""
         x0, x1 = max(0, x0), min(self.nx, x1)
         y0, y1 = max(0, y0), min(self.ny, y1)
         if x1 <= x0 or y1 <= y0 or top <= bottom:
@@ -199,161 +239,44 @@ class _TileBuilder:
         """Walkable ground at z = 0 over the cells (roughness is added later, to the whole tile)."""
         self.slab(x0, x1, y0, y1, 0.0, bottom)
 
-    def pad(self, x0: int, x1: int, yc: int, top_center: float, incline: float) -> None:
-        """A slab tilted about x whose top face rises by ``incline`` from centre to +y edge."""
-        cfg, hs = self.cfg, self.hs
-        half_w = cfg.pad_width / 2
+    def tilted_slab(self, x0: int, x1: int, yc: int, top_center: float, incline: float, width: float,
+                    thickness: float) -> None:
+        """A slab ``width`` (m) wide over cells [x0, x1), tilted about x, centred on cell boundary ``yc``.
+
+        Its top face passes through ``top_center`` at ``yc`` and rises by ``incline`` (m)
+        from there to its +y edge (falls to its -y edge); ``thickness`` (m) is measured
+        normal to the top face.
+        """
+        hs = self.hs
+        half_w = width / 2
         roll = math.atan2(incline, half_w)
-        thickness = cfg.pad_thickness
         normal = np.array([-math.sin(roll), math.cos(roll)])  # (y, z) of the top normal
         center_yz = np.array([yc * hs, top_center]) - normal * thickness / 2
         self.centers.append([(x0 + x1) * hs / 2, center_yz[0], center_yz[1]])
         self.halves.append([(x1 - x0) * hs / 2, math.hypot(half_w, incline), thickness / 2])
         self.rolls.append(roll)
 
-    def finish(self, terrain_type: str, goals_cells: list[tuple[float, float]], params: dict,
+    def finish(self, goals_cells: list[tuple[float, float]], params: dict | None = None,
                is_flat: bool = False) -> TileLayout:
+        """The tile's :class:`TileLayout`: its boxes, ``goals_cells`` (8 (x, y) in cells) and the spawn point.
+
+        Goals past ``tile_length - final_margin`` are pulled back to it; the spawn point is
+        ``(spawn_x, centre line)``. ``params`` records the figures drawn; ``is_flat`` marks a
+        flat "walking" tile (its reward class).
+        """
         cfg, hs = self.cfg, self.hs
         goals = np.asarray(goals_cells, np.float64) * hs
         last = cfg.tile_length - cfg.final_margin
         goals[:, 0] = np.minimum(goals[:, 0], last)
         return TileLayout(
-            terrain_type, cfg.tile_length, cfg.tile_width,
+            self.terrain_type, cfg.tile_length, cfg.tile_width,
             centers=self.centers, half_sizes=self.halves, rolls=self.rolls, goals_xy=goals,
-            spawn_xy=[cfg.spawn_x, self.mid * hs], is_flat=is_flat, params=params,
+            spawn_xy=[cfg.spawn_x, self.mid * hs], is_flat=is_flat, params={} if params is None else params,
         )
 
     def start_goal(self) -> tuple[float, float]:
+        """The first goal, on the start platform 0.5 m before its end (cells)."""
         return (self.platform - self.cells(0.5), self.mid)
-
-
-def _flat(b: _TileBuilder) -> TileLayout:
-    cfg = b.cfg
-    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
-    goals = [b.start_goal()]
-    x = b.platform
-    for _ in range(NUM_OBSTACLES):
-        step = b.uniform_cells(cfg.flat_spacing)
-        x += step
-        goals.append((x - step / 2, b.mid + b.lateral()))
-    goals.append((x + b.uniform_cells(cfg.flat_spacing), b.mid))
-    return b.finish("flat", goals, {}, is_flat=True)
-
-
-def _hurdle(b: _TileBuilder) -> TileLayout:
-    cfg = b.cfg
-    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
-    half_width = b.uniform_cells(cfg.hurdle_half_width)
-    thickness = max(1, b.cells(lerp(cfg.hurdle_thickness, b.d)))
-    height_range = b.ramp_range(cfg.hurdle_height_low, cfg.hurdle_height_high)
-    goals, heights = [b.start_goal()], []
-    x = b.platform
-    for _ in range(NUM_OBSTACLES):
-        spacing = b.uniform_cells(cfg.hurdle_spacing)
-        offset = b.lateral()
-        x += spacing
-        height = b.uniform(height_range)
-        heights.append(height)
-        yc = b.mid + offset
-        b.slab(x - thickness // 2, x - thickness // 2 + thickness, yc - half_width, yc + half_width,
-               height, -cfg.ground_thickness)
-        goals.append((x - spacing / 2, yc))
-    goals.append((x + b.uniform_cells(cfg.hurdle_spacing), b.mid))
-    return b.finish("hurdle", goals, {"heights": heights, "thickness": thickness * b.hs})
-
-
-def _box(b: _TileBuilder) -> TileLayout:
-    cfg = b.cfg
-    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
-    height = cfg.box_height_at(b.d)
-    goals, extents = [b.start_goal()], []
-    x = b.platform
-    for _ in range(NUM_OBSTACLES):
-        x0 = x + b.uniform_cells(cfg.box_spacing)
-        x1 = x0 + b.uniform_cells(cfg.box_length)
-        width = b.uniform_cells(cfg.box_width)
-        y0 = b.mid + b.lateral() - width // 2
-        b.slab(x0, x1, y0, y0 + width, height, -cfg.ground_thickness)
-        goals.append(((x0 + x1) / 2, y0 + width / 2))
-        extents.append(tuple(v * b.hs for v in (x0, x1, y0, y0 + width)))
-        x = x1
-    goals.append((x + b.uniform_cells(cfg.box_spacing), b.mid))
-    return b.finish("box", goals, {"height": height, "extents": extents})
-
-
-def _step(b: _TileBuilder) -> TileLayout:
-    cfg = b.cfg
-    b.ground(0, b.nx, 0, b.ny, -cfg.ground_thickness)
-    rise = lerp(cfg.step_height, b.d)
-    tread = (cfg.step_length[0] + rise, cfg.step_length[1] + rise)
-    half_width = b.uniform_cells(cfg.step_half_width)
-    goals, levels = [b.start_goal()], []
-    x, level = b.platform, 0.0
-    for i in range(NUM_OBSTACLES):
-        length = b.uniform_cells(tread)
-        yc = b.mid + b.lateral()
-        # EP: three rises up, one level tread, then down again
-        if i < NUM_OBSTACLES // 2:
-            level += rise
-        elif i > NUM_OBSTACLES // 2:
-            level -= rise
-        levels.append(level)
-        b.slab(x, x + length, yc - half_width, yc + half_width, level, -cfg.ground_thickness)
-        x += length
-        goals.append((x - length / 2, yc))
-    goals.append((x + b.uniform_cells(tread), b.mid))
-    return b.finish("step", goals, {"rise": rise, "levels": levels})
-
-
-def _gap(b: _TileBuilder) -> TileLayout:
-    cfg = b.cfg
-    depth = b.uniform(cfg.gap_depth)
-    gap = max(1, b.cells(lerp(cfg.gap_width, b.d)))
-    half_width = b.uniform_cells(cfg.gap_half_width)
-    segment = (cfg.gap_segment_length[0] + gap * b.hs, cfg.gap_segment_length[1] + gap * b.hs)
-    b.slab(0, b.nx, 0, b.ny, -depth, -depth - cfg.ground_thickness)  # pit floor
-    b.ground(0, b.platform, 0, b.ny, -depth)
-    goals, gaps = [b.start_goal()], []
-    x = start = b.platform
-    for _ in range(NUM_OBSTACLES):
-        x += b.uniform_cells(segment)
-        yc = b.mid + b.lateral()
-        gap_start = x - gap // 2
-        b.ground(start, gap_start, yc - half_width, yc + half_width, -depth)
-        goals.append(((start + gap_start) / 2, yc))
-        gaps.append((gap_start * b.hs, (gap_start + gap) * b.hs))
-        start = gap_start + gap
-    b.ground(start, b.nx, 0, b.ny, -depth)
-    goals.append((start + b.uniform_cells(cfg.gap_segment_length), b.mid))
-    return b.finish("gap", goals, {"gap_width": gap * b.hs, "depth": depth, "gaps": gaps})
-
-
-def _pads(b: _TileBuilder) -> TileLayout:
-    cfg = b.cfg
-    depth = b.uniform(cfg.pit_depth)
-    b.slab(0, b.nx, 0, b.ny, -depth, -depth - cfg.ground_thickness)  # pit floor
-    b.ground(0, b.platform, 0, b.ny, -depth)
-    length = b.uniform_cells(b.ramp_range(cfg.pad_length_low, cfg.pad_length_high))
-    gap_range = b.ramp_range(cfg.pad_gap_low, cfg.pad_gap_high)
-    lateral_range = b.ramp_range(cfg.pad_lateral_low, cfg.pad_lateral_high)
-    incline = lerp(cfg.pad_incline, b.d)
-    side = 1 if b.rng.integers(0, 2) else -1
-    goals, pads = [b.start_goal()], []
-    x = b.platform
-    for _ in range(NUM_OBSTACLES):
-        x0 = x + b.cells(b.uniform(gap_range))
-        yc = b.mid + side * b.cells(b.uniform(lateral_range))
-        # EP alternates the side and the sense of the tilt, pad after pad
-        b.pad(x0, x0 + length, yc, 0.0, side * incline)
-        goals.append((x0 + length / 2, yc))
-        pads.append((x0 * b.hs, (x0 + length) * b.hs, yc * b.hs, side * incline))
-        x = x0 + length
-        side = -side
-    final = x + max(0, b.cells(b.uniform(gap_range)))
-    b.ground(final, b.nx, 0, b.ny, -depth)
-    goals.append((final + b.uniform_cells((1.0, 2.0)), b.mid))
-    return b.finish("pads", goals, {"length": length * b.hs, "incline": incline, "depth": depth,
-                                    "pads": pads})
 
 
 def roughness_field(cfg: TerrainConfig, rng: np.random.Generator) -> tuple[float, np.ndarray]:
@@ -373,6 +296,7 @@ def roughness_field(cfg: TerrainConfig, rng: np.random.Generator) -> tuple[float
 
     Examples:
         >>> import numpy as np
+        >>> from parkour_torchrl.terrain import TerrainConfig
         >>> cfg = TerrainConfig(roughness=(0.02, 0.06))
         >>> h, noise = roughness_field(cfg, np.random.default_rng(0))
         >>> noise.shape, bool(np.abs(noise).max() <= h), 0.02 <= h <= 0.06
@@ -406,24 +330,24 @@ def _resample(values: np.ndarray, n: int, axis: int) -> np.ndarray:
     return np.moveaxis(out, 0, axis)
 
 
-_GENERATORS = {"box": _box, "step": _step, "gap": _gap, "hurdle": _hurdle, "pads": _pads, "flat": _flat}
-
-
 def make_tile(cfg: TerrainConfig, terrain_type: str, difficulty: float,
               rng: np.random.Generator) -> TileLayout:
-    """Generate one tile of ``terrain_type`` at ``difficulty`` in [0, 1].
+    """Generate one tile of ``terrain_type`` (a type of ``cfg``, or any registered one) at ``difficulty`` in [0, 1].
 
     Examples:
         >>> import numpy as np
+        >>> from parkour_torchrl.terrain import TerrainConfig
         >>> tile = make_tile(TerrainConfig(), "box", 5 / 9, np.random.default_rng(0))
         >>> round(float(tile.tops().max()), 3)
         0.32
     """
-    if terrain_type not in _GENERATORS:
-        raise ValueError(f"terrain_type {terrain_type!r} is unknown; allowed: {tuple(_GENERATORS)}")
     if not 0.0 <= difficulty <= 1.0:
-        raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
-    return _GENERATORS[terrain_type](_TileBuilder(cfg, rng, difficulty))
+        raise ConfigError(f"difficulty must be in [0, 1], got {difficulty}")
+    layout = cfg.type_config(terrain_type).generate(TileBuilder(cfg, rng, difficulty, terrain_type))
+    if not isinstance(layout, TileLayout):
+        raise TypeError(f"terrain type {terrain_type!r}: generate must return a TileLayout, got {type(layout).__name__}")
+    layout.terrain_type = terrain_type  # the grid's name for it, whatever the generator wrote
+    return layout
 
 
-__all__ = ["TileLayout", "make_tile", "roughness_field"]
+__all__ = ["TileBuilder", "TileLayout", "make_tile", "roughness_field"]
