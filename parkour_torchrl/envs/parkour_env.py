@@ -39,6 +39,7 @@ from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs.backends import SimBackend, make_backend
 from parkour_torchrl.envs.config import ParkourEnvConfig
 from parkour_torchrl.envs.goals import GoalTracker
+from parkour_torchrl.envs.packed_obs import PackedLayout, TileResetCache, merge_partial_reset
 from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
 from parkour_torchrl.envs.rewards import RewardTerm, context_inputs
 from parkour_torchrl.envs.terminations import TerminationTerm
@@ -286,12 +287,10 @@ class ParkourEnv(EnvBase):
         # The reset joint noise is patched in like the command (only the joint_pos columns
         # depend on it, the contacts being off in the air).
         deterministic_spawn = self.spawn_xy_range == 0 and self.spawn_yaw_range == 0
-        self._tile_reset_rows: torch.Tensor | None = None
+        self._tile_reset_cache: TileResetCache | None = None
         if deterministic_spawn and not self._forward_on_reset:
-            tiles = self.terrain.num_rows * self.terrain.num_cols
-            self._tile_reset_rows = torch.zeros(tiles, self._obs_width, device=dev)
-            self._tile_scan_heights = torch.zeros(tiles, layout.SCANDOTS_DIM, dtype=f64, device=dev)
-            self._tile_reset_known = torch.zeros(tiles, dtype=torch.bool, device=dev)
+            self._tile_reset_cache = TileResetCache(self.terrain.num_rows * self.terrain.num_cols, self._obs_width,
+                                                    f64, dev)
 
     def _make_sim(self, backend: str | SimBackend, num_envs: int, robot_mjcf: str | None, num_threads: int,
                   device: torch.device) -> SimBackend:
@@ -612,23 +611,16 @@ class ParkourEnv(EnvBase):
 
     def _observe_placed(self, env_ids: torch.Tensor) -> torch.Tensor:
         """Observation rows of ``env_ids`` right after :meth:`_place`."""
-        if self._tile_reset_rows is None or self._forward_on_reset:
+        if self._tile_reset_cache is None or self._forward_on_reset:
             return self._observe_fresh(env_ids)
-        tiles = self._tile_index[env_ids]
-        unknown = ~self._tile_reset_known[tiles]
-        if unknown.any():
-            self._tile_reset_rows[tiles[unknown]] = self._observe_fresh(env_ids[unknown])
-            self._tile_scan_heights[tiles[unknown]] = self._scan_heights[env_ids[unknown]]
-            self._tile_reset_known[tiles[unknown]] = True
-        rows = self._tile_reset_rows[tiles]
-        self._scan_heights[env_ids] = self._tile_scan_heights[tiles]
+        rows = self._tile_reset_cache.lookup(self._tile_index[env_ids], env_ids, self._observe_fresh, self._scan_heights)
         command = obs_fns.command(self._command_vel[env_ids]).to(rows.dtype)
-        for columns in self._command_columns:
+        for columns in self._packed.command_columns:
             rows[:, columns] = command
         if self._reset_joint_noise is not None:
             joint_pos = self.sim.qpos[env_ids][:, self.indices.joint_qpos] - self._default_q
             joint_pos = (joint_pos * layout.PROPRIO_SCALES["joint_pos"]).to(rows.dtype)
-            for columns in self._joint_pos_columns:
+            for columns in self._packed.joint_pos_columns:
                 rows[:, columns] = joint_pos
         rows[:, self._obs_slices[(layout.PRIV_PHYS_KEY,)]] = self._priv_phys[env_ids]
         return rows
@@ -647,128 +639,25 @@ class ParkourEnv(EnvBase):
     def _reset_proc_data(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
         """Merge a partial reset's output into ``tensordict`` without a masked copy of every leaf.
 
-        EnvBase merges with ``where(~_reset, tensordict, reset_output)`` over every leaf
-        (measured ~1.5 ms of a 256-env step, resets following almost every step under a
-        random policy). :meth:`_reset` already returns whole rows whose kept rows are
-        copies of the buffer the input's observations are views of, so when every
-        observation leaf of the input is a view handed out by this env (whatever was
-        written into it in place since), the merge equals a plain update; the done
-        entries and any other leaf are merged as EnvBase does (reset rows cleared, other
-        leaves zero-padded there). Anything else (a replaced observation tensor, an
-        output of another shape) goes through EnvBase's own merge.
+        :func:`~parkour_torchrl.envs.packed_obs.merge_partial_reset` when the input holds
+        the views this env handed out; EnvBase's own merge otherwise.
         """
-        source = self._merge_source
-        reset = None if tensordict is None else tensordict.get("_reset", None)
-        if (source is None or reset is None or reset.shape != (*self.batch_size, 1) or reset.dtype != torch.bool
-                or tensordict.batch_size != self.batch_size):
-            return super()._reset_proc_data(tensordict, tensordict_reset)
-        # one pass over the input's leaves (a nested get per handed-out key cost ~50 us more):
-        # every handed-out view must be there, unchanged in identity; leaves only the
-        # input holds (e.g. the last action) are zeroed in the reset rows, as EnvBase pads them
-        ours = self._merged_keys
-        extras = []
-        seen = 0
-        for key, value in tensordict.items(True, True):
-            key_tuple = key if isinstance(key, tuple) else (key,)
-            view = source.get(key_tuple)
-            if view is not None:
-                if value is not view:
-                    return super()._reset_proc_data(tensordict, tensordict_reset)
-                seen += 1
-            elif key_tuple not in ours:
-                if not isinstance(value, torch.Tensor) or value.shape[:1] != self.batch_size:
-                    return super()._reset_proc_data(tensordict, tensordict_reset)
-                extras.append((key, value))
-        if seen != len(source):
-            return super()._reset_proc_data(tensordict, tensordict_reset)
-        tensordict.pop("_reset")
-        keep = ~reset
-        for key in self._done_keys:
-            done = tensordict.get(key, None)
-            tensordict_reset.set(key, done & keep if done is not None else torch.zeros_like(reset))
-        for key, value in extras:
-            mask = keep.reshape(keep.shape[0], *([1] * (value.ndim - 1))).to(value.device)
-            tensordict.set(key, torch.where(mask, value, torch.zeros((), dtype=value.dtype, device=value.device)))
-        return tensordict.update(tensordict_reset)
+        merged = merge_partial_reset(tensordict, tensordict_reset, self._merge_source, self._merged_keys,
+                                     self._done_keys, self.batch_size)
+        return super()._reset_proc_data(tensordict, tensordict_reset) if merged is None else merged
 
     # ------------------------------------------------------------------ observations
     def _make_obs_layout(self) -> None:
-        """Every observation entry is a column slice of one (num_envs, D) float32 buffer.
-
-        Packing makes a partial reset one row scatter and one copy instead of one per key;
-        the keys handed out are disjoint views, so a transform writing one in place
-        cannot reach another (the critic's proprio is its own slice).
-        """
-        entries = [((layout.PROPRIO_KEY, c), w) for c, w in layout.PROPRIO_DIMS.items()]
-        entries += [
-            ((layout.HEADING_KEY,), layout.HEADING_DIM),
-            ((layout.SCANDOTS_KEY,), layout.SCANDOTS_DIM),
-            ((layout.PRIV_PHYS_KEY,), layout.PRIV_PHYS_DIM),
-            ((layout.PRIV_ROBOT_KEY,), layout.PRIV_ROBOT_DIM),
-            (tuple(layout.CRITIC_PROPRIO_KEY), layout.PROPRIO_DIM),
-        ]
-        entries += [((layout.REWARD_TERMS_KEY, t), 1) for t in self.reward_scales]
-        entries += [(("episode_distance",), 1)]
-        self._obs_slices: dict[tuple, slice] = {}
-        start = 0
-        for key, width in entries:
-            self._obs_slices[key] = slice(start, start + width)
-            start += width
-        self._obs_width = start
-        self._obs_widths = [sl.stop - sl.start for sl in self._obs_slices.values()]  # adjacent, in order
-        # consecutive keys sharing a parent: (parent key, leaf names), in buffer order
-        self._obs_groups: list[tuple[tuple, list[str]]] = []
-        for key in self._obs_slices:
-            if self._obs_groups and self._obs_groups[-1][0] == key[:-1]:
-                self._obs_groups[-1][1].append(key[-1])
-            else:
-                self._obs_groups.append((key[:-1], [key[-1]]))
-        parents = [prefix for prefix, _ in self._obs_groups if prefix]
-        assert len(parents) == len(set(parents)), "observation keys of one parent must be adjacent in the layout"
-        critic = self._obs_slices[tuple(layout.CRITIC_PROPRIO_KEY)].start
-        self._command_columns, self._joint_pos_columns = (
-            (self._obs_slices[(layout.PROPRIO_KEY, name)],
-             slice(critic + layout.proprio_slice(name).start, critic + layout.proprio_slice(name).stop))
-            for name in ("command", "joint_pos"))
-        proprio = [self._obs_slices[(layout.PROPRIO_KEY, c)] for c in layout.PROPRIO_KEYS]
-        self._proprio_block = slice(proprio[0].start, proprio[-1].stop)  # the components are adjacent, in layout order
+        """Every observation entry is a column slice of one (num_envs, D) float32 buffer (:class:`PackedLayout`)."""
+        self._packed = PackedLayout(tuple(self.reward_scales))
+        self._obs_slices, self._obs_width = self._packed.slices, self._packed.width
         # the keys _reset_proc_data merges itself (built once, it runs every partial reset)
         self._merged_keys = set(self._obs_slices) | {(k,) for k in self._done_keys} | {("_reset",)}
-        self._terms_block = slice(self._obs_slices[(layout.REWARD_TERMS_KEY, next(iter(self.reward_scales)))].start,
-                                  self._obs_slices[("episode_distance",)].start) if self.reward_scales else None
 
     def _obs_tensordict(self, buffer: torch.Tensor, extra: Mapping[str, torch.Tensor] | None = None) -> TensorDict:
-        """The nested observation TensorDict whose entries are views of ``buffer``.
-
-        ``extra`` root leaves (the step's reward and done flags, batch-shaped) join the
-        same constructor call instead of one validated ``set`` each.
-
-        Built twice per step (step and partial reset): one ``split`` makes every view and
-        ``TensorDict._new_unsafe`` (tensordict's own constructor for trusted inputs, as
-        TorchRL uses it) skips re-validating shapes the layout guarantees; together
-        ~2x cheaper than slicing per key into ``TensorDict(dict)`` (~240 -> ~110 us at
-        256 envs).
-        """
-        views = buffer.split(self._obs_widths, dim=1)
-        batch_size = torch.Size([buffer.shape[0]])
-        root: dict = {}
-        position = 0
-        for prefix, names in self._obs_groups:
-            leaves = dict(zip(names, views[position : position + len(names)]))
-            position += len(names)
-            node = root
-            for part in prefix[:-1]:  # the layout nests at most two levels; kept general
-                node = node.setdefault(part, {})
-            if prefix:
-                node[prefix[-1]] = TensorDict._new_unsafe(leaves, batch_size=batch_size)
-            else:
-                node.update(leaves)
-        if extra is not None:
-            root.update(extra)
+        """The nested observation TensorDict whose entries are views of ``buffer`` (:meth:`PackedLayout.tensordict`)."""
         depth = None if self._depth_shown is None else self._depth_shown.clone()  # held over steps: a copy each
-        if depth is not None:
-            root[layout.DEPTH_KEY] = depth
-        out = TensorDict._new_unsafe(root, batch_size=batch_size)
+        out, views = self._packed.tensordict(buffer, extra, depth)
         if buffer is self._obs_buf:
             # remembered so that the next partial reset can tell its input holds these views
             self._handed_out = dict(zip(self._obs_slices, views))
@@ -801,22 +690,9 @@ class ParkourEnv(EnvBase):
             priv_robot=obs_fns.priv_robot(state), reward_terms=0.0,
             episode_distance=(state.base_pos[:, :2] - self._spawn[sel, :2]).norm(dim=-1, keepdim=True))
 
-    def _pack_observation(self, *, proprio: torch.Tensor, heading: torch.Tensor, scandots: torch.Tensor,
-                          priv_phys: torch.Tensor, priv_robot: torch.Tensor, reward_terms: torch.Tensor | float,
-                          episode_distance: torch.Tensor) -> torch.Tensor:
-        """One (n, D) float32 buffer of observation rows in the layout of :meth:`_make_obs_layout`."""
-        buf = torch.empty(proprio.shape[0], self._obs_width, device=self._sim_device)
-        slices = self._obs_slices
-        buf[:, slices[tuple(layout.CRITIC_PROPRIO_KEY)]] = proprio
-        buf[:, self._proprio_block] = proprio
-        buf[:, slices[(layout.HEADING_KEY,)]] = heading
-        buf[:, slices[(layout.SCANDOTS_KEY,)]] = scandots
-        buf[:, slices[(layout.PRIV_PHYS_KEY,)]] = priv_phys
-        buf[:, slices[(layout.PRIV_ROBOT_KEY,)]] = priv_robot
-        if self._terms_block is not None:
-            buf[:, self._terms_block] = reward_terms  # (n, num_terms) in reward_scales order
-        buf[:, slices[("episode_distance",)]] = episode_distance
-        return buf
+    def _pack_observation(self, **parts: torch.Tensor | float) -> torch.Tensor:
+        """One (n, D) float32 buffer of observation rows (:meth:`PackedLayout.pack`)."""
+        return self._packed.pack(**parts, device=self._sim_device)
 
     def _to_device(self, td: TensorDict) -> TensorDict:
         return td if self.device == self._sim_device else td.to(self.device, non_blocking=True)

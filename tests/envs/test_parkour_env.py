@@ -386,15 +386,15 @@ def test_reset_rows_from_the_per_tile_cache_equal_fresh_ones():
     # the env's command and e_phys; it must equal the row computed from the state
     kw = dict(terrain={"num_rows": 4, "num_cols": 6}, episode_length_s=0.3, curriculum={"max_init_level": 3})
     cached, fresh = _env(6, **kw), _env(6, **kw)
-    assert cached._tile_reset_rows is not None
-    fresh._tile_reset_rows = None
+    assert cached._tile_reset_cache is not None
+    fresh._tile_reset_cache = None
     for (a_step, a_next, a_q), (b_step, b_next, b_q) in zip(_random_rollout(cached, 40), _random_rollout(fresh, 40)):
         assert (a_step == b_step).all() and (a_next == b_next).all() and torch.equal(a_q, b_q)
-    assert int(cached._tile_reset_known.sum()) > 1  # several tiles were cached
+    assert int(cached._tile_reset_cache.known.sum()) > 1  # several tiles were cached
     cached.load_curriculum_state_dict(cached.curriculum_state_dict())
     fresh.load_curriculum_state_dict(fresh.curriculum_state_dict())
     assert torch.equal(cached._obs_buf, fresh._obs_buf)
-    assert _env(2, spawn_yaw_range=0.3)._tile_reset_rows is None  # jittered spawns are not cached
+    assert _env(2, spawn_yaw_range=0.3)._tile_reset_cache is None  # jittered spawns are not cached
 
 
 def test_rough_spawn_areas_keep_the_forward_on_reset():
