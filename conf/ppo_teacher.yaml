@@ -43,6 +43,12 @@ algo:
   history_lr: 2.0e-4
   velocity_lr: 1.0e-4    # EP: the estimator has its own Adam at 1e-4 and its own gradient clip
 
+distributed:
+  # Read under torchrun only (`torchrun --nproc_per_node=N recipes/ppo_teacher.py ...`): every rank
+  # steps its own env.num_envs envs (the setting is per rank), rank 0 logs and checkpoints.
+  timeout_s: 600        # how long a collective waits for the other ranks before the job ends with an error
+  verify_every: 10      # log dist/parameter_spread (max |param - rank 0's|, 0 when in sync) every this many iterations; null never
+
 checkpoint:
   every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
 

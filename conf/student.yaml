@@ -40,6 +40,12 @@ algo:
   moe_aux_coeff: 1.0    # the MoE layer's importance loss is already weighted by model importance_weight (0.1)
   loss_function: l2     # l2 (mean squared error), l1 or smooth_l1; EP uses the per-step Euclidean norm
 
+distributed:
+  # Read under torchrun only (`torchrun --nproc_per_node=N recipes/student.py ...`): every rank
+  # steps its own env.num_envs envs (the setting is per rank), rank 0 logs and checkpoints.
+  timeout_s: 600        # how long a collective waits for the other ranks before the job ends with an error
+  verify_every: 10      # log dist/parameter_spread (max |param - rank 0's|, 0 when in sync) every this many iterations; null never
+
 checkpoint:
   every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
 

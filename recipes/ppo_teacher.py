@@ -4,6 +4,7 @@
     python recipes/ppo_teacher.py model=mlp_large env.num_envs=16 algo.max_iterations=2 logger=csv
     python recipes/ppo_teacher.py model=moe env=paper device=cuda  # paper scale
     python recipes/ppo_teacher.py resume=outputs/.../checkpoints/last.pt algo.max_iterations=300
+    torchrun --nproc_per_node=2 recipes/ppo_teacher.py model=moe  # 2 ranks, each its own env.num_envs envs
 
 The run directory (Hydra's ``hydra.run.dir``) receives ``checkpoints/last.pt`` (every
 iteration) and ``checkpoints/iter_<n>.pt`` (every ``checkpoint.every``), the CSV
@@ -12,10 +13,17 @@ checkpoint's configuration (overrides on the command line apply on top) and cont
 in the checkpoint's run directory. Ctrl-C stops cleanly after closing the loggers and
 drawing the plot; ``last.pt`` holds the last completed iteration. Bad input exits with
 one line on stderr and status 2.
+
+Under ``torchrun`` every rank builds its own env of ``env.num_envs`` envs (per rank)
+from its own seed, the gradients, advantage statistics and the adaptive learning
+rate's KL are averaged over the ranks, and rank 0 alone logs, plots and writes the
+checkpoints, which hold every rank's random and curriculum state
+(:mod:`parkour_torchrl.utils.distributed`).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -59,6 +67,20 @@ from parkour_torchrl.utils import (
     stop_report,
     time_budget_spent,
 )
+from parkour_torchrl.utils.checkpoint import checkpoint_for_rank, rank_state
+from parkour_torchrl.utils.distributed import (
+    DEFAULT_TIMEOUT_S,
+    broadcast_module,
+    destroy_distributed,
+    gather_objects,
+    init_distributed,
+    main_rank_decides,
+    on_main_rank,
+    parameter_spread,
+    rank_seed,
+    reduce_metrics,
+)
+from parkour_torchrl.utils.runs import hydra_overrides_for_rank
 
 register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
 
@@ -88,7 +110,9 @@ def make_optimizers(model: TeacherModel, algo: DictConfig) -> dict[str, torch.op
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the PPO teacher described by ``cfg``; returns the per-iteration metrics and how the run ended."""
     check_ppo_teacher_config(cfg)  # before anything is built
-    device = resolve_device(cfg.device)
+    distributed = cfg.get("distributed") or {}
+    ctx, device = init_distributed(resolve_device(cfg.device), distributed.get("timeout_s", DEFAULT_TIMEOUT_S))
+    verify_every = distributed.get("verify_every")
     run_dir = Path(run_dir)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)  # small CPU matmuls lose to thread contention
@@ -96,19 +120,27 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     algo = cfg.algo
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
     if checkpoint is not None:
-        if resume_is_complete(checkpoint, cfg.resume, algo.max_iterations):
+        checkpoint = checkpoint_for_rank(checkpoint, ctx.rank, ctx.world_size, path=cfg.resume)
+        if on_main_rank(lambda: resume_is_complete(checkpoint, cfg.resume, algo.max_iterations)):
+            destroy_distributed(ctx)
             return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
                     "stopped": "complete"}
-        print(prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
+        message = on_main_rank(lambda: prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
+        if ctx.is_main:
+            print(message)
 
     # Networks first: a bad model field, or a checkpoint of another model, fails before the (slow) env is built.
     model_kwargs = {k: v for k, v in cfg.model.items() if k != "name"}
     model = TeacherModel(cfg.model.name, init_action_std=algo.init_action_std, **model_kwargs).to(device)
     if checkpoint is not None:
         load_model_state(model, checkpoint, path=cfg.resume)
+    broadcast_module(model)  # rank 0's initial weights on every rank (no-op alone)
+    seed = rank_seed(cfg.seed, ctx.rank)  # rank 0 (and a single process) keeps cfg.seed
+    if ctx.rank:
+        torch.manual_seed(seed)  # the rank's own action samples and minibatches
     env_kwargs = {k: v for k, v in cfg.env.items() if k != "name"}
     env = TransformedEnv(
-        ParkourEnv(device=device, seed=cfg.seed, **env_kwargs), teacher_env_transforms(noise=cfg.noise)
+        ParkourEnv(device=device, seed=seed, **env_kwargs), teacher_env_transforms(noise=cfg.noise)
     )
 
     loss = TeacherPPOLoss(
@@ -122,7 +154,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     optimizers = make_optimizers(model, algo)
     optimizer, velocity_optimizer, history_optimizer = optimizers["ppo"], optimizers["velocity"], optimizers["history"]
     kl_lr = (
-        AdaptiveKLLearningRate(optimizer, target_kl=algo.target_kl, min_lr=algo.min_lr, max_lr=algo.max_lr)
+        AdaptiveKLLearningRate(optimizer, target_kl=algo.target_kl, min_lr=algo.min_lr, max_lr=algo.max_lr,
+                               distributed=ctx.enabled)
         if algo.adaptive_kl else None
     )
 
@@ -133,8 +166,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     frames_per_batch = cfg.env.num_envs * algo.steps_per_env
     remaining = algo.max_iterations - start
     plain_cfg = OmegaConf.to_container(cfg, resolve=True)
-    loggers = make_loggers(cfg.logger.kind, run_dir, exp_name=cfg.exp_name,
-                           wandb_mode=cfg.logger.mode, wandb_project=cfg.logger.project, config=plain_cfg)
+    loggers = make_loggers(cfg.logger.kind, run_dir, exp_name=cfg.exp_name, wandb_mode=cfg.logger.mode,
+                           wandb_project=cfg.logger.project, config=plain_cfg) if ctx.is_main else []
     history: list[dict[str, float]] = []
     ckpt_dir = run_dir / "checkpoints"
     stopped = "done"
@@ -146,7 +179,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         restore_random_state(checkpoint, env)
     delay_from, delay_always = algo.action_delay_from_iteration, bool(cfg.env.get("action_delay", False))
     env.base_env.action_delay = delay_always or (delay_from is not None and start >= delay_from)
-    bar = tqdm(range(start, algo.max_iterations), desc="ppo_teacher", dynamic_ncols=True)
+    bar = tqdm(range(start, algo.max_iterations), desc="ppo_teacher", dynamic_ncols=True, disable=not ctx.is_main)
     try:
         t_start = t_collect = time.perf_counter()
         for it, batch in zip(bar, collector):
@@ -159,30 +192,38 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             metrics = {f"train/{k}": v for k, v in ppo_update(
                 flat, loss, optimizer, epochs=algo.epochs, num_minibatches=algo.num_minibatches,
                 max_grad_norm=algo.max_grad_norm, kl_lr=kl_lr,
-                extra_optimizers={"velocity": velocity_optimizer}).items()}
+                extra_optimizers={"velocity": velocity_optimizer}, distributed=ctx.enabled).items()}
             if it % algo.history_update_every == 0:
                 metrics.update({f"train/{k}": v for k, v in history_encoder_update(
                     flat, history_loss, history_optimizer, epochs=algo.epochs,
-                    num_minibatches=algo.num_minibatches, max_grad_norm=algo.max_grad_norm).items()})
+                    num_minibatches=algo.num_minibatches, max_grad_norm=algo.max_grad_norm,
+                    distributed=ctx.enabled).items()})
             train_s = time.perf_counter() - t_train
             metrics.update(rollout_metrics(batch))
             metrics.update(curriculum_metrics(env))
             metrics["time/collect_steps_per_s"] = frames_per_batch / collect_s
             metrics["time/steps_per_s"] = frames_per_batch / (collect_s + train_s)
-            metrics["time/env_steps"] = float(frames_per_batch * (it + 1))
+            metrics["time/env_steps"] = float(frames_per_batch * ctx.world_size * (it + 1))
             metrics["env/action_delay"] = float(env.base_env.action_delay)  # as this batch was collected
+            if ctx.enabled:
+                # every rank's envs in the logged figures: means averaged, counts and steps/s summed
+                metrics = reduce_metrics(metrics)
+                if verify_every and (it + 1) % verify_every == 0:
+                    metrics["dist/parameter_spread"] = parameter_spread(model)
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",
                             ret=f"{metrics.get('episode/return', float('nan')):.2f}",
                             level=f"{metrics.get('terrain/mean_level', float('nan')):.2f}")
 
-            ckpt = make_training_checkpoint(iteration=it, model=model, optimizers=optimizers,
-                                            config=plain_cfg, env=env)
-            save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
+            ranks = gather_objects(rank_state(env)) if ctx.enabled else None  # on rank 0; None elsewhere
+            if ctx.is_main:
+                ckpt = make_training_checkpoint(iteration=it, model=model, optimizers=optimizers,
+                                                config=plain_cfg, env=env, ranks=ranks)
+                save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
             # for the next collection (the resumed run sets it from its start iteration above)
             env.base_env.action_delay = delay_always or (delay_from is not None and it + 1 >= delay_from)
-            if time_budget_spent(t_start, algo.get("max_minutes")):
+            if main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes"))):  # one clock for all ranks
                 stopped = "time_limit"
                 break
             t_collect = time.perf_counter()
@@ -194,10 +235,12 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         collector.shutdown()
         close_loggers(loggers)
         env.close()
-        plot_run_curves(run_dir, cfg.exp_name, title=f"PPO teacher ({cfg.model.name})")
+        if ctx.is_main:
+            plot_run_curves(run_dir, cfg.exp_name, title=f"PPO teacher ({cfg.model.name})")
+    destroy_distributed(ctx)
     report = stop_report("ppo_teacher", stopped, completed=start + len(history), this_run=len(history),
                          checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"))
-    if report:
+    if report and ctx.is_main:
         print(report)
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped}
 
@@ -208,4 +251,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    sys.argv += hydra_overrides_for_rank()  # torchrun's ranks other than 0 make no run folder
     main()

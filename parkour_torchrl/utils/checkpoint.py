@@ -8,6 +8,10 @@ save of its own); the next save removes what such a crash left.
 The env state a checkpoint holds (curriculum, noise generators) is found through
 ``TransformedEnv`` layers down to the base env; a ``SerialEnv`` or ``ParallelEnv``
 base stores one curriculum per worker.
+
+A checkpoint of a ``torchrun`` job (written by rank 0) also holds every rank's own
+random and env state under ``"ranks"`` (:func:`rank_state`), which
+:func:`checkpoint_for_rank` hands back to the same rank on resume.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import random
 import re
 import secrets
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -259,6 +263,7 @@ def make_training_checkpoint(
     config: Mapping[str, Any] | None = None,
     env: Any = None,
     extra: Mapping[str, Any] | None = None,
+    ranks: Sequence[Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Everything needed to continue a run after ``iteration`` (0-based, completed).
 
@@ -274,6 +279,8 @@ def make_training_checkpoint(
         config: the run's full configuration (plain dict).
         env: the (transformed) env, for the curriculum and noise generator states.
         extra: anything else to store.
+        ranks: in a ``torchrun`` job, every rank's :func:`rank_state` in rank order
+            (stored as ``"ranks"``); ``None`` for a single process.
 
     Examples:
         >>> import torch
@@ -300,7 +307,64 @@ def make_training_checkpoint(
     }
     if extra:
         payload["extra"] = dict(extra)
+    if ranks is not None:
+        payload["ranks"] = [dict(state) for state in ranks]
     return payload
+
+
+#: The entries of a checkpoint that differ between the ranks of a ``torchrun`` job.
+RANK_STATE_KEYS: tuple[str, ...] = ("rng", "curriculum", "noise_generators")
+
+
+def rank_state(env: Any = None) -> dict[str, Any]:
+    """This process's own share of a checkpoint: its random generators and its env's curriculum and noise.
+
+    The model and optimizers are the same on every rank and stored once; this is what
+    rank 0 gathers from each rank for :func:`make_training_checkpoint`'s ``ranks``.
+
+    Examples:
+        >>> sorted(rank_state())
+        ['curriculum', 'noise_generators', 'rng']
+    """
+    base = _unwrap_env(env) if env is not None else None
+    return {
+        "rng": rng_state(),
+        "curriculum": _curriculum_state(base) if base is not None else None,
+        "noise_generators": _noise_generator_states(env, getattr(base, "device", torch.device("cpu")))
+        if env is not None else [],
+    }
+
+
+def checkpoint_for_rank(checkpoint: Mapping[str, Any], rank: int, world_size: int, *, path: Any = None
+                        ) -> dict[str, Any]:
+    """``checkpoint`` with rank ``rank``'s own random and env state in place of rank 0's, for its resume.
+
+    A checkpoint resumes on as many ranks as wrote it: each rank's envs, curriculum
+    and generators are its own, and another count has no rank to take them from.
+
+    Raises:
+        CheckpointError: when the checkpoint was written by a different number of ranks, naming both.
+
+    Examples:
+        >>> checkpoint_for_rank({"iteration": 3, "rng": "one"}, 0, 1)["rng"]
+        'one'
+        >>> checkpoint_for_rank({"iteration": 3}, 1, 2)
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.CheckpointError: checkpoint was written by 1 process but this job has 2 ranks; resume it with as many (torchrun --nnodes x --nproc_per_node = 1)
+    """
+    ranks = checkpoint.get("ranks")
+    saved = 1 if ranks is None else len(ranks)
+    if saved != world_size:
+        where = "" if path is None else f" {path}"
+        raise CheckpointError(
+            f"checkpoint{where} was written by {saved} {'process' if saved == 1 else 'ranks'} but this job has "
+            f"{world_size} {'process' if world_size == 1 else 'ranks'}; resume it with as many "
+            f"(torchrun --nnodes x --nproc_per_node = {saved})"
+        )
+    if ranks is None:
+        return dict(checkpoint)
+    return {**checkpoint, **{key: ranks[rank][key] for key in RANK_STATE_KEYS}}
 
 
 def weights_only(checkpoint: Mapping[str, Any]) -> dict[str, Any]:

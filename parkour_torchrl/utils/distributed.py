@@ -55,6 +55,7 @@ __all__ = [
     "global_mean_std",
     "init_distributed",
     "main_rank_decides",
+    "on_main_rank",
     "parameter_spread",
     "rank_seed",
     "reduce_metrics",
@@ -299,6 +300,31 @@ def gather_objects(obj: Any, dst: int = 0) -> list[Any] | None:
     out: list[Any] | None = [None] * dist.get_world_size() if dist.get_rank() == dst else None
     _collective("gather of the ranks' states", dist.gather_object, obj, out, dst)
     return out
+
+
+def on_main_rank(fn: Callable[[], Any]) -> Any:
+    """``fn()`` run on rank 0 alone, its result on every rank; its :class:`ConfigError` raised on every rank.
+
+    For what only rank 0 may do (ready the run folder, pick the newest teacher): the
+    other ranks wait for it, and a refusal stops them all with the same message
+    instead of leaving them waiting at the next collective.
+
+    Examples:
+        >>> on_main_rank(lambda: "done")  # a single process
+        'done'
+    """
+    if not _enabled():
+        return fn()
+    result, error = None, None
+    if dist.get_rank() == 0:
+        try:
+            result = fn()
+        except ConfigError as err:
+            error = err
+    result, error = broadcast_object((result, error))
+    if error is not None:
+        raise error
+    return result
 
 
 def main_rank_decides(flag: bool) -> bool:

@@ -14,6 +14,10 @@ same in each:
 * the loop's bookkeeping: :func:`resume_is_complete`, :func:`save_iteration_checkpoint`,
   :func:`time_budget_spent` (``algo.max_minutes``), :func:`stop_report` (the line that
   says how to continue a stopped run) and :func:`run_recipe` (a recipe's Hydra main).
+* under ``torchrun``: :func:`hydra_overrides_for_rank` keeps the ranks other than 0
+  from creating run folders of their own, and :func:`run_recipe` turns a failed
+  collective (:class:`~parkour_torchrl.utils.distributed.DistributedError`) into one line
+  and exit status 1.
 """
 
 from __future__ import annotations
@@ -29,11 +33,13 @@ from typing import Any
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils.checkpoint import load_checkpoint, save_checkpoint
 from parkour_torchrl.utils.config import config_for_resume, run_dir_of_checkpoint
+from parkour_torchrl.utils.distributed import DistributedError
 from parkour_torchrl.utils.loggers import csv_scalars_dir, keep_scalars_through
 
 __all__ = [
     "exit_on_config_error",
     "hydra_groups",
+    "hydra_overrides_for_rank",
     "newest_teacher_checkpoint",
     "prepare_run_dir",
     "register_resolvers",
@@ -52,6 +58,8 @@ TEACHER_CHECKPOINT_GLOB = "outputs/ppo_teacher/*/*/checkpoints/last.pt"
 CONFIG_ERROR_EXIT = 2
 #: Exit status of a run stopped by Ctrl-C (the shell's 128 + SIGINT).
 INTERRUPTED_EXIT = 130
+#: Exit status of a rank whose collective failed (another rank died or stalled).
+DISTRIBUTED_ERROR_EXIT = 1
 
 
 def register_resolvers() -> None:
@@ -229,11 +237,41 @@ def stop_report(recipe: str, stopped: str, *, completed: int, this_run: int, che
     return None
 
 
+def hydra_overrides_for_rank(environ: Mapping[str, str] | None = None) -> list[str]:
+    """Hydra overrides for a ``torchrun`` rank other than 0: no run folder, no logs of its own.
+
+    Every rank runs the recipe's ``@hydra.main``, and Hydra makes the run folder before
+    the recipe starts: ranks launched a second apart would each make a time-stamped
+    folder. Rank 0 alone writes the run; the others are pointed at a temporary folder
+    (removed at exit) with Hydra's record and log files off. Append these to
+    ``sys.argv`` before the Hydra main runs; rank 0 and a single process get none.
+
+    Examples:
+        >>> hydra_overrides_for_rank({"RANK": "0", "WORLD_SIZE": "2"})
+        []
+        >>> hydra_overrides_for_rank({"RANK": "1", "WORLD_SIZE": "2"})[:3]
+        ['hydra.output_subdir=null', 'hydra/job_logging=disabled', 'hydra/hydra_logging=disabled']
+    """
+    environ = os.environ if environ is None else environ
+    if int(environ.get("WORLD_SIZE", "1")) <= 1 or int(environ.get("RANK", "0")) == 0:
+        return []
+    import atexit
+    import shutil
+    import tempfile
+
+    scratch = tempfile.mkdtemp(prefix=f"parkour_torchrl_rank{environ['RANK']}_")
+    atexit.register(shutil.rmtree, scratch, ignore_errors=True)
+    return ["hydra.output_subdir=null", "hydra/job_logging=disabled", "hydra/hydra_logging=disabled",
+            f"hydra.run.dir={scratch}"]
+
+
 def run_recipe(program: str, train: Callable[[Any, str], Mapping[str, Any]], cfg: Any) -> None:
     """A recipe's Hydra ``main``: resume its config, train, and exit as the recipes do.
 
     A :class:`ConfigError` is one line and exit status 2; Ctrl-C before the first iteration
-    says nothing was written, and an interrupted run exits with status 130.
+    says nothing was written, and an interrupted run exits with status 130. Under
+    ``torchrun``, a failed collective is one line and exit status 1, so that torchrun
+    names this rank and stops the others.
     """
     from hydra.core.hydra_config import HydraConfig
 
@@ -245,5 +283,8 @@ def run_recipe(program: str, train: Callable[[Any, str], Mapping[str, Any]], cfg
     except KeyboardInterrupt:  # before the first iteration began: nothing to save
         print("interrupted before training started; nothing written")
         raise SystemExit(INTERRUPTED_EXIT) from None
+    except DistributedError as error:
+        print(f"{program}: error: {error}", file=sys.stderr)
+        raise SystemExit(DISTRIBUTED_ERROR_EXIT) from None
     if result["stopped"] == "interrupted":
         raise SystemExit(INTERRUPTED_EXIT)
