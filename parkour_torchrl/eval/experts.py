@@ -450,13 +450,15 @@ def autocorrelation(series: torch.Tensor, max_lag: int, valid: torch.Tensor | No
     return acf
 
 
-def _first_peak(acf: torch.Tensor, min_lag: int) -> tuple[int | None, float]:
-    # the highest local maximum at or beyond min_lag
-    best, value = None, -math.inf
-    for lag in range(max(min_lag, 1), acf.shape[0] - 1):
-        if acf[lag] >= acf[lag - 1] and acf[lag] >= acf[lag + 1] and acf[lag] > value:
-            best, value = lag, float(acf[lag])
-    return best, (value if best is not None else float("nan"))
+def _first_peak(acf: torch.Tensor, min_lag: int, ratio: float = 0.8) -> tuple[int | None, float]:
+    # The shortest lag whose local maximum reaches `ratio` of the highest one at or beyond
+    # min_lag: a periodic signal peaks at every multiple of its period, nearly as high.
+    peaks = [(lag, float(acf[lag])) for lag in range(max(min_lag, 1), acf.shape[0] - 1)
+             if acf[lag] >= acf[lag - 1] and acf[lag] >= acf[lag + 1]]
+    if not peaks:
+        return None, float("nan")
+    highest = max(value for _, value in peaks)
+    return next((lag, value) for lag, value in peaks if value >= ratio * highest)
 
 
 def gate_periodicity(
@@ -470,10 +472,11 @@ def gate_periodicity(
 ) -> dict[str, Any]:
     """Is there a gait cycle in the gates? The gait period from the feet, each expert's autocorrelation there.
 
-    The gait period is the lag of the highest autocorrelation peak of the foot contacts
-    (mean over the feet) between ``min_period_s`` and ``max_period_s``; for a trot, one
-    stride (a foot's contact, swing and next contact). For each expert the gate's
-    autocorrelation at that lag and its own highest peak in the same range are given;
+    The gait period is the lag of the first autocorrelation peak of the foot contacts
+    (mean over the feet) between ``min_period_s`` and ``max_period_s`` that reaches 0.8 of
+    the highest peak there (a periodic signal peaks at every multiple of its period);
+    for a trot, one stride (a foot's contact, swing and next contact). For each expert
+    the gate's autocorrelation at that lag and its own peak (the same rule) are given;
     ``significance`` is ``2 / sqrt(steps)``, the usual bound of white noise.
 
     Args:
