@@ -74,7 +74,7 @@ def test_the_aux_loss_reaches_the_network_through_the_ppo_loss(example, trained)
     # with the weight at zero the term is zero: it is the network's own loss, nothing the loss invents
     net.weight = 0.0
     try:
-        assert float(loss(batch.reshape(-1))["loss_action_l2"]) == 0.0
+        assert float(loss(batch.reshape(-1))["loss_action_l2"].detach()) == 0.0
     finally:
         net.weight = 1e-2
 
