@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import warnings
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -221,6 +222,21 @@ def export_policy(policy: StudentDeployPolicy | TeacherDeployPolicy, fmt: str, p
 
 def _export_onnx(policy: nn.Module, inputs: tuple[torch.Tensor, ...], path: Path, text: str) -> None:
     import onnx  # noqa: F401 (a clear ImportError before the exporter's own)
+
+    # the exporter's optimiser logs every pass at INFO, which a Hydra recipe shows
+    quiet = [logging.getLogger(name) for name in ("onnxscript", "onnx_ir", "torch.onnx")]
+    levels = [logger.level for logger in quiet]
+    for logger in quiet:
+        logger.setLevel(logging.WARNING)
+    try:
+        _onnx_program(policy, inputs, path, text)
+    finally:
+        for logger, level in zip(quiet, levels):
+            logger.setLevel(level)
+
+
+def _onnx_program(policy: nn.Module, inputs: tuple[torch.Tensor, ...], path: Path, text: str) -> None:
+    import onnx
 
     batch = torch.export.Dim("batch", min=1, max=4096)
     program = torch.onnx.export(policy, inputs, dynamo=True, input_names=list(policy.input_names),

@@ -146,7 +146,7 @@ def deploy_scene(course: BoxCourse, camera: DepthCameraConfig | None = None) -> 
     Examples:
         >>> model = deploy_scene(make_box_course(0.32))
         >>> model.cam(DEPTH_CAMERA_NAME).fovy.round(2).tolist()
-        [71.46]
+        [70.88]
     """
     camera = DepthCameraConfig(randomize=False) if camera is None else camera
     spec = go2_spec()

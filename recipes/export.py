@@ -1,0 +1,173 @@
+"""Export a trained student (or teacher) as self-contained artifacts and check their round trip.
+
+    python recipes/export.py checkpoint=outputs/student/<time>/checkpoints/last.pt
+    python recipes/export.py checkpoint=<teacher or student ckpt> policy=teacher formats=[torchscript]
+
+Writes, in the run folder (``outputs/export/<time>/``, or ``hydra.run.dir=<folder>``),
+one artifact per format (:data:`parkour_torchrl.deploy.EXPORT_FORMATS`:
+``<kind>_<actor>.pt`` TorchScript, ``.pt2`` ``torch.export``, ``.onnx``), each loaded
+back and run on ``check_steps`` recorded policy steps against the eager module; the
+largest absolute difference over every output must stay within ``tolerance``. A
+student's inputs are recorded from its own deployment pipeline (a plain-MuJoCo box
+run, :mod:`parkour_torchrl.deploy.sim2sim`; needs ``MUJOCO_GL=egl`` headless), a
+teacher's from the env (its privileged inputs). Prints a table (format, status, size,
+max error) and writes ``export.json``. A format that cannot export (ONNX without its
+packages) is reported and skipped; a round trip beyond the tolerance exits with status 1.
+Bad input (a missing or unreadable checkpoint, an unknown option, a value out of range)
+is one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from parkour_torchrl.deploy import (
+    ARTIFACT_SUFFIXES,
+    EXPORT_FORMATS,
+    StudentDeployPolicy,
+    artifact_metadata,
+    deploy_policy_from_checkpoint,
+    export_policy,
+    load_artifact,
+    round_trip_error,
+)
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.utils import exit_on_config_error, validate_config
+from parkour_torchrl.utils.config import non_negative_int, one_of, optional, positive_int, positive_number
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def _checkpoint_path(value: Any) -> str | None:
+    return None if isinstance(value, str) and value else "a checkpoint path (outputs/student/<time>/checkpoints/last.pt)"
+
+
+def _formats(value: Any) -> str | None:
+    ok = (isinstance(value, (list, tuple)) or OmegaConf.is_list(value)) and len(value) > 0 \
+        and all(v in EXPORT_FORMATS for v in value)
+    return None if ok else f"a non-empty list of {EXPORT_FORMATS}"
+
+
+SCHEMA = {"checkpoint": _checkpoint_path, "policy": one_of("auto", "student", "teacher"), "formats": _formats,
+          "check_steps": positive_int, "tolerance": positive_number, "seed": non_negative_int,
+          "torch_threads": optional(positive_int)}
+
+
+def record_inputs(policy: torch.nn.Module, steps: int, seed: int) -> list[tuple[torch.Tensor, ...]]:
+    """``steps`` input tuples of ``policy`` as it runs: a student in the plain-MuJoCo box run, a teacher in the env."""
+    if isinstance(policy, StudentDeployPolicy):
+        from parkour_torchrl.deploy.sim2sim import DepthRenderer, Sim2SimConfig, deploy_scene, run_trial
+        from parkour_torchrl.terrain import make_box_course
+
+        config = Sim2SimConfig(trials=1, seed=seed, seconds=steps * 0.02 + 1e-9)
+        course = make_box_course(config.box_height)
+        model = deploy_scene(course)
+        renderer = DepthRenderer(model)
+        try:
+            with torch.no_grad():
+                record = run_trial(policy, model, course, renderer, config, seed, hidden_size=policy.hidden_size,
+                                   record_steps=steps)
+        finally:
+            renderer.close()
+        return record.recorded_inputs
+    return _teacher_inputs(policy, steps, seed)
+
+
+def _teacher_inputs(policy: torch.nn.Module, steps: int, seed: int) -> list[tuple[torch.Tensor, ...]]:
+    from torchrl.envs import TransformedEnv
+    from torchrl.envs.utils import step_mdp
+
+    from parkour_torchrl import layout
+    from parkour_torchrl.envs import ParkourEnv
+    from parkour_torchrl.modules.teacher import ACTOR_PROPRIO_KEY, PROPRIO_HISTORY_KEY, teacher_env_transforms
+
+    env = TransformedEnv(ParkourEnv(2, terrain={"num_rows": 1, "num_cols": 6}, num_threads=1, seed=seed),
+                         teacher_env_transforms(noise=False))
+    keys = (ACTOR_PROPRIO_KEY, PROPRIO_HISTORY_KEY, layout.HEADING_KEY, layout.SCANDOTS_KEY, layout.PRIV_PHYS_KEY,
+            layout.PRIV_ROBOT_KEY)
+    recorded = []
+    td = env.reset()
+    with torch.no_grad():
+        for _ in range(steps):
+            inputs = tuple(td.get(key).clone() for key in keys)
+            recorded.append(inputs)
+            td.set("action", policy(*inputs)[1])
+            td = step_mdp(env.step(td))
+    return recorded
+
+
+def export(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
+    """Exports ``cfg.checkpoint``'s policy in ``cfg.formats``; returns what ``export.json`` holds."""
+    validate_config(cfg, SCHEMA)  # before anything is loaded
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    policy, source = deploy_policy_from_checkpoint(cfg.checkpoint, cfg.policy)
+    kind = "student" if isinstance(policy, StudentDeployPolicy) else "teacher"
+    recorded = record_inputs(policy, cfg.check_steps, cfg.seed)
+    metadata = artifact_metadata(policy, **source)
+    run_dir = Path(run_dir)
+    rows = []
+    for fmt in cfg.formats:
+        path = run_dir / f"{kind}_{source['actor']}{ARTIFACT_SUFFIXES[fmt]}"
+        row: dict[str, Any] = {"format": fmt, "path": str(path)}
+        try:
+            export_policy(policy, fmt, path, metadata)
+        except ImportError as error:
+            row.update(status="skipped", reason=f"{error} (pip install onnx onnxscript onnxruntime)")
+        except Exception as error:  # an exporter's failure is a finding to report, not a crash
+            row.update(status="failed", reason=f"{type(error).__name__}: {str(error).splitlines()[0][:300]}")
+        else:
+            error = round_trip_error(policy, load_artifact(path), recorded)
+            row.update(status="ok" if error <= cfg.tolerance else "round trip beyond tolerance",
+                       size_bytes=path.stat().st_size, max_abs_error=error)
+        rows.append(row)
+    report = {**source, "kind": kind, "recorded_steps": len(recorded), "tolerance": cfg.tolerance, "artifacts": rows}
+    out = run_dir / "export.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2))
+    print(f"{kind} ({source['actor']}) of {cfg.checkpoint}, round trip on {len(recorded)} recorded steps\n")
+    print("| format | status | size (MB) | max abs error |\n|---|---|---:|---:|")
+    for row in rows:
+        size = f"{row['size_bytes'] / 1e6:.1f}" if "size_bytes" in row else "-"
+        err = f"{row['max_abs_error']:.2e}" if "max_abs_error" in row else row.get("reason", "-")
+        print(f"| {row['format']} | {row['status']} | {size} | {err} |")
+    print(f"\nwrote {out}")
+    return report
+
+
+def check_options(argv: list[str]) -> None:
+    """Refuses an override of a key ``conf/export.yaml`` does not have, in one line (Hydra's own message is several).
+
+    Raises:
+        ConfigError: naming the key and the allowed ones.
+    """
+    allowed = [key for key in OmegaConf.load(CONFIG_DIR / "export.yaml") if key != "hydra"]
+    for argument in argv:
+        if argument.startswith("-") or "=" not in argument:
+            continue
+        key = argument.split("=", 1)[0].lstrip("+~")
+        if key.split(".")[0] not in (*allowed, "hydra"):
+            raise ConfigError(f"unknown option {key!r}; allowed: {', '.join(allowed)}")
+
+
+@hydra.main(config_path="../conf", config_name="export", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    with exit_on_config_error("export"):
+        report = export(cfg, HydraConfig.get().runtime.output_dir)
+    if any(row["status"] not in ("ok", "skipped") for row in report["artifacts"]):
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    with exit_on_config_error("export"):
+        check_options(sys.argv[1:])
+    main()
