@@ -117,3 +117,19 @@ def test_bad_reward_config_names_the_field():
         R.validate_reward_scales({"tracking_goal_speed": 1.0})
     with pytest.raises(ValueError, match="rewards.torques"):
         R.validate_reward_scales({"torques": "lots"})
+
+
+def test_paper_reward_terms_are_the_table_iii_functions_and_weights():
+    assert list(R.PAPER_REWARD_TERMS) == list(R.PAPER_REWARD_SCALES)
+    for name, term in R.PAPER_REWARD_TERMS.items():
+        assert term.func is R.REWARD_TERMS[name] and term.weight == R.PAPER_REWARD_SCALES[name] and term.params == {}
+
+
+def test_a_term_of_your_own_with_params_sums_with_the_built_in_ones(make_state):
+    state = make_state(lin_vel_world=torch.tensor([[0.5, 0, 0]] * N, dtype=torch.float64), joint_pos=_default_pose())
+    height = R.RewardTerm(lambda ctx, target: (ctx.state.base_pos[:, 2] - target).square(), -2.0, params={"target": 0.3})
+    total, terms = R.compute_rewards(_ctx(state), {"tracking_goal_vel": 1.5, "height": height}, clip_at_zero=False)
+    torch.testing.assert_close(terms["height"], torch.full((N,), -2.0 * DT * 0.09, dtype=torch.float64))
+    torch.testing.assert_close(total, terms["tracking_goal_vel"] + terms["height"])
+    with pytest.raises(ValueError, match="RewardTerm.weight must be a finite number"):
+        R.RewardTerm(R.torques, float("inf"))

@@ -15,13 +15,36 @@ from parkour_torchrl.utils import (
     resolve_device,
     validate_config,
 )
-from parkour_torchrl.utils.config import boolean, positive_int, run_dir_of_checkpoint, unit_interval
+from parkour_torchrl.utils.config import (
+    boolean,
+    finite_number,
+    non_negative_number,
+    optional,
+    positive_int,
+    positive_number,
+    require,
+    run_dir_of_checkpoint,
+    unit_interval,
+)
 
 
 @pytest.mark.parametrize("value", [0, -3, 1.5, "4", True])
 def test_check_positive_names_the_field(value):
     with pytest.raises(ConfigError, match=r"env\.num_envs must be an integer >= 1, got"):
         check_positive({"env": {"num_envs": value}}, ["env.num_envs"])
+
+
+@pytest.mark.parametrize("rule, good, bad", [
+    (positive_number, 0.5, [0, -1.0, float("inf"), True, "1"]),
+    (non_negative_number, 0, [-1e-9, float("nan"), False]),
+    (finite_number, -0.25, [float("-inf"), None, True]),
+    (optional(positive_int), None, [0, 1.0, True]),
+])
+def test_require_returns_good_values_and_names_the_setting_of_bad_ones(rule, good, bad):
+    assert require("x", good, rule) == good
+    for value in bad:
+        with pytest.raises(ConfigError, match=rf"^x must be {rule(value)}, got "):
+            require("x", value, rule)
 
 
 def test_absent_fields_are_skipped():
