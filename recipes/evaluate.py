@@ -1,107 +1,260 @@
-"""Deterministic locomotion evaluation of a teacher or student checkpoint, against a standing robot.
+"""Deterministic evaluation of a teacher or student checkpoint against a standing robot (zero actions).
 
     python recipes/evaluate.py checkpoint=outputs/ppo_teacher/moe/<time>/checkpoints/last.pt
-    python recipes/evaluate.py checkpoint=<path> num_envs=256 seconds=20 seed=1 levels=spread
-    python recipes/evaluate.py checkpoint=outputs/student/<time>/checkpoints/last.pt
+    python recipes/evaluate.py checkpoint=<path> suite=[box] trials=50 box_height=0.1 --video
+    python recipes/evaluate.py checkpoint=<path> suite=[locomotion] num_envs=256 seconds=20 levels=spread
+    python recipes/evaluate.py checkpoint=outputs/student/<time>/checkpoints/last.pt trials=8
+
+Three evaluations (``suite``), each of every policy and of zero actions on identical fresh
+envs (same seed: same physics, commands, pushes and noise), with the policy's mean action:
+
+* ``locomotion``: the checkpoint's training env (its saved ``config.env``; ``num_envs``
+  and ``levels`` overridable) for one episode of ``seconds``
+  (:func:`parkour_torchrl.eval.evaluate_locomotion`): forward distance, falls, time
+  survived, goals reached, overall and per terrain type.
+* ``parkour``: the training grid with ``per_tile`` envs on every tile
+  (:func:`parkour_torchrl.eval.evaluate_parkour`): goals reached of 8, falls, edge
+  violations and forward speed per terrain type x difficulty row.
+* ``box``: ``trials`` trials on ``make_box_course(box_height)``
+  (:func:`parkour_torchrl.eval.run_box_benchmark`) with the run's randomisation and the
+  deployment's observation noise (``disable_noise=true``: without): success (on top, then
+  down on the far side at the final goal within ``box_time_limit``) with its 95% Wilson
+  interval, all four feet on top, falls, scrambling time.
 
 A student checkpoint (``recipes/student.py``) is evaluated on its camera env (deploy-mode
 depth pipeline) together with the teacher it stores, the same student with a constant
-depth image (does it use its camera?) and zero actions, all on identical fresh envs.
+depth image (does it use its camera?) and zero actions.
 
-Builds the checkpoint's training env (its saved ``config.env``; ``num_envs``, ``seed``
-and ``levels`` overridable), runs the checkpoint's policy with its mean action and then
-zero actions on identical fresh envs (same seed: same physics, commands and pushes) for
-one episode of ``seconds`` each (:func:`parkour_torchrl.eval.evaluate_locomotion`), prints
-a Markdown table (forward distance, fall fraction, time survived, goals reached; overall
-and per terrain type) and writes ``locomotion.json`` to the run directory. Bad input (a
-missing or unreadable checkpoint, a value out of range) exits with one line on stderr
-and status 2.
+Prints a Markdown table per evaluation (with tqdm bars while it runs) and writes to the
+run directory ``evaluation.json`` (everything), ``locomotion.json`` (the locomotion
+evaluation alone, as before), ``parkour.png`` (heat maps), ``box.png`` (bar charts) and,
+with ``video=true`` (or ``--video``), ``box_trial.mp4``: the first policy's first box
+trial from a chase camera, with the depth image and the MoE gates beside it when the
+policy has them (``MUJOCO_GL=egl`` without a display). Bad input (a missing or unreadable
+checkpoint, a value out of range, an unknown option) exits with one line on stderr and
+status 2.
 """
 
 from __future__ import annotations
 
 import json
+import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from torchrl.envs import TransformedEnv
 
 from parkour_torchrl.envs import ParkourEnv
-from parkour_torchrl.eval import LEVELS, evaluate_locomotion, locomotion_table, training_env_kwargs, zero_action_policy
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.eval import (
+    LEVELS,
+    box_env_kwargs,
+    box_table,
+    evaluate_locomotion,
+    evaluate_parkour,
+    locomotion_table,
+    parkour_env_kwargs,
+    parkour_table,
+    plot_box,
+    plot_parkour,
+    run_box_benchmark,
+    training_env_kwargs,
+    zero_action_policy,
+)
+from parkour_torchrl.eval.video import ChaseVideo
 from parkour_torchrl.modules.student import StudentModel, constant_depth_policy, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
 from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
 from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
+
+#: The evaluations ``suite`` may list, in the order they run.
+SUITES: tuple[str, ...] = ("locomotion", "parkour", "box")
+#: Command-line flags accepted besides Hydra's ``key=value``: each sets the option to true.
+FLAGS: dict[str, str] = {"--video": "video", "--disable_noise": "disable_noise", "--disable-noise": "disable_noise"}
 
 
 def _checkpoint_path(value: Any) -> str | None:
     return None if isinstance(value, str) and value else "a checkpoint path (outputs/ppo_teacher/<model>/<time>/checkpoints/last.pt)"
 
 
-SCHEMA = {"checkpoint": _checkpoint_path, "seconds": positive_number, "seed": non_negative_int,
+def _suite(value: Any) -> str | None:
+    allowed = f"a non-empty list of {SUITES} without repeats"
+    if not isinstance(value, (list, tuple, ListConfig)) or not value:
+        return allowed
+    items = list(value)
+    return None if all(v in SUITES for v in items) and len(set(items)) == len(items) else allowed
+
+
+def _video_size(value: Any) -> str | None:
+    ok = isinstance(value, (list, tuple, ListConfig)) and len(value) == 2 and all(positive_int(v) is None for v in value)
+    return None if ok else "[width, height] in pixels, two integers >= 1"
+
+
+SCHEMA = {"checkpoint": _checkpoint_path, "suite": _suite, "seconds": positive_number, "seed": non_negative_int,
           "num_envs": optional(positive_int), "levels": one_of(*LEVELS), "noise": boolean,
+          "per_tile": positive_int, "trials": positive_int, "box_height": positive_number,
+          "box_time_limit": positive_number, "disable_noise": boolean, "video": boolean, "video_size": _video_size,
           "torch_threads": optional(positive_int)}
+#: Every option of ``conf/evaluate.yaml`` (``device`` is checked by ``resolve_device``).
+OPTIONS: tuple[str, ...] = (*SCHEMA, "device")
 
 
-def evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
-    """Evaluates ``cfg.checkpoint``'s policy and zero actions; returns what ``locomotion.json`` holds."""
-    validate_config(cfg, SCHEMA)  # before anything is loaded or built
-    device = resolve_device(cfg.device)
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
+def check_options(cfg: DictConfig) -> None:
+    """Every option known (:data:`SCHEMA`) and valid; ``video`` needs the box suite."""
+    unknown = sorted(set(cfg.keys()) - set(OPTIONS) - {"hydra"})
+    if unknown:
+        raise ConfigError(f"unknown option {unknown[0]!r}; the options are {', '.join(OPTIONS)}")
+    validate_config(cfg, SCHEMA)
+    if cfg.video and "box" not in cfg.suite:
+        raise ConfigError(f"video=true films a box trial: suite must include box, got {list(cfg.suite)}")
+
+
+def _policies(cfg: DictConfig, device: torch.device
+              ) -> tuple[dict[str, Any], TeacherModel, StudentModel | None, list[tuple[str, Callable]]]:
     checkpoint = load_checkpoint(cfg.checkpoint)
-    env_kwargs = training_env_kwargs(checkpoint, path=cfg.checkpoint)
     student = None
     if (checkpoint.get("model_config") or {}).get("kind") == "student":
         student = StudentModel.from_checkpoint(cfg.checkpoint, map_location=device)
         model = TeacherModel.from_config(checkpoint["extra"]["teacher_config"])
         model.load_state_dict(checkpoint["extra"]["teacher_model"])
         model = model.to(device)
-    else:
-        model = TeacherModel.from_checkpoint(cfg.checkpoint, map_location=device)
-    if cfg.num_envs is not None:
-        env_kwargs["num_envs"] = cfg.num_envs
-    # The episode must not time out before `seconds` (small.yaml trains on 10 s episodes),
-    # nor start part-way through (evaluate_locomotion sees to that too; the JSON says so).
-    env_kwargs["episode_length_s"] = max(float(env_kwargs.get("episode_length_s", cfg.seconds)), float(cfg.seconds))
-    if "random_initial_episode_length" in env_kwargs:
-        env_kwargs["random_initial_episode_length"] = False
-
-    def make_env() -> TransformedEnv:
-        if student is not None:  # the robot's depth: the deploy pipeline (no artifacts, fixed blur)
-            transforms = student_env_transforms(student, noise=cfg.noise, depth_mode="deploy", depth_seed=cfg.seed)
-        else:
-            transforms = teacher_env_transforms(noise=cfg.noise)
-        return TransformedEnv(ParkourEnv(device=device, seed=cfg.seed, **env_kwargs), transforms)
-
-    policies = [("policy", model.policy), ("zero actions", zero_action_policy())]
-    if student is not None:
         # the student's heading as trained: its yaw estimate where |delta_yaw| < the threshold
         policies = [("student", student.policy), ("teacher", model.policy),
                     ("student, constant depth", constant_depth_policy(student.policy)),
                     ("zero actions", zero_action_policy())]
-    results = {
-        label: evaluate_locomotion(make_env, policy, seconds=cfg.seconds, seed=cfg.seed, levels=cfg.levels,
-                                   noise=cfg.noise, progress=True, desc=label)
-        for label, policy in policies
-    }
-    report = {"checkpoint": str(Path(cfg.checkpoint).resolve()), "iteration": checkpoint.get("iteration"),
-              "model": model.name, "kind": "student" if student is not None else "teacher", "env": env_kwargs,
-              "results": results}
-    out = Path(run_dir) / "locomotion.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
+    else:
+        model = TeacherModel.from_checkpoint(cfg.checkpoint, map_location=device)
+        policies = [("policy", model.policy), ("zero actions", zero_action_policy())]
+    return checkpoint, model, student, policies
+
+
+def evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
+    """Runs ``cfg.suite`` on ``cfg.checkpoint``'s policies and zero actions; returns what ``evaluation.json`` holds."""
+    check_options(cfg)  # before anything is loaded or built
+    device = resolve_device(cfg.device)
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    checkpoint, model, student, policies = _policies(cfg, device)
+    env_kwargs = training_env_kwargs(checkpoint, path=cfg.checkpoint)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    def env_factory(kwargs: dict[str, Any], *, noise: bool) -> Callable[[], TransformedEnv]:
+        def make_env() -> TransformedEnv:
+            if student is not None:  # the robot's depth: the deploy pipeline (no artifacts, fixed blur)
+                transforms = student_env_transforms(student, noise=noise, depth_mode="deploy", depth_seed=cfg.seed)
+            else:
+                transforms = teacher_env_transforms(noise=noise)
+            return TransformedEnv(ParkourEnv(device=device, seed=cfg.seed, **kwargs), transforms)
+
+        return make_env
+
     iteration = "?" if checkpoint.get("iteration") is None else checkpoint["iteration"] + 1
     kind = "student of a " if student is not None else ""
-    print(f"{kind}{model.name} after {iteration} iterations, {env_kwargs['num_envs']} envs, {cfg.seconds:g} s, "
-          f"seed {cfg.seed}, levels {cfg.levels}, deterministic actions\n")
-    print(locomotion_table(results))
-    print(f"\nwrote {out}")
+    print(f"{kind}{model.name} after {iteration} iterations, seed {cfg.seed}, deterministic actions\n")
+    report: dict[str, Any] = {"checkpoint": str(Path(cfg.checkpoint).resolve()), "iteration": checkpoint.get("iteration"),
+                              "model": model.name, "kind": "student" if student is not None else "teacher",
+                              "seed": cfg.seed, "suite": list(cfg.suite)}
+    for suite in cfg.suite:
+        if suite == "locomotion":
+            report["locomotion"] = _locomotion(cfg, env_kwargs, env_factory, policies, report, run_dir)
+        elif suite == "parkour":
+            report["parkour"] = _parkour(cfg, env_kwargs, env_factory, policies, run_dir)
+        else:
+            report["box"] = _box(cfg, env_kwargs, env_factory, policies, run_dir)
+    out = run_dir / "evaluation.json"
+    out.write_text(json.dumps(report, indent=2))
+    print(f"wrote {out}")
     return report
+
+
+def _locomotion(cfg, env_kwargs, env_factory, policies, report, run_dir: Path) -> dict[str, Any]:
+    kwargs = dict(env_kwargs)
+    if cfg.num_envs is not None:
+        kwargs["num_envs"] = cfg.num_envs
+    # The episode must not time out before `seconds` (small.yaml trains on 10 s episodes),
+    # nor start part-way through (evaluate_locomotion sees to that too; the JSON says so).
+    kwargs["episode_length_s"] = max(float(kwargs.get("episode_length_s", cfg.seconds)), float(cfg.seconds))
+    if "random_initial_episode_length" in kwargs:
+        kwargs["random_initial_episode_length"] = False
+    make_env = env_factory(kwargs, noise=cfg.noise)
+    results = {label: evaluate_locomotion(make_env, policy, seconds=cfg.seconds, seed=cfg.seed, levels=cfg.levels,
+                                          noise=cfg.noise, progress=True, desc=f"locomotion: {label}")
+               for label, policy in policies}
+    section = {"env": kwargs, "results": results}
+    # the locomotion evaluation alone, in the form it always had (scripts/gpu_check_summary.py reads it)
+    (run_dir / "locomotion.json").write_text(json.dumps(
+        {key: report[key] for key in ("checkpoint", "iteration", "model", "kind")} | section, indent=2))
+    print(f"## locomotion: {kwargs['num_envs']} envs, {cfg.seconds:g} s, levels {cfg.levels}, "
+          f"noise {'on' if cfg.noise else 'off'}\n")
+    print(locomotion_table(results) + "\n")
+    return section
+
+
+def _parkour(cfg, env_kwargs, env_factory, policies, run_dir: Path) -> dict[str, Any]:
+    kwargs = parkour_env_kwargs(env_kwargs, per_tile=cfg.per_tile, seconds=cfg.seconds)
+    make_env = env_factory(kwargs, noise=cfg.noise)
+    results = {label: evaluate_parkour(make_env, policy, seconds=cfg.seconds, seed=cfg.seed, noise=cfg.noise,
+                                       progress=True, desc=f"parkour: {label}")
+               for label, policy in policies}
+    plot = plot_parkour(results, run_dir / "parkour.png")
+    print(f"## parkour: every tile of the training grid, {cfg.per_tile} envs each ({kwargs['num_envs']}), "
+          f"{cfg.seconds:g} s, noise {'on' if cfg.noise else 'off'}\n")
+    print(parkour_table(results) + "\n")
+    print(f"wrote {plot}\n")
+    return {"env": kwargs, "results": results}
+
+
+def _box(cfg, env_kwargs, env_factory, policies, run_dir: Path) -> dict[str, Any]:
+    kwargs = box_env_kwargs(env_kwargs, height=cfg.box_height, trials=cfg.trials, time_limit=cfg.box_time_limit)
+    noise = not cfg.disable_noise
+    make_env = env_factory(kwargs, noise=noise)
+    results, video = {}, None
+    for index, (label, policy) in enumerate(policies):
+        observer = None
+        if cfg.video and index == 0:
+            width, height = cfg.video_size
+            video = ChaseVideo(run_dir / "box_trial.mp4", width=int(width), height=int(height))
+            observer = video
+        try:
+            results[label] = run_box_benchmark(make_env, policy, time_limit=cfg.box_time_limit, seed=cfg.seed,
+                                               noise=noise, progress=True, desc=f"box: {label}", observer=observer)
+        finally:
+            if observer is not None:
+                video.close()
+    plot = plot_box(results, run_dir / "box.png")
+    print(f"## box: {cfg.box_height:g} m box, {cfg.trials} trials, {cfg.box_time_limit:g} s each, "
+          f"deployment noise {'on' if noise else 'off'}\n")
+    print(box_table(results) + "\n")
+    print(f"wrote {plot}" + (f" and {video.path} ({video.frames} frames)" if video is not None else "") + "\n")
+    # the env's terrain object itself is not JSON: its height and extent are in each result
+    return {"env": {k: v for k, v in kwargs.items() if k != "terrain"}, "results": results}
+
+
+def _flags_as_overrides(argv: list[str]) -> list[str]:
+    """``--video`` (and the other :data:`FLAGS`) as Hydra's ``video=true``; anything else is left to Hydra."""
+    return [f"{FLAGS[a]}=true" if a in FLAGS else a for a in argv]
+
+
+def _check_override_keys(argv: list[str]) -> None:
+    """An override of a key ``conf/evaluate.yaml`` lacks gets one line here, not Hydra's multi-line error."""
+    known = set(OmegaConf.load(Path(__file__).parents[1] / "conf" / "evaluate.yaml").keys())
+    for arg in argv:
+        if arg.startswith("-") or "=" not in arg:
+            if arg.startswith("--") and arg not in FLAGS and not arg.startswith(("--config", "--multirun", "--help",
+                                                                                    "--cfg", "--info", "--package",
+                                                                                    "--resolve", "--hydra-help",
+                                                                                    "--version", "--run")):
+                raise ConfigError(f"unknown flag {arg!r}; the flags are {', '.join(FLAGS)} (or any option=value)")
+            continue
+        key = arg.split("=", 1)[0].lstrip("+~").split(".", 1)[0]
+        if key not in known and key != "hydra":
+            raise ConfigError(f"unknown option {key!r}; the options are {', '.join(OPTIONS)}")
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
@@ -111,4 +264,7 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    sys.argv[1:] = _flags_as_overrides(sys.argv[1:])
+    with exit_on_config_error("evaluate"):
+        _check_override_keys(sys.argv[1:])
     main()

@@ -5,6 +5,12 @@ reuses: :func:`box_trial_outcome` judges one trial from its trace (base and foot
 positions, foot contacts, one row per policy step), :func:`success_interval` puts a
 Wilson score interval on a success count.
 
+The batched part: :func:`box_env_kwargs` turns a training env's keyword arguments into
+``trials`` envs on :func:`~parkour_torchrl.terrain.make_box_course` (the run's
+randomisation kept), :func:`run_box_benchmark` runs one trial per env with deterministic
+actions (deploy noise on unless ``noise=False``) and judges each;
+:func:`box_table` and :func:`plot_box` report several policies side by side.
+
 Geometry (world frame, from :attr:`~parkour_torchrl.terrain.course.BoxCourse.box_extent`
 ``(x_min, x_max, y_min, y_max, top_z)``; foot positions are the centres of the foot
 spheres, radius :data:`~parkour_torchrl.robots.go2.FOOT_RADIUS`):
@@ -30,22 +36,33 @@ spheres, radius :data:`~parkour_torchrl.robots.go2.FOOT_RADIUS`):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from statistics import NormalDist
+from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from torch import Tensor
+from torchrl.envs import EnvBase
 
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
-from parkour_torchrl.terrain.course import BoxCourse
+from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 
 __all__ = [
     "FACE_MARGIN",
     "LIFT_MARGIN",
     "TOP_MARGIN",
     "BoxTrialResult",
+    "box_env_kwargs",
+    "box_table",
     "box_trial_outcome",
+    "plot_box",
+    "run_box_benchmark",
     "success_interval",
+    "summarize_box",
 ]
 
 #: A foot centre within this distance (m) of the box's footprint in x and y is at the box:
@@ -207,3 +224,208 @@ def success_interval(successes: int, trials: int, confidence: float = 0.95) -> t
     low = 0.0 if successes == 0 else max(0.0, centre - half)
     high = 1.0 if successes == trials else min(1.0, centre + half)
     return low, high
+
+
+def box_env_kwargs(env_kwargs: Mapping[str, Any], *, height: float = 0.32, trials: int = 20,
+                   time_limit: float = go2.EPISODE_LENGTH_S) -> dict[str, Any]:
+    """``ParkourEnv`` keyword arguments for ``trials`` box trials, from a training env's (:func:`training_env_kwargs`).
+
+    The terrain becomes :func:`~parkour_torchrl.terrain.make_box_course` of ``height``
+    (every env on it), the episode lasts ``time_limit`` from step 0, and the curriculum is
+    off; the randomisation (physics, commands, pushes, spawn jitter, reset joint noise)
+    and everything else stay the run's, as at deployment.
+
+    Raises:
+        ConfigError: ``height``, ``trials`` or ``time_limit`` out of range.
+
+    Examples:
+        >>> kwargs = box_env_kwargs({"num_envs": 128, "terrain": {"num_rows": 4}, "episode_length_s": 10.0,
+        ...                          "randomization": {"friction": [0.6, 2.0]}}, height=0.1, trials=4)
+        >>> kwargs["num_envs"], kwargs["terrain"].box_height, kwargs["episode_length_s"], kwargs["randomization"]
+        (4, 0.1, 20.0, {'friction': [0.6, 2.0]})
+    """
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
+    for name, value in (("box_height", height), ("time_limit", time_limit)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+    # a box lower than a foot off the ground could not be told from the ground by its margins
+    if height <= go2.FOOT_RADIUS + LIFT_MARGIN:
+        raise ConfigError(f"box_height must be above {go2.FOOT_RADIUS + LIFT_MARGIN:g} m (a foot off the ground), "
+                          f"got {height!r}")
+    kwargs = dict(env_kwargs)
+    kwargs.update(num_envs=trials, terrain=make_box_course(float(height)), episode_length_s=float(time_limit),
+                  random_initial_episode_length=False, curriculum=False)
+    return kwargs
+
+
+def run_box_benchmark(
+    env: EnvBase | Callable[[], EnvBase],
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    *,
+    time_limit: float = go2.EPISODE_LENGTH_S,
+    seed: int = 0,
+    noise: bool = True,
+    progress: bool = False,
+    desc: str = "box",
+    observer: Callable | None = None,
+) -> dict[str, Any]:
+    """One box trial per env, deterministic actions, each judged by :func:`box_trial_outcome`.
+
+    Runs :func:`~parkour_torchrl.eval.evaluate_locomotion` for ``time_limit`` (every
+    env's first episode from a seeded reset, the policy's mode, the env's stochastic
+    transforms on with ``noise``: the deployment's observation noise and contact flips),
+    recording each env's base and foot positions and foot contacts up to the end of its
+    trial (a fall, the last goal, the time limit). A trial reached the final goal when
+    its episode ended by passing every goal.
+
+    Args:
+        env: a ParkourEnv on a :class:`~parkour_torchrl.terrain.course.BoxCourse` (or a
+            ``TransformedEnv`` around one, or a factory of one: :func:`box_env_kwargs`).
+        policy: writes ``"action"``.
+        time_limit: s a trial may last.
+        seed: seeds the env and, with ``noise``, the noise transforms.
+        noise: keep the env's noise transforms on (deployment); ``False``: noise-free.
+        progress: a tqdm bar over the policy steps.
+        desc: the bar's label.
+        observer: also shown every :class:`~parkour_torchrl.eval.locomotion.EvalStep` (a video).
+
+    Returns:
+        A JSON-ready dict: ``box_height``, ``box_extent``, ``time_limit``, ``seed``,
+        ``noise``, ``trials`` (one :class:`BoxTrialResult` as a dict each, with its
+        ``forward_distance`` and ``goals_reached``) and :func:`summarize_box` of them.
+
+    Raises:
+        ConfigError: the env's terrain is not a box course.
+
+    Examples:
+        >>> from parkour_torchrl.envs import ParkourEnv
+        >>> from parkour_torchrl.eval import zero_action_policy
+        >>> kwargs = box_env_kwargs({"num_threads": 1}, trials=2)
+        >>> result = run_box_benchmark(lambda: ParkourEnv(seed=0, **kwargs), zero_action_policy(), time_limit=0.5)
+        >>> result["summary"]["successes"], result["summary"]["trials"], result["trials"][0]["reached_top"]
+        (0, 2, False)
+    """
+    from parkour_torchrl.eval.locomotion import evaluate_locomotion
+    from parkour_torchrl.terrain import NUM_GOALS
+
+    traces: dict[str, list[Tensor]] = {"base": [], "feet": [], "contact": []}
+    course: list[BoxCourse] = []
+
+    def record(step) -> None:
+        if not course:
+            if not isinstance(step.env.terrain, BoxCourse):
+                raise ConfigError(f"the box benchmark needs an env on make_box_course(...); its terrain is a "
+                                  f"{type(step.env.terrain).__name__}")
+            course.append(step.env.terrain)
+        traces["base"].append(step.state.base_pos.detach().cpu())
+        traces["feet"].append(step.state.foot_pos.detach().cpu())
+        traces["contact"].append(step.contact.detach().cpu())
+        if observer is not None:
+            observer(step)
+
+    result = evaluate_locomotion(env, policy, seconds=time_limit, seed=seed, noise=noise, progress=progress,
+                                 desc=desc, observer=record)
+    box = course[0]
+    base, feet, contact = (torch.stack(traces[k], 1) for k in ("base", "feet", "contact"))  # (n, T, ...)
+    dt, per_env = result["dt"], result["per_env"]
+    trials = []
+    for i in range(result["num_envs"]):
+        steps = max(1, round(per_env["time_survived"][i] / dt))
+        outcome = box_trial_outcome(box, base[i, :steps], feet[i, :steps], contact[i, :steps],
+                                    fell=per_env["fell"][i], final_goal_reached=per_env["goals_reached"][i] >= NUM_GOALS,
+                                    dt=dt, time_limit=result["seconds"])
+        trials.append({**asdict(outcome), "forward_distance": per_env["forward_distance"][i],
+                       "goals_reached": per_env["goals_reached"][i]})
+    return {"box_height": box.box_height, "box_extent": list(box.box_extent), "time_limit": result["seconds"],
+            "seed": seed, "noise": noise, "dt": dt, "trials": trials, "summary": summarize_box(trials)}
+
+
+def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> dict[str, Any]:
+    """Success rate with its Wilson interval, falls, the share that got on top, mean scrambling time.
+
+    Args:
+        trials: :class:`BoxTrialResult` dicts (``run_box_benchmark(...)["trials"]``).
+        confidence: of the interval.
+
+    Examples:
+        >>> t = [{"success": True, "fell": False, "reached_top": True, "scrambling_time": 1.5, "time": 8.0},
+        ...      {"success": False, "fell": True, "reached_top": False, "scrambling_time": None, "time": 2.0}]
+        >>> s = summarize_box(t)
+        >>> s["success_rate"], s["fall_fraction"], s["scrambling_time"], [round(v, 2) for v in s["interval"]]
+        (0.5, 0.5, 1.5, [0.09, 0.91])
+    """
+    n = len(trials)
+    if n == 0:
+        raise ValueError("summarize_box needs at least one trial")
+    successes = sum(bool(t["success"]) for t in trials)
+    scrambles = [t["scrambling_time"] for t in trials if t["scrambling_time"] is not None]
+    return {
+        "trials": n, "successes": successes, "success_rate": successes / n, "confidence": confidence,
+        "interval": list(success_interval(successes, n, confidence)),
+        "fall_fraction": sum(bool(t["fell"]) for t in trials) / n,
+        "reached_top_fraction": sum(bool(t["reached_top"]) for t in trials) / n,
+        # over the trials that got all four feet on top; None when none did
+        "scrambling_time": sum(scrambles) / len(scrambles) if scrambles else None,
+        "mean_time": sum(t["time"] for t in trials) / n,
+    }
+
+
+def box_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """A Markdown table of :func:`run_box_benchmark` results, one row per policy.
+
+    Examples:
+        >>> t = [{"success": False, "fell": False, "reached_top": False, "scrambling_time": None, "time": 20.0}]
+        >>> print(box_table({"zero actions": {"box_height": 0.32, "noise": True, "summary": summarize_box(t)}}))
+        | actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) |
+        |---|---:|---|---:|---:|---|---:|---:|---:|
+        | zero actions | 0.32 | on | 1 | 0% | 0-79% | 0% | 0% | - |
+    """
+    lines = ["| actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) |",
+             "|---|---:|---|---:|---:|---|---:|---:|---:|"]
+    for label, result in results.items():
+        m = result["summary"]
+        low, high = m["interval"]
+        scramble = "-" if m["scrambling_time"] is None else f"{m['scrambling_time']:.2f}"
+        lines.append(f"| {label} | {result['box_height']:.2f} | {'on' if result['noise'] else 'off'} | {m['trials']} | "
+                     f"{100 * m['success_rate']:.0f}% | {100 * low:.0f}-{100 * high:.0f}% | "
+                     f"{100 * m['reached_top_fraction']:.0f}% | {100 * m['fall_fraction']:.0f}% | {scramble} |")
+    return "\n".join(lines)
+
+
+def plot_box(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> Path:
+    """Bar charts of :func:`run_box_benchmark` results: success rate with its interval, on top, falls.
+
+    Returns:
+        ``path``, a PNG.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(results)
+    summaries = [results[k]["summary"] for k in labels]
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4))
+    positions = range(len(labels))
+    rates = [100 * s["success_rate"] for s in summaries]
+    errors = [[r - 100 * s["interval"][0] for r, s in zip(rates, summaries)],
+              [100 * s["interval"][1] - r for r, s in zip(rates, summaries)]]
+    axes[0].bar(positions, rates, yerr=errors, capsize=4, color="tab:green")
+    axes[0].set_title(f"success ({int(100 * summaries[0]['confidence'])}% Wilson interval)")
+    axes[1].bar(positions, [100 * s["reached_top_fraction"] for s in summaries], color="tab:blue")
+    axes[1].set_title("all four feet on top")
+    axes[2].bar(positions, [100 * s["fall_fraction"] for s in summaries], color="tab:red")
+    axes[2].set_title("falls")
+    for ax in axes:
+        ax.set_xticks(list(positions), labels, rotation=20, ha="right")
+        ax.set_ylim(0, 100)
+        ax.set_ylabel("% of trials")
+    height = next(iter(results.values()))["box_height"]
+    fig.suptitle(f"box benchmark, {height:.2f} m box, {summaries[0]['trials']} trials")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

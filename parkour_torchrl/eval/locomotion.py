@@ -22,6 +22,10 @@ Definitions, as ParkourEnv's episodes end (``envs/parkour_env.py``, ``ParkourEnv
   is the xy norm instead, which counts walking sideways or backwards as progress.
 * **time survived**: policy steps of the episode x ``env.dt``; ``seconds`` for an episode
   still running at the end.
+* **edge violations**: the feet in contact standing on an edge cell of the terrain
+  (``TerrainGrid.edge_at``), summed over the episode's steps: what the ``feet_edge``
+  reward term counts (EP ``_reward_feet_edge``), but on every row (the term itself is off
+  up to row 3, so it never fires on the small grid's four rows).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -42,6 +47,7 @@ from parkour_torchrl.errors import ConfigError
 __all__ = [
     "LEVELS",
     "LOCOMOTION_METRICS",
+    "EvalStep",
     "evaluate_locomotion",
     "locomotion_table",
     "parkour_base_env",
@@ -56,7 +62,29 @@ __all__ = [
 LEVELS: tuple[str, ...] = ("initial", "spread")
 
 #: Per-env figures averaged by :func:`summarize_locomotion` (``fell`` averages to the fall fraction).
-LOCOMOTION_METRICS: tuple[str, ...] = ("forward_distance", "fell", "time_survived", "goals_reached")
+LOCOMOTION_METRICS: tuple[str, ...] = ("forward_distance", "fell", "time_survived", "goals_reached", "edge_violations")
+
+
+@dataclass(frozen=True)
+class EvalStep:
+    """What an ``observer`` of :func:`evaluate_locomotion` is shown after every policy step.
+
+    Attributes:
+        step: the policy step, from 1.
+        td: the tensordict of the step (the policy's outputs at its root, e.g.
+            ``("moe", "gates")``; the new observation under ``"next"``).
+        env: the :class:`~parkour_torchrl.envs.ParkourEnv` (its ``sim`` holds the state after the step).
+        state: the :class:`~parkour_torchrl.envs.state.RobotState` after the step.
+        contact: (num_envs, 4) bool, each foot in contact (EP's filtered contact: now or at the step before).
+        active: (num_envs,) bool, the envs still in their first episode before this step.
+    """
+
+    step: int
+    td: TensorDictBase
+    env: Any
+    state: Any
+    contact: torch.Tensor
+    active: torch.Tensor
 
 
 def parkour_base_env(env: EnvBase) -> Any:
@@ -152,6 +180,7 @@ def evaluate_locomotion(
     noise: bool = False,
     progress: bool = False,
     desc: str = "evaluate",
+    observer: Callable[[EvalStep], None] | None = None,
 ) -> dict[str, Any]:
     """Runs one episode of ``seconds`` in every env with deterministic actions; forward distance and falls.
 
@@ -189,12 +218,14 @@ def evaluate_locomotion(
         noise: keep the env's stochastic transforms on (seeded with ``seed``).
         progress: show a tqdm bar over the policy steps.
         desc: the bar's label.
+        observer: called with an :class:`EvalStep` after every policy step (traces for
+            the box benchmark, video frames).
 
     Returns:
         A JSON-ready dict: ``seconds``, ``seed``, ``levels``, ``num_envs``, ``dt``,
         ``diverged`` (simulations that diverged, counted as falls by the env),
         ``per_env`` (lists over the envs: ``forward_distance`` m, ``fell``,
-        ``time_survived`` s, ``goals_reached``, ``end`` one of ``"fall"``, ``"goals"``,
+        ``time_survived`` s, ``goals_reached``, ``edge_violations``, ``end`` one of ``"fall"``, ``"goals"``,
         ``"time_out"``, ``"running"``, ``terrain_type``, ``terrain_row``,
         ``terrain_col``), and :func:`summarize_locomotion` of it: ``mean`` over all envs
         and ``by_terrain_type``.
@@ -222,16 +253,18 @@ def evaluate_locomotion(
         env = env()
     try:
         return _evaluate(env, policy, seconds=float(seconds), seed=seed, levels=levels, noise=noise,
-                         progress=progress, desc=desc)
+                         progress=progress, desc=desc, observer=observer)
     finally:
         if owned:
             env.close()
 
 
 def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, levels: str, noise: bool,
-              progress: bool, desc: str) -> dict[str, Any]:
+              progress: bool, desc: str, observer: Callable[[EvalStep], None] | None) -> dict[str, Any]:
     from tqdm import tqdm
 
+    from parkour_torchrl.envs.observations import foot_contact
+    from parkour_torchrl.envs.state import StateReader
     from parkour_torchrl.terrain import NUM_GOALS
     from parkour_torchrl.transforms import disable_noise, set_noise_seed
 
@@ -265,6 +298,9 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
         reached_goals = torch.zeros(n, dtype=torch.bool)
         survived_steps = torch.full((n,), steps, dtype=torch.long)
         goals = torch.zeros(n, dtype=torch.long)
+        edge_violations = torch.zeros(n, dtype=torch.long)
+        reader = StateReader(base.indices, base.sim.device)
+        raw_contact = torch.zeros(n, 4, dtype=torch.bool, device=base.sim.device)
         # A hand-written loop rather than env.rollout: the base position must be read
         # between the step and any reset, and a rollout would keep every entry (the teacher
         # on the small config: 128 envs x 500 steps x ~2,300 floats, ~0.6 GB) for a few a step.
@@ -273,6 +309,12 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
             for step in range(1, steps + 1):
                 td = env.step(policy(td))
                 active = ~ended
+                state = reader.read(base.sim)
+                raw_contact, contact = foot_contact(state.foot_force, raw_contact)
+                on_edge = contact & base.terrain.edge_at(state.foot_pos[..., :2].float())
+                edge_violations += torch.where(active, on_edge.sum(-1).cpu(), 0)
+                if observer is not None:
+                    observer(EvalStep(step=step, td=td, env=base, state=state, contact=contact, active=active))
                 x = base.sim.qpos[:, x_index]
                 # a diverged simulation (NaN state) keeps its last finite position
                 update = active & torch.isfinite(x)
@@ -301,6 +343,7 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
         "fell": fell.tolist(),
         "time_survived": (survived_steps.double() * dt).tolist(),
         "goals_reached": goals.clamp(max=NUM_GOALS).tolist(),
+        "edge_violations": edge_violations.tolist(),
         "end": end,
         "terrain_type": [types[c] for c in cols.tolist()],
         "terrain_row": rows.tolist(),
@@ -316,7 +359,7 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
 
 def _means(per_env: Mapping[str, Sequence], index: Sequence[int]) -> dict[str, float]:
     out: dict[str, float] = {"num_envs": len(index)}
-    for name in LOCOMOTION_METRICS:
+    for name in (m for m in LOCOMOTION_METRICS if m in per_env):  # results of older versions lack some
         values = [float(per_env[name][i]) for i in index]
         out["fall_fraction" if name == "fell" else name] = sum(values) / len(values)
     return out
@@ -330,7 +373,8 @@ def summarize_locomotion(per_env: Mapping[str, Sequence]) -> dict[str, Any]:
 
     Returns:
         ``{"mean": {...}, "by_terrain_type": {type: {...}}}``, each holding ``num_envs``,
-        ``forward_distance``, ``fall_fraction``, ``time_survived``, ``goals_reached``;
+        ``forward_distance``, ``fall_fraction``, ``time_survived``, ``goals_reached`` and
+        ``edge_violations`` (those of :data:`LOCOMOTION_METRICS` that ``per_env`` holds);
         the types in the order they first appear.
 
     Examples:

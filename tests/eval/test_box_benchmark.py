@@ -136,3 +136,76 @@ def test_the_wilson_interval_narrows_with_trials_and_widens_with_confidence():
             success_interval(*bad)
     with pytest.raises(ValueError, match="confidence"):
         success_interval(1, 2, 1.0)
+
+
+# --- the batched benchmark on ParkourEnv ------------------------------------------------
+
+L = 4.8  # the action clip
+TIPPING_ACTION = torch.tensor([0, L, -L, 0, L, -L, 0, -L, L, 0, -L, L])  # tips robots over within ~1 s
+
+
+def _box_factory(trials=3, height=0.32, **env_kwargs):
+    from torchrl.envs import TransformedEnv
+
+    from parkour_torchrl.envs import ParkourEnv
+    from parkour_torchrl.eval import box_env_kwargs
+    from parkour_torchrl.modules.teacher import teacher_env_transforms
+
+    kwargs = box_env_kwargs({"num_threads": 1, **env_kwargs}, height=height, trials=trials, time_limit=20.0)
+    return lambda: TransformedEnv(ParkourEnv(seed=0, **kwargs), teacher_env_transforms(noise=True))
+
+
+def test_box_env_kwargs_keep_the_runs_randomisation_and_put_every_env_on_the_course():
+    from parkour_torchrl.errors import ConfigError
+    from parkour_torchrl.eval import box_env_kwargs
+    from parkour_torchrl.terrain.course import BoxCourse
+
+    run = {"num_envs": 128, "terrain": {"num_rows": 4, "num_cols": 6}, "randomization": {"friction": [0.6, 2.0]},
+           "spawn_yaw_range": 0.1, "random_initial_episode_length": True, "curriculum": {"max_init_level": 0}}
+    kwargs = box_env_kwargs(run, height=0.2, trials=7, time_limit=12.0)
+    assert kwargs["num_envs"] == 7 and isinstance(kwargs["terrain"], BoxCourse) and kwargs["terrain"].box_height == 0.2
+    assert kwargs["randomization"] == run["randomization"] and kwargs["spawn_yaw_range"] == 0.1
+    assert kwargs["episode_length_s"] == 12.0 and kwargs["random_initial_episode_length"] is False
+    assert kwargs["curriculum"] is False and run["num_envs"] == 128  # the run's kwargs untouched
+    with pytest.raises(ConfigError, match="^trials must be an integer >= 1, got 0"):
+        box_env_kwargs(run, trials=0)
+    with pytest.raises(ConfigError, match="^box_height must be above 0.042 m"):
+        box_env_kwargs(run, height=0.03)
+
+
+def test_standing_robots_neither_climb_nor_fall_and_seeded_runs_repeat():
+    from parkour_torchrl.eval import run_box_benchmark, zero_action_policy
+
+    runs = [run_box_benchmark(_box_factory(), zero_action_policy(), time_limit=0.6, seed=3) for _ in range(2)]
+    result = runs[0]
+    assert result["noise"] is True and result["box_height"] == 0.32 and len(result["trials"]) == 3
+    for trial in result["trials"]:
+        assert not trial["success"] and not trial["reached_top"] and not trial["fell"]
+        assert trial["scrambling_time"] is None and trial["time"] == pytest.approx(0.6)
+        assert abs(trial["forward_distance"]) < 0.3  # settling from the reset joint noise: measured up to 0.14 m
+    assert result["summary"]["successes"] == 0 and result["summary"]["interval"][0] == 0.0
+    assert runs[0]["trials"] == runs[1]["trials"]
+
+
+def test_a_fall_ends_the_trial_there_and_fails_it():
+    from parkour_torchrl.eval import run_box_benchmark
+
+    def tip(td):
+        td.set("action", TIPPING_ACTION.expand(*td.batch_size, 12).clone())
+        return td
+
+    result = run_box_benchmark(_box_factory(trials=4), tip, time_limit=2.0, noise=False)
+    fallen = [t for t in result["trials"] if t["fell"]]
+    assert fallen and all(not t["success"] and t["time"] < 2.0 for t in fallen)
+    assert result["summary"]["fall_fraction"] == len(fallen) / 4
+
+
+def test_an_env_off_the_box_course_is_refused():
+    from parkour_torchrl.envs import ParkourEnv
+    from parkour_torchrl.errors import ConfigError
+    from parkour_torchrl.eval import run_box_benchmark, zero_action_policy
+
+    flat = {"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
+    with pytest.raises(ConfigError, match="needs an env on make_box_course"):
+        run_box_benchmark(lambda: ParkourEnv(1, terrain=flat, num_threads=1, seed=0), zero_action_policy(),
+                          time_limit=0.1)

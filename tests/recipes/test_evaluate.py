@@ -20,10 +20,12 @@ def checkpoint(tmp_path_factory):
 
 
 def test_evaluates_policy_and_zero_actions_on_the_same_envs_and_writes_the_json(checkpoint, tmp_path, capsys):
-    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "seconds=1.0", "num_envs=6")
+    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[locomotion]", "seconds=1.0", "num_envs=6")
     report = evaluate_recipe.evaluate(cfg, tmp_path)
     saved = json.loads((tmp_path / "locomotion.json").read_text())
-    assert saved == json.loads(json.dumps(report))
+    assert saved == json.loads(json.dumps({k: report[k] for k in ("checkpoint", "iteration", "model", "kind")}
+                                          | report["locomotion"]))
+    assert json.loads((tmp_path / "evaluation.json").read_text()) == json.loads(json.dumps(report))
     assert saved["model"] == "mlp_small" and saved["iteration"] == 1 and saved["env"]["num_envs"] == 6
     policy, zero = saved["results"]["policy"], saved["results"]["zero actions"]
     for result in (policy, zero):
@@ -43,6 +45,32 @@ def test_settings_are_checked_before_the_checkpoint_is_read(tmp_path):
         evaluate_recipe.evaluate(_cfg("evaluate", "checkpoint=/nonexistent/last.pt", "seconds=-1"), tmp_path)
     with pytest.raises(ConfigError, match="^levels must be one of"):
         evaluate_recipe.evaluate(_cfg("evaluate", "checkpoint=/nonexistent/last.pt", "levels=top"), tmp_path)
+    missing = "checkpoint=/nonexistent/last.pt"
+    with pytest.raises(ConfigError, match=r"^suite must be a non-empty list of \('locomotion', 'parkour', 'box'\)"
+                                          r" without repeats, got \['box', 'stairs'\]"):
+        evaluate_recipe.evaluate(_cfg("evaluate", missing, "suite=[box,stairs]"), tmp_path)
+    with pytest.raises(ConfigError, match="^trials must be an integer >= 1, got 0"):
+        evaluate_recipe.evaluate(_cfg("evaluate", missing, "trials=0"), tmp_path)
+    with pytest.raises(ConfigError, match="^box_height must be a finite number > 0, got -0.3"):
+        evaluate_recipe.evaluate(_cfg("evaluate", missing, "box_height=-0.3"), tmp_path)
+    with pytest.raises(ConfigError, match="^disable_noise must be true or false, got 'yes'"):
+        evaluate_recipe.evaluate(_cfg("evaluate", missing, "disable_noise=yes"), tmp_path)
+    with pytest.raises(ConfigError, match=r"^video=true films a box trial: suite must include box"):
+        evaluate_recipe.evaluate(_cfg("evaluate", missing, "video=true", "suite=[parkour]"), tmp_path)
+    with pytest.raises(ConfigError, match="^unknown option 'trails'; the options are checkpoint, suite, "):
+        evaluate_recipe.evaluate(_cfg("evaluate", missing, "+trails=20"), tmp_path)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["trails=20"], "evaluate: error: unknown option 'trails'; the options are checkpoint, suite, "),
+    (["--vidoe"], "evaluate: error: unknown flag '--vidoe'; the flags are --video, "),
+    (["box_height=abc"], "evaluate: error: box_height must be a finite number > 0, got 'abc'"),
+])
+def test_an_unknown_option_or_a_bad_value_on_the_command_line_is_a_one_line_error(args, message, tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), "checkpoint=/nonexistent/last.pt",
+                           *args, f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith(message) and len(proc.stderr.strip().splitlines()) == 1
 
 
 def test_a_missing_checkpoint_is_a_one_line_error(tmp_path):
@@ -67,7 +95,47 @@ def test_a_checkpoint_without_its_training_config_is_refused(tmp_path):
 def test_a_weights_only_copy_evaluates_as_the_full_checkpoint(checkpoint, tmp_path):
     weights = load_script("weights_only").main([str(checkpoint), str(tmp_path / "teacher.pt")])
     assert weights.stat().st_size < checkpoint.stat().st_size
-    reports = [evaluate_recipe.evaluate(_cfg("evaluate", f"checkpoint={path}", "seconds=0.5", "num_envs=4"),
-                                        tmp_path / name)
+    reports = [evaluate_recipe.evaluate(_cfg("evaluate", f"checkpoint={path}", "suite=[locomotion]", "seconds=0.5",
+                                             "num_envs=4"), tmp_path / name)
                for name, path in (("full", checkpoint), ("weights", weights))]
-    assert reports[0]["results"] == reports[1]["results"]
+    assert reports[0]["locomotion"]["results"] == reports[1]["locomotion"]["results"]
+
+
+def test_the_parkour_and_box_suites_report_per_tile_and_per_trial_and_draw_their_plots(checkpoint, tmp_path, capsys):
+    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[parkour,box]", "seconds=0.4", "per_tile=1",
+               "trials=3", "box_time_limit=0.5", "box_height=0.1")
+    report = evaluate_recipe.evaluate(cfg, tmp_path)
+    assert "locomotion" not in report and not (tmp_path / "locomotion.json").exists()
+    parkour = report["parkour"]["results"]
+    assert set(parkour) == {"policy", "zero actions"}
+    tiles = [(t["terrain_type"], t["row"]) for t in parkour["policy"]["by_tile"]]
+    # the tiny teacher's training grid (small.yaml): 4 rows x 6 types, one env on each tile
+    assert len(tiles) == 24 and len(set(tiles)) == 24 and report["parkour"]["env"]["num_envs"] == 24
+    box = report["box"]["results"]
+    for result in box.values():
+        assert result["box_height"] == 0.1 and result["noise"] is True and len(result["trials"]) == 3
+        assert result["summary"]["trials"] == 3 and 0.0 <= result["summary"]["interval"][0] <= result["summary"]["interval"][1]
+    # zero actions on the same seed: the same trials (same spawn, same physics) as the policy's, standing still
+    assert all(not t["success"] and not t["reached_top"] for t in box["zero actions"]["trials"])
+    assert (tmp_path / "parkour.png").stat().st_size > 0 and (tmp_path / "box.png").stat().st_size > 0
+    out = capsys.readouterr().out
+    assert "| gap | 2 | policy | 1 |" in out and "| zero actions | 0.10 | on | 3 | 0% |" in out
+
+
+def test_video_writes_an_mp4_of_the_first_box_trial(checkpoint, tmp_path):
+    import cv2
+
+    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[box]", "trials=1", "box_time_limit=0.2",
+               "video=true", "video_size=[64,48]", "disable_noise=true")
+    report = evaluate_recipe.evaluate(cfg, tmp_path)
+    assert report["box"]["results"]["policy"]["noise"] is False
+    capture = cv2.VideoCapture(str(tmp_path / "box_trial.mp4"))
+    frames = 0
+    while capture.read()[0]:
+        frames += 1
+    assert frames == 10  # 0.2 s at 50 Hz, one frame a policy step
+
+
+def test_flags_become_overrides():
+    assert evaluate_recipe._flags_as_overrides(["--video", "trials=3", "--disable_noise"]) == [
+        "video=true", "trials=3", "disable_noise=true"]

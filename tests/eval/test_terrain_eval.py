@@ -1,0 +1,81 @@
+"""The parkour evaluation per terrain type x row, and the edge violations it counts."""
+
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+
+from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.eval import (
+    evaluate_locomotion,
+    evaluate_parkour,
+    parkour_env_kwargs,
+    parkour_table,
+    plot_parkour,
+    summarize_by_tile,
+    zero_action_policy,
+)
+from parkour_torchrl.modules.teacher import teacher_env_transforms
+
+GRID = {"num_rows": 2, "num_cols": 6}
+FLAT = {"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
+
+
+def _factory(**kwargs):
+    return lambda: TransformedEnv(ParkourEnv(num_threads=1, seed=0, **kwargs), teacher_env_transforms(noise=False))
+
+
+def test_every_tile_of_the_grid_is_evaluated_with_per_tile_envs(tmp_path):
+    kwargs = parkour_env_kwargs({"terrain": GRID, "episode_length_s": 10.0, "random_initial_episode_length": True},
+                                per_tile=2, seconds=0.3)
+    assert kwargs["num_envs"] == 24 and kwargs["random_initial_episode_length"] is False
+    result = evaluate_parkour(_factory(**kwargs), zero_action_policy(), seconds=0.3)
+    tiles = result["by_tile"]
+    assert [(t["terrain_type"], t["row"]) for t in tiles] == [
+        (kind, row) for kind in ("box", "step", "gap", "hurdle", "pads", "flat") for row in (0, 1)]
+    assert all(t["num_envs"] == 2 for t in tiles)
+    # standing robots: no goal, no fall, about no forward speed
+    assert all(t["goals_reached"] == 0 and t["fall_fraction"] == 0 and abs(t["mean_speed"]) < 0.3 for t in tiles)
+    table = parkour_table({"zero actions": result})
+    assert table.count("\n") == 2 + 12 - 1 and "| pads | 1 | zero actions | 2 | 0.00 | 0% |" in table
+    assert plot_parkour({"zero actions": result, "again": result}, tmp_path / "p.png").stat().st_size > 0
+
+
+def test_summaries_per_tile_average_each_tile_alone():
+    per_env = {"terrain_type": ["gap", "gap", "gap", "box"], "terrain_row": [1, 0, 1, 0],
+               "goals_reached": [2, 5, 4, 1], "fell": [True, False, False, False], "edge_violations": [6, 0, 2, 1],
+               "forward_distance": [1.0, 4.0, 3.0, 0.5], "time_survived": [2.0, 10.0, 10.0, 10.0]}
+    tiles = summarize_by_tile(per_env)
+    assert [(t["terrain_type"], t["row"], t["num_envs"]) for t in tiles] == [("gap", 0, 1), ("gap", 1, 2), ("box", 0, 1)]
+    gap1 = tiles[1]
+    assert gap1["goals_reached"] == 3.0 and gap1["fall_fraction"] == 0.5 and gap1["edge_violations"] == 4.0
+    assert gap1["mean_speed"] == pytest.approx((1.0 / 2.0 + 3.0 / 10.0) / 2)
+
+
+def test_edge_violations_count_the_feet_in_contact_on_edge_cells_while_the_episode_runs(monkeypatch):
+    # on flat ground no cell is an edge; with every cell marked one, each foot in contact counts once a step
+    contacts = []
+
+    def count(step):
+        contacts.append((step.contact.sum(-1).cpu() * step.active).clone())
+
+    make_env = _factory(num_envs=2, terrain=FLAT)
+    flat = evaluate_locomotion(make_env, zero_action_policy(), seconds=0.5, observer=count)
+    assert flat["per_env"]["edge_violations"] == [0, 0]
+    expected = torch.stack(contacts).sum(0)
+    assert (expected > 20).all()  # standing: most of the 4 feet x 25 steps are in contact
+
+    def all_edges():
+        env = make_env()
+        base = env.base_env
+        base.terrain.edge_mask = torch.ones_like(base.terrain.edge_mask)
+        return env
+
+    edges = evaluate_locomotion(all_edges, zero_action_policy(), seconds=0.5)
+    assert edges["per_env"]["edge_violations"] == expected.tolist()
+    assert edges["mean"]["edge_violations"] == pytest.approx(expected.double().mean().item())
+
+
+def test_per_tile_must_be_a_positive_integer():
+    with pytest.raises(ConfigError, match="^per_tile must be an integer >= 1, got 0"):
+        parkour_env_kwargs({"terrain": GRID}, per_tile=0)
