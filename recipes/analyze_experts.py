@@ -12,7 +12,8 @@ training env (its saved ``config.env``) and on the 32 cm box course
   terrain type, on a rollout of ``seconds`` in every env of the training env;
 * ``gate_series.png``: each expert's gate per step during the box trial, under the
   feet's contact phases (raw simulator contacts), for the robot that got farthest
-  (Fig. 4a), with the autocorrelation of each gate at the gait period;
+  (Fig. 4a), with the autocorrelation of each gate at the gait period; each trial is
+  judged by :func:`~parkour_torchrl.eval.box_benchmark.box_trial_outcome`;
 * ``attribution.png`` and ``attribution_rollout.png``: each expert's mean ``|d gate /
   d input|`` per component of the 591-wide actor input, on the box trial's steps (the
   paper's playback of its trial, Fig. 4b) and on a sample of the rollout's, next to the
@@ -25,6 +26,7 @@ value out of range, an unknown option) exits with one line on stderr and status 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -52,9 +54,10 @@ from parkour_torchrl.eval.experts import (
     utilisation_markdown,
     utilisation_report,
 )
+from parkour_torchrl.eval.box_benchmark import FACE_MARGIN, box_trial_outcome
 from parkour_torchrl.eval.locomotion import LEVELS, spread_levels, training_env_kwargs
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
-from parkour_torchrl.terrain import make_box_course
+from parkour_torchrl.terrain import NUM_GOALS, make_box_course
 from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
 from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
 
@@ -164,9 +167,21 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     x = trial["base_pos"][..., 0]
     x0, x1 = course.box_extent[0], course.box_extent[1]
     progress = torch.where(trial["valid"], x, torch.full_like(x, -torch.inf)).amax(0)
+    outcomes = []
+    for e in range(cfg.box_envs):
+        steps = int(trial["valid"][:, e].sum())
+        outcome = box_trial_outcome(course, trial["base_pos"][:steps, e], trial["foot_pos"][:steps, e],
+                                    trial["contacts"][:steps, e], fell=bool(trial["fell"][e]),
+                                    final_goal_reached=bool((trial["goal_index"][:steps, e] >= NUM_GOALS).any()),
+                                    dt=dt, time_limit=trial["steps"] * dt)
+        outcomes.append(dataclasses.asdict(outcome))
+    foot_reach = trial["foot_pos"][..., 0].amax(-1).where(trial["valid"], -torch.inf).amax(0)
     chosen = int(progress.argmax())
     length = int(trial["valid"][:, chosen].sum())
-    events = {name: _first_time(x[:length, chosen] >= edge, dt) for name, edge in (("box edge", x0), ("box end", x1))}
+    foot_x = trial["foot_pos"][:length, chosen, :, 0].amax(-1)
+    events = {"a foot at the box": _first_time(foot_x >= x0 - FACE_MARGIN, dt),
+              "base over the box": _first_time(x[:length, chosen] >= x0, dt),
+              "base past the box": _first_time(x[:length, chosen] >= x1, dt)}
     gates = trial["gates"][:length, chosen]
     contacts = trial["contacts"][:length, chosen]
     trial_periodicity = gate_periodicity(gates, contacts, dt)
@@ -211,6 +226,8 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                          "periodicity": rollout_periodicity},
         "box_trial": {"box_height": cfg.box_height, "box_x": [x0, x1], "num_envs": cfg.box_envs,
                       "plotted_env": chosen, "steps_plotted": length, "max_base_x": progress.tolist(),
+                      "max_foot_x": foot_reach.tolist(),
+                      "outcomes": outcomes,
                       "events_s": events, "periodicity": trial_periodicity,
                       "gates": gates.tolist(), "contacts": contacts.int().tolist()},
         "attribution": attributions,
@@ -222,9 +239,12 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     print(f"## Utilisation: {valid.sum()} steps of {len(types)} envs of the training env, {cfg.seconds:g} s, "
           f"levels {cfg.levels}, seed {cfg.seed}\n")
     print(utilisation_markdown(utilisation))
-    print(f"\n## Box trial: robot {chosen} of {cfg.box_envs}, {length * dt:.2f} s, base x up to "
-          f"{progress[chosen]:.2f} m (box {x0:g}-{x1:g} m); reached the box edge at "
-          f"{events['box edge']} s, its end at {events['box end']} s\n")
+    reached = ", ".join(f"{k} at {v:.2f} s" for k, v in events.items() if v is not None) or "never reached the box"
+    print(f"\n## Box trial ({100 * cfg.box_height:.0f} cm): robot {chosen} of {cfg.box_envs}, {length * dt:.2f} s, "
+          f"base x up to {progress[chosen]:.2f} m, a foot up to {float(foot_x.max()):.2f} m "
+          f"(box {x0:g}-{x1:g} m): {reached}; all four feet on top in {sum(o['reached_top'] for o in outcomes)}, "
+          f"success in {sum(o['success'] for o in outcomes)}, falls in {sum(o['fell'] for o in outcomes)} "
+          f"of {cfg.box_envs} trials\n")
     print(periodicity_markdown(trial_periodicity))
     p = rollout_periodicity
     if p["gait_period_steps"] is not None:

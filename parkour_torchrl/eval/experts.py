@@ -567,7 +567,9 @@ def record_rollout(
     Returns:
         Tensors with leading dims ``(steps, envs)``: ``gates`` (n), ``moe_inputs`` and
         ``inputs`` (with ``keep_inputs``), ``contacts`` (4, bool; leg order
-        ``go2.LEGS``), ``base_pos`` (3, world), ``valid`` (bool); and ``terrain_type``,
+        ``go2.LEGS``), ``base_pos`` (3, world), ``foot_pos`` (4, 3: the foot spheres'
+        centres, world), ``goal_index``, ``valid`` (bool), all after each step; ``fell``
+        ``(envs,)`` (the first episode ended by a termination); ``terrain_type``,
         ``terrain_row`` (lists over envs), ``dt``, ``steps``.
 
     Examples:
@@ -593,8 +595,7 @@ def record_rollout(
     base = parkour_base_env(env)
     reader = StateReader(base.indices, base.sim.qpos.device)
     n_env = base.num_envs
-    x_index = base.indices.base_qpos
-    contacts, positions, valid = [], [], []
+    contacts, positions, feet, goal_index, valid = [], [], [], [], []
     recorder = GateRecorder(module, layer, keep_inputs=keep_inputs)
     with contextlib.ExitStack() as stack:
         stack.enter_context(set_attribute([base], "curriculum_enabled", False))
@@ -612,6 +613,7 @@ def record_rollout(
                 set_noise_seed(env, seed)
         td = env.reset()
         ended = torch.zeros(n_env, dtype=torch.bool)
+        fell = torch.zeros(n_env, dtype=torch.bool)
         no_contact = torch.zeros(n_env, 4, dtype=torch.bool, device=base.sim.qpos.device)
         for _ in tqdm(range(steps), desc=desc, disable=not progress, leave=False):
             calls = len(recorder.gates)
@@ -624,14 +626,21 @@ def record_rollout(
             state = reader.read(base.sim)
             raw, _ = foot_contact(state.foot_force, no_contact)  # raw: this step's sensors alone
             contacts.append(raw.cpu())
-            positions.append(base.sim.qpos[:, x_index : x_index + 3].detach().cpu().clone())
-            ended = ended | td.get(("next", "done")).reshape(n_env).cpu()
+            positions.append(state.base_pos.detach().cpu().clone())
+            feet.append(state.foot_pos.detach().cpu().clone())
+            goal_index.append(base.goal_index.detach().cpu().clone())
+            done = td.get(("next", "done")).reshape(n_env).cpu()
+            fell |= ~ended & done & td.get(("next", "terminated")).reshape(n_env).cpu()
+            ended = ended | done
             td = step_mdp(td)
     out: dict[str, Any] = {
         "gates": torch.stack([g.reshape(n_env, -1).cpu() for g in recorder.gates]),
         "contacts": torch.stack(contacts),
         "base_pos": torch.stack(positions).float(),
+        "foot_pos": torch.stack(feet).float(),
+        "goal_index": torch.stack(goal_index),
         "valid": torch.stack(valid),
+        "fell": fell,
         "terrain_type": [base.terrain.col_types[c] for c in base.terrain_cols.tolist()],
         "terrain_row": base.terrain_levels.tolist(),
         "dt": float(base.dt),

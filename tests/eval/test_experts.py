@@ -225,6 +225,10 @@ def test_record_rollout_keeps_the_gates_the_policy_used_and_the_raw_foot_contact
     assert rec["gates"].shape == (12, 2, 16) and rec["inputs"].shape == (12, 2, layout.ACTOR_INPUT_DIM)
     assert rec["moe_inputs"].shape == (12, 2, 256) and rec["contacts"].dtype == torch.bool
     assert rec["terrain_type"] == ["box", "hurdle"] and rec["dt"] == pytest.approx(0.02) and rec["valid"].all()
+    assert rec["foot_pos"].shape == (12, 2, 4, 3) and rec["goal_index"].shape == (12, 2) and not rec["fell"].any()
+    # the feet hang below the base, about a leg's length down
+    drop = rec["base_pos"][..., None, 2] - rec["foot_pos"][..., 2]
+    assert ((drop > 0.1) & (drop < 0.45)).all()
     # the recorded inputs give the recorded gates again (to float rounding: other batch sizes)
     with torch.no_grad():
         replayed = teacher.actor.net.eval()(rec["inputs"].reshape(-1, layout.ACTOR_INPUT_DIM))[1]
@@ -245,6 +249,7 @@ def test_record_rollout_stops_counting_an_env_after_its_end(teacher):
     valid = rec["valid"]
     assert "inputs" not in rec and not valid.all() and valid[0].all()
     assert (valid.int().diff(dim=0) <= 0).all()  # a prefix per env
+    assert torch.equal(rec["fell"], ~valid[-1])  # ended by the tilt: a fall
 
 
 def test_record_rollout_refuses_a_policy_that_runs_the_moe_twice_a_step(teacher):

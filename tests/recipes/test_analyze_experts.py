@@ -36,6 +36,7 @@ def test_writes_the_figures_and_the_json_of_a_moe_checkpoint(moe_checkpoint, tmp
     assert list(saved["utilisation"]["by_group"]) == ["box", "step", "gap", "hurdle", "pads", "flat"]  # small.yaml
     trial = saved["box_trial"]
     assert trial["box_height"] == 0.32 and len(trial["gates"]) == trial["steps_plotted"] and len(trial["contacts"][0]) == 4
+    assert len(trial["outcomes"]) == 2 and not any(o["success"] for o in trial["outcomes"])  # 0.4 s: not over the box
     for data in ("box_trial", "training_env"):
         gate = saved["attribution"][data]["gate"]["by_component"]
         assert list(gate) == ["proprio", "heading", "perception_latent", "phys_latent", "robot_latent",
