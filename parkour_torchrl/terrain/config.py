@@ -407,8 +407,9 @@ def _with_legacy_parameters(init):
                     except TypeError as error:
                         raise ConfigError(f"TerrainConfig: {sorted(flat)} do not apply to"
                                           f" type_configs[{name!r}]: {error}") from None
-                else:
+                elif current is None or isinstance(current, Mapping):
                     configs[name] = {**(current or {}), **params}
+                # anything else is refused with its name by __post_init__
             kwargs["type_configs"] = configs
         init(self, *args, **kwargs)
 
