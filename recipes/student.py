@@ -4,6 +4,7 @@
     python recipes/student.py teacher=outputs/ppo_teacher/moe/<time>/checkpoints/last.pt
     python recipes/student.py teacher=<ckpt> env.num_envs=8 algo.max_iterations=2 seed=0 logger=csv   # smoke run
     python recipes/student.py resume=outputs/student/<time>/checkpoints/last.pt algo.max_iterations=200
+    torchrun --nproc_per_node=2 recipes/student.py teacher=<ckpt>    # 2 ranks, each its own env.num_envs camera envs
 
 As Extreme Parkour (EP, ``rsl_rl/runners/on_policy_runner.py``, ``learn_vision``): the
 student acts on the camera envs (noisy depth from the train-mode pipeline, noisy
@@ -18,10 +19,15 @@ weights, so that a resumed run needs no teacher file) and ``checkpoints/iter_<n>
 the CSV scalars, the W&B offline run and ``learning_curves.png``. Resume, Ctrl-C and bad
 input behave as in ``recipes/ppo_teacher.py``; a missing, corrupt or non-teacher
 teacher checkpoint is refused, naming it, before any env is built.
+
+Under ``torchrun`` each rank steps its own ``env.num_envs`` camera envs (per rank)
+from its own seed, the DAgger gradient is averaged over the ranks before its clip,
+and rank 0 alone logs, plots and checkpoints, as in ``recipes/ppo_teacher.py``.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -45,6 +51,7 @@ from parkour_torchrl.modules.student import (
 )
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.objectives import DAggerLoss, dagger_update
+from parkour_torchrl.objectives.update import gradient_step
 from parkour_torchrl.utils import (
     check_student_config,
     close_loggers,
@@ -66,6 +73,20 @@ from parkour_torchrl.utils import (
     stop_report,
     time_budget_spent,
 )
+from parkour_torchrl.utils.checkpoint import checkpoint_for_rank, rank_state
+from parkour_torchrl.utils.distributed import (
+    DEFAULT_TIMEOUT_S,
+    broadcast_module,
+    destroy_distributed,
+    gather_objects,
+    init_distributed,
+    main_rank_decides,
+    on_main_rank,
+    parameter_spread,
+    rank_seed,
+    reduce_metrics,
+)
+from parkour_torchrl.utils.runs import hydra_overrides_for_rank
 
 register_resolvers()  # conf/student.yaml's hydra.run.dir continues a resumed run in its folder
 
@@ -80,10 +101,31 @@ def teacher_of_student_checkpoint(checkpoint: dict[str, Any], path: str | Path) 
     return teacher
 
 
+def dagger_step(segment, loss: DAggerLoss, optimizer: torch.optim.Optimizer, *, max_grad_norm: float | None,
+                distributed: bool) -> dict[str, float]:
+    """:func:`~parkour_torchrl.objectives.dagger_update`, with the gradient averaged over the torchrun ranks before its clip.
+
+    dagger_update clips right after its backward pass, leaving no place for the
+    all-reduce, hence its three steps again here around
+    :func:`~parkour_torchrl.objectives.update.gradient_step` for a distributed run.
+    """
+    if not distributed:
+        return dagger_update(segment, loss, optimizer, max_grad_norm=max_grad_norm)
+    out = loss(segment)
+    total = sum(out.get(key) for key in loss.loss_keys)
+    (norm,) = gradient_step(total, [optimizer], max_grad_norm, distributed=True)
+    metrics = {key: float(value) for key, value in out.detach().items()}
+    metrics["loss"] = float(total.detach())
+    metrics["grad_norm"] = float(norm)
+    return metrics
+
+
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the DAgger student described by ``cfg``; returns the per-iteration metrics and how the run ended."""
     check_student_config(cfg)  # before anything is built
-    device = resolve_device(cfg.device)
+    distributed = cfg.get("distributed") or {}
+    ctx, device = init_distributed(resolve_device(cfg.device), distributed.get("timeout_s", DEFAULT_TIMEOUT_S))
+    verify_every = distributed.get("verify_every")
     run_dir = Path(run_dir)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
@@ -97,24 +139,34 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         if cfg.teacher != saved_teacher:
             raise ConfigError(f"teacher={cfg.teacher} but {cfg.resume} was distilled from {saved_teacher}, which "
                               f"it stores; a resumed run keeps its teacher (start a new run for another)")
-        if resume_is_complete(checkpoint, cfg.resume, algo.max_iterations):
+        checkpoint = checkpoint_for_rank(checkpoint, ctx.rank, ctx.world_size, path=cfg.resume)
+        if on_main_rank(lambda: resume_is_complete(checkpoint, cfg.resume, algo.max_iterations)):
+            destroy_distributed(ctx)
             return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
                     "stopped": "complete"}
-        print(prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
+        message = on_main_rank(lambda: prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
+        if ctx.is_main:
+            print(message)
         teacher = teacher_of_student_checkpoint(checkpoint, cfg.resume)
     else:
         # The teacher first: a missing, corrupt or non-teacher checkpoint fails before the (slow) env is built.
-        teacher_path = Path(cfg.teacher) if cfg.teacher else newest_teacher_checkpoint()
+        # Rank 0 picks the newest one, so that every rank distils the same teacher.
+        teacher_path = Path(cfg.teacher) if cfg.teacher else on_main_rank(newest_teacher_checkpoint)
         teacher = load_teacher_checkpoint(teacher_path)
         cfg.teacher = str(teacher_path)  # the saved config names the teacher actually used
-        print(f"teacher: {teacher_path} ({teacher.name})")
+        if ctx.is_main:
+            print(f"teacher: {teacher_path} ({teacher.name})")
     teacher = teacher.to(device)
     student = StudentModel.from_teacher(teacher, hidden_size=cfg.student.hidden_size,
                                         yaw_threshold=cfg.student.yaw_threshold)
+    broadcast_module(student)  # rank 0's initial weights on every rank (no-op alone)
+    seed = rank_seed(cfg.seed, ctx.rank)  # rank 0 (and a single process) keeps cfg.seed
+    if ctx.rank:
+        torch.manual_seed(seed)  # the rank's own draws
     env_kwargs = {k: v for k, v in cfg.env.items() if k != "name"}
     env = TransformedEnv(
-        ParkourEnv(device=device, seed=cfg.seed, **env_kwargs),
-        student_env_transforms(student, noise=cfg.noise, depth_mode=cfg.depth_mode, depth_seed=cfg.seed),
+        ParkourEnv(device=device, seed=seed, **env_kwargs),
+        student_env_transforms(student, noise=cfg.noise, depth_mode=cfg.depth_mode, depth_seed=seed),
     )
     labeler = make_teacher_labeler(teacher, physics=cfg.teacher_physics)
     loss = DAggerLoss(student.policy, labeler, action_coeff=algo.action_coeff, yaw_coeff=algo.yaw_coeff,
@@ -131,8 +183,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     plain_cfg = OmegaConf.to_container(cfg, resolve=True)
     teacher_extra = {"teacher_config": dict(teacher.config),
                      "teacher_model": {k: v.detach().cpu() for k, v in teacher.state_dict().items()}}
-    loggers = make_loggers(cfg.logger.kind, run_dir, exp_name=cfg.exp_name,
-                           wandb_mode=cfg.logger.mode, wandb_project=cfg.logger.project, config=plain_cfg)
+    loggers = make_loggers(cfg.logger.kind, run_dir, exp_name=cfg.exp_name, wandb_mode=cfg.logger.mode,
+                           wandb_project=cfg.logger.project, config=plain_cfg) if ctx.is_main else []
     history: list[dict[str, float]] = []
     ckpt_dir = run_dir / "checkpoints"
     stopped = "done"
@@ -144,30 +196,38 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     )
     if checkpoint is not None:  # after the collector's env reset (see restore_random_state)
         restore_random_state(checkpoint, env)
-    bar = tqdm(range(start, algo.max_iterations), desc="student", dynamic_ncols=True)
+    bar = tqdm(range(start, algo.max_iterations), desc="student", dynamic_ncols=True, disable=not ctx.is_main)
     try:
         t_start = t_collect = time.perf_counter()
         for it, batch in zip(bar, collector):
             collect_s = time.perf_counter() - t_collect
             t_train = time.perf_counter()
-            metrics = {f"train/{k}": v for k, v in dagger_update(
-                batch, loss, optimizers["dagger"], max_grad_norm=algo.max_grad_norm).items()}
+            metrics = {f"train/{k}": v for k, v in dagger_step(
+                batch, loss, optimizers["dagger"], max_grad_norm=algo.max_grad_norm,
+                distributed=ctx.enabled).items()}
             train_s = time.perf_counter() - t_train
             metrics.update(rollout_metrics(batch))
             metrics.update(curriculum_metrics(env))
             metrics["time/collect_steps_per_s"] = frames_per_batch / collect_s
             metrics["time/steps_per_s"] = frames_per_batch / (collect_s + train_s)
             metrics["time/train_s"] = train_s
-            metrics["time/env_steps"] = float(frames_per_batch * (it + 1))
+            metrics["time/env_steps"] = float(frames_per_batch * ctx.world_size * (it + 1))
+            if ctx.enabled:
+                # every rank's envs in the logged figures: means averaged, counts and steps/s summed
+                metrics = reduce_metrics(metrics)
+                if verify_every and (it + 1) % verify_every == 0:
+                    metrics["dist/parameter_spread"] = parameter_spread(student)
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(action=f"{metrics['train/loss_action']:.4f}", yaw=f"{metrics['train/loss_yaw']:.4f}",
                             steps_s=f"{metrics['time/steps_per_s']:.0f}")
 
-            ckpt = make_training_checkpoint(iteration=it, model=student, optimizers=optimizers,
-                                            config=plain_cfg, env=env, extra=teacher_extra)
-            save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
-            if time_budget_spent(t_start, algo.get("max_minutes")):
+            ranks = gather_objects(rank_state(env)) if ctx.enabled else None  # on rank 0; None elsewhere
+            if ctx.is_main:
+                ckpt = make_training_checkpoint(iteration=it, model=student, optimizers=optimizers,
+                                                config=plain_cfg, env=env, extra=teacher_extra, ranks=ranks)
+                save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
+            if main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes"))):  # one clock for all ranks
                 stopped = "time_limit"
                 break
             t_collect = time.perf_counter()
@@ -179,11 +239,13 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         collector.shutdown()
         close_loggers(loggers)
         env.close()
-        plot_run_curves(run_dir, cfg.exp_name, panels=STUDENT_PANELS,
-                                 title=f"DAgger student ({teacher.name} teacher)")
+        if ctx.is_main:
+            plot_run_curves(run_dir, cfg.exp_name, panels=STUDENT_PANELS,
+                            title=f"DAgger student ({teacher.name} teacher)")
+    destroy_distributed(ctx)
     report = stop_report("student", stopped, completed=start + len(history), this_run=len(history),
                          checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"))
-    if report:
+    if report and ctx.is_main:
         print(report)
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped,
             "teacher": cfg.teacher}
@@ -195,4 +257,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    sys.argv += hydra_overrides_for_rank()  # torchrun's ranks other than 0 make no run folder
     main()

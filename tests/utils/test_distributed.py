@@ -64,6 +64,23 @@ def _update_on_two_ranks(rank: int, data_file: str) -> dict:
     return {"state": model.state_dict(), "stats": stats, "spread": parameter_spread(model)}
 
 
+def _three_iterations_on_two_ranks(rank: int, data_file: str) -> list[float]:
+    """The spread of the parameters over the ranks after each of 3 updates of 2 epochs x 2 minibatches."""
+    data = torch.load(data_file, weights_only=False)
+    model = TeacherModel.from_config(data["config"])
+    model.load_state_dict(data["state"])
+    loss, optimizer, velocity = _loss_and_optimizers(model)
+    kl_lr = AdaptiveKLLearningRate(optimizer, distributed=True)
+    torch.manual_seed(rank_seed(0, rank))  # each rank its own minibatch draws, as in the recipe
+    share = data["batch"].shape[0] // WORLD
+    spreads = []
+    for _ in range(3):
+        ppo_update(data["batch"][rank * share:(rank + 1) * share].clone().reshape(-1), loss, optimizer, epochs=2,
+                   num_minibatches=2, kl_lr=kl_lr, extra_optimizers={"velocity": velocity}, distributed=True)
+        spreads.append(parameter_spread(model))
+    return spreads
+
+
 def _collectives(rank: int) -> dict:
     out = {}
     values = torch.arange(4.0) + 4 * rank  # the ranks hold 0..3 and 4..7
@@ -109,7 +126,8 @@ def _after_rank_1_died(rank: int) -> dict:
 
 def _worker(rank, store_file, tmp, data_file):
     _join(rank, store_file)
-    out = {"update": _update_on_two_ranks(rank, data_file), "collectives": _collectives(rank)}
+    out = {"update": _update_on_two_ranks(rank, data_file), "collectives": _collectives(rank),
+           "three_iterations": _three_iterations_on_two_ranks(rank, data_file)}
     torch.save(out, os.path.join(tmp, f"rank{rank}.pt"))  # before rank 1 dies
     out["died"] = _after_rank_1_died(rank)
     torch.save(out, os.path.join(tmp, f"rank{rank}.pt"))
@@ -144,6 +162,11 @@ def test_two_ranks_take_the_update_of_one_process_on_their_concatenated_batch(tw
     assert moved > 1e-5  # the update did move the weights, so the comparison above is not vacuous
     assert ranks[0]["stats"]["lr"] == ranks[1]["stats"]["lr"] == pytest.approx(stats["lr"])
     assert ranks[0]["stats"]["grad_norm"] == pytest.approx(stats["grad_norm"], rel=1e-4)
+
+
+def test_parameters_stay_identical_over_three_updates_of_other_minibatches_per_rank(two_ranks):
+    for out in two_ranks[2]:
+        assert out["three_iterations"] == [0.0, 0.0, 0.0]
 
 
 def test_collectives_agree_on_every_rank(two_ranks):
