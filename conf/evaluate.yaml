@@ -17,7 +17,7 @@ per_tile: 4           # parkour: envs on every (terrain type, difficulty row) ti
 # box: the paper's box test on make_box_course(box_height), the run's randomisation
 trials: 20            # trials, one env each
 box_height: 0.32      # m (paper: 32 cm)
-box_time_limit: 20.0  # s to get on top, down the far side and to the final goal
+box_time_limit: 30.0  # s to get on top, down the far side and to the final goal, 6.5 m from the spawn (at the slowest command, 0.3 m/s, 21.7 s)
 disable_noise: false  # false: the deployment's observation noise and contact flips on (as on the robot); true: noise-free
 video: false          # box_trial.mp4: the first policy's first trial, chase camera (MUJOCO_GL=egl); or --video
 video_size: [480, 360]  # the camera frame (the depth image and MoE gates are drawn beside it)

@@ -52,6 +52,7 @@ from parkour_torchrl.robots import go2
 from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 
 __all__ = [
+    "BOX_TIME_LIMIT_S",
     "FACE_MARGIN",
     "LIFT_MARGIN",
     "TOP_MARGIN",
@@ -74,6 +75,10 @@ LIFT_MARGIN: float = 0.02
 #: A foot centre no more than this far (m) below resting on the box's top is on top
 #: (feet sink a few mm into the contact; a foot over the box's edge tilts).
 TOP_MARGIN: float = 0.02
+#: The default time limit of a trial (s): the course runs 6.5 m from the spawn point to
+#: the final goal, which the slowest command of the default randomisation (0.3 m/s)
+#: covers in 21.7 s on flat ground, so EP's 20 s episode would fail a perfect policy.
+BOX_TIME_LIMIT_S: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -227,7 +232,7 @@ def success_interval(successes: int, trials: int, confidence: float = 0.95) -> t
 
 
 def box_env_kwargs(env_kwargs: Mapping[str, Any], *, height: float = 0.32, trials: int = 20,
-                   time_limit: float = go2.EPISODE_LENGTH_S) -> dict[str, Any]:
+                   time_limit: float = BOX_TIME_LIMIT_S) -> dict[str, Any]:
     """``ParkourEnv`` keyword arguments for ``trials`` box trials, from a training env's (:func:`training_env_kwargs`).
 
     The terrain becomes :func:`~parkour_torchrl.terrain.make_box_course` of ``height``
@@ -242,7 +247,7 @@ def box_env_kwargs(env_kwargs: Mapping[str, Any], *, height: float = 0.32, trial
         >>> kwargs = box_env_kwargs({"num_envs": 128, "terrain": {"num_rows": 4}, "episode_length_s": 10.0,
         ...                          "randomization": {"friction": [0.6, 2.0]}}, height=0.1, trials=4)
         >>> kwargs["num_envs"], kwargs["terrain"].box_height, kwargs["episode_length_s"], kwargs["randomization"]
-        (4, 0.1, 20.0, {'friction': [0.6, 2.0]})
+        (4, 0.1, 30.0, {'friction': [0.6, 2.0]})
     """
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
@@ -263,7 +268,7 @@ def run_box_benchmark(
     env: EnvBase | Callable[[], EnvBase],
     policy: Callable[[TensorDictBase], TensorDictBase],
     *,
-    time_limit: float = go2.EPISODE_LENGTH_S,
+    time_limit: float = BOX_TIME_LIMIT_S,
     seed: int = 0,
     noise: bool = True,
     progress: bool = False,
