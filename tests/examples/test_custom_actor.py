@@ -103,7 +103,7 @@ def test_the_student_copies_the_network_and_distils_its_aux_loss(example, traine
     loss = DAggerLoss(student.policy, model.policy)
     assert loss.loss_keys == ["loss_action", "loss_yaw", "loss_action_l2"]
     out = loss(td)
-    assert float(out["loss_action_l2"]) > 0
+    assert float(out["loss_action_l2"].detach()) > 0
     path = save_checkpoint(make_training_checkpoint(iteration=0, model=student, optimizers={}), tmp_path / "s.pt")
     again = StudentModel.from_checkpoint(path, actor=example.ResidualMLPWithActionPenalty())
     assert again.load_state_dict(student.state_dict()) is not None
