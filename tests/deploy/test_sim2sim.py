@@ -1,0 +1,166 @@
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import step_mdp
+
+from parkour_torchrl.deploy import StudentDeployPolicy, export_policy
+from parkour_torchrl.deploy.sim2sim import (
+    DepthRenderer,
+    Sim2SimConfig,
+    deploy_scene,
+    env_box_trials,
+    main,
+    parse_options,
+    run_sim2sim,
+    run_trial,
+)
+from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.envs.state import yaw_to_quat
+from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.modules.student import StudentModel, student_env_transforms
+from parkour_torchrl.modules.teacher import TeacherModel
+from parkour_torchrl.robots import go2
+from parkour_torchrl.terrain import make_box_course
+
+NOMINAL = {"friction": (1.0, 1.0), "com_offset": (0.0, 0.0), "added_mass": (0.0, 0.0), "kp_strength": (1.0, 1.0),
+           "kd_strength": (1.0, 1.0), "command_vel": (0.5, 0.5), "push_interval_s": None}
+
+
+@pytest.fixture(scope="module")
+def scene():
+    course = make_box_course(0.32)
+    model = deploy_scene(course)
+    renderer = DepthRenderer(model)
+    yield course, model, renderer
+    renderer.close()
+
+
+@pytest.fixture(scope="module")
+def small_student():
+    torch.manual_seed(0)
+    return StudentModel.from_teacher(TeacherModel("mlp_small")).deploy()
+
+
+def test_renderer_depth_equals_the_envs_ray_cast_camera(scene):
+    course, model, renderer = scene
+    base = ParkourEnv(1, terrain=course, depth_camera={"randomize": False}, reset_joint_noise=None, num_threads=1,
+                      seed=0)
+    data = mujoco.MjData(model)
+    # at the spawn point, and close to the box, turned and tilted
+    poses = [(1.0, 2.0, 0.42, 0.0, 0.0), (2.0, 1.8, 0.30, 0.4, 0.15), (1.7, 2.3, 0.35, -0.3, -0.1)]
+    for x, y, z, yaw, pitch in poses:
+        quat = _yaw_pitch_quat(yaw, pitch)
+        base.sim.qpos[0, :7] = torch.tensor([x, y, z, *quat], dtype=torch.float64)
+        data.qpos[:] = base.sim.qpos[0].numpy()
+        mujoco.mj_forward(model, data)
+        rendered = renderer(data)
+        cast = base.depth_camera.render()[0, 0].numpy()
+        difference = np.abs(rendered - cast)
+        assert (cast < 2.9).mean() > 0.3  # the ground and the box are in view, not only the far clip
+        assert np.percentile(difference, 99.5) < 1e-3 and difference.mean() < 1e-3
+
+
+def _yaw_pitch_quat(yaw, pitch):
+    q_yaw = yaw_to_quat(torch.tensor(yaw, dtype=torch.float64)).numpy()
+    q_pitch = np.array([math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0])
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, q_yaw, q_pitch)
+    return out
+
+
+def test_sim2sim_trial_follows_the_env_step_by_step(scene, small_student):
+    # the same start (no joint noise, no yaw), the env's eager policy on its ray-cast camera
+    # against the deploy module on the Renderer's depth and the raw-MjData observations
+    course, model, renderer = scene
+    base = ParkourEnv(1, terrain=course, randomization=NOMINAL, curriculum=False, reset_joint_noise=None,
+                      depth_camera={"randomize": False}, num_threads=1, seed=0)
+    env = TransformedEnv(base, student_env_transforms(small_student, noise=False, depth_mode="deploy"))
+    td = env.reset()
+    env_actions, env_base = [], []
+    with torch.no_grad():
+        for _ in range(20):
+            td = small_student.policy(td)
+            env_actions.append(td["action"][0].clamp(-go2.ACTION_CLIP, go2.ACTION_CLIP))
+            td = env.step(td)
+            env_base.append(base.sim.qpos[0, :3].clone())
+            td = step_mdp(td)
+    policy = StudentDeployPolicy(small_student)
+    actions = []
+
+    def recording_policy(*inputs):
+        outputs = policy(*inputs)
+        actions.append(outputs[1][0])
+        return outputs
+
+    config = Sim2SimConfig(trials=1, seconds=0.4, reset_joint_noise=(0.0, 0.0), spawn_yaw_range=0.0)
+    with torch.no_grad():
+        record = run_trial(recording_policy, model, course, renderer, config, seed=0)
+    assert len(actions) == 20
+    assert max(float((a - b).abs().max()) for a, b in zip(actions, env_actions)) < 1e-4
+    assert float((record.base_pos.double() - torch.stack(env_base)).abs().max()) < 1e-4
+
+
+def test_a_nan_from_the_policy_stops_the_trial_and_holds_the_default_pose(scene):
+    course, model, renderer = scene
+
+    def broken(proprio, history, depth, state):
+        nan = torch.full((1, 12), float("nan"))
+        return nan, nan, torch.zeros(1, 2), state
+
+    record = run_trial(broken, model, course, renderer, Sim2SimConfig(trials=1, seconds=1.0), seed=0)
+    assert record.fell and record.safety_stop["reason"] == "NaN in the policy's output"
+    assert record.safety_stop["held_upright"]  # it stood in the default pose
+
+
+def test_roll_or_pitch_beyond_the_limit_stops_the_trial(scene, small_student):
+    course, model, renderer = scene
+    config = Sim2SimConfig(trials=1, seconds=2.0, safety_roll=0.002, safety_pitch=0.002, hold_seconds=0.5)
+    with torch.no_grad():
+        record = run_trial(StudentDeployPolicy(small_student), model, course, renderer, config, seed=1)
+    assert record.fell and record.safety_stop is not None
+    assert record.safety_stop["reason"].split()[0] in ("roll", "pitch")
+    assert record.base_pos.shape[0] == record.safety_stop["step"] < config.max_steps
+
+
+def test_sim2sim_and_env_report_the_box_figures(small_student):
+    config = Sim2SimConfig(trials=2, seconds=0.3)
+    with torch.no_grad():
+        sim = run_sim2sim(StudentDeployPolicy(small_student), config)
+    env = env_box_trials(small_student, config)
+    for report in (sim, env):
+        assert report["trials"] == 2 and len(report["per_trial"]) == 2
+        assert report["success_rate"] == 0.0 and report["mean_time"] == pytest.approx(0.3)
+        assert report["success_interval"][0] == 0.0 and 0 < report["success_interval"][1] < 1
+
+
+def test_command_line_runs_an_artifact_and_writes_the_report(small_student, tmp_path, capsys):
+    artifact = export_policy(StudentDeployPolicy(small_student), "torchscript", tmp_path / "student.pt")
+    out = tmp_path / "report.json"
+    assert main([f"artifact={artifact}", "trials=1", "seconds=0.2", f"out={out}"]) == 0
+    assert "success rate" in capsys.readouterr().out
+    report = json.loads(out.read_text())
+    assert report["config"]["trials"] == 1 and list(report["results"]) == ["sim2sim (torchscript)"]
+
+
+def test_bad_command_lines_are_one_line_errors(tmp_path, capsys):
+    for argv, message in ((["artifact=x.pt", "trails=3"], "unknown option 'trails'; allowed: artifact"),
+                          (["trials=3"], "artifact must be given"),
+                          ([f"artifact={tmp_path}/missing.pt"], "no such file"),
+                          (["artifact=x.pt", "trials=0"], "trials must be an integer >= 1, got 0")):
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("sim2sim: error: ") and message in err and "\n" not in err
+    teacher = export_policy(__import__("parkour_torchrl.deploy", fromlist=["TeacherDeployPolicy"])
+                            .TeacherDeployPolicy(TeacherModel("mlp_small").eval()), "torchscript", tmp_path / "t.pt")
+    with pytest.raises(SystemExit):
+        main([f"artifact={teacher}"])
+    assert "is a teacher artifact" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="reset_joint_noise"):
+        parse_options(["artifact=a.pt", "reset_joint_noise=[1, 0]"])
