@@ -50,3 +50,11 @@ def test_accepts_tensor_kl():
 def test_bad_settings_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
         AdaptiveKLLearningRate(_opt(), **kwargs)
+
+
+def test_distributed_alone_moves_as_the_single_process_rule():
+    # without a process group the KL average over "all ranks" is this rank's own KL
+    plain, dist = AdaptiveKLLearningRate(_opt()), AdaptiveKLLearningRate(_opt(), distributed=True)
+    for kl in (0.05, 0.001, 0.0, torch.tensor(0.03)):
+        assert dist.step(kl) == plain.step(kl)
+    assert dist.distributed and not plain.distributed

@@ -161,3 +161,31 @@ def test_ppo_update_matches_a_plain_reference_loop(moe_batch, iteration):
     for name, value in ref_stats.items():
         assert stats[name] == pytest.approx(value, rel=1e-5, abs=1e-8), name
     assert set(stats) == set(ref_stats) | {"lr", "first_mean_ratio", "first_max_ratio"}
+
+
+def test_distributed_without_a_process_group_is_the_single_process_update(mlp_batch):
+    # A one-process run (no torchrun) passes distributed=False; a library user who
+    # passes True without a process group must get the same update, bitwise.
+    results = []
+    for distributed in (False, True):
+        model, batch = mlp_batch
+        model = type(model).from_config(model.config)
+        model.load_state_dict(mlp_batch[0].state_dict())
+        loss = TeacherPPOLoss(model.policy, model.critic, history_encoder=model.history_encoder,
+                              velocity_estimator=model.velocity_estimator)
+        opt = torch.optim.Adam(model.actor_critic_parameters(), lr=2e-4)
+        torch.manual_seed(0)
+        ppo_update(batch.reshape(-1).clone(), loss, opt, epochs=2, num_minibatches=2,
+                   kl_lr=AdaptiveKLLearningRate(opt, distributed=distributed), distributed=distributed)
+        results.append(model.state_dict())
+    for name in results[0]:
+        assert torch.equal(results[0][name], results[1][name]), name
+
+
+def test_distributed_update_refuses_a_per_rank_learning_rate(mlp_batch):
+    model, batch = mlp_batch
+    loss = TeacherPPOLoss(model.policy, model.critic, history_encoder=model.history_encoder,
+                          velocity_estimator=model.velocity_estimator)
+    opt = torch.optim.Adam(model.actor_critic_parameters(), lr=2e-4)
+    with pytest.raises(ValueError, match=r"needs AdaptiveKLLearningRate\(..., distributed=True\)"):
+        ppo_update(batch.reshape(-1).clone(), loss, opt, kl_lr=AdaptiveKLLearningRate(opt), distributed=True)

@@ -26,3 +26,33 @@ def test_stop_report_names_the_command_that_continues_the_run():
 def test_time_budget_spent():
     assert not time_budget_spent(0.0, None)
     assert time_budget_spent(0.0, 1e-9)
+
+
+def test_ranks_other_than_0_get_no_run_folder_of_their_own():
+    from parkour_torchrl.utils.runs import hydra_overrides_for_rank
+
+    assert hydra_overrides_for_rank({}) == [] and hydra_overrides_for_rank({"RANK": "0", "WORLD_SIZE": "4"}) == []
+    overrides = hydra_overrides_for_rank({"RANK": "3", "WORLD_SIZE": "4"})
+    assert "hydra.output_subdir=null" in overrides
+    scratch = Path(next(o for o in overrides if o.startswith("hydra.run.dir=")).partition("=")[2])
+    assert scratch.is_dir() and "rank3" in scratch.name
+
+
+def test_a_failed_collective_is_one_line_and_exit_status_1(capsys, monkeypatch):
+    import pytest
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    from parkour_torchrl.utils.distributed import DistributedError
+    from parkour_torchrl.utils.runs import run_recipe
+
+    def train(cfg, run_dir):
+        raise DistributedError("rank 1 of 2: all-reduce of the gradients failed (Connection closed by peer)")
+
+    fake = OmegaConf.create({"overrides": {"task": []}, "runtime": {"choices": {}, "output_dir": "."}})
+    monkeypatch.setattr(HydraConfig, "get", staticmethod(lambda: fake))
+    with pytest.raises(SystemExit) as exit_info:
+        run_recipe("ppo_teacher", train, OmegaConf.create({"resume": None}))
+    assert exit_info.value.code == 1
+    assert capsys.readouterr().err == ("ppo_teacher: error: rank 1 of 2: all-reduce of the gradients failed "
+                                       "(Connection closed by peer)\n")
