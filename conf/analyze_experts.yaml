@@ -1,9 +1,9 @@
-# Expert analysis of a MoE teacher checkpoint (paper Sec. IV, Fig. 4):
+# Expert analysis of a MoE teacher or student checkpoint (paper Sec. IV, Fig. 4):
 #   python recipes/analyze_experts.py checkpoint=outputs/ppo_teacher/moe/<time>/checkpoints/last.pt
 # Utilisation per expert on the checkpoint's own training env (its saved config.env), the
 # gates along a box trial with the feet's contact phases, and the gradient of each
 # expert's gate with respect to each component of the 591-wide actor input.
-checkpoint: null          # required: a checkpoint of recipes/ppo_teacher.py model=moe
+checkpoint: null          # required: a checkpoint of recipes/ppo_teacher.py model=moe, or of its student
 seconds: 10.0             # rollout on the training env (s), one episode per env, deterministic actions
 num_envs: null            # null: the training env's env.num_envs
 levels: initial           # initial: the env's own initial rows; spread: every row of each column

@@ -1,7 +1,12 @@
-"""Expert analysis of a MoE teacher checkpoint: utilisation, gates along a box trial, gradient attribution.
+"""Expert analysis of a MoE checkpoint (teacher or student): utilisation, gates along a box trial, gradient attribution.
 
     python recipes/analyze_experts.py checkpoint=outputs/ppo_teacher/moe/<time>/checkpoints/last.pt
     python recipes/analyze_experts.py checkpoint=<path> num_envs=64 seconds=5 box_height=0.24 levels=spread
+    python recipes/analyze_experts.py checkpoint=outputs/student/<time>/checkpoints/last.pt
+
+A student checkpoint (``recipes/student.py``) is analysed on its camera env with the
+deploy-mode depth pipeline, as ``recipes/evaluate.py`` runs it: its perception latent
+is the depth latent.
 
 The paper's analysis of its MoE actor (Sec. IV, Fig. 4), on the checkpoint's own
 training env (its saved ``config.env``) and on the 32 cm box course
@@ -56,6 +61,7 @@ from parkour_torchrl.eval.experts import (
 )
 from parkour_torchrl.eval.box_benchmark import FACE_MARGIN, box_trial_outcome
 from parkour_torchrl.eval.locomotion import LEVELS, spread_levels, training_env_kwargs
+from parkour_torchrl.modules.student import StudentModel, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
 from parkour_torchrl.terrain import NUM_GOALS, make_box_course
 from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
@@ -98,20 +104,27 @@ def check_options(overrides: list[str], allowed: list[str]) -> None:
             raise ConfigError(f"unknown option {key!r} (in {override!r}); allowed: {', '.join(allowed)}")
 
 
-def _load_moe_teacher(path: str, device: torch.device) -> tuple[dict, TeacherModel, torch.nn.Module]:
+def _load_moe_policy(path: str, device: torch.device, noise: bool, seed: int) -> tuple[dict, Any, torch.nn.Module, Any]:
+    """The checkpoint, its model (a teacher or a student), the actor network holding the MoE, its env transforms."""
     checkpoint = load_checkpoint(path)
-    model_config = checkpoint.get("model_config") or {}
-    if model_config.get("kind") == "student":
-        raise ConfigError(f"checkpoint {path} is a student's; the expert analysis takes a teacher checkpoint "
-                          "(recipes/ppo_teacher.py model=moe)")
-    model = TeacherModel.from_checkpoint(path, map_location=device)
+    if (checkpoint.get("model_config") or {}).get("kind") == "student":
+        model = StudentModel.from_checkpoint(path, map_location=device)
+
+        def transforms() -> Any:  # the robot's depth: the deploy pipeline (as recipes/evaluate.py)
+            return student_env_transforms(model, noise=noise, depth_mode="deploy", depth_seed=seed)
+    else:
+        model = TeacherModel.from_checkpoint(path, map_location=device)
+
+        def transforms() -> Any:
+            return teacher_env_transforms(noise=noise)
     actor_net = getattr(model.actor, "net", model.actor)
     try:
         find_sparse_moe(actor_net)
     except ConfigError:
         raise ConfigError(f"checkpoint {path} holds a {model.name!r} actor without a SparseMoE; the expert "
-                          "analysis needs a MoE actor (a checkpoint of recipes/ppo_teacher.py model=moe)") from None
-    return checkpoint, model, actor_net
+                          "analysis needs a MoE actor (a checkpoint of recipes/ppo_teacher.py model=moe, "
+                          "or of its student)") from None
+    return checkpoint, model, actor_net, transforms
 
 
 def _first_time(reached: torch.Tensor, dt: float) -> float | None:
@@ -127,7 +140,8 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         torch.set_num_threads(cfg.torch_threads)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    checkpoint, model, actor_net = _load_moe_teacher(cfg.checkpoint, device)
+    checkpoint, model, actor_net, transforms = _load_moe_policy(cfg.checkpoint, device, cfg.noise, cfg.seed)
+    kind = "student" if isinstance(model, StudentModel) else "teacher"
     _, moe = find_sparse_moe(actor_net)
     env_kwargs = training_env_kwargs(checkpoint, path=cfg.checkpoint)
     if cfg.num_envs is not None:
@@ -138,7 +152,7 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
     def make_env(**overrides: Any) -> TransformedEnv:
         return TransformedEnv(ParkourEnv(device=device, seed=cfg.seed, **{**env_kwargs, **overrides}),
-                              teacher_env_transforms(noise=cfg.noise))
+                              transforms())
 
     # --- utilisation on the training env
     env = make_env()
@@ -202,7 +216,8 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
     # --- figures, JSON, summary
     iteration = checkpoint.get("iteration")
-    name = f"{model.name} after {'?' if iteration is None else iteration + 1} iterations"
+    name = f"{'student of a ' if kind == 'student' else ''}{model.name} after " \
+           f"{'?' if iteration is None else iteration + 1} iterations"
     figures = {
         "utilisation": plot_utilisation(utilisation, run_dir / "utilisation.png",
                                         title=f"{name}: expert utilisation, {valid.sum()} steps of "
@@ -217,7 +232,7 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             {t: a[t]["by_component"] for t in ("gate", "prob")}, run_dir / file,
             title=f"{name}: gate attribution, {a['num_tokens']} steps of the {label.replace('_', ' ')}")
     report = {
-        "checkpoint": str(Path(cfg.checkpoint).resolve()), "iteration": iteration, "model": model.name,
+        "checkpoint": str(Path(cfg.checkpoint).resolve()), "iteration": iteration, "model": model.name, "kind": kind,
         "num_experts": moe.num_experts, "top_k": moe.top_k, "dt": dt,
         "config": OmegaConf.to_container(cfg, resolve=True),
         "utilisation": utilisation,

@@ -96,3 +96,14 @@ def test_check_options_lets_hydras_own_settings_and_flags_through():
     recipe.check_options(["seconds=1", "hydra.run.dir=/tmp/x", "+hydra/job_logging=none", "--cfg", "job"], allowed)
     with pytest.raises(ConfigError, match=r"^unknown option 'extra' \(in '\+extra=1'\); allowed: checkpoint, seconds$"):
         recipe.check_options(["+extra=1"], allowed)
+
+
+@pytest.mark.slow
+def test_a_student_checkpoint_is_analysed_on_its_camera_env(moe_checkpoint, tmp_path):
+    student_tiny = ["env.num_envs=4", "algo.steps_per_env=6", "student.hidden_size=32", "seed=0", "logger=csv",
+                    "algo.max_iterations=1"]
+    load_recipe("student").train(compose_config("student", f"teacher={moe_checkpoint}", *student_tiny), tmp_path / "s")
+    report = recipe.analyze(_cfg(f"checkpoint={tmp_path / 's' / 'checkpoints' / 'last.pt'}", *SMALL), tmp_path / "run")
+    assert report["kind"] == "student" and report["model"] == "moe"
+    assert sum(report["utilisation"]["overall"]["selection_rate"]) == pytest.approx(4.0)
+    assert (tmp_path / "run" / "gate_series.png").exists()
