@@ -298,7 +298,8 @@ def run_box_benchmark(
     Returns:
         A JSON-ready dict: ``box_height``, ``box_extent``, ``time_limit``, ``seed``,
         ``noise``, ``trials`` (one :class:`BoxTrialResult` as a dict each, with its
-        ``forward_distance`` and ``goals_reached``) and :func:`summarize_box` of them.
+        ``forward_distance``, ``goals_reached`` and ``past_box``: the base ended beyond
+        the box's far edge, over the box or around it) and :func:`summarize_box` of them.
 
     Raises:
         ConfigError: the env's terrain is not a box course.
@@ -341,13 +342,18 @@ def run_box_benchmark(
                                     fell=per_env["fell"][i], final_goal_reached=per_env["goals_reached"][i] >= NUM_GOALS,
                                     dt=dt, time_limit=result["seconds"])
         trials.append({**asdict(outcome), "forward_distance": per_env["forward_distance"][i],
-                       "goals_reached": per_env["goals_reached"][i]})
+                       "goals_reached": per_env["goals_reached"][i],
+                       # the base ended beyond the box's far edge: over it, or around it without getting on top
+                       "past_box": bool(base[i, steps - 1, 0] > box.box_extent[1])})
     return {"box_height": box.box_height, "box_extent": list(box.box_extent), "time_limit": result["seconds"],
             "seed": seed, "noise": noise, "dt": dt, "trials": trials, "summary": summarize_box(trials)}
 
 
 def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> dict[str, Any]:
     """Success rate with its Wilson interval, falls, the share that got on top, mean scrambling time.
+
+    With :func:`run_box_benchmark`'s trials also the share that ended past the box
+    (``past_box_fraction``) and the mean forward distance.
 
     Args:
         trials: :class:`BoxTrialResult` dicts (``run_box_benchmark(...)["trials"]``).
@@ -365,7 +371,7 @@ def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> 
         raise ValueError("summarize_box needs at least one trial")
     successes = sum(bool(t["success"]) for t in trials)
     scrambles = [t["scrambling_time"] for t in trials if t["scrambling_time"] is not None]
-    return {
+    out = {
         "trials": n, "successes": successes, "success_rate": successes / n, "confidence": confidence,
         "interval": list(success_interval(successes, n, confidence)),
         "fall_fraction": sum(bool(t["fell"]) for t in trials) / n,
@@ -374,6 +380,10 @@ def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> 
         "scrambling_time": sum(scrambles) / len(scrambles) if scrambles else None,
         "mean_time": sum(t["time"] for t in trials) / n,
     }
+    if all("past_box" in t for t in trials):  # run_box_benchmark's trials; box_trial_outcome's lack them
+        out["past_box_fraction"] = sum(bool(t["past_box"]) for t in trials) / n
+        out["forward_distance"] = sum(t["forward_distance"] for t in trials) / n
+    return out
 
 
 def box_table(results: Mapping[str, Mapping[str, Any]]) -> str:
@@ -382,19 +392,22 @@ def box_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     Examples:
         >>> t = [{"success": False, "fell": False, "reached_top": False, "scrambling_time": None, "time": 20.0}]
         >>> print(box_table({"zero actions": {"box_height": 0.32, "noise": True, "summary": summarize_box(t)}}))
-        | actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) |
-        |---|---:|---|---:|---:|---|---:|---:|---:|
-        | zero actions | 0.32 | on | 1 | 0% | 0-79% | 0% | 0% | - |
+        | actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) | past the box | forward (m) |
+        |---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|
+        | zero actions | 0.32 | on | 1 | 0% | 0-79% | 0% | 0% | - | - | - |
     """
-    lines = ["| actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) |",
-             "|---|---:|---|---:|---:|---|---:|---:|---:|"]
+    lines = ["| actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) "
+             "| past the box | forward (m) |",
+             "|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|"]
     for label, result in results.items():
         m = result["summary"]
         low, high = m["interval"]
         scramble = "-" if m["scrambling_time"] is None else f"{m['scrambling_time']:.2f}"
         lines.append(f"| {label} | {result['box_height']:.2f} | {'on' if result['noise'] else 'off'} | {m['trials']} | "
                      f"{100 * m['success_rate']:.0f}% | {100 * low:.0f}-{100 * high:.0f}% | "
-                     f"{100 * m['reached_top_fraction']:.0f}% | {100 * m['fall_fraction']:.0f}% | {scramble} |")
+                     f"{100 * m['reached_top_fraction']:.0f}% | {100 * m['fall_fraction']:.0f}% | {scramble} | "
+                     + (f"{100 * m['past_box_fraction']:.0f}% | {m['forward_distance']:.2f} |" if "past_box_fraction" in m
+                        else "- | - |"))
     return "\n".join(lines)
 
 

@@ -52,7 +52,7 @@ def test_a_policy_without_gates_or_depth_gives_the_bare_frame_and_every_skips_st
 
 def test_the_depth_image_is_drawn_at_the_frame_height(tmp_path):
     env = _box_env()
-    td = env.reset()
+    env.reset()
     base = env.base_env
     from parkour_torchrl.envs.observations import foot_contact
     from parkour_torchrl.envs.state import StateReader

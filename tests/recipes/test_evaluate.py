@@ -102,8 +102,8 @@ def test_a_weights_only_copy_evaluates_as_the_full_checkpoint(checkpoint, tmp_pa
 
 
 def test_the_parkour_and_box_suites_report_per_tile_and_per_trial_and_draw_their_plots(checkpoint, tmp_path, capsys):
-    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[parkour,box]", "seconds=0.4", "per_tile=1",
-               "trials=3", "box_time_limit=0.5", "box_height=0.1")
+    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[parkour,box]", "seconds=0.2", "per_tile=1",
+               "trials=3", "box_time_limit=0.3", "box_height=0.1")
     report = evaluate_recipe.evaluate(cfg, tmp_path)
     assert "locomotion" not in report and not (tmp_path / "locomotion.json").exists()
     parkour = report["parkour"]["results"]
@@ -120,6 +120,7 @@ def test_the_parkour_and_box_suites_report_per_tile_and_per_trial_and_draw_their
     assert (tmp_path / "parkour.png").stat().st_size > 0 and (tmp_path / "box.png").stat().st_size > 0
     out = capsys.readouterr().out
     assert "| gap | 2 | policy | 1 |" in out and "| zero actions | 0.10 | on | 3 | 0% |" in out
+    assert not any(t["past_box"] for t in box["zero actions"]["trials"])
 
 
 def test_video_writes_an_mp4_of_the_first_box_trial(checkpoint, tmp_path):
