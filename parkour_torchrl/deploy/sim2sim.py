@@ -32,6 +32,7 @@ import dataclasses
 import json
 import math
 import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -213,6 +214,7 @@ class TrialRecord:
         safety_stop: ``{"step", "time", "reason"}`` when the safety stop fired, and
             ``"held_upright"``: roll and pitch back within limits after the hold.
         recorded_inputs: the policy's input tuples of the first steps (when asked).
+        policy_seconds: wall-clock time of each policy call (s).
     """
 
     base_pos: torch.Tensor
@@ -225,6 +227,7 @@ class TrialRecord:
     spawn: torch.Tensor
     safety_stop: dict[str, Any] | None = None
     recorded_inputs: list[tuple[torch.Tensor, ...]] = field(default_factory=list)
+    policy_seconds: list[float] = field(default_factory=list)
 
 
 def _place(model: mujoco.MjModel, data: mujoco.MjData, indices: Go2Indices, spawn: torch.Tensor, yaw: float,
@@ -289,11 +292,14 @@ def run_trial(
     fell = finished = False
     stop = None
     recorded: list[tuple[torch.Tensor, ...]] = []
+    policy_seconds: list[float] = []
     for step in range(1, config.max_steps + 1):
         inputs = (proprio[None], history[None], image, state)
         if len(recorded) < record_steps:
             recorded.append(tuple(t.clone() for t in inputs))
+        started = time.perf_counter()
         target, action, yaw_estimate, state = policy(*inputs)
+        policy_seconds.append(time.perf_counter() - started)
         if not DeployObservations.finite(target, action, yaw_estimate, state):
             stop = {"step": step, "time": step * go2.POLICY_DT, "reason": "NaN in the policy's output"}
             break
@@ -334,7 +340,8 @@ def run_trial(
         base_pos=torch.stack(trace["base"]).float(), foot_pos=torch.stack(trace["feet"]).float(),
         foot_contact=torch.stack(trace["contact"]), yaw_error=torch.tensor(trace["yaw_error"]),
         fell=fell, final_goal_reached=observations.goals_passed >= course.goals.shape[2],
-        goals_passed=observations.goals_passed, spawn=spawn.float(), safety_stop=stop, recorded_inputs=recorded)
+        goals_passed=observations.goals_passed, spawn=spawn.float(), safety_stop=stop, recorded_inputs=recorded,
+        policy_seconds=policy_seconds)
 
 
 def _hold_default_pose(model: mujoco.MjModel, data: mujoco.MjData, indices: Go2Indices, config: Sim2SimConfig) -> bool:
@@ -359,7 +366,8 @@ def summarize_trials(course: BoxCourse, records: Sequence[TrialRecord], config: 
     ``reached_top_rate``, ``fall_rate``, ``mean_scrambling_time`` (s, over the trials
     that reached the top; ``None`` if none did), ``mean_time`` (s), ``mean_forward_distance``
     (m: the base's furthest x past its spawn), ``mean_goals_passed``, ``safety_stops``,
-    ``mean_yaw_error`` (rad) and ``per_trial``.
+    ``mean_yaw_error`` (rad), ``median_policy_ms`` / ``max_policy_ms`` (the policy call's
+    wall-clock time; ``None`` for runs that do not time it) and ``per_trial``.
     """
     from parkour_torchrl.eval.box_benchmark import box_trial_outcome, success_interval
 
@@ -370,6 +378,7 @@ def summarize_trials(course: BoxCourse, records: Sequence[TrialRecord], config: 
     successes = sum(o.success for o in outcomes)
     scrambling = [o.scrambling_time for o in outcomes if o.scrambling_time is not None]
     forward = [float(r.base_pos[:, 0].max() - r.spawn[0]) for r in records]
+    timings = torch.tensor([t for r in records for t in r.policy_seconds], dtype=torch.float64) * 1e3
     return {
         "trials": n,
         "success_rate": successes / n,
@@ -382,8 +391,11 @@ def summarize_trials(course: BoxCourse, records: Sequence[TrialRecord], config: 
         "mean_goals_passed": sum(r.goals_passed for r in records) / n,
         "safety_stops": sum(r.safety_stop is not None for r in records),
         "mean_yaw_error": float(torch.cat([r.yaw_error for r in records]).mean()),
+        "median_policy_ms": float(timings.median()) if timings.numel() else None,
+        "max_policy_ms": float(timings.max()) if timings.numel() else None,
         "per_trial": [{**dataclasses.asdict(o), "forward_distance": f, "goals_passed": r.goals_passed,
-                       "safety_stop": r.safety_stop} for o, f, r in zip(outcomes, forward, records)],
+                       "final_base_pos": [round(v, 3) for v in r.base_pos[-1].tolist()], "safety_stop": r.safety_stop}
+                      for o, f, r in zip(outcomes, forward, records)],
     }
 
 
@@ -448,7 +460,9 @@ def env_box_trials(student: torch.nn.Module, config: Sim2SimConfig, *, num_threa
                       episode_length_s=config.seconds, reset_joint_noise=config.reset_joint_noise,
                       spawn_yaw_range=config.spawn_yaw_range, depth_camera={"randomize": False},
                       num_threads=num_threads, seed=config.seed, max_roll=config.safety_roll,
-                      max_pitch=config.safety_pitch)
+                      # the heading fresh at every step, as the sim-to-sim yaw error reads it (the
+                      # deployed student reads neither of the two refreshed inputs, heading and scandots)
+                      max_pitch=config.safety_pitch, obs_refresh_steps=1)
     env = TransformedEnv(base, student_env_transforms(student, noise=False, depth_mode="deploy"))
     i = base.indices
     feet = torch.as_tensor(i.foot_geoms, dtype=torch.long)
@@ -541,7 +555,8 @@ def parse_options(argv: Sequence[str]) -> tuple[dict[str, str | None], Sim2SimCo
 _TABLE_ROWS = (("success rate (95% interval)", None), ("all four feet on top", "reached_top_rate"),
                ("falls", "fall_rate"), ("time (s)", "mean_time"), ("forward distance (m)", "mean_forward_distance"),
                ("goals passed (of 8)", "mean_goals_passed"), ("scrambling time (s)", "mean_scrambling_time"),
-               ("|yaw estimate - true delta yaw| (rad)", "mean_yaw_error"), ("safety stops", "safety_stops"))
+               ("|yaw estimate - true delta yaw| (rad)", "mean_yaw_error"), ("safety stops", "safety_stops"),
+               ("policy call, median (max) ms", "median_policy_ms"))
 
 
 def report_table(columns: Mapping[str, Mapping[str, Any]]) -> str:
@@ -555,6 +570,8 @@ def report_table(columns: Mapping[str, Mapping[str, Any]]) -> str:
             if key is None:
                 low, high = r["success_interval"]
                 cells.append(f"{r['success_rate']:.2f} ({low:.2f}-{high:.2f})")
+            elif key == "median_policy_ms":
+                cells.append("-" if r[key] is None else f"{r[key]:.1f} ({r['max_policy_ms']:.1f})")
             else:
                 value = r[key]
                 cells.append("-" if value is None else f"{value:.2f}" if isinstance(value, float) else str(value))
