@@ -14,7 +14,7 @@ itself), by forward hooks on the layer rather than by any tensordict key:
 * :func:`record_rollout` runs a policy on a :class:`~parkour_torchrl.envs.ParkourEnv`
   and records per step the gates, the MoE's input, the actor input, the raw foot
   contacts (from the simulator's contact sensors, not the noised/flipped observation),
-  the base position and each env's terrain type;
+  the base and foot positions and each env's terrain type;
 * :func:`utilisation_report`, :func:`gate_attribution` and :func:`gate_periodicity`
   reduce what was recorded; :func:`plot_utilisation`, :func:`plot_gate_series` and
   :func:`plot_attribution` draw it (matplotlib, Agg), :func:`utilisation_markdown`,
@@ -32,6 +32,14 @@ What "gate" means in the attribution (``targets``):
   tokens: what pulls the router towards or away from an expert, whether or not it is
   selected.
 * ``"logit"``: the clean router logit ``(x @ w_gate)_i``, averaged over all tokens.
+
+``recipes/analyze_experts.py`` plots ``"gate"``, the paper's quantity, beside ``"prob"``:
+the gate's gradient mixes the router's preference with the competition among the k
+selected experts (it is zero wherever the expert is out), the probability's is the
+router's alone and is averaged over the same tokens for every expert, so a rarely
+selected expert is not judged on a few tokens. Both are gradients through the whole
+network before the MoE (in a ``MoEActorNet`` the layer sees ``pre(x)``), with respect
+to the network's input.
 """
 
 from __future__ import annotations
