@@ -298,8 +298,9 @@ def run_box_benchmark(
     Returns:
         A JSON-ready dict: ``box_height``, ``box_extent``, ``time_limit``, ``seed``,
         ``noise``, ``trials`` (one :class:`BoxTrialResult` as a dict each, with its
-        ``forward_distance``, ``goals_reached`` and ``past_box``: the base ended beyond
-        the box's far edge, over the box or around it) and :func:`summarize_box` of them.
+        ``forward_distance``, ``goals_reached``, ``past_box``: the base ended beyond the
+        box's far edge, and ``around_box``: the base was beside the box, outside its y
+        span, while level with it in x) and :func:`summarize_box` of them.
 
     Raises:
         ConfigError: the env's terrain is not a box course.
@@ -343,17 +344,26 @@ def run_box_benchmark(
                                     dt=dt, time_limit=result["seconds"])
         trials.append({**asdict(outcome), "forward_distance": per_env["forward_distance"][i],
                        "goals_reached": per_env["goals_reached"][i],
-                       # the base ended beyond the box's far edge: over it, or around it without getting on top
-                       "past_box": bool(base[i, steps - 1, 0] > box.box_extent[1])})
+                       **_route(box, base[i, :steps])})
     return {"box_height": box.box_height, "box_extent": list(box.box_extent), "time_limit": result["seconds"],
             "seed": seed, "noise": noise, "dt": dt, "trials": trials, "summary": summarize_box(trials)}
+
+
+def _route(box: BoxCourse, base: Tensor) -> dict[str, bool]:
+    # past_box: the base ended beyond the box's far edge (over it or around it);
+    # around_box: the base was beside the box (outside its y span) while level with it in x
+    x_min, x_max, y_min, y_max, _ = box.box_extent
+    x, y = base[:, 0].double(), base[:, 1].double()
+    level = (x >= x_min) & (x <= x_max)
+    return {"past_box": bool(x[-1] > x_max), "around_box": bool((level & ((y < y_min) | (y > y_max))).any())}
 
 
 def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> dict[str, Any]:
     """Success rate with its Wilson interval, falls, the share that got on top, mean scrambling time.
 
-    With :func:`run_box_benchmark`'s trials also the share that ended past the box
-    (``past_box_fraction``) and the mean forward distance.
+    With :func:`run_box_benchmark`'s trials also the shares that ended past the box
+    (``past_box_fraction``) and that went beside it (``around_box_fraction``), and the
+    mean forward distance.
 
     Args:
         trials: :class:`BoxTrialResult` dicts (``run_box_benchmark(...)["trials"]``).
@@ -382,6 +392,7 @@ def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> 
     }
     if all("past_box" in t for t in trials):  # run_box_benchmark's trials; box_trial_outcome's lack them
         out["past_box_fraction"] = sum(bool(t["past_box"]) for t in trials) / n
+        out["around_box_fraction"] = sum(bool(t["around_box"]) for t in trials) / n
         out["forward_distance"] = sum(t["forward_distance"] for t in trials) / n
     return out
 
@@ -392,13 +403,13 @@ def box_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     Examples:
         >>> t = [{"success": False, "fell": False, "reached_top": False, "scrambling_time": None, "time": 20.0}]
         >>> print(box_table({"zero actions": {"box_height": 0.32, "noise": True, "summary": summarize_box(t)}}))
-        | actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) | past the box | forward (m) |
-        |---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|
-        | zero actions | 0.32 | on | 1 | 0% | 0-79% | 0% | 0% | - | - | - |
+        | actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) | past the box | beside it | forward (m) |
+        |---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|
+        | zero actions | 0.32 | on | 1 | 0% | 0-79% | 0% | 0% | - | - | - | - |
     """
     lines = ["| actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) "
-             "| past the box | forward (m) |",
-             "|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|"]
+             "| past the box | beside it | forward (m) |",
+             "|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     for label, result in results.items():
         m = result["summary"]
         low, high = m["interval"]
@@ -406,8 +417,8 @@ def box_table(results: Mapping[str, Mapping[str, Any]]) -> str:
         lines.append(f"| {label} | {result['box_height']:.2f} | {'on' if result['noise'] else 'off'} | {m['trials']} | "
                      f"{100 * m['success_rate']:.0f}% | {100 * low:.0f}-{100 * high:.0f}% | "
                      f"{100 * m['reached_top_fraction']:.0f}% | {100 * m['fall_fraction']:.0f}% | {scramble} | "
-                     + (f"{100 * m['past_box_fraction']:.0f}% | {m['forward_distance']:.2f} |" if "past_box_fraction" in m
-                        else "- | - |"))
+                     + (f"{100 * m['past_box_fraction']:.0f}% | {100 * m['around_box_fraction']:.0f}% | "
+                        f"{m['forward_distance']:.2f} |" if "past_box_fraction" in m else "- | - | - |"))
     return "\n".join(lines)
 
 

@@ -181,7 +181,8 @@ def test_standing_robots_neither_climb_nor_fall_and_seeded_runs_repeat():
     assert result["noise"] is True and result["box_height"] == 0.32 and len(result["trials"]) == 3
     for trial in result["trials"]:
         assert not trial["success"] and not trial["reached_top"] and not trial["fell"]
-        assert trial["scrambling_time"] is None and trial["time"] == pytest.approx(0.6) and not trial["past_box"]
+        assert trial["scrambling_time"] is None and trial["time"] == pytest.approx(0.6)
+        assert not trial["past_box"] and not trial["around_box"]
         assert abs(trial["forward_distance"]) < 0.3  # settling from the reset joint noise: measured up to 0.14 m
     assert result["summary"]["successes"] == 0 and result["summary"]["interval"][0] == 0.0
     assert result["summary"]["past_box_fraction"] == 0.0
