@@ -139,36 +139,43 @@ def deploy_policy_from_checkpoint(path: str | Path, policy: str = "auto") -> tup
     """
     from parkour_torchrl.modules.student import StudentModel
     from parkour_torchrl.modules.teacher import TeacherModel
-    from parkour_torchrl.utils.checkpoint import load_checkpoint
+    from parkour_torchrl.utils.checkpoint import load_checkpoint, load_model_state
 
     if policy not in ("auto", "student", "teacher"):
         raise ConfigError(f"policy must be one of ('auto', 'student', 'teacher'), got {policy!r}")
     if not Path(path).is_file():
         raise CheckpointNotFoundError(f"checkpoint={path}: no such file")
-    checkpoint = load_checkpoint(path)
+    checkpoint = load_checkpoint(path)  # once: a student's is 133 MB
     config = checkpoint.get("model_config")
-    if not isinstance(config, Mapping):
-        raise CheckpointError(f"checkpoint={path} holds no model_config: not a checkpoint of recipes/ppo_teacher.py "
-                              "or recipes/student.py")
+    if not isinstance(config, Mapping) or "model" not in checkpoint:
+        raise CheckpointError(f"checkpoint={path} holds no model/model_config: not a checkpoint of "
+                              "recipes/ppo_teacher.py or recipes/student.py")
     kind = config.get("kind", "teacher")
     wanted = kind if policy == "auto" else policy
     source = {"checkpoint": str(Path(path).resolve()), "iteration": checkpoint.get("iteration"),
               "actor": config.get("actor_name")}
-    if wanted == "student":
-        if kind != "student":
-            raise CheckpointError(f"checkpoint={path} is a teacher checkpoint: policy=student needs one of "
-                                  "recipes/student.py")
-        model = StudentModel.from_checkpoint(path).deploy()
-        return StudentDeployPolicy(model).eval(), source
-    if kind == "student":  # the teacher a student checkpoint stores
-        extra = checkpoint.get("extra") or {}
-        if "teacher_config" not in extra or "teacher_model" not in extra:
-            raise CheckpointError(f"checkpoint={path} is a student checkpoint without its teacher's weights")
-        teacher = TeacherModel.from_config(extra["teacher_config"])
-        teacher.load_state_dict(extra["teacher_model"])
-        source["actor"] = extra["teacher_config"].get("actor_name")
-    else:
-        teacher = TeacherModel.from_checkpoint(path)
+    try:
+        if wanted == "student":
+            if kind != "student":
+                raise CheckpointError(f"checkpoint={path} is a teacher checkpoint: policy=student needs one of "
+                                      "recipes/student.py")
+            model = StudentModel.from_config(config)
+            load_model_state(model, checkpoint, path=path)
+            return StudentDeployPolicy(model.deploy()).eval(), source
+        if kind == "student":  # the teacher a student checkpoint stores
+            extra = checkpoint.get("extra") or {}
+            if "teacher_config" not in extra or "teacher_model" not in extra:
+                raise CheckpointError(f"checkpoint={path} is a student checkpoint without its teacher's weights")
+            teacher = TeacherModel.from_config(extra["teacher_config"])
+            teacher.load_state_dict(extra["teacher_model"])
+            source["actor"] = extra["teacher_config"].get("actor_name")
+        else:
+            teacher = TeacherModel.from_config(config)
+            load_model_state(teacher, checkpoint, path=path)
+    except (ValueError, TypeError, KeyError, RuntimeError) as error:
+        if isinstance(error, CheckpointError):
+            raise
+        raise CheckpointError(f"checkpoint={path}: its networks do not rebuild ({error})") from None
     return TeacherDeployPolicy(teacher.eval()).eval(), source
 
 

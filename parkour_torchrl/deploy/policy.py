@@ -50,8 +50,9 @@ __all__ = [
     "torque_limited_targets",
 ]
 
-GRU_STATE_SHAPE_SUFFIX = (1,)  # (num_layers,) before the hidden size, TorchRL's GRUModule convention
-#: (name, shape without the batch) of each input and output, in argument order.
+#: (name, shape without the batch) of each input and output, in argument order; the GRU
+#: state is (layers, hidden), TorchRL's GRUModule convention, for the default hidden size
+#: (an artifact's metadata holds its model's own shapes).
 STUDENT_INPUTS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("proprio", (layout.PROPRIO_DIM,)),
     ("proprio_history", (layout.HISTORY_LEN * layout.PROPRIO_DIM,)),
@@ -148,7 +149,7 @@ class TopKExperts(nn.Module):
     Examples:
         >>> import torch
         >>> moe = SparseMoE(8, 6, num_experts=4, top_k=2).eval()
-        >>> torch.nn.init.normal_(moe.w_gate)
+        >>> _ = torch.nn.init.normal_(moe.w_gate)  # a trained router, not the zero one
         >>> x = torch.randn(5, 8)
         >>> torch.allclose(TopKExperts(moe)(x), moe(x)[0], atol=1e-6)
         True
