@@ -12,7 +12,7 @@ from parkour_torchrl.utils import (
     restore_training_checkpoint,
     save_checkpoint,
 )
-from parkour_torchrl.utils.checkpoint import rng_state, set_rng_state
+from parkour_torchrl.utils.checkpoint import checkpoint_for_rank, rank_state, rng_state, set_rng_state
 
 
 class _Net(torch.nn.Module):
@@ -142,3 +142,21 @@ def test_a_file_that_is_no_checkpoint_dict_is_named(tmp_path):
     torch.save([1, 2], tmp_path / "list.pt")
     with pytest.raises(CheckpointError, match="list.pt holds a list, not a checkpoint dict"):
         load_checkpoint(tmp_path / "list.pt")
+
+
+def test_a_checkpoint_resumes_on_as_many_ranks_as_wrote_it():
+
+    net = torch.nn.Linear(2, 2)
+    net.config = {"actor_name": "linear", "actor_kwargs": {}}
+    optimizers = {"main": torch.optim.Adam(net.parameters())}
+    states = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        states.append(rank_state())
+    ckpt = make_training_checkpoint(iteration=1, model=net, optimizers=optimizers, ranks=states)
+    for rank in (0, 1):
+        assert torch.equal(checkpoint_for_rank(ckpt, rank, 2)["rng"]["torch"], states[rank]["rng"]["torch"])
+    with pytest.raises(CheckpointError, match="written by 2 ranks but this job has 1 process"):
+        checkpoint_for_rank(ckpt, 0, 1)
+    single = make_training_checkpoint(iteration=1, model=net, optimizers=optimizers)
+    assert "ranks" not in single and checkpoint_for_rank(single, 0, 1)["rng"] is single["rng"]

@@ -9,10 +9,9 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from parkour_torchrl.errors import CheckpointError, ConfigError
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.objectives import AdaptiveKLLearningRate, TeacherPPOLoss, ppo_update
-from parkour_torchrl.utils.checkpoint import checkpoint_for_rank, make_training_checkpoint, rank_state
 from parkour_torchrl.utils.distributed import (
     DistributedContext,
     DistributedError,
@@ -229,20 +228,3 @@ def test_a_single_process_needs_no_process_group():
     with pytest.raises(ConfigError, match="distributed.timeout_s must be a number of seconds > 0, got 0"):
         init_distributed(torch.device("cpu"), timeout_s=0)
     assert rank_seed(3, 0) == 3 and len({rank_seed(3, r) + k for r in range(4) for k in range(3)}) == 12
-
-
-def test_a_checkpoint_resumes_on_as_many_ranks_as_wrote_it():
-    net = torch.nn.Linear(2, 2)
-    net.config = {"actor_name": "linear", "actor_kwargs": {}}
-    optimizers = {"main": torch.optim.Adam(net.parameters())}
-    states = []
-    for seed in (0, 1):
-        torch.manual_seed(seed)
-        states.append(rank_state())
-    ckpt = make_training_checkpoint(iteration=1, model=net, optimizers=optimizers, ranks=states)
-    for rank in (0, 1):
-        assert torch.equal(checkpoint_for_rank(ckpt, rank, 2)["rng"]["torch"], states[rank]["rng"]["torch"])
-    with pytest.raises(CheckpointError, match="written by 2 ranks but this job has 1 process"):
-        checkpoint_for_rank(ckpt, 0, 1)
-    single = make_training_checkpoint(iteration=1, model=net, optimizers=optimizers)
-    assert "ranks" not in single and checkpoint_for_rank(single, 0, 1)["rng"] is single["rng"]
