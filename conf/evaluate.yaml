@@ -19,7 +19,8 @@ trials: 20            # trials, one env each
 box_height: 0.32      # m (paper: 32 cm)
 box_time_limit: 30.0  # s to get on top, down the far side and to the final goal, 6.5 m from the spawn (at the slowest command, 0.3 m/s, 21.7 s)
 disable_noise: false  # false: the deployment's observation noise and contact flips on (as on the robot); true: noise-free
-video: false          # box_trial.mp4: the first policy's first trial, chase camera (MUJOCO_GL=egl); or --video
+video: false          # box_trial.mp4: the first policy's trial video_trial to its end, chase camera (MUJOCO_GL=egl); or --video
+video_trial: 0        # which box trial the video films
 video_size: [480, 360]  # the camera frame (the depth image and MoE gates are drawn beside it)
 
 device: cpu

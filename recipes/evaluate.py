@@ -28,9 +28,10 @@ depth image (does it use its camera?) and zero actions.
 Prints a Markdown table per evaluation (with tqdm bars while it runs) and writes to the
 run directory ``evaluation.json`` (everything), ``locomotion.json`` (the locomotion
 evaluation alone, as before), ``parkour.png`` (heat maps), ``box.png`` (bar charts) and,
-with ``video=true`` (or ``--video``), ``box_trial.mp4``: the first policy's first box
-trial from a chase camera, with the depth image and the MoE gates beside it when the
-policy has them (``MUJOCO_GL=egl`` without a display). Bad input (a missing or unreadable
+with ``video=true`` (or ``--video``), ``box_trial.mp4``: the first policy's box trial
+``video_trial`` (default the first) to its end, from a chase camera, with the depth
+image and the MoE gates beside it when the policy has them (``MUJOCO_GL=egl`` without a
+display). Bad input (a missing or unreadable
 checkpoint, a value out of range, an unknown option) exits with one line on stderr and
 status 2.
 """
@@ -98,7 +99,8 @@ def _video_size(value: Any) -> str | None:
 SCHEMA = {"checkpoint": _checkpoint_path, "suite": _suite, "seconds": positive_number, "seed": non_negative_int,
           "num_envs": optional(positive_int), "levels": one_of(*LEVELS), "noise": boolean,
           "per_tile": positive_int, "trials": positive_int, "box_height": positive_number,
-          "box_time_limit": positive_number, "disable_noise": boolean, "video": boolean, "video_size": _video_size,
+          "box_time_limit": positive_number, "disable_noise": boolean, "video": boolean, "video_trial": non_negative_int,
+          "video_size": _video_size,
           "torch_threads": optional(positive_int)}
 #: Every option of ``conf/evaluate.yaml`` (``device`` is checked by ``resolve_device``).
 OPTIONS: tuple[str, ...] = (*SCHEMA, "device")
@@ -112,6 +114,8 @@ def check_options(cfg: DictConfig) -> None:
     validate_config(cfg, SCHEMA)
     if cfg.video and "box" not in cfg.suite:
         raise ConfigError(f"video=true films a box trial: suite must include box, got {list(cfg.suite)}")
+    if cfg.video and cfg.video_trial >= cfg.trials:
+        raise ConfigError(f"video_trial must be below trials={cfg.trials}, got {cfg.video_trial}")
 
 
 def _policies(cfg: DictConfig, device: torch.device
@@ -219,7 +223,8 @@ def _box(cfg, env_kwargs, env_factory, policies, run_dir: Path) -> dict[str, Any
         observer = None
         if cfg.video and index == 0:
             width, height = cfg.video_size
-            video = ChaseVideo(run_dir / "box_trial.mp4", width=int(width), height=int(height))
+            video = ChaseVideo(run_dir / "box_trial.mp4", env_index=cfg.video_trial, width=int(width),
+                               height=int(height))
             observer = video
         try:
             results[label] = run_box_benchmark(make_env, policy, time_limit=cfg.box_time_limit, seed=cfg.seed,

@@ -28,7 +28,10 @@ _GATES_KEY = ("moe", "gates")
 
 
 class ChaseVideo:
-    """Renders one env after every policy step into an MP4 (OpenCV's ``mp4v``); use as a context manager.
+    """Renders one env after every policy step of its first episode into an MP4 (OpenCV's ``mp4v``).
+
+    Use as a context manager (or call :meth:`close`). The clip ends with the env's
+    episode (a fall, the last goal, the time limit): the step that ends it is its last frame.
 
     Args:
         path: the ``.mp4`` to write.
@@ -101,8 +104,8 @@ class ChaseVideo:
 
     def __call__(self, step: Any) -> None:
         """Renders ``step`` (an :class:`~parkour_torchrl.eval.locomotion.EvalStep`) if it is due."""
-        if step.step % self.every:
-            return
+        if step.step % self.every or not bool(step.active[self.env_index]):
+            return  # not due, or the env's episode has ended (its trial is over)
         if self._renderer is None:
             self._open(step.env)
         i = self.env_index

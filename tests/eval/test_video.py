@@ -50,6 +50,17 @@ def test_a_policy_without_gates_or_depth_gives_the_bare_frame_and_every_skips_st
     assert frames[0].shape == (H, W, 3)
 
 
+def test_the_clip_ends_with_the_filmed_envs_episode(tmp_path):
+    from parkour_torchrl.envs import ParkourEnv
+
+    flat = {"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
+    # env 1's episode times out after 0.1 s of the 0.3 s evaluated (every env's does: one episode length)
+    make_env = lambda: ParkourEnv(2, terrain=flat, num_threads=1, seed=0, episode_length_s=0.1)  # noqa: E731
+    with ChaseVideo(tmp_path / "short.mp4", env_index=1, width=W, height=H) as video:
+        evaluate_locomotion(make_env, zero_action_policy(), seconds=0.3, observer=video)
+    assert video.frames == len(_read(tmp_path / "short.mp4")[0]) == 5
+
+
 def test_the_depth_image_is_drawn_at_the_frame_height(tmp_path):
     env = _box_env()
     env.reset()

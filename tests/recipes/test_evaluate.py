@@ -57,6 +57,8 @@ def test_settings_are_checked_before_the_checkpoint_is_read(tmp_path):
         evaluate_recipe.evaluate(_cfg("evaluate", missing, "disable_noise=yes"), tmp_path)
     with pytest.raises(ConfigError, match=r"^video=true films a box trial: suite must include box"):
         evaluate_recipe.evaluate(_cfg("evaluate", missing, "video=true", "suite=[parkour]"), tmp_path)
+    with pytest.raises(ConfigError, match="^video_trial must be below trials=20, got 20"):
+        evaluate_recipe.evaluate(_cfg("evaluate", missing, "video=true", "video_trial=20"), tmp_path)
     with pytest.raises(ConfigError, match="^unknown option 'trails'; the options are checkpoint, suite, "):
         evaluate_recipe.evaluate(_cfg("evaluate", missing, "+trails=20"), tmp_path)
 
@@ -126,8 +128,8 @@ def test_the_parkour_and_box_suites_report_per_tile_and_per_trial_and_draw_their
 def test_video_writes_an_mp4_of_the_first_box_trial(checkpoint, tmp_path):
     import cv2
 
-    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[box]", "trials=1", "box_time_limit=0.2",
-               "video=true", "video_size=[64,48]", "disable_noise=true")
+    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[box]", "box_time_limit=0.2",
+               "video=true", "video_size=[64,48]", "disable_noise=true", "video_trial=1", "trials=2")
     report = evaluate_recipe.evaluate(cfg, tmp_path)
     assert report["box"]["results"]["policy"]["noise"] is False
     capture = cv2.VideoCapture(str(tmp_path / "box_trial.mp4"))
