@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import torch
 
+from parkour_torchrl.utils.config import non_negative_int, positive_int, positive_number, require
+
 
 def goal_at(goals: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """(n, 3) goal ``index`` of each env (clamped to the last goal) out of ``goals`` (n, num_goals, 3).
@@ -67,12 +69,9 @@ class GoalTracker:
 
     def __init__(self, num_envs: int, num_goals: int = 8, reach_radius: float = 0.2, reach_delay_steps: int = 5,
                  *, dtype: torch.dtype = torch.float64, device: torch.device | str | None = None):
-        if num_goals < 1:
-            raise ValueError(f"num_goals must be >= 1, got {num_goals}")
-        if reach_radius <= 0:
-            raise ValueError(f"goal_reach_radius must be > 0, got {reach_radius}")
-        if reach_delay_steps < 0:
-            raise ValueError(f"reach_delay_steps must be >= 0, got {reach_delay_steps}")
+        require("num_goals", num_goals, positive_int)
+        require("goal_reach_radius", reach_radius, positive_number)
+        require("reach_delay_steps", reach_delay_steps, non_negative_int)
         self.num_goals = num_goals
         self.reach_radius = reach_radius
         self.reach_delay_steps = reach_delay_steps

@@ -25,7 +25,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from typing import TYPE_CHECKING, Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping
 
 import mujoco
 import torch
@@ -42,15 +42,12 @@ from parkour_torchrl.envs.goals import GoalTracker
 from parkour_torchrl.envs.packed_obs import PackedLayout, TileResetCache, merge_partial_reset
 from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
 from parkour_torchrl.envs.rewards import RewardTerm, context_inputs
-from parkour_torchrl.envs.terminations import TerminationTerm
 from parkour_torchrl.envs.state import StateReader, index_as_slice, yaw_to_quat
 from parkour_torchrl.envs.step_math import StepMath
+from parkour_torchrl.envs.terminations import TerminationTerm
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
 from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
-
-if TYPE_CHECKING:
-    from parkour_torchrl.sensors.depth_camera import DepthCamera
 
 #: The MjModel fields every simulation holds its own copy of: its tile's pool geometry
 #: and the randomised physics.
@@ -180,9 +177,6 @@ class ParkourEnv(EnvBase):
         # the values the terms declared they read, computed after the physics of every step
         self._context_inputs = context_inputs(self.reward_terms, self.termination_terms)
         self.randomization = cfg.randomization
-        from parkour_torchrl.sensors.depth_camera import DepthCamera  # imports envs
-
-        camera_config = cfg.depth_camera
         self.clip_reward_at_zero = cfg.clip_reward_at_zero
         self.dt = go2.POLICY_DT
         self.max_episode_steps = int(round(cfg.episode_length_s / self.dt))
@@ -212,9 +206,11 @@ class ParkourEnv(EnvBase):
         self._reader = StateReader(self.indices, self._sim_device)
         self._sim_tiles = torch.full((num_envs, 2), -1, dtype=torch.long)  # (row, col) each sim holds
         self._randomizer = RandomizationWriter(self.sim, self.indices)
+        from parkour_torchrl.sensors.depth_camera import DepthCamera  # the sensors import envs
+
         # its own generator: drawing camera poses leaves every other draw as without it
-        self.depth_camera: DepthCamera | None = None if camera_config is None else DepthCamera(
-            self.sim, camera_config, generator=torch.Generator().manual_seed(self.initial_seed + 2))
+        self.depth_camera: DepthCamera | None = None if cfg.depth_camera is None else DepthCamera(
+            self.sim, cfg.depth_camera, generator=torch.Generator().manual_seed(self.initial_seed + 2))
         # the frame the policy is shown and the latest capture (shown from the next one on);
         # never handed out themselves, so that a transform writing into an output in place
         # cannot change a later step's frame

@@ -18,6 +18,7 @@ from parkour_torchrl.envs.backends.base import SimBackend
 from parkour_torchrl.envs.state import index_as_slice
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices
+from parkour_torchrl.utils.config import non_negative_number, optional, positive_number, require
 
 
 def _check_range(name: str, value, low_bound: float | None = None) -> tuple[float, float]:
@@ -74,10 +75,8 @@ class Randomization:
         self.kp_strength = _check_range("kp_strength", self.kp_strength, 0.0)
         self.kd_strength = _check_range("kd_strength", self.kd_strength, 0.0)
         self.command_vel = _check_range("command_vel", self.command_vel, 1e-3)
-        if self.push_interval_s is not None and not float(self.push_interval_s) > 0:
-            raise ValueError(f"randomization.push_interval_s must be > 0 or None, got {self.push_interval_s!r}")
-        if not float(self.push_vel_xy) >= 0:
-            raise ValueError(f"randomization.push_vel_xy must be >= 0, got {self.push_vel_xy!r}")
+        require("randomization.push_interval_s", self.push_interval_s, optional(positive_number))
+        require("randomization.push_vel_xy", self.push_vel_xy, non_negative_number)
 
     @classmethod
     def from_dict(cls, cfg: "Randomization | dict | None") -> "Randomization":

@@ -22,7 +22,6 @@ the packed observation buffer).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Mapping, NamedTuple
 
@@ -33,6 +32,7 @@ from parkour_torchrl.envs import terminations as term_fns
 from parkour_torchrl.envs.goals import GoalTracker, advance_goals, goal_at
 from parkour_torchrl.envs.rewards import RewardContext, RewardTerm, _as_terms, reward_coefficients, reward_matrix
 from parkour_torchrl.envs.state import RobotState
+from parkour_torchrl.utils.config import boolean, positive_number, require
 
 
 @dataclass(frozen=True)
@@ -226,10 +226,8 @@ class StepMath:
     def __init__(self, reward_terms: Mapping[str, "RewardTerm | float"], clip_reward_at_zero: bool, dt: float, *,
                  termination_terms: Mapping[str, term_fns.TerminationTerm] | None = None, compile: bool = False,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **constants):
-        if not isinstance(compile, bool):
-            raise ValueError(f"compile must be a bool, got {compile!r}")
-        if not math.isfinite(dt) or dt <= 0:
-            raise ValueError(f"dt must be > 0, got {dt!r}")
+        require("compile", compile, boolean)
+        require("dt", dt, positive_number)
         terms = _as_terms(reward_terms)
         endings = term_fns.EP_TERMINATION_TERMS if termination_terms is None else termination_terms
         self.config = StepMathConfig(reward_names=tuple(terms), reward_terms=tuple(terms.values()),

@@ -31,6 +31,7 @@ def test_the_config_is_frozen_and_checked_when_made():
     with pytest.raises(dataclasses.FrozenInstanceError):
         config.num_envs = 4
     assert config.replace(num_envs=4).num_envs == 4 and config.num_envs == 16
+    assert ParkourEnvConfig(**ParkourEnvConfig.paper().to_kwargs()) == ParkourEnvConfig.paper()  # normalised values round-trip
     with pytest.raises(ConfigError, match="^max_roll must be a finite number > 0, got True$"):
         ParkourEnvConfig(max_roll=True)  # a bool is not a number
     with pytest.raises(ConfigError, match="^num_envs must be an integer >= 1, got 2.0$"):
