@@ -60,6 +60,7 @@ __all__ = [
     "deploy_scene",
     "env_box_trials",
     "main",
+    "paired_summary",
     "parse_options",
     "run_sim2sim",
     "run_trial",
@@ -91,6 +92,13 @@ class Sim2SimConfig:
         safety_roll, safety_pitch: the safety stop's limits (rad; default the env's
             termination limits, so that a stop is what the env counts as a fall).
         hold_seconds: how long the safety stop holds the default pose (s).
+        torque_limited_targets: send the artifact's ``joint_target`` (clipped at each
+            policy step to the targets whose PD torque stays within the limits, as a
+            robot's motor driver would receive them); ``False`` sends the env's own
+            ``q_default + ACTION_SCALE * action``, whose torque MuJoCo's actuators clip
+            at every substep. The two differ only while a torque saturates (measured:
+            after a reset's joint noise, action differences of ~3e-3 in the first 20 steps;
+            with ``False`` the first 20 actions equal the env's bitwise).
         torch_threads: intra-op torch threads.
     """
 
@@ -104,6 +112,7 @@ class Sim2SimConfig:
     safety_roll: float = term_fns.MAX_ROLL
     safety_pitch: float = term_fns.MAX_PITCH
     hold_seconds: float = 1.0
+    torque_limited_targets: bool = True
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -117,6 +126,8 @@ class Sim2SimConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+        if not isinstance(self.torque_limited_targets, bool):
+            raise ConfigError(f"torque_limited_targets must be true or false, got {self.torque_limited_targets!r}")
         for name in ("spawn_yaw_range", "hold_seconds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
@@ -258,6 +269,7 @@ def run_trial(
     *,
     hidden_size: int = 512,
     record_steps: int = 0,
+    initial_qpos: np.ndarray | None = None,
 ) -> TrialRecord:
     """One box trial of ``policy`` in plain MuJoCo (the module docstring says what runs).
 
@@ -272,6 +284,8 @@ def run_trial(
         seed: this trial's seed (joint noise, yaw).
         hidden_size: the policy's recurrent state width.
         record_steps: keep the policy's inputs of this many first steps.
+        initial_qpos: start from this ``qpos`` (e.g. an env's reset state, for paired
+            trials) instead of the one ``seed`` draws.
     """
     indices = Go2Indices.from_model(model)
     data = mujoco.MjData(model)
@@ -280,6 +294,9 @@ def run_trial(
     yaw = float(rng.uniform(-config.spawn_yaw_range, config.spawn_yaw_range))
     spawn = course.origins[0, 0].to(torch.float64).cpu()
     _place(model, data, indices, spawn, yaw, joints)
+    if initial_qpos is not None:
+        data.qpos[:] = initial_qpos
+        mujoco.mj_forward(model, data)
 
     observations = DeployObservations(model, course.goals[0, 0], config.command_vel)
     depth = DeployDepth()
@@ -288,6 +305,7 @@ def run_trial(
     image = schedule.reset()
     state = torch.zeros(1, 1, hidden_size)
     actuators = list(indices.actuators)
+    default_pose = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=torch.float64)
     trace: dict[str, list] = {"base": [], "feet": [], "contact": [], "yaw_error": []}
     fell = finished = False
     stop = None
@@ -303,6 +321,8 @@ def run_trial(
         if not DeployObservations.finite(target, action, yaw_estimate, state):
             stop = {"step": step, "time": step * go2.POLICY_DT, "reason": "NaN in the policy's output"}
             break
+        if not config.torque_limited_targets:
+            target = default_pose + go2.ACTION_SCALE * action.double()
         data.ctrl[actuators] = target[0].double().numpy()
         mujoco.mj_step(model, data, nstep=go2.DECIMATION)
         proprio, history, finished = observations.step(data, action[0])
@@ -400,8 +420,11 @@ def summarize_trials(course: BoxCourse, records: Sequence[TrialRecord], config: 
 
 
 def run_sim2sim(policy: Callable[..., Sequence[torch.Tensor]], config: Sim2SimConfig, *, hidden_size: int = 512,
-                progress: bool = False) -> dict[str, Any]:
+                initial_qpos: Sequence[Sequence[float]] | None = None, progress: bool = False) -> dict[str, Any]:
     """``config.trials`` box trials of ``policy`` in plain MuJoCo, summarised (:func:`summarize_trials`).
+
+    With ``initial_qpos`` (one per trial, e.g. :func:`env_box_trials`'s ``"initial_qpos"``)
+    each trial starts from that state: paired trials, the same start in both simulations.
 
     Examples:
         >>> from parkour_torchrl.deploy.policy import StudentDeployPolicy
@@ -419,8 +442,9 @@ def run_sim2sim(policy: Callable[..., Sequence[torch.Tensor]], config: Sim2SimCo
     records = []
     try:
         for trial in range(config.trials):
+            start = None if initial_qpos is None else np.asarray(initial_qpos[trial], dtype=np.float64)
             records.append(run_trial(policy, model, course, renderer, config, config.seed + trial,
-                                     hidden_size=hidden_size))
+                                     hidden_size=hidden_size, initial_qpos=start))
             if progress:
                 print(f"  sim2sim trial {trial + 1}/{config.trials}: {records[-1].base_pos.shape[0]} steps",
                       file=sys.stderr)
@@ -443,6 +467,9 @@ def env_box_trials(student: torch.nn.Module, config: Sim2SimConfig, *, num_threa
         student: a :class:`~parkour_torchrl.modules.student.StudentModel` (put in deploy mode here).
         config: the run's settings.
         num_threads: the env's simulation threads.
+
+    Returns:
+        :func:`summarize_trials`'s report, plus ``"initial_qpos"``: each trial's reset state.
     """
     from torchrl.envs import TransformedEnv
     from torchrl.envs.utils import step_mdp
@@ -473,7 +500,8 @@ def env_box_trials(student: torch.nn.Module, config: Sim2SimConfig, *, num_threa
     fell = torch.zeros(n, dtype=torch.bool)
     goals = torch.zeros(n, dtype=torch.long)
     td = env.reset()
-    spawn = base.sim.qpos[:, i.base_qpos : i.base_qpos + 3].clone().float() - torch.tensor([0, 0, go2.SPAWN_HEIGHT])
+    initial_qpos = base.sim.qpos.clone()
+    spawn = initial_qpos[:, i.base_qpos : i.base_qpos + 3].float() - torch.tensor([0, 0, go2.SPAWN_HEIGHT])
     with torch.no_grad():
         for step in range(1, config.max_steps + 1):
             td = student.policy(td)
@@ -502,13 +530,15 @@ def env_box_trials(student: torch.nn.Module, config: Sim2SimConfig, *, num_threa
             yaw_error=torch.stack([e[k] for e in traces["yaw_error"][:t]]),
             fell=bool(fell[k]), final_goal_reached=int(goals[k]) >= course.goals.shape[2],
             goals_passed=int(goals[k]), spawn=spawn[k]))
-    return summarize_trials(course, records, config)
+    report = summarize_trials(course, records, config)
+    report["initial_qpos"] = initial_qpos.tolist()  # each trial's start, for paired sim-to-sim trials
+    return report
 
 
 # ---------------------------------------------------------------------------- command line
 _OPTIONS: dict[str, str] = {
     "artifact": "an exported student artifact (.pt, .pt2 or .onnx of recipes/export.py)",
-    "checkpoint": "the student checkpoint the artifact came from, to run the in-env comparison (optional)",
+    "checkpoint": "the student checkpoint the artifact came from, to run the in-env comparison, paired (optional)",
     "out": "where to write the JSON report (optional)",
     **{f.name: f"Sim2SimConfig.{f.name}" for f in dataclasses.fields(Sim2SimConfig)},
 }
@@ -579,6 +609,18 @@ def report_table(columns: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def paired_summary(env: Mapping[str, Any], sim: Mapping[str, Any]) -> str:
+    """One line comparing paired trials (the same start): how many end alike, and how far apart."""
+    pairs = list(zip(env["per_trial"], sim["per_trial"]))
+    same = sum(a["fell"] == b["fell"] and a["reached_top"] == b["reached_top"] and a["success"] == b["success"]
+               for a, b in pairs)
+    time_gap = sorted(abs(a["time"] - b["time"]) for a, b in pairs)
+    distance_gap = sorted(abs(a["forward_distance"] - b["forward_distance"]) for a, b in pairs)
+    return (f"paired trials (each from its env trial's start): the same outcome (fell, on top, success) in {same} of "
+            f"{len(pairs)}; |time difference| median {time_gap[len(pairs) // 2]:.2f} s, max {time_gap[-1]:.2f} s; "
+            f"|forward distance difference| median {distance_gap[len(pairs) // 2]:.2f} m, max {distance_gap[-1]:.2f} m")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (the module docstring); returns the exit status."""
     from parkour_torchrl.deploy.export import load_artifact
@@ -599,12 +641,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError(f"checkpoint={files['checkpoint']}: no such file")
             student = StudentModel.from_checkpoint(files["checkpoint"])
         hidden = int(artifact.metadata["inputs"][3]["shape"][-1])
-        columns = {f"sim2sim ({artifact.format})": run_sim2sim(artifact, config, hidden_size=hidden, progress=True)}
-        if student is not None:
+        columns: dict[str, dict[str, Any]] = {}
+        starts = None
+        if student is not None:  # first, so that each sim-to-sim trial starts from its env trial's state
             columns["in-env (eager)"] = env_box_trials(student, config)
+            starts = columns["in-env (eager)"]["initial_qpos"]
+        columns[f"sim2sim ({artifact.format})"] = run_sim2sim(artifact, config, hidden_size=hidden,
+                                                              initial_qpos=starts, progress=True)
     print(f"box benchmark, {config.box_height:g} m box, {config.trials} trials of up to {config.seconds:g} s, "
           f"command {config.command_vel:g} m/s\n")
     print(report_table(columns))
+    if student is not None:
+        print("\n" + paired_summary(columns["in-env (eager)"], columns[f"sim2sim ({artifact.format})"]))
     if files["out"]:
         out = Path(files["out"])
         out.parent.mkdir(parents=True, exist_ok=True)

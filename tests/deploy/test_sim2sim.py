@@ -73,14 +73,15 @@ def _yaw_pitch_quat(yaw, pitch):
     return out
 
 
-def test_sim2sim_trial_follows_the_env_step_by_step(scene, small_student):
-    # the same start (no joint noise, no yaw), the env's eager policy on its ray-cast camera
+def test_a_paired_sim2sim_trial_follows_the_env_step_by_step(scene, small_student):
+    # the env's start (reset joint noise and yaw), its eager policy on its ray-cast camera
     # against the deploy module on the Renderer's depth and the raw-MjData observations
     course, model, renderer = scene
-    base = ParkourEnv(1, terrain=course, randomization=NOMINAL, curriculum=False, reset_joint_noise=None,
+    base = ParkourEnv(1, terrain=course, randomization=NOMINAL, curriculum=False, spawn_yaw_range=0.2,
                       depth_camera={"randomize": False}, num_threads=1, seed=0)
     env = TransformedEnv(base, student_env_transforms(small_student, noise=False, depth_mode="deploy"))
     td = env.reset()
+    start = base.sim.qpos[0].numpy().copy()
     env_actions, env_base = [], []
     with torch.no_grad():
         for _ in range(20):
@@ -90,19 +91,25 @@ def test_sim2sim_trial_follows_the_env_step_by_step(scene, small_student):
             env_base.append(base.sim.qpos[0, :3].clone())
             td = step_mdp(td)
     policy = StudentDeployPolicy(small_student)
-    actions = []
+    gaps = {}
+    for torque_limited in (False, True):
+        actions = []
 
-    def recording_policy(*inputs):
-        outputs = policy(*inputs)
-        actions.append(outputs[1][0])
-        return outputs
+        def recording_policy(*inputs):
+            outputs = policy(*inputs)
+            actions.append(outputs[1][0])
+            return outputs
 
-    config = Sim2SimConfig(trials=1, seconds=0.4, reset_joint_noise=(0.0, 0.0), spawn_yaw_range=0.0)
-    with torch.no_grad():
-        record = run_trial(recording_policy, model, course, renderer, config, seed=0)
-    assert len(actions) == 20
-    assert max(float((a - b).abs().max()) for a, b in zip(actions, env_actions)) < 1e-4
-    assert float((record.base_pos.double() - torch.stack(env_base)).abs().max()) < 1e-4
+        config = Sim2SimConfig(trials=1, seconds=0.4, torque_limited_targets=torque_limited)
+        with torch.no_grad():
+            record = run_trial(recording_policy, model, course, renderer, config, seed=0, initial_qpos=start)
+        assert len(actions) == 20
+        gaps[torque_limited] = (max(float((a - b).abs().max()) for a, b in zip(actions, env_actions)),
+                                float((record.base_pos.double() - torch.stack(env_base)).abs().max()))
+    # the env's targets: the env's trajectory (the Renderer's depth is the ray casts' to ~1e-6 m)
+    assert gaps[False][0] < 1e-5 and gaps[False][1] < 1e-6
+    # the torque-limited targets differ while the reset's joint noise saturates a torque
+    assert 0 < gaps[True][0] < 0.05 and gaps[True][1] < 1e-2
 
 
 def test_a_nan_from_the_policy_stops_the_trial_and_holds_the_default_pose(scene):
