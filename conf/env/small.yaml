@@ -19,6 +19,7 @@ terrain:
   roughness: 0.0       # smooth, for the short CPU run: EP's roughness (paper.yaml) costs ~1.5x its physics (23-27 vs 16.5-17 us CPU per sim-substep, terrain benchmark 2026-12-15)
   seed: 0
 rewards: {}            # paper Table III coefficients; override per term, null drops one
+terminations: {}       # EP's episode ends (parkour_torchrl/envs/terminations.py); null drops one: +env.terminations.time_out=null
 clip_reward_at_zero: true
 randomization:
   friction: [0.6, 2.0]

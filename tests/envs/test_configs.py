@@ -9,10 +9,10 @@ from parkour_torchrl.envs import ParkourEnv, ParkourEnvConfig
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
-def _env_group(name: str) -> dict:
+def _env_group(name: str, *overrides: str) -> dict:
     """conf/env/<name>.yaml as Hydra composes it for the teacher recipe (its defaults list applied)."""
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="ppo_teacher", overrides=[f"env={name}"])
+        cfg = compose(config_name="ppo_teacher", overrides=[f"env={name}", *overrides])
     return OmegaConf.to_container(cfg.env)
 
 
@@ -37,3 +37,11 @@ def test_paper_yaml_is_small_with_its_differences_and_equals_the_paper_preset():
     del paper["name"]
     assert ParkourEnvConfig(**paper) == ParkourEnvConfig.paper()
     assert ParkourEnvConfig.paper(num_envs=8).num_envs == 8
+
+
+def test_terms_are_dropped_and_reweighted_from_the_command_line():
+    cfg = _env_group("small", "+env.terminations.time_out=null", "+env.rewards.torques=-1e-4", "+env.rewards.feet_edge=null")
+    del cfg["name"]
+    config = ParkourEnvConfig(**cfg)
+    assert "time_out" not in config.termination_terms and "feet_edge" not in config.reward_terms
+    assert config.reward_terms["torques"].weight == -1e-4
