@@ -131,7 +131,8 @@ def _experts_on_threads(x: torch.Tensor, token_of_row: torch.Tensor, weight: tor
 class SparseMoE(nn.Module):
     """Noisy top-k gated mixture of affine experts, evaluating only the selected experts.
 
-    For a token ``x`` (a row of the input) the layer computes, as in paper Sec. "Mixture of Experts" (Shazeer et al. 2017)::
+    For a token ``x`` (a row of the input) the layer computes, as in paper Sec. "Mixture of
+    Experts" (Shazeer et al. 2017)::
 
         H(x)  = x @ w_gate + eps * act(x @ w_noise),   eps ~ N(0, 1)   (training only)
         G(x)  = softmax(KeepTopK(H(x), top_k))          (zero outside the top k)

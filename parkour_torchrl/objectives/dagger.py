@@ -152,7 +152,9 @@ class DAggerLoss(LossModule):
         loss_function: str = "l2",
     ) -> None:
         if aux_coeff is not None and moe_aux_coeff is not None:
-            raise ValueError(f"give aux_coeff or its former name moe_aux_coeff, not both ({aux_coeff}, {moe_aux_coeff})")
+            raise ValueError(
+                f"give aux_coeff or its former name moe_aux_coeff, not both ({aux_coeff}, {moe_aux_coeff})"
+            )
         aux_coeff = next((c for c in (aux_coeff, moe_aux_coeff) if c is not None), 1.0)
         for name, value in (("action_coeff", action_coeff), ("yaw_coeff", yaw_coeff), ("aux_coeff", aux_coeff)):
             if not value >= 0:
