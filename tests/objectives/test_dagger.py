@@ -164,7 +164,7 @@ def test_aux_coeff_weights_the_students_aux_losses_under_either_name():
     half = DAggerLoss(student.policy, teacher.policy, aux_coeff=0.5)(td.clone())["loss_moe_aux"]
     former = DAggerLoss(student.policy, teacher.policy, moe_aux_coeff=0.5)
     assert former.aux_coeff == former.moe_aux_coeff == 0.5
-    assert float(one) > 0
+    assert float(one.detach()) > 0
     torch.testing.assert_close(half, 0.5 * one)
     torch.testing.assert_close(former(td.clone())["loss_moe_aux"], half)
     with pytest.raises(ValueError, match="not both"):
