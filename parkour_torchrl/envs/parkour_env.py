@@ -748,7 +748,7 @@ class ParkourEnv(EnvBase):
                             spawn=self._spawn, episode_step=self._episode_step, scan_heights=self._scan_heights,
                             extras={name: fn(self, state) for name, fn in self._context_inputs.items()})
         reward, terminated = m.reward, m.failed | diverged
-        truncated = (m.timed_out | m.finished) & ~terminated
+        truncated = m.timed_out & ~terminated  # the time-out terms: EP's time-out and last goal passed
 
         self._last_action = action
         self._action = action

@@ -196,11 +196,14 @@ def termination_flags(ctx: TerminationContext, terms: "tuple[TerminationTerm, ..
         >>> [flag.tolist() for flag in termination_flags(ctx, tuple(EP_TERMINATION_TERMS.values()))]
         [[True], [False]]
     """
-    failed = ctx.goals_passed.new_zeros(ctx.goals_passed.shape, dtype=torch.bool)
-    timed_out = failed
+    failed = timed_out = None  # no zero-filled start: the default set costs the ORs it had as one function
     for term in terms:
+        value = term(ctx)
         if term.time_out:
-            timed_out = timed_out | term(ctx)
+            timed_out = value if timed_out is None else timed_out | value
         else:
-            failed = failed | term(ctx)
+            failed = value if failed is None else failed | value
+    if failed is None or timed_out is None:  # a set without failures or without time-outs
+        none = torch.zeros_like(ctx.goals_passed, dtype=torch.bool)
+        failed, timed_out = (none if failed is None else failed), (none if timed_out is None else timed_out)
     return failed, timed_out

@@ -78,3 +78,12 @@ def test_termination_terms_follow_their_limits_and_can_be_dropped_or_added(make_
         T.resolve_termination_terms({"roll_exceeded": 1.5})
     with pytest.raises(ConfigError, match="time_out must be a bool"):
         T.TerminationTerm(T.time_out, time_out=1)
+
+
+def test_a_set_without_time_outs_never_truncates(make_state):
+    ctx = _ending(make_state(2), torch.zeros(2, dtype=torch.float64), episode_step=torch.tensor([5000, 0]),
+                  goals_passed=torch.tensor([True, False]))
+    failures_only = T.resolve_termination_terms({"time_out": None, "all_goals_passed": None})
+    failed, timed_out = T.termination_flags(ctx, tuple(failures_only.values()))
+    assert failed.dtype == timed_out.dtype == torch.bool and not failed.any() and not timed_out.any()
+    assert T.termination_flags(ctx, ())[1].shape == (2,)
