@@ -558,7 +558,7 @@ def parse_options(argv: Sequence[str]) -> tuple[dict[str, str | None], Sim2SimCo
         >>> parse_options(["artifact=a.pt", "trails=3"])
         Traceback (most recent call last):
         ...
-        parkour_torchrl.errors.ConfigError: unknown option 'trails'; allowed: artifact, checkpoint, out, trials, seed, seconds, box_height, command_vel, reset_joint_noise, spawn_yaw_range, safety_roll, safety_pitch, hold_seconds, torch_threads
+        parkour_torchrl.errors.ConfigError: unknown option 'trails'; allowed: artifact, checkpoint, out, trials, seed, seconds, box_height, command_vel, reset_joint_noise, spawn_yaw_range, safety_roll, safety_pitch, hold_seconds, torque_limited_targets, torch_threads
     """
     import yaml
 
