@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -196,7 +197,12 @@ class DepthRenderer:
 
     def __init__(self, model: mujoco.MjModel, camera: DepthCameraConfig | None = None) -> None:
         self.camera = DepthCameraConfig(randomize=False) if camera is None else camera
-        self.renderer = mujoco.Renderer(model, height=self.camera.height, width=self.camera.width)
+        try:
+            self.renderer = mujoco.Renderer(model, height=self.camera.height, width=self.camera.width)
+        except mujoco.FatalError as error:  # no display and no headless GL chosen
+            raise ConfigError(f"MuJoCo's Renderer found no OpenGL context (MUJOCO_GL="
+                              f"{os.environ.get('MUJOCO_GL', '<unset>')}): on a machine without a display run "
+                              f"with MUJOCO_GL=egl ({str(error)[:80]})") from None
         self.renderer.enable_depth_rendering()
         self.option = mujoco.MjvOption()
         self.option.geomgroup[_HIDDEN_GROUP] = 0
