@@ -81,11 +81,11 @@ def _terrain(terrain: Any) -> TerrainGrid | dict | None:
     if not isinstance(terrain, Mapping):
         raise ConfigError(f"terrain must be a TerrainGrid, a dict of TerrainConfig fields or None, got {type(terrain).__name__}")
     # lists (YAML's) as tuples, so that equal settings compare equal however they were written
-    return {key: tuple(value) if isinstance(value, (list, tuple)) or _is_sequence(value) else value
-            for key, value in terrain.items()}
+    return {key: tuple(value) if _is_sequence(value) else value for key, value in terrain.items()}
 
 
 def _is_sequence(value: Any) -> bool:
+    """A list, a tuple or OmegaConf's ListConfig: anything indexable with a length but a string or a dict."""
     return hasattr(value, "__len__") and hasattr(value, "__getitem__") and not isinstance(value, (str, Mapping))
 
 
