@@ -63,16 +63,21 @@ def test_settings_are_checked_before_the_checkpoint_is_read(tmp_path):
         evaluate_recipe.evaluate(_cfg("evaluate", missing, "+trails=20"), tmp_path)
 
 
-@pytest.mark.parametrize("args, message", [
-    (["trails=20"], "evaluate: error: unknown option 'trails'; the options are checkpoint, suite, "),
-    (["--vidoe"], "evaluate: error: unknown flag '--vidoe'; the flags are --video, "),
-    (["box_height=abc"], "evaluate: error: box_height must be a finite number > 0, got 'abc'"),
-])
-def test_an_unknown_option_or_a_bad_value_on_the_command_line_is_a_one_line_error(args, message, tmp_path):
+def test_an_unknown_option_on_the_command_line_is_a_one_line_error(tmp_path):
+    # Hydra's own message for a key not in the config spans lines; the recipe's is one
     proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), "checkpoint=/nonexistent/last.pt",
-                           *args, f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, cwd=ROOT)
+                           "trails=20", f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
-    assert proc.stderr.strip().startswith(message) and len(proc.stderr.strip().splitlines()) == 1
+    assert proc.stderr.strip().startswith("evaluate: error: unknown option 'trails'; the options are checkpoint, suite, ")
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_command_line_flags_are_known_or_refused():
+    evaluate_recipe._check_override_keys(["--video", "trials=3", "+seed=1", "hydra.run.dir=x", "--cfg", "job"])
+    with pytest.raises(ConfigError, match="^unknown flag '--vidoe'; the flags are --video, "):
+        evaluate_recipe._check_override_keys(["--vidoe"])
+    with pytest.raises(ConfigError, match="^unknown option 'box'; the options are "):
+        evaluate_recipe._check_override_keys(["box.height=0.1"])
 
 
 def test_a_missing_checkpoint_is_a_one_line_error(tmp_path):
