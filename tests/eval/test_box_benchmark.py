@@ -211,3 +211,37 @@ def test_an_env_off_the_box_course_is_refused():
     with pytest.raises(ConfigError, match="needs an env on make_box_course"):
         run_box_benchmark(lambda: ParkourEnv(1, terrain=flat, num_threads=1, seed=0), zero_action_policy(),
                           time_limit=0.1)
+
+
+def test_the_margins_hold_for_a_simulated_go2_standing_on_the_box_and_in_front_of_it():
+    # A Go2 put on the box top (and one left at the spawn point), standing on zero actions:
+    # the judge must see the first on top from the simulated feet, the second not.
+    from parkour_torchrl.envs import ParkourEnv
+    from parkour_torchrl.envs.observations import foot_contact
+    from parkour_torchrl.envs.state import StateReader
+    from parkour_torchrl.eval import box_env_kwargs
+
+    env = ParkourEnv(seed=0, **box_env_kwargs({"num_threads": 1, "reset_joint_noise": None}, trials=2))
+    td = env.reset()
+    base_index = env.indices.base_qpos
+    env.sim.qpos[0, base_index] = 3.0        # the box's middle
+    env.sim.qpos[0, base_index + 2] += 0.32  # on its top
+    reader, raw = StateReader(env.indices), torch.zeros(2, 4, dtype=torch.bool)
+    bases, feet, contacts = [], [], []
+    for _ in range(25):
+        td.set("action", torch.zeros(2, 12))
+        td = env.step(td)["next"]
+        state = reader.read(env.sim)
+        raw, contact = foot_contact(state.foot_force, raw)
+        bases.append(state.base_pos)
+        feet.append(state.foot_pos)
+        contacts.append(contact)
+    base, feet, contact = torch.stack(bases, 1), torch.stack(feet, 1), torch.stack(contacts, 1)
+    assert bool(contact[:, -1].all())  # standing on all four
+    on_box = box_trial_outcome(COURSE, base[0], feet[0], contact[0], fell=False, final_goal_reached=False,
+                               dt=env.dt, time_limit=1.0)
+    at_spawn = box_trial_outcome(COURSE, base[1], feet[1], contact[1], fell=False, final_goal_reached=False,
+                                 dt=env.dt, time_limit=1.0)
+    assert on_box.reached_top and not on_box.success  # on top, but never down on the far side
+    assert not at_spawn.reached_top and at_spawn.scrambling_time is None
+    env.close()
