@@ -21,6 +21,7 @@ from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
 from parkour_torchrl import layout
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms
 from parkour_torchrl.modules.student import STUDENT_ACTION_KEY, YAW_ESTIMATE_KEY, YAW_OK_KEY
 
@@ -169,6 +170,9 @@ class DAggerLoss(LossModule):
         self.aux_coeff = float(aux_coeff)
         self.loss_function = loss_function
         self._aux_loss_keys = aux_loss_keys(student)
+        clashes = sorted(name for name in self._aux_loss_keys if name in ("action", "yaw"))
+        if clashes:
+            raise ConfigError(f"auxiliary loss names {clashes} would overwrite DAgger's loss_action/loss_yaw")
         if teacher is not None:
             teacher.eval()
 

@@ -12,6 +12,7 @@ from tensordict.utils import NestedKey
 from torch import distributions as D
 from torchrl.objectives import ClipPPOLoss
 
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms, replay_keys, replay_recorded_noise
 from parkour_torchrl.modules.teacher import (
     HISTORY_LATENT_KEY,
@@ -158,6 +159,10 @@ class TeacherPPOLoss(ClipPPOLoss):
         # What the actor declares (modules.auxiliary), read once: not searched per minibatch.
         self._aux_loss_keys = aux_loss_keys(actor_network)
         self._replay_keys = replay_keys(actor_network)
+        own = {"loss_objective", "loss_critic", "loss_entropy", "loss_roa", "loss_velocity"}
+        clashes = sorted(name for name in self._aux_loss_keys if f"loss_{name}" in own)
+        if clashes:
+            raise ConfigError(f"auxiliary loss names {clashes} would overwrite the PPO loss's own terms {sorted(own)}")
         self._policy_td: TensorDictBase | None = None
 
     def set_iteration(self, iteration: int) -> None:

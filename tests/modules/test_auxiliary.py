@@ -105,3 +105,19 @@ def test_replay_recorded_noise_replays_the_moe_and_leaves_an_mlp_alone():
     assert not moe.replay_noise
     with replay_recorded_noise(mlp):  # nothing to replay: a no-op, not an error
         pass
+
+
+def test_an_aux_loss_may_not_take_the_name_of_a_losss_own_term():
+    from parkour_torchrl.modules import StudentModel
+    from parkour_torchrl.objectives import DAggerLoss, TeacherPPOLoss
+
+    net = nn.Linear(591, 12)
+    net.aux_loss_names = ("critic",)
+    model = TeacherModel(net)
+    with pytest.raises(ConfigError, match=r"\['critic'\] would overwrite"):
+        TeacherPPOLoss(model.policy, model.critic)
+    net = nn.Linear(591, 12)
+    net.aux_loss_names = ("yaw",)
+    teacher = TeacherModel(net)
+    with pytest.raises(ConfigError, match=r"\['yaw'\] would overwrite"):
+        DAggerLoss(StudentModel.from_teacher(teacher, hidden_size=8).policy, teacher.policy)
