@@ -204,10 +204,17 @@ class DepthRenderer:
                               f"{os.environ.get('MUJOCO_GL', '<unset>')}): on a machine without a display run "
                               f"with MUJOCO_GL=egl ({str(error)[:80]})") from None
         self.renderer.enable_depth_rendering()
+        self.model = model
         self.option = mujoco.MjvOption()
         self.option.geomgroup[_HIDDEN_GROUP] = 0
 
     def __call__(self, data: mujoco.MjData) -> np.ndarray:
+        # mj_step leaves the kinematics (body and camera poses) a substep behind qpos: it
+        # computes them before integrating. The env's ray casts place the camera from qpos
+        # itself, so do the same here (a 5 ms stale camera moved ~40% of the trained
+        # student's processed pixels by more than 1e-3). The next mj_step recomputes them.
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_camlight(self.model, data)
         self.renderer.update_scene(data, camera=DEPTH_CAMERA_NAME, scene_option=self.option)
         depth = self.renderer.render().astype(np.float32)  # linear z-depth, row 0 at the top
         far = self.camera.far
