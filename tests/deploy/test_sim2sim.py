@@ -63,6 +63,12 @@ def test_renderer_depth_equals_the_envs_ray_cast_camera(scene):
         difference = np.abs(rendered - cast)
         assert (cast < 2.9).mean() > 0.3  # the ground and the box are in view, not only the far clip
         assert np.percentile(difference, 99.5) < 1e-3 and difference.mean() < 1e-3
+    # right after mj_step, whose kinematics lag qpos by a substep: the camera is where qpos puts it
+    data.qvel[:6] = [1.0, 0.5, 0.0, 0.5, 1.0, 2.0]
+    mujoco.mj_step(model, data, nstep=go2.DECIMATION)
+    base.sim.qpos[0] = torch.from_numpy(data.qpos.copy())
+    difference = np.abs(renderer(data) - base.depth_camera.render()[0, 0].numpy())
+    assert np.percentile(difference, 99.5) < 1e-3 and difference.mean() < 1e-3
 
 
 def _yaw_pitch_quat(yaw, pitch):
