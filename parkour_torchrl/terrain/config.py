@@ -36,6 +36,8 @@ TERRAIN_TYPES: tuple[str, ...] = tuple(cls.name for cls in BUILTIN_TERRAIN_TYPES
 """The built-in terrain types, the default grid's columns. Every type a grid can hold,
 the user's own included, is in the registry
 (:func:`~parkour_torchrl.terrain.terrain_type.registered_terrain_types`)."""
+#: EP's shares of the columns for :data:`TERRAIN_TYPES` (box, step, gap, hurdle, pads, flat).
+DEFAULT_WEIGHTS: tuple[float, ...] = (0.1, 0.1, 0.2, 0.2, 0.2, 0.2)
 
 GEOMETRIES: tuple[str, ...] = ("boxes", "hfield")
 """How a simulation holds its tile: a pool of boxes, or one height field (see :class:`TerrainConfig`)."""
@@ -95,7 +97,9 @@ class TerrainConfig:
         num_cols: columns (>= 1).
         types: the grid's terrain types, one per weight, registered names (default: the
             built-in :data:`TERRAIN_TYPES`).
-        weights: share of columns per type; non-negative, positive sum.
+        weights: share of columns per type; non-negative, positive sum. ``None``
+            (default): EP's shares for the built-in types (:data:`DEFAULT_WEIGHTS`), equal
+            shares for any other list of types.
         tile_length: tile size along x (m); a multiple of ``horizontal_scale``.
         tile_width: tile size along y (m); a multiple of ``horizontal_scale``.
         horizontal_scale: cell size of the height map (m); obstacle edges are
@@ -150,7 +154,7 @@ class TerrainConfig:
     num_rows: int = 10
     num_cols: int = 10
     types: tuple[str, ...] = TERRAIN_TYPES
-    weights: tuple[float, ...] = (0.1, 0.1, 0.2, 0.2, 0.2, 0.2)
+    weights: tuple[float, ...] | None = None
     tile_length: float = 18.0
     tile_width: float = 4.0
     horizontal_scale: float = 0.05
@@ -180,6 +184,8 @@ class TerrainConfig:
         if isinstance(self.roughness, (int, float)) and not isinstance(self.roughness, bool):
             self.roughness = (float(self.roughness), float(self.roughness))  # one number: u[h, h]
         self.types = tuple(self.types)
+        if self.weights is None:
+            self.weights = DEFAULT_WEIGHTS if self.types == TERRAIN_TYPES else (1.0,) * len(self.types)
         self.weights = tuple(float(w) for w in self.weights)
         for name in ("num_rows", "num_cols"):
             value = getattr(self, name)

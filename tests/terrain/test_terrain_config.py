@@ -99,3 +99,12 @@ def test_zero_weight_type_gets_no_column_at_any_grid_size():
     cfg = TerrainConfig(num_cols=1000, types=("gap", "hurdle", "box"), weights=(0.3, 0.7, 0.0))
     types = cfg.column_types()
     assert "box" not in types and abs(types.count("gap") - 300) <= 1
+
+
+def test_weights_default_to_eps_shares_for_the_builtin_types_and_equal_shares_otherwise():
+    from parkour_torchrl.terrain.config import DEFAULT_WEIGHTS
+
+    assert TerrainConfig().weights == DEFAULT_WEIGHTS
+    cfg = TerrainConfig(num_cols=4, types=("gap", "flat"))
+    assert cfg.weights == (1.0, 1.0)
+    assert cfg.column_types() == ("gap", "gap", "flat", "flat")
