@@ -182,10 +182,11 @@ def test_ctrl_c_stops_cleanly_and_max_minutes_stops_after_its_iteration(teacher,
 def test_evaluate_a_student_checkpoint_against_its_teacher_constant_depth_and_zero_actions(teacher, tmp_path):
     run = tmp_path / "run"
     recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=1"), run)
-    report = load_recipe("evaluate").evaluate(_cfg("evaluate", f"checkpoint={run}/checkpoints/last.pt", "seconds=0.2"),
-                                        tmp_path / "eval")
-    assert report["kind"] == "student" and report["model"] == "mlp_small" and report["env"]["depth_camera"] is True
-    results = report["results"]
+    report = load_recipe("evaluate").evaluate(_cfg("evaluate", f"checkpoint={run}/checkpoints/last.pt", "seconds=0.2",
+                                                   "suite=[locomotion]"), tmp_path / "eval")
+    locomotion = report["locomotion"]  # the evaluate recipe's locomotion suite: its env and results
+    assert report["kind"] == "student" and report["model"] == "mlp_small" and locomotion["env"]["depth_camera"] is True
+    results = locomotion["results"]
     assert list(results) == ["student", "teacher", "student, constant depth", "zero actions"]
     for result in results.values():
         assert result["num_envs"] == 4 and {"forward_distance", "fall_fraction"} <= result["mean"].keys()
