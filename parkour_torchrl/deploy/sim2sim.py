@@ -97,9 +97,11 @@ class Sim2SimConfig:
             policy step to the targets whose PD torque stays within the limits, as a
             robot's motor driver would receive them); ``False`` sends the env's own
             ``q_default + ACTION_SCALE * action``, whose torque MuJoCo's actuators clip
-            at every substep. The two differ only while a torque saturates (measured:
-            after a reset's joint noise, action differences of ~3e-3 in the first 20 steps;
-            with ``False`` the first 20 actions equal the env's bitwise).
+            at every substep. The two differ only while a torque saturates, as after a
+            reset's joint noise (the CPU student of 2026-12-17, paired with the env from
+            the same start: with ``False`` its actions equal the env's to 1e-6 for 45
+            steps and to 1e-3 for 275; with ``True`` they differ by 1e-3 from the first
+            step, and the base lies 0.12 m off the env's after 100 steps).
         torch_threads: intra-op torch threads.
     """
 
