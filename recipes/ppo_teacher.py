@@ -239,7 +239,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             plot_run_curves(run_dir, cfg.exp_name, title=f"PPO teacher ({cfg.model.name})")
     destroy_distributed(ctx)
     report = stop_report("ppo_teacher", stopped, completed=start + len(history), this_run=len(history),
-                         checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"))
+                         checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"),
+                         world_size=ctx.world_size)
     if report and ctx.is_main:
         print(report)
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped}

@@ -244,7 +244,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                             title=f"DAgger student ({teacher.name} teacher)")
     destroy_distributed(ctx)
     report = stop_report("student", stopped, completed=start + len(history), this_run=len(history),
-                         checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"))
+                         checkpoint_dir=ckpt_dir, run_dir=run_dir, max_minutes=algo.get("max_minutes"),
+                         world_size=ctx.world_size)
     if report and ctx.is_main:
         print(report)
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped,

@@ -217,7 +217,7 @@ def time_budget_spent(start: float, max_minutes: float | None) -> bool:
 
 
 def stop_report(recipe: str, stopped: str, *, completed: int, this_run: int, checkpoint_dir: Path,
-                run_dir: Path, max_minutes: float | None = None) -> str | None:
+                run_dir: Path, max_minutes: float | None = None, world_size: int = 1) -> str | None:
     """The line a recipe prints when a run stopped early, with the command that continues it.
 
     Args:
@@ -225,8 +225,11 @@ def stop_report(recipe: str, stopped: str, *, completed: int, this_run: int, che
         stopped: ``"interrupted"``, ``"time_limit"``, or anything else (no line).
         completed: iterations completed in all, resumed ones included.
         this_run: iterations completed by this run.
+        max_minutes: the run's ``algo.max_minutes``.
+        world_size: the ranks of a ``torchrun`` job: its checkpoint resumes on as many.
     """
-    resume = f"continue with: python recipes/{recipe}.py resume={checkpoint_dir / 'last.pt'}"
+    launcher = "python" if world_size <= 1 else f"torchrun <the same launch options: {world_size} ranks>"
+    resume = f"continue with: {launcher} recipes/{recipe}.py resume={checkpoint_dir / 'last.pt'}"
     if stopped == "time_limit":
         return (f"algo.max_minutes={max_minutes} reached after iteration {completed - 1} ({this_run} this run); "
                 f"{resume}")

@@ -28,7 +28,7 @@ def _csv(run, exp_name, name):
     return [(int(step), float(value)) for step, value in (line.split(",") for line in path.read_text().split())]
 
 
-@pytest.mark.slow  # ~2.5 min on this 2-core machine; tests/utils/test_distributed.py is the fast subset
+@pytest.mark.slow  # 30 s-2.5 min on this loaded 2-core machine; tests/utils/test_distributed.py is the fast subset
 def test_two_ranks_stay_identical_and_resume(tmp_path):
     run = tmp_path / "outputs" / "run"
     first = _torchrun("ppo_teacher", *TINY, "algo.max_iterations=3", f"hydra.run.dir={run}", cwd=tmp_path)

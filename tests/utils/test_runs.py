@@ -21,6 +21,9 @@ def test_stop_report_names_the_command_that_continues_the_run():
                        run_dir=run).startswith("interrupted: no iteration completed")
     assert "last.pt holds iteration 2" in stop_report("student", "interrupted", completed=3, this_run=1,
                                                       checkpoint_dir=ckpt, run_dir=run)
+    assert ("continue with: torchrun <the same launch options: 2 ranks> recipes/student.py resume="
+            "run/checkpoints/last.pt") in stop_report("student", "interrupted", completed=3, this_run=1,
+                                                      checkpoint_dir=ckpt, run_dir=run, world_size=2)
 
 
 def test_time_budget_spent():
