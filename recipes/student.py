@@ -51,7 +51,6 @@ from parkour_torchrl.modules.student import (
 )
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.objectives import DAggerLoss, dagger_update
-from parkour_torchrl.objectives.update import gradient_step
 from parkour_torchrl.utils import (
     check_student_config,
     close_loggers,
@@ -99,25 +98,6 @@ def teacher_of_student_checkpoint(checkpoint: dict[str, Any], path: str | Path) 
     teacher = TeacherModel.from_config(extra["teacher_config"])
     teacher.load_state_dict(extra["teacher_model"])
     return teacher
-
-
-def dagger_step(segment, loss: DAggerLoss, optimizer: torch.optim.Optimizer, *, max_grad_norm: float | None,
-                distributed: bool) -> dict[str, float]:
-    """:func:`~parkour_torchrl.objectives.dagger_update`, with the gradient averaged over the torchrun ranks before its clip.
-
-    dagger_update clips right after its backward pass, leaving no place for the
-    all-reduce, hence its three steps again here around
-    :func:`~parkour_torchrl.objectives.update.gradient_step` for a distributed run.
-    """
-    if not distributed:
-        return dagger_update(segment, loss, optimizer, max_grad_norm=max_grad_norm)
-    out = loss(segment)
-    total = sum(out.get(key) for key in loss.loss_keys)
-    (norm,) = gradient_step(total, [optimizer], max_grad_norm, distributed=True)
-    metrics = {key: float(value) for key, value in out.detach().items()}
-    metrics["loss"] = float(total.detach())
-    metrics["grad_norm"] = float(norm)
-    return metrics
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
@@ -202,7 +182,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         for it, batch in zip(bar, collector):
             collect_s = time.perf_counter() - t_collect
             t_train = time.perf_counter()
-            metrics = {f"train/{k}": v for k, v in dagger_step(
+            metrics = {f"train/{k}": v for k, v in dagger_update(
                 batch, loss, optimizers["dagger"], max_grad_norm=algo.max_grad_norm,
                 distributed=ctx.enabled).items()}
             train_s = time.perf_counter() - t_train

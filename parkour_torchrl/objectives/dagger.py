@@ -24,6 +24,7 @@ from parkour_torchrl import layout
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms
 from parkour_torchrl.modules.student import STUDENT_ACTION_KEY, YAW_ESTIMATE_KEY, YAW_OK_KEY
+from parkour_torchrl.objectives.update import gradient_step
 
 __all__ = ["DAggerLoss", "dagger_update"]
 
@@ -252,6 +253,7 @@ def dagger_update(
     optimizer: torch.optim.Optimizer,
     *,
     max_grad_norm: float | None = 1.0,
+    distributed: bool = False,
 ) -> dict[str, float]:
     """One DAgger step on an iteration's ``(envs, time)`` segment, as EP's ``update_depth_actor``.
 
@@ -265,6 +267,9 @@ def dagger_update(
         optimizer: over the student's trainable parameters
             (:meth:`~parkour_torchrl.modules.student.StudentModel.trainable_parameters`).
         max_grad_norm: the clip; ``None`` does not clip.
+        distributed: average the gradient over the ``torch.distributed`` ranks before
+            the clip (:func:`~parkour_torchrl.objectives.update.gradient_step`), so that
+            every rank takes the same step.
 
     Returns:
         The loss entries as floats, plus ``loss`` (their sum) and ``grad_norm`` (before clipping).
@@ -284,11 +289,7 @@ def dagger_update(
     """
     out = loss(segment)
     total = sum(out.get(key) for key in loss.loss_keys)
-    optimizer.zero_grad(set_to_none=True)
-    total.backward()
-    params = [p for group in optimizer.param_groups for p in group["params"] if p.grad is not None]
-    norm = torch.nn.utils.clip_grad_norm_(params, max_grad_norm if max_grad_norm is not None else float("inf"))
-    optimizer.step()
+    (norm,) = gradient_step(total, [optimizer], max_grad_norm, distributed=distributed)
     metrics = {key: float(value) for key, value in out.detach().items()}
     metrics["loss"] = float(total.detach())
     metrics["grad_norm"] = float(norm)
