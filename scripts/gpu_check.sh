@@ -97,7 +97,7 @@ step train "$PY" recipes/ppo_teacher.py model=moe env=paper device="$DEVICE" env
 CKPT="$OUT/teacher/checkpoints/last.pt"
 if [ -f "$CKPT" ]; then
   step evaluate "$PY" recipes/evaluate.py checkpoint="$CKPT" device="$DEVICE" num_envs="$EVAL_ENVS" \
-    seconds=10 levels=spread hydra.run.dir="$OUT/eval"
+    seconds=10 levels=spread 'suite=[locomotion,box]' hydra.run.dir="$OUT/eval"
   step weights "$PY" scripts/weights_only.py "$CKPT" "$OUT/teacher_moe_weights.pt"
 else
   log "no checkpoint at $CKPT: evaluation skipped"
