@@ -65,14 +65,27 @@ def context_inputs(*term_sets: Mapping[str, Any]) -> dict[str, ContextInput]:
     return out
 
 
-def missing_input(name: str, extras: Mapping[str, torch.Tensor]) -> KeyError:
-    """The error a context raises for an input no term declared."""
-    return KeyError(f"context input {name!r} is not computed: declare it in the term's inputs "
-                    f"(RewardTerm/TerminationTerm(..., inputs={{{name!r}: fn}})); computed: {sorted(extras)}")
+class DeclaredInputs:
+    """A term context's ``input(name)``: the values of the inputs its env's terms declared, held in ``extras``."""
+
+    extras: Mapping[str, torch.Tensor]
+
+    def input(self, name: str) -> torch.Tensor:
+        """The value of the declared input ``name`` (see the ``inputs`` of :class:`RewardTerm` and ``TerminationTerm``).
+
+        Raises:
+            KeyError: naming the input, when no term of the env declared it.
+        """
+        try:
+            return self.extras[name]
+        except KeyError:
+            raise KeyError(f"context input {name!r} is not computed: declare it in the term's inputs "
+                           f"(RewardTerm/TerminationTerm(..., inputs={{{name!r}: fn}})); "
+                           f"computed: {sorted(self.extras)}") from None
 
 
 @dataclass
-class RewardContext:
+class RewardContext(DeclaredInputs):
     """What the reward terms read, batched over ``n`` environments.
 
     Attributes:
@@ -110,17 +123,6 @@ class RewardContext:
     terrain_level: torch.Tensor
     feet_edge_min_level: int = 3
     extras: Mapping[str, torch.Tensor] = field(default_factory=dict)
-
-    def input(self, name: str) -> torch.Tensor:
-        """The value of the declared input ``name`` (see :class:`RewardTerm`'s ``inputs``).
-
-        Raises:
-            KeyError: naming the input, when no term of the env declared it.
-        """
-        try:
-            return self.extras[name]
-        except KeyError:
-            raise missing_input(name, self.extras) from None
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping
 
 import torch
 
-from parkour_torchrl.envs.rewards import ContextInput, _check_inputs, missing_input
+from parkour_torchrl.envs.rewards import ContextInput, DeclaredInputs, _check_inputs
 from parkour_torchrl.envs.state import RobotState
 from parkour_torchrl.errors import ConfigError
 
@@ -27,7 +27,7 @@ MIN_BASE_HEIGHT: float = -0.25  # m, relative to the tile's ground origin
 
 
 @dataclass
-class TerminationContext:
+class TerminationContext(DeclaredInputs):
     """What the termination terms read, batched over ``n`` environments.
 
     Attributes:
@@ -45,17 +45,6 @@ class TerminationContext:
     max_episode_steps: int
     goals_passed: torch.Tensor
     extras: Mapping[str, torch.Tensor] = field(default_factory=dict)
-
-    def input(self, name: str) -> torch.Tensor:
-        """The value of the declared input ``name`` (see :class:`TerminationTerm`'s ``inputs``).
-
-        Raises:
-            KeyError: naming the input, when no term of the env declared it.
-        """
-        try:
-            return self.extras[name]
-        except KeyError:
-            raise missing_input(name, self.extras) from None
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 """Evaluation helpers: learning-curve plots, the random and standing baselines, the locomotion evaluation,
-the parkour evaluation per terrain type x row, the box benchmark and a chase-camera video."""
+the parkour evaluation per terrain type x row, the box benchmark, a chase-camera video and the MoE expert analysis."""
 
 from parkour_torchrl.eval.baseline import gaussian_random_policy, random_policy_metrics, zero_action_policy
 from parkour_torchrl.eval.box_benchmark import (
@@ -18,6 +18,24 @@ from parkour_torchrl.eval.curves import (
     plot_run_comparison,
     plot_run_curves,
     read_scalars,
+)
+from parkour_torchrl.eval.experts import (
+    ATTRIBUTION_TARGETS,
+    GateRecorder,
+    actor_input_components,
+    attribution_by_component,
+    attribution_markdown,
+    autocorrelation,
+    find_sparse_moe,
+    gate_attribution,
+    gate_periodicity,
+    periodicity_markdown,
+    plot_attribution,
+    plot_gate_series,
+    plot_utilisation,
+    record_rollout,
+    utilisation_markdown,
+    utilisation_report,
 )
 from parkour_torchrl.eval.locomotion import (
     LEVELS,
@@ -41,30 +59,44 @@ from parkour_torchrl.eval.terrain_eval import (
 from parkour_torchrl.eval.video import ChaseVideo
 
 __all__ = [
+    "ATTRIBUTION_TARGETS",
     "BoxTrialResult",
     "COMPARISON_METRICS",
     "ChaseVideo",
     "EvalStep",
+    "GateRecorder",
     "LEVELS",
     "LOCOMOTION_METRICS",
     "PARKOUR_METRICS",
+    "actor_input_components",
+    "attribution_by_component",
+    "attribution_markdown",
+    "autocorrelation",
     "box_env_kwargs",
     "box_table",
     "box_trial_outcome",
     "evaluate_locomotion",
     "evaluate_parkour",
+    "find_sparse_moe",
+    "gate_attribution",
+    "gate_periodicity",
     "gaussian_random_policy",
     "locomotion_table",
     "parkour_base_env",
     "parkour_env_kwargs",
     "parkour_table",
+    "periodicity_markdown",
+    "plot_attribution",
     "plot_box",
+    "plot_gate_series",
     "plot_learning_curves",
     "plot_parkour",
     "plot_run_comparison",
     "plot_run_curves",
+    "plot_utilisation",
     "random_policy_metrics",
     "read_scalars",
+    "record_rollout",
     "run_box_benchmark",
     "spread_levels",
     "success_interval",
@@ -72,5 +104,7 @@ __all__ = [
     "summarize_by_tile",
     "summarize_locomotion",
     "training_env_kwargs",
+    "utilisation_markdown",
+    "utilisation_report",
     "zero_action_policy",
 ]
