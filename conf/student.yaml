@@ -8,6 +8,7 @@ defaults:
   - logger: wandb
   - _self_
 
+imports: []          # your modules or .py files, imported first: e.g. a terrain type registered by name (examples/custom_terrain_type.py)
 seed: 0
 device: cpu
 exp_name: student

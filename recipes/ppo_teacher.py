@@ -38,7 +38,7 @@ from tqdm import tqdm
 
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.eval import plot_run_curves
-from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
+from parkour_torchrl.modules.teacher import TeacherModel, make_teacher_model, teacher_env_transforms
 from parkour_torchrl.objectives import (
     AdaptiveKLLearningRate,
     HistoryEncoderLoss,
@@ -80,6 +80,7 @@ from parkour_torchrl.utils.distributed import (
     rank_seed,
     reduce_metrics,
 )
+from parkour_torchrl.utils.imports import import_modules
 from parkour_torchrl.utils.runs import hydra_overrides_for_rank
 
 register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
@@ -109,6 +110,7 @@ def make_optimizers(model: TeacherModel, algo: DictConfig) -> dict[str, torch.op
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the PPO teacher described by ``cfg``; returns the per-iteration metrics and how the run ended."""
+    import_modules(cfg.get("imports"))  # the user's terrain types register themselves on import
     check_ppo_teacher_config(cfg)  # before anything is built
     distributed = cfg.get("distributed") or {}
     ctx, device = init_distributed(resolve_device(cfg.device), distributed.get("timeout_s", DEFAULT_TIMEOUT_S))
@@ -130,8 +132,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             print(message)
 
     # Networks first: a bad model field, or a checkpoint of another model, fails before the (slow) env is built.
-    model_kwargs = {k: v for k, v in cfg.model.items() if k != "name"}
-    model = TeacherModel(cfg.model.name, init_action_std=algo.init_action_std, **model_kwargs).to(device)
+    model = make_teacher_model(OmegaConf.to_container(cfg.model, resolve=True),
+                               init_action_std=algo.init_action_std).to(device)
     if checkpoint is not None:
         load_model_state(model, checkpoint, path=cfg.resume)
     broadcast_module(model)  # rank 0's initial weights on every rank (no-op alone)

@@ -85,6 +85,7 @@ from parkour_torchrl.utils.distributed import (
     rank_seed,
     reduce_metrics,
 )
+from parkour_torchrl.utils.imports import import_modules
 from parkour_torchrl.utils.runs import hydra_overrides_for_rank
 
 register_resolvers()  # conf/student.yaml's hydra.run.dir continues a resumed run in its folder
@@ -102,6 +103,7 @@ def teacher_of_student_checkpoint(checkpoint: dict[str, Any], path: str | Path) 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the DAgger student described by ``cfg``; returns the per-iteration metrics and how the run ended."""
+    import_modules(cfg.get("imports"))  # the user's terrain types register themselves on import
     check_student_config(cfg)  # before anything is built
     distributed = cfg.get("distributed") or {}
     ctx, device = init_distributed(resolve_device(cfg.device), distributed.get("timeout_s", DEFAULT_TIMEOUT_S))

@@ -430,6 +430,7 @@ def training_env_kwargs(checkpoint: Mapping[str, Any], *, path: Any = None) -> d
 
     A terrain without its own ``seed`` takes the run's ``seed``, as ``ParkourEnv`` gave
     it in training, so that the grid is the one trained on whatever seed the env gets.
+    The run's ``imports`` (its own terrain types) are imported first.
 
     Args:
         checkpoint: a checkpoint dict written by a recipe (``load_checkpoint``).
@@ -448,6 +449,9 @@ def training_env_kwargs(checkpoint: Mapping[str, Any], *, path: Any = None) -> d
         where = f" {path}" if path is not None else ""
         raise ConfigError(f"checkpoint{where} has no saved config['env'] to rebuild the training env from "
                           "(checkpoints written by recipes/ppo_teacher.py have one)")
+    from parkour_torchrl.utils.imports import import_modules
+
+    import_modules(config.get("imports"))  # the run's own terrain types, registered on import
     kwargs = {k: v for k, v in dict(config["env"]).items() if k != "name"}
     terrain = kwargs.get("terrain")
     if isinstance(terrain, Mapping) and terrain.get("seed") is None and "seed" in config:

@@ -330,7 +330,9 @@ class TeacherModel(nn.Module):
     every weight, the network's included, from the checkpoint. Without ``actor``, or with
     a network of another class, it raises a :class:`~parkour_torchrl.errors.ConfigError`
     naming the class the checkpoint needs; weights that do not fit raise a
-    :class:`~parkour_torchrl.errors.CheckpointError`.
+    :class:`~parkour_torchrl.errors.CheckpointError`. A network built from an import spec
+    (:meth:`from_actor_spec`, the recipes' ``model=custom model.network=<spec>``) records
+    the spec and its arguments, and rebuilds itself from them without ``actor``.
 
     Attributes:
         policy: the stochastic policy (:func:`make_teacher_policy`).
@@ -408,6 +410,46 @@ class TeacherModel(nn.Module):
         return self.config["actor_name"]
 
     @classmethod
+    def from_actor_spec(
+        cls, spec: str, kwargs: Mapping[str, Any] | None = None, *, init_action_std: float = 1.0,
+        name: str | None = None,
+    ) -> TeacherModel:
+        """A model around ``import_object(spec)(**kwargs)``, the spec recorded so that it rebuilds itself.
+
+        Args:
+            spec: ``"<module or file.py>:<class or factory>"``
+                (:func:`~parkour_torchrl.utils.imports.import_object`), which builds a
+                network from the 591-wide actor input to the 12 action means.
+            kwargs: its keyword arguments (plain values: they are saved in :attr:`config`).
+            init_action_std: initial action standard deviation.
+            name: the model's name (default: the network's class name).
+
+        Raises:
+            ConfigError: the spec does not import, or does not build an ``nn.Module``.
+
+        Examples:
+            >>> model = TeacherModel.from_actor_spec("torch.nn:Linear", {"in_features": 591, "out_features": 12})
+            >>> model.name, model.config["actor_spec"]["object"]
+            ('Linear', 'torch.nn:Linear')
+            >>> clone = TeacherModel.from_config(model.config)  # no actor=: rebuilt from the spec
+            >>> clone.load_state_dict(model.state_dict())
+            <All keys matched successfully>
+        """
+        from parkour_torchrl.utils.imports import import_object
+
+        kwargs = dict(kwargs or {})
+        factory = import_object(spec, setting="model.network")
+        try:
+            net = factory(**kwargs)
+        except TypeError as error:
+            raise ConfigError(f"model.network {spec!r} cannot be built with {kwargs}: {error}") from None
+        if not isinstance(net, nn.Module):
+            raise ConfigError(f"model.network {spec!r} must build an nn.Module, got {type(net).__name__}")
+        model = cls(net, init_action_std=init_action_std, name=name)
+        model.config["actor_spec"] = {"object": spec, "kwargs": kwargs}
+        return model
+
+    @classmethod
     def from_config(cls, config: Mapping[str, Any], *, actor: nn.Module | None = None) -> TeacherModel:
         """Rebuilds the networks described by ``config`` (see :attr:`config`; the weights are new).
 
@@ -432,6 +474,10 @@ class TeacherModel(nn.Module):
                     f"do not pass actor= ({type(actor).__name__})"
                 )
             return cls(config["actor_name"], init_action_std=init_action_std, **dict(config["actor_kwargs"]))
+        spec = config.get("actor_spec")
+        if actor is None and spec is not None:
+            return cls.from_actor_spec(spec["object"], spec.get("kwargs"), init_action_std=init_action_std,
+                                       name=config["actor_name"])
         if actor is None:
             raise ConfigError(
                 f"this model's actor is a {needed} network ({config['actor_name']!r}), which cannot be rebuilt "
@@ -439,7 +485,10 @@ class TeacherModel(nn.Module):
             )
         if type(actor).__qualname__ != needed:
             raise ConfigError(f"this model's actor is a {needed} network, got actor={type(actor).__qualname__}")
-        return cls(actor, init_action_std=init_action_std, name=config["actor_name"])
+        model = cls(actor, init_action_std=init_action_std, name=config["actor_name"])
+        if spec is not None:
+            model.config["actor_spec"] = dict(spec)
+        return model
 
     @classmethod
     def from_checkpoint(
@@ -474,6 +523,35 @@ class TeacherModel(nn.Module):
     def actor_critic_parameters(self) -> list[nn.Parameter]:
         """Parameters trained by the PPO loss (policy incl. encoders, and critic)."""
         return [*self.policy.parameters(), *self.critic.parameters()]
+
+
+def make_teacher_model(model: Mapping[str, Any], *, init_action_std: float = 1.0) -> TeacherModel:
+    """The teacher of a recipe's ``model`` group (``conf/model/*.yaml``).
+
+    A zoo actor is its ``name`` and fields (``conf/model/moe.yaml``); ``name: custom``
+    takes the user's network from ``network``, an import spec
+    (``"<module or file.py>:<class>"``), built with ``network_kwargs``
+    (``conf/model/custom.yaml``; :meth:`TeacherModel.from_actor_spec`).
+
+    Raises:
+        ConfigError: a custom model without a ``network``, or one that does not build.
+
+    Examples:
+        >>> make_teacher_model({"name": "mlp_small"}).name
+        'mlp_small'
+        >>> make_teacher_model({"name": "custom", "network": "torch.nn:Linear",
+        ...                     "network_kwargs": {"in_features": 591, "out_features": 12}}).name
+        'Linear'
+        >>> make_teacher_model({"name": "custom", "network": None})
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: model.network must be '<module or file.py>:<name>', got None
+    """
+    fields = {k: v for k, v in dict(model).items() if k != "name"}
+    if model.get("name") == "custom":
+        return TeacherModel.from_actor_spec(fields.get("network"), fields.get("network_kwargs"),
+                                            init_action_std=init_action_std)
+    return TeacherModel(model["name"], init_action_std=init_action_std, **fields)
 
 
 def example_teacher_observation(batch_size: int = 1, device: str | torch.device = "cpu"):

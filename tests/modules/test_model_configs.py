@@ -8,8 +8,8 @@ from parkour_torchrl.modules import ACTOR_NAMES, MoEActor, count_parameters, mak
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf" / "model"
 
 
-def test_one_config_per_actor():
-    assert sorted(p.stem for p in CONF_DIR.glob("*.yaml")) == sorted(ACTOR_NAMES)
+def test_one_config_per_actor_and_one_for_the_users_network():
+    assert sorted(p.stem for p in CONF_DIR.glob("*.yaml")) == sorted([*ACTOR_NAMES, "custom"])
 
 
 @pytest.mark.parametrize("name", ACTOR_NAMES)

@@ -226,3 +226,33 @@ def test_max_minutes_stops_after_the_iteration_that_passes_it(tmp_path, env_doub
     assert "resume=" in capsys.readouterr().out
     with pytest.raises(ConfigError, match="algo.max_minutes"):
         recipe.train(_cfg("model=mlp_small", *TINY, "algo.max_minutes=0"), tmp_path / "bad")
+
+
+def test_a_custom_actor_and_terrain_type_from_the_users_files_train_and_reload_without_code(tmp_path, monkeypatch):
+    from parkour_torchrl.eval import training_env_kwargs
+    from parkour_torchrl.modules import TeacherModel
+
+    monkeypatch.chdir(ROOT)  # the specs are paths relative to the working directory, as on the command line
+    overrides = ["model=custom", "model.network=examples/custom_actor.py:ResidualMLP",
+                 "model.network_kwargs={width: 32, blocks: 1}", "imports=[examples/custom_terrain_type.py]",
+                 "env.terrain.types=[descent,flat]", "env.terrain.weights=null", "env.terrain.num_cols=2",
+                 "env.terrain.num_rows=1", *TINY]
+    recipe.train(_cfg(*overrides), tmp_path)
+    checkpoint = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert checkpoint["model_config"]["actor_spec"] == {"object": "examples/custom_actor.py:ResidualMLP",
+                                                        "kwargs": {"width": 32, "blocks": 1}}
+    model = TeacherModel.from_checkpoint(tmp_path / "checkpoints" / "last.pt")  # no actor=: rebuilt from the spec
+    assert model.name == "ResidualMLP"
+    assert type(model.actor.module if hasattr(model.actor, "module") else model.actor).__name__ != "MoEActor"
+    for name, value in model.state_dict().items():
+        assert torch.equal(value, checkpoint["model"][name]), name
+    assert training_env_kwargs(checkpoint)["terrain"]["types"] == ["descent", "flat"]
+
+
+def test_a_custom_model_without_a_network_is_one_line_naming_the_setting(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "recipes" / "ppo_teacher.py"), "model=custom", *TINY,
+                          f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "MUJOCO_GL": "egl"})
+    assert out.returncode == 2
+    assert out.stderr.strip() == ("ppo_teacher: error: model.network must be '<module or file.py>:<name>', "
+                                  "got None")
