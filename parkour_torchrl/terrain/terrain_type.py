@@ -23,6 +23,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import math
+import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, TypeVar
 
@@ -264,7 +265,7 @@ def register_terrain_type(name: str, cls: type[TerrainType] | None = None) -> Ca
                 " above @dataclass)"
             )
         old = _REGISTRY.get(name)
-        if old is not None and old is not cls and (old.__module__, old.__qualname__) != (cls.__module__, cls.__qualname__):
+        if old is not None and old is not cls and not _same_definition(old, cls):
             raise ConfigError(
                 f"register_terrain_type: {name!r} is already {old.__module__}.{old.__qualname__};"
                 f" pick another name for {cls.__module__}.{cls.__qualname__}"
@@ -274,6 +275,24 @@ def register_terrain_type(name: str, cls: type[TerrainType] | None = None) -> Ca
         return cls
 
     return register if cls is None else register(cls)
+
+
+def _same_definition(a: type, b: type) -> bool:
+    """Whether ``a`` and ``b`` are one class definition imported twice: the same module and
+    name, or the same name in the same source file (a file loaded again under another
+    module name, e.g. by a recipe's ``imports`` after the user's own import)."""
+    if (a.__module__, a.__qualname__) == (b.__module__, b.__qualname__):
+        return True
+    return a.__qualname__ == b.__qualname__ and _source_file(a) is not None and _source_file(a) == _source_file(b)
+
+
+def _source_file(cls: type) -> str | None:
+    # the code of its own functions: a class keeps it even when its module left sys.modules
+    for value in vars(cls).values():
+        code = getattr(value, "__code__", None)
+        if code is not None:
+            return code.co_filename
+    return getattr(sys.modules.get(cls.__module__), "__file__", None)
 
 
 def terrain_type_class(name: str) -> type[TerrainType]:

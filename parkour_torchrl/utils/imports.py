@@ -27,9 +27,9 @@ __all__ = ["import_module", "import_modules", "import_object"]
 def import_module(name: str, *, setting: str = "imports") -> Any:
     """Imports ``name``: a dotted module on ``sys.path``, or a ``.py`` file (its path).
 
-    A file is imported once under a name derived from its resolved path, so importing it
-    again (a second spec naming it, a resumed run) returns the same module and does not
-    register its terrain types twice.
+    A file is imported once: a module already loaded from it (under any name, e.g. by
+    the user's own ``importlib`` or a second spec naming it) is returned, so that its
+    terrain types are not registered twice.
 
     Raises:
         ConfigError: naming ``setting`` and ``name``, when it cannot be imported.
@@ -49,9 +49,10 @@ def import_module(name: str, *, setting: str = "imports") -> Any:
             path = Path(name).resolve()
             if not path.is_file():
                 raise ImportError(f"no file {path}")
+            loaded = _module_of_file(path)
+            if loaded is not None:  # imported already, under whatever name: its registrations stand
+                return loaded
             module_name = "parkour_torchrl_user." + "_".join(path.with_suffix("").parts[1:])
-            if module_name in sys.modules:
-                return sys.modules[module_name]
             spec = importlib.util.spec_from_file_location(module_name, path)
             module = importlib.util.module_from_spec(spec)
             sys.modules[module_name] = module  # before exec: dataclasses look their module up there
@@ -65,6 +66,15 @@ def import_module(name: str, *, setting: str = "imports") -> Any:
     except ImportError as error:
         raise ConfigError(f"{setting}: cannot import {name!r} ({error}); give a module on sys.path "
                           f"(package.module) or a Python file (path/to/file.py)") from None
+
+
+def _module_of_file(path: Path) -> Any:
+    """The module in ``sys.modules`` loaded from ``path``, or ``None``."""
+    for module in list(sys.modules.values()):
+        file = getattr(module, "__file__", None)
+        if file is not None and Path(file).resolve() == path:
+            return module
+    return None
 
 
 def import_modules(names: Iterable[str] | None, *, setting: str = "imports") -> None:
