@@ -11,7 +11,7 @@ from parkour_torchrl.envs import rewards as R
 from parkour_torchrl.envs import terminations as T
 from parkour_torchrl.envs.goals import GoalTracker
 from parkour_torchrl.envs.state import RobotState
-from parkour_torchrl.envs.step_math import StepMath, inductor_available, post_physics_math
+from parkour_torchrl.envs.step_math import StepMath, inductor_available
 from parkour_torchrl.robots import go2
 
 DT = go2.POLICY_DT

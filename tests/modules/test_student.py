@@ -4,7 +4,6 @@ import math
 
 import pytest
 import torch
-from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 from torchrl.modules import set_recurrent_mode
 

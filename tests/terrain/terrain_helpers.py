@@ -3,7 +3,6 @@
 import mujoco
 import numpy as np
 import torch
-from mujoco import batch as mjb
 
 from parkour_torchrl.terrain import TerrainGrid
 from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend

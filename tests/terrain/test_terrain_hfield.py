@@ -4,7 +4,6 @@ import mujoco
 import numpy as np
 import pytest
 import torch
-from mujoco import batch as mjb
 from tests.terrain.terrain_helpers import compile_tile, ray_heights
 
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid

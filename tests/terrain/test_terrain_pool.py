@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 from tests.terrain.terrain_helpers import compile_tile, map_errors, simulation_models
-from mujoco import batch as mjb
 
 from parkour_torchrl.layout import SCANDOTS_X, SCANDOTS_Y
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid
