@@ -4,8 +4,9 @@
 
 Reads what the check left there: ``system.json``, ``env_benchmark*.json`` (env and
 bare-physics steps/s), ``inference.txt`` (paper Table I timings), the training run's
-CSV scalars under ``teacher/`` and the evaluation's ``eval/locomotion.json``. A missing
-part is reported as not measured, never filled in.
+CSV scalars under ``teacher/``, and the evaluation's ``eval/locomotion.json`` and
+``eval/evaluation.json`` (the box benchmark). A missing part is reported as not
+measured, never filled in.
 """
 
 from __future__ import annotations
@@ -91,6 +92,21 @@ def evaluation_section(out: Path) -> list[str]:
                         f"levels {report['results']['policy']['levels']}", ""]
 
 
+def box_section(out: Path) -> list[str]:
+    lines = ["## The box benchmark (paper: the MoE climbs the 32 cm box 10/10)", ""]
+    report = _load(out / "eval" / "evaluation.json")
+    box = (report or {}).get("box")
+    if not box:
+        return lines + ["not measured", ""]
+    lines += ["| | trials | success (95% interval) | all four feet on top | falls |", "|---|---:|---|---:|---:|"]
+    for label, result in box["results"].items():
+        m = result["summary"]
+        low, high = m["interval"]
+        lines.append(f"| {label} | {m['trials']} | {m['successes']}/{m['trials']} ({low:.0%}-{high:.0%}) |"
+                     f" {m['reached_top_fraction']:.0%} | {m['fall_fraction']:.0%} |")
+    return lines + [""]
+
+
 def summarize(out: Path) -> str:
     system = _load(out / "system.json") or {}
     lines = ["# GPU check", "", f"- device: {system.get('device', 'unknown')}",
@@ -106,7 +122,7 @@ def summarize(out: Path) -> str:
         lines += ["```", json.dumps(camera, indent=1), "```", ""]
     else:
         lines += ["not measured", ""]
-    lines += training_section(out) + evaluation_section(out)
+    lines += training_section(out) + evaluation_section(out) + box_section(out)
     return "\n".join(lines)
 
 
