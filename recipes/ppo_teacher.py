@@ -54,34 +54,30 @@ from parkour_torchrl.utils import (
     load_model_state,
     log_metrics,
     make_loggers,
-    make_training_checkpoint,
-    prepare_run_dir,
     register_resolvers,
     resolve_device,
     restore_random_state,
     restore_training_checkpoint,
-    resume_is_complete,
     rollout_metrics,
     run_recipe,
-    save_iteration_checkpoint,
     stop_report,
     time_budget_spent,
 )
-from parkour_torchrl.utils.checkpoint import checkpoint_for_rank, rank_state
 from parkour_torchrl.utils.distributed import (
     DEFAULT_TIMEOUT_S,
     broadcast_module,
     destroy_distributed,
-    gather_objects,
     init_distributed,
     main_rank_decides,
-    on_main_rank,
-    parameter_spread,
     rank_seed,
-    reduce_metrics,
 )
 from parkour_torchrl.utils.imports import import_modules
-from parkour_torchrl.utils.runs import hydra_overrides_for_rank
+from parkour_torchrl.utils.runs import (
+    hydra_overrides_for_rank,
+    reduce_over_ranks,
+    resume_on_ranks,
+    save_on_main_rank,
+)
 
 register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
 
@@ -122,14 +118,12 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     algo = cfg.algo
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
     if checkpoint is not None:
-        checkpoint = checkpoint_for_rank(checkpoint, ctx.rank, ctx.world_size, path=cfg.resume)
-        if on_main_rank(lambda: resume_is_complete(checkpoint, cfg.resume, algo.max_iterations)):
+        checkpoint, complete = resume_on_ranks(checkpoint, cfg.resume, run_dir, cfg.exp_name,
+                                               algo.max_iterations, ctx)
+        if complete:
             destroy_distributed(ctx)
             return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
                     "stopped": "complete"}
-        message = on_main_rank(lambda: prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
-        if ctx.is_main:
-            print(message)
 
     # Networks first: a bad model field, or a checkpoint of another model, fails before the (slow) env is built.
     model = make_teacher_model(OmegaConf.to_container(cfg.model, resolve=True),
@@ -207,22 +201,15 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             metrics["time/steps_per_s"] = frames_per_batch / (collect_s + train_s)
             metrics["time/env_steps"] = float(frames_per_batch * ctx.world_size * (it + 1))
             metrics["env/action_delay"] = float(env.base_env.action_delay)  # as this batch was collected
-            if ctx.enabled:
-                # every rank's envs in the logged figures: means averaged, counts and steps/s summed
-                metrics = reduce_metrics(metrics)
-                if verify_every and (it + 1) % verify_every == 0:
-                    metrics["dist/parameter_spread"] = parameter_spread(model)
+            metrics = reduce_over_ranks(metrics, model, ctx, it, verify_every)
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",
                             ret=f"{metrics.get('episode/return', float('nan')):.2f}",
                             level=f"{metrics.get('terrain/mean_level', float('nan')):.2f}")
 
-            ranks = gather_objects(rank_state(env)) if ctx.enabled else None  # on rank 0; None elsewhere
-            if ctx.is_main:
-                ckpt = make_training_checkpoint(iteration=it, model=model, optimizers=optimizers,
-                                                config=plain_cfg, env=env, ranks=ranks)
-                save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
+            save_on_main_rank(ctx, env, it, ckpt_dir, cfg.checkpoint.every, model=model, optimizers=optimizers,
+                              config=plain_cfg)
             # for the next collection (the resumed run sets it from its start iteration above)
             env.base_env.action_delay = delay_always or (delay_from is not None and it + 1 >= delay_from)
             if main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes"))):  # one clock for all ranks

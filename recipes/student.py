@@ -58,35 +58,32 @@ from parkour_torchrl.utils import (
     load_checkpoint,
     log_metrics,
     make_loggers,
-    make_training_checkpoint,
     newest_teacher_checkpoint,
-    prepare_run_dir,
     register_resolvers,
     resolve_device,
     restore_random_state,
     restore_training_checkpoint,
-    resume_is_complete,
     rollout_metrics,
     run_recipe,
-    save_iteration_checkpoint,
     stop_report,
     time_budget_spent,
 )
-from parkour_torchrl.utils.checkpoint import checkpoint_for_rank, rank_state
 from parkour_torchrl.utils.distributed import (
     DEFAULT_TIMEOUT_S,
     broadcast_module,
     destroy_distributed,
-    gather_objects,
     init_distributed,
     main_rank_decides,
     on_main_rank,
-    parameter_spread,
     rank_seed,
-    reduce_metrics,
 )
 from parkour_torchrl.utils.imports import import_modules
-from parkour_torchrl.utils.runs import hydra_overrides_for_rank
+from parkour_torchrl.utils.runs import (
+    hydra_overrides_for_rank,
+    reduce_over_ranks,
+    resume_on_ranks,
+    save_on_main_rank,
+)
 
 register_resolvers()  # conf/student.yaml's hydra.run.dir continues a resumed run in its folder
 
@@ -121,14 +118,12 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         if cfg.teacher != saved_teacher:
             raise ConfigError(f"teacher={cfg.teacher} but {cfg.resume} was distilled from {saved_teacher}, which "
                               f"it stores; a resumed run keeps its teacher (start a new run for another)")
-        checkpoint = checkpoint_for_rank(checkpoint, ctx.rank, ctx.world_size, path=cfg.resume)
-        if on_main_rank(lambda: resume_is_complete(checkpoint, cfg.resume, algo.max_iterations)):
+        checkpoint, complete = resume_on_ranks(checkpoint, cfg.resume, run_dir, cfg.exp_name,
+                                               algo.max_iterations, ctx)
+        if complete:
             destroy_distributed(ctx)
             return {"history": [], "run_dir": run_dir, "start_iteration": checkpoint["iteration"] + 1,
                     "stopped": "complete"}
-        message = on_main_rank(lambda: prepare_run_dir(checkpoint, cfg.resume, run_dir, cfg.exp_name))
-        if ctx.is_main:
-            print(message)
         teacher = teacher_of_student_checkpoint(checkpoint, cfg.resume)
     else:
         # The teacher first: a missing, corrupt or non-teacher checkpoint fails before the (slow) env is built.
@@ -194,21 +189,14 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             metrics["time/steps_per_s"] = frames_per_batch / (collect_s + train_s)
             metrics["time/train_s"] = train_s
             metrics["time/env_steps"] = float(frames_per_batch * ctx.world_size * (it + 1))
-            if ctx.enabled:
-                # every rank's envs in the logged figures: means averaged, counts and steps/s summed
-                metrics = reduce_metrics(metrics)
-                if verify_every and (it + 1) % verify_every == 0:
-                    metrics["dist/parameter_spread"] = parameter_spread(student)
+            metrics = reduce_over_ranks(metrics, student, ctx, it, verify_every)
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(action=f"{metrics['train/loss_action']:.4f}", yaw=f"{metrics['train/loss_yaw']:.4f}",
                             steps_s=f"{metrics['time/steps_per_s']:.0f}")
 
-            ranks = gather_objects(rank_state(env)) if ctx.enabled else None  # on rank 0; None elsewhere
-            if ctx.is_main:
-                ckpt = make_training_checkpoint(iteration=it, model=student, optimizers=optimizers,
-                                                config=plain_cfg, env=env, extra=teacher_extra, ranks=ranks)
-                save_iteration_checkpoint(ckpt, ckpt_dir, it, cfg.checkpoint.every)
+            save_on_main_rank(ctx, env, it, ckpt_dir, cfg.checkpoint.every, model=student, optimizers=optimizers,
+                              config=plain_cfg, extra=teacher_extra)
             if main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes"))):  # one clock for all ranks
                 stopped = "time_limit"
                 break

@@ -14,7 +14,11 @@ same in each:
 * the loop's bookkeeping: :func:`resume_is_complete`, :func:`save_iteration_checkpoint`,
   :func:`time_budget_spent` (``algo.max_minutes``), :func:`stop_report` (the line that
   says how to continue a stopped run) and :func:`run_recipe` (a recipe's Hydra main).
-* under ``torchrun``: :func:`hydra_overrides_for_rank` keeps the ranks other than 0
+* under ``torchrun`` (alone, these do what one process needs): :func:`resume_on_ranks`
+  (each rank's share of a checkpoint, the run folder prepared once),
+  :func:`reduce_over_ranks` (the logged figures of every rank's envs) and
+  :func:`save_on_main_rank` (every rank's state in rank 0's checkpoint);
+  :func:`hydra_overrides_for_rank` keeps the ranks other than 0
   from creating run folders of their own, and :func:`run_recipe` turns a failed
   collective (:class:`~parkour_torchrl.utils.distributed.DistributedError`) into one line
   and exit status 1.
@@ -31,9 +35,22 @@ from pathlib import Path
 from typing import Any
 
 from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.utils.checkpoint import load_checkpoint, save_checkpoint
+from parkour_torchrl.utils.checkpoint import (
+    checkpoint_for_rank,
+    load_checkpoint,
+    make_training_checkpoint,
+    rank_state,
+    save_checkpoint,
+)
 from parkour_torchrl.utils.config import config_for_resume, run_dir_of_checkpoint
-from parkour_torchrl.utils.distributed import DistributedError
+from parkour_torchrl.utils.distributed import (
+    DistributedContext,
+    DistributedError,
+    gather_objects,
+    on_main_rank,
+    parameter_spread,
+    reduce_metrics,
+)
 from parkour_torchrl.utils.loggers import csv_scalars_dir, keep_scalars_through
 
 __all__ = [
@@ -42,11 +59,14 @@ __all__ = [
     "hydra_overrides_for_rank",
     "newest_teacher_checkpoint",
     "prepare_run_dir",
+    "reduce_over_ranks",
     "register_resolvers",
     "resume_config",
     "resume_is_complete",
+    "resume_on_ranks",
     "run_recipe",
     "save_iteration_checkpoint",
+    "save_on_main_rank",
     "stop_report",
     "time_budget_spent",
 ]
@@ -209,6 +229,50 @@ def save_iteration_checkpoint(payload: Mapping[str, Any], checkpoint_dir: Path, 
     save_checkpoint(payload, checkpoint_dir / "last.pt")
     if (iteration + 1) % every == 0:
         save_checkpoint(payload, checkpoint_dir / f"iter_{iteration + 1:06d}.pt")
+
+
+def resume_on_ranks(checkpoint: Mapping[str, Any], resume: str | os.PathLike, run_dir: str | os.PathLike,
+                    exp_name: str, max_iterations: int, ctx: DistributedContext) -> tuple[dict[str, Any], bool]:
+    """This rank's share of the ``resume`` checkpoint, and whether the run it continues is complete.
+
+    Rank 0 alone says a complete run is complete (:func:`resume_is_complete`) and
+    prepares the run folder (:func:`prepare_run_dir`, its message printed), and every
+    rank takes its decision; a single process is rank 0.
+    """
+    checkpoint = checkpoint_for_rank(checkpoint, ctx.rank, ctx.world_size, path=resume)
+    if on_main_rank(lambda: resume_is_complete(checkpoint, resume, max_iterations)):
+        return checkpoint, True
+    message = on_main_rank(lambda: prepare_run_dir(checkpoint, resume, run_dir, exp_name))
+    if ctx.is_main:
+        print(message)
+    return checkpoint, False
+
+
+def reduce_over_ranks(metrics: dict[str, float], model: Any, ctx: DistributedContext, iteration: int,
+                      verify_every: int | None) -> dict[str, float]:
+    """An iteration's logged figures over every rank's envs (means averaged, counts and steps/s summed,
+    :func:`~parkour_torchrl.utils.distributed.reduce_metrics`), with ``dist/parameter_spread`` of
+    ``model`` every ``verify_every`` iterations; ``metrics`` as they are in a single process."""
+    if not ctx.enabled:
+        return metrics
+    metrics = reduce_metrics(metrics)
+    if verify_every and (iteration + 1) % verify_every == 0:
+        metrics["dist/parameter_spread"] = parameter_spread(model)
+    return metrics
+
+
+def save_on_main_rank(ctx: DistributedContext, env: Any, iteration: int, checkpoint_dir: Path, every: int,
+                      **checkpoint: Any) -> None:
+    """The iteration's checkpoint (:func:`save_iteration_checkpoint`), written by rank 0 with every rank's
+    own random and env state (:func:`~parkour_torchrl.utils.checkpoint.rank_state`) gathered into it.
+
+    ``checkpoint`` are the other arguments of
+    :func:`~parkour_torchrl.utils.checkpoint.make_training_checkpoint` (model, optimizers, config, extra).
+    """
+    ranks = gather_objects(rank_state(env)) if ctx.enabled else None  # on rank 0; None elsewhere
+    if ctx.is_main:
+        payload = make_training_checkpoint(iteration=iteration, env=env, ranks=ranks, **checkpoint)
+        save_iteration_checkpoint(payload, checkpoint_dir, iteration, every)
 
 
 def time_budget_spent(start: float, max_minutes: float | None) -> bool:
