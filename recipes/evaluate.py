@@ -67,9 +67,10 @@ from parkour_torchrl.eval import (
     training_env_kwargs,
     zero_action_policy,
 )
+from parkour_torchrl.eval.terrain_eval import obstacle_table
 from parkour_torchrl.eval.video import ChaseVideo
 from parkour_torchrl.modules.student import StudentModel, constant_depth_policy, student_env_transforms
-from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
+from parkour_torchrl.modules.teacher import TeacherModel, flat_scandots_policy, teacher_env_transforms
 from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
 from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
 
@@ -203,6 +204,8 @@ def _locomotion(cfg, env_kwargs, env_factory, policies, report, run_dir: Path) -
 def _parkour(cfg, env_kwargs, env_factory, policies, run_dir: Path) -> dict[str, Any]:
     kwargs = parkour_env_kwargs(env_kwargs, per_tile=cfg.per_tile, seconds=cfg.seconds)
     make_env = env_factory(kwargs, noise=cfg.noise)
+    if policies[0][0] == "policy":  # a teacher: does it use its scandots? (the same teacher shown flat ground)
+        policies = [policies[0], ("policy, flat scandots", flat_scandots_policy(policies[0][1])), *policies[1:]]
     results = {label: evaluate_parkour(make_env, policy, seconds=cfg.seconds, seed=cfg.seed, noise=cfg.noise,
                                        progress=True, desc=f"parkour: {label}")
                for label, policy in policies}
@@ -210,6 +213,9 @@ def _parkour(cfg, env_kwargs, env_factory, policies, run_dir: Path) -> dict[str,
     print(f"## parkour: every tile of the training grid, {cfg.per_tile} envs each ({kwargs['num_envs']}), "
           f"{cfg.seconds:g} s, noise {'on' if cfg.noise else 'off'}\n")
     print(parkour_table(results) + "\n")
+    if all("obstacles" in result for result in results.values()):
+        print(f"### obstacle tiles ({', '.join(next(iter(results.values()))['obstacles']['types'])})\n")
+        print(obstacle_table(results) + "\n")
     print(f"wrote {plot}\n")
     return {"env": kwargs, "results": results}
 

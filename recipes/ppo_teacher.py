@@ -72,6 +72,7 @@ from parkour_torchrl.utils.distributed import (
     rank_seed,
 )
 from parkour_torchrl.utils.imports import import_modules
+from parkour_torchrl.utils.threads import intra_op_threads
 from parkour_torchrl.utils.runs import (
     hydra_overrides_for_rank,
     reduce_over_ranks,
@@ -114,6 +115,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)  # small CPU matmuls lose to thread contention
+    update_threads = cfg.get("update_threads") if device.type == "cpu" else None
     torch.manual_seed(cfg.seed)
     algo = cfg.algo
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
@@ -182,18 +184,19 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             collect_s = time.perf_counter() - t_collect
             t_train = time.perf_counter()
             loss.set_iteration(it)
-            with torch.no_grad():
-                gae(batch)
-            flat = batch.reshape(-1)
-            metrics = {f"train/{k}": v for k, v in ppo_update(
-                flat, loss, optimizer, epochs=algo.epochs, num_minibatches=algo.num_minibatches,
-                max_grad_norm=algo.max_grad_norm, kl_lr=kl_lr,
-                extra_optimizers={"velocity": velocity_optimizer}, distributed=ctx.enabled).items()}
-            if it % algo.history_update_every == 0:
-                metrics.update({f"train/{k}": v for k, v in history_encoder_update(
-                    flat, history_loss, history_optimizer, epochs=algo.epochs,
-                    num_minibatches=algo.num_minibatches, max_grad_norm=algo.max_grad_norm,
-                    distributed=ctx.enabled).items()})
+            with intra_op_threads(update_threads):  # the simulation is idle while the update runs
+                with torch.no_grad():
+                    gae(batch)
+                flat = batch.reshape(-1)
+                metrics = {f"train/{k}": v for k, v in ppo_update(
+                    flat, loss, optimizer, epochs=algo.epochs, num_minibatches=algo.num_minibatches,
+                    max_grad_norm=algo.max_grad_norm, kl_lr=kl_lr,
+                    extra_optimizers={"velocity": velocity_optimizer}, distributed=ctx.enabled).items()}
+                if it % algo.history_update_every == 0:
+                    metrics.update({f"train/{k}": v for k, v in history_encoder_update(
+                        flat, history_loss, history_optimizer, epochs=algo.epochs,
+                        num_minibatches=algo.num_minibatches, max_grad_norm=algo.max_grad_norm,
+                        distributed=ctx.enabled).items()})
             train_s = time.perf_counter() - t_train
             metrics.update(rollout_metrics(batch))
             metrics.update(curriculum_metrics(env))

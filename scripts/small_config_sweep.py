@@ -94,12 +94,26 @@ def evaluate(out: Path, candidates: list[str], seeds: list[int], seconds: float 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=7.0, help="wall-clock budget of each run")
+    parser.add_argument("--iterations", type=int, default=100000,
+                        help="iteration budget of each run (a fair budget where the runs share a loaded machine)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
+    parser.add_argument("--candidates", nargs="+", default=list(CANDIDATES),
+                        help=f"names of CANDIDATES ({', '.join(CANDIDATES)}) or of --define'd ones")
+    parser.add_argument("--define", action="append", default=[], metavar="NAME=OVERRIDE[,OVERRIDE...]",
+                        help="a candidate of your own: its name and its Hydra overrides, comma-separated")
     parser.add_argument("--out", type=Path, default=ROOT / "outputs" / "sweep")
     parser.add_argument("--parallel", type=int, default=2)
+    parser.add_argument("--single-thread", action="store_true",
+                        help="env.num_threads=1 torch_threads=1 update_threads=1 in every run: on a machine shared with other jobs, "
+                             "fine-grained thread barriers stall at every time slice they lose")
     parser.add_argument("--evaluate", action="store_true", help="evaluate the runs in --out instead of training")
     args = parser.parse_args()
+    for spec in args.define:
+        name, _, overrides = spec.partition("=")
+        CANDIDATES[name] = [o for o in overrides.split(",") if o]
+    unknown = [c for c in args.candidates if c not in CANDIDATES]
+    if unknown:
+        parser.error(f"unknown candidates {unknown}; known: {sorted(CANDIDATES)}")
     if args.evaluate:
         evaluate(args.out, args.candidates, args.seeds)
         return
@@ -113,7 +127,9 @@ def main() -> None:
             name, seed = jobs.pop(0)
             run_dir = args.out / name / f"seed{seed}"
             cmd = [sys.executable, str(ROOT / "recipes" / "ppo_teacher.py"), "model=moe", f"seed={seed}",
-                   "algo.max_iterations=100000", "logger=csv", f"hydra.run.dir={run_dir}", *CANDIDATES[name]]
+                   f"algo.max_iterations={args.iterations}", "logger=csv", f"hydra.run.dir={run_dir}", *CANDIDATES[name]]
+            if args.single_thread:
+                cmd += ["env.num_threads=1", "torch_threads=1", "update_threads=1"]
             log = open(args.out / f"{name}_seed{seed}.log", "w")
             running.append((name, seed, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT),
                             time.monotonic()))
@@ -127,6 +143,10 @@ def main() -> None:
             if proc.poll() is not None:
                 running.remove(entry)
                 min_lr = 1e-4 if name == "min_lr_1e-4" else 1e-5
+                if proc.returncode not in (0, 130):
+                    print(f"failed {name} seed {seed} (exit {proc.returncode}): see {args.out / f'{name}_seed{seed}.log'}",
+                          flush=True)
+                    continue
                 row = summarise(args.out / name / f"seed{seed}", "ppo_teacher_moe", min_lr)
                 results[name].append(row)
                 print(f"finished {name} seed {seed}: {json.dumps(row)}", flush=True)
@@ -135,6 +155,8 @@ def main() -> None:
           "return, last 10 | tracking_goal_vel, last 10 | lr at floor |")
     print("|---|---:|---:|---:|---:|---:|")
     for name, rows in results.items():
+        if not rows:
+            continue
         mean = {k: np.mean([r[k] for r in rows]) for k in rows[0]}
         spread = {k: (min(r[k] for r in rows), max(r[k] for r in rows)) for k in rows[0]}
         print(f"| {name} | {mean['iterations']:.0f} | {mean['env_steps']:,.0f} | {mean['return_last10']:.3f} "

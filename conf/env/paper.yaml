@@ -26,4 +26,10 @@ curriculum:
   max_init_level: 5
 episode_length_s: 20.0
 compile_step_math: false   # torch.compile of the step math, meant for the GPU; off until scripts/gpu_check.sh has measured it there
+rewards:                 # paper Table III, where small.yaml departs from it
+  tracking_goal_vel: 1.5
+  ang_vel_xy: -0.05
+  dof_acc: -2.5e-7
+  action_rate: -0.1
+termination_penalty: 0.0
 backend: mujoco_warp   # mujoco-warp: on device=cuda the paper's 6144 envs (on the CPU it runs, slowly)

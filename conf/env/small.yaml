@@ -1,13 +1,11 @@
-# The embedded small CPU default: enough envs on an easy, small grid for a PPO run of
-# minutes on 2 cores that learns to move forward, not to walk. Measured 2026-12-15, the
-# deterministic MoE policy in 10 s episodes on this grid: after the default 100
-# iterations it lurches 1.05 m and falls in 94% of the episodes (2026-12-17's code:
-# 1.57 m, 66%); after 300 it moves
-# 2.12 m and falls in 35% (zero actions: -0.04 m, 1%). See the README's Results.
+# The embedded small CPU default (the quick start): enough envs on an easy, small grid for a
+# PPO run of minutes on 2 cores. Its departures from EP (and the algo/small.yaml ones) were
+# chosen by the deterministic evaluation of the trained policy, measured in
+# docs/cpu_training.md; env=paper (paper.yaml) puts EP's values back.
 # Every key except `name` is a ParkourEnv keyword argument:
 #   ParkourEnv(**cfg_without_name, device=..., seed=...)
 name: small
-num_envs: 128
+num_envs: 256          # EP 6144; 256 x 24 steps a batch: with 2 epochs the update costs what the collection does (docs/cpu_training.md)
 terrain:
   num_rows: 4          # easy levels only: difficulty row/3
   num_cols: 6          # one column per type
@@ -18,9 +16,17 @@ terrain:
   horizontal_scale: 0.05
   roughness: 0.0       # smooth, for the short CPU run: EP's roughness (paper.yaml) costs ~1.5x its physics (23-27 vs 16.5-17 us CPU per sim-substep, terrain benchmark 2026-12-15)
   seed: 0
-rewards: {}            # paper Table III coefficients; override per term, null drops one
+rewards:               # paper Table III coefficients except these; override per term, null drops one
+  # With EP's weights 98% of the first batch's steps (std 1.0) and 81% at std 0.5 have a
+  # total below 0, clipped to 0: no signal. A quarter of EP's smoothness penalties and
+  # twice its tracking weight leave the run a reward to climb (docs/cpu_training.md).
+  tracking_goal_vel: 3.0    # EP 1.5
+  ang_vel_xy: -0.0125       # EP -0.05
+  dof_acc: -6.25e-8         # EP -2.5e-7
+  action_rate: -0.025       # EP -0.1
 terminations: {}       # EP's episode ends (parkour_torchrl/envs/terminations.py); null drops one: +env.terminations.time_out=null
 clip_reward_at_zero: true
+termination_penalty: -1.0  # EP 0: with the reward clipped at 0 a fall cost nothing; this takes the falls of the deterministic policy from 48% to 8-30% (docs/cpu_training.md)
 randomization:
   friction: [0.6, 2.0]
   com_offset: [-0.05, 0.05]   # narrower than the paper's +-0.2 m for the short run

@@ -44,6 +44,7 @@ CURRICULUM_KEYS: tuple[str, ...] = ("max_init_level", "promote_distance_ratio", 
 _RULES = {
     "num_envs": positive_int,
     "clip_reward_at_zero": boolean,
+    "termination_penalty": finite_number,
     "episode_length_s": positive_number,
     "action_delay": boolean,
     "random_initial_episode_length": boolean,
@@ -123,6 +124,10 @@ class ParkourEnvConfig:
             drops one, a :class:`~parkour_torchrl.envs.terminations.TerminationTerm`
             replaces or adds one.
         clip_reward_at_zero: clip the total reward at 0 from below (EP).
+        termination_penalty: added to the reward of the step on which a failure term
+            ends the episode, after the clip at 0 (as legged_gym adds its ``termination``
+            term after ``only_positive_rewards``); a negative number makes a fall cost
+            something even where the clipped reward is 0. EP and the paper: 0.
         randomization: a :class:`Randomization` or a dict of its fields (paper Table II).
         curriculum: dict with any of ``max_init_level``, ``promote_distance_ratio``,
             ``demote_distance_ratio``, or ``False`` to keep every env on its initial tile.
@@ -206,6 +211,7 @@ class ParkourEnvConfig:
     rewards: Mapping[str, "float | RewardTerm | None"] | None = field(default_factory=dict)
     terminations: Mapping[str, "term_fns.TerminationTerm | None"] | None = field(default_factory=dict)
     clip_reward_at_zero: bool = True
+    termination_penalty: float = 0.0
     randomization: Randomization | Mapping | None = None
     curriculum: Mapping | bool | None = None
     episode_length_s: float = go2.EPISODE_LENGTH_S

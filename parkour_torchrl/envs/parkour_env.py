@@ -254,7 +254,8 @@ class ParkourEnv(EnvBase):
         # everything a step computes after the physics, for all envs at once
         self._step_math_kwargs = dict(
             termination_terms=self.termination_terms, dtype=f64, device=dev, max_episode_steps=self.max_episode_steps,
-            reach_radius=cfg.goal_reach_radius, reach_delay_steps=reach_delay_steps)
+            reach_radius=cfg.goal_reach_radius, reach_delay_steps=reach_delay_steps,
+            termination_penalty=float(cfg.termination_penalty))
         self._step_math = self._make_step_math(cfg.compile_step_math)
         self._global_step = 0
         self._push_steps = None

@@ -251,12 +251,20 @@ def feet_edge(ctx: RewardContext) -> torch.Tensor:
     return torch.where(ctx.terrain_level > ctx.feet_edge_min_level, count, torch.zeros_like(count))
 
 
+def alive(ctx: RewardContext) -> torch.Tensor:
+    """1 on every step (Isaac Lab's ``is_alive``): staying up is worth its weight per second."""
+    return torch.ones_like(ctx.command_vel, dtype=ctx.state.base_pos.dtype)
+
+
 #: The built-in term functions by name.
 REWARD_TERMS: dict[str, Callable[[RewardContext], torch.Tensor]] = {
     f.__name__: f
     for f in (tracking_goal_vel, tracking_yaw, lin_vel_z, ang_vel_xy, orientation, dof_acc, collision,
-              action_rate, delta_torques, torques, hip_pos, dof_error, feet_stumble, feet_edge)
+              action_rate, delta_torques, torques, hip_pos, dof_error, feet_stumble, feet_edge, alive)
 }
+
+#: Built-in terms outside paper Table III, off unless a config gives them a weight (``rewards: {alive: 0.5}``).
+OPTIONAL_REWARD_TERMS: tuple[str, ...] = ("alive",)
 
 # Paper Table III (lin_vel_z: the paper's -1.5; EP uses -1.0).
 PAPER_REWARD_SCALES: dict[str, float] = {
@@ -312,9 +320,11 @@ def resolve_reward_terms(overrides: Mapping[str, "float | RewardTerm | None"] | 
             terms.pop(name, None)
         elif isinstance(value, RewardTerm):
             terms[name] = value
+        elif name not in terms and name in OPTIONAL_REWARD_TERMS:
+            terms[name] = RewardTerm(REWARD_TERMS[name], require(f"rewards.{name}", value, finite_number))
         elif name not in terms:
-            raise ConfigError(f"rewards: unknown term {name!r}; expected some of {sorted(terms)}, "
-                              f"or a RewardTerm to add one")
+            raise ConfigError(f"rewards: unknown term {name!r}; expected some of "
+                              f"{sorted(set(terms) | set(OPTIONAL_REWARD_TERMS))}, or a RewardTerm to add one")
         else:
             terms[name] = terms[name].with_weight(require(f"rewards.{name}", value, finite_number))
     return terms

@@ -49,6 +49,7 @@ class StepMathConfig:
         reach_radius: goal reach radius (m).
         reach_delay_steps: steps a goal must stay reached before the next one activates.
         feet_edge_min_level: ``feet_edge`` applies only above this terrain level.
+        termination_penalty: added to the (clipped) reward of a step that ends in a failure.
     """
 
     reward_names: tuple[str, ...]
@@ -60,6 +61,7 @@ class StepMathConfig:
     reach_radius: float = 0.2
     reach_delay_steps: int = 5
     feet_edge_min_level: int = 3
+    termination_penalty: float = 0.0
 
 
 class StepMathOutput(NamedTuple):
@@ -169,6 +171,8 @@ def post_physics_math(
                                          max_episode_steps=config.max_episode_steps, goals_passed=finished,
                                          extras=extras)
     failed, timed_out = term_fns.termination_flags(ending, config.termination_terms)
+    if config.termination_penalty:  # after the clip, so that a fall costs something where the clipped reward is 0
+        reward = reward + config.termination_penalty * failed.to(reward.dtype)
     components = obs_fns.proprio_components(state, command_vel, default_joint_pos, action, contact_filtered)
     return StepMathOutput(
         contact=contact, contact_filtered=contact_filtered, goal_index=goal_index, reach_timer=reach_timer,

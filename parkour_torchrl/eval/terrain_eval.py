@@ -21,8 +21,11 @@ from torchrl.envs import EnvBase
 
 from parkour_torchrl.errors import ConfigError
 
-__all__ = ["PARKOUR_METRICS", "evaluate_parkour", "parkour_env_kwargs", "parkour_table", "plot_parkour",
-           "summarize_by_tile"]
+__all__ = ["OBSTACLE_TYPES", "PARKOUR_METRICS", "evaluate_parkour", "obstacle_table", "parkour_env_kwargs",
+           "parkour_table", "plot_parkour", "summarize_by_tile", "summarize_obstacles"]
+
+#: The built-in terrain types with one obstacle to perceive at a time (``flat`` has none, ``pads`` are a course of pits).
+OBSTACLE_TYPES: tuple[str, ...] = ("box", "step", "hurdle", "gap")
 
 #: The per-tile figures of :func:`summarize_by_tile`, with their labels.
 PARKOUR_METRICS: dict[str, str] = {
@@ -107,6 +110,8 @@ def evaluate_parkour(
     result = evaluate_locomotion(env, policy, seconds=seconds, seed=seed, levels="spread", noise=noise,
                                  progress=progress, desc=desc)
     result["by_tile"] = summarize_by_tile(result["per_env"])
+    if any(kind in OBSTACLE_TYPES for kind in result["per_env"]["terrain_type"]):
+        result["obstacles"] = summarize_obstacles(result["per_env"])
     return result
 
 
@@ -142,6 +147,60 @@ def summarize_by_tile(per_env: Mapping[str, Sequence]) -> list[dict[str, Any]]:
             "mean_speed": mean([per_env["forward_distance"][i] / per_env["time_survived"][i] for i in index]),
         })
     return out
+
+
+def summarize_obstacles(per_env: Mapping[str, Sequence], types: Sequence[str] = OBSTACLE_TYPES,
+                        confidence: float = 0.95) -> dict[str, Any]:
+    """Goals reached and falls over the envs on obstacle tiles, each with its ``confidence`` interval.
+
+    The goals' interval is the normal one of a mean (``z * sd / sqrt(n)``), the falls'
+    the Wilson interval (:func:`~parkour_torchrl.eval.box_benchmark.success_interval`):
+    two policies differ on these tiles where their intervals do not overlap.
+
+    Examples:
+        >>> per_env = {"terrain_type": ["box", "box", "flat", "gap"], "goals_reached": [2, 4, 8, 0],
+        ...            "fell": [False, True, False, True]}
+        >>> s = summarize_obstacles(per_env)
+        >>> s["num_envs"], s["goals_reached"], s["fall_fraction"], [round(v, 2) for v in s["fall_interval"]]
+        (3, 2.0, 0.6666666666666666, [0.21, 0.94])
+    """
+    from statistics import NormalDist
+
+    from parkour_torchrl.eval.box_benchmark import success_interval
+
+    index = [i for i, kind in enumerate(per_env["terrain_type"]) if kind in types]
+    if not index:
+        raise ConfigError(f"no env on an obstacle tile ({list(types)}); the terrain types are "
+                          f"{sorted(set(per_env['terrain_type']))}")
+    goals = [float(per_env["goals_reached"][i]) for i in index]
+    falls = sum(bool(per_env["fell"][i]) for i in index)
+    n = len(index)
+    mean = sum(goals) / n
+    sd = (sum((g - mean) ** 2 for g in goals) / (n - 1)) ** 0.5 if n > 1 else 0.0
+    half = NormalDist().inv_cdf(0.5 + confidence / 2) * sd / n ** 0.5
+    return {"types": [t for t in types if t in set(per_env["terrain_type"])], "num_envs": n,
+            "goals_reached": mean, "goals_interval": (mean - half, mean + half),
+            "fall_fraction": falls / n, "fall_interval": success_interval(falls, n, confidence)}
+
+
+def obstacle_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """A Markdown table of :func:`summarize_obstacles` per policy (``results[label]["obstacles"]``).
+
+    Examples:
+        >>> s = {"types": ["box"], "num_envs": 3, "goals_reached": 2.0, "goals_interval": (1.0, 3.0),
+        ...      "fall_fraction": 0.5, "fall_interval": (0.2, 0.8)}
+        >>> print(obstacle_table({"policy": {"obstacles": s}}))
+        | actions | envs on obstacle tiles | goals reached (of 8), 95% | falls, 95% |
+        |---|---:|---:|---:|
+        | policy | 3 | 2.00 (1.00-3.00) | 50% (20-80%) |
+    """
+    lines = ["| actions | envs on obstacle tiles | goals reached (of 8), 95% | falls, 95% |", "|---|---:|---:|---:|"]
+    for label, result in results.items():
+        s = result["obstacles"]
+        (glo, ghi), (flo, fhi) = s["goals_interval"], s["fall_interval"]
+        lines.append(f"| {label} | {s['num_envs']} | {s['goals_reached']:.2f} ({glo:.2f}-{ghi:.2f}) | "
+                     f"{100 * s['fall_fraction']:.0f}% ({100 * flo:.0f}-{100 * fhi:.0f}%) |")
+    return "\n".join(lines)
 
 
 def parkour_table(results: Mapping[str, Mapping[str, Any]]) -> str:

@@ -34,6 +34,7 @@ from tensordict.nn import (
     ProbabilisticTensorDictModule,
     ProbabilisticTensorDictSequential,
     TensorDictModule,
+    TensorDictModuleBase,
     TensorDictSequential,
 )
 from tensordict.utils import NestedKey
@@ -578,3 +579,33 @@ def example_teacher_observation(batch_size: int = 1, device: str | torch.device 
     td[ACTOR_PROPRIO_KEY] = torch.randn(*b, layout.PROPRIO_DIM, device=device)
     td[PROPRIO_HISTORY_KEY] = torch.randn(*b, layout.HISTORY_LEN * layout.PROPRIO_DIM, device=device)
     return td
+
+
+#: Index of the scandot right under the base (x = 0, y = 0 of EP's grid), x-major as the env packs them.
+SCANDOT_UNDER_BASE: int = layout.SCANDOTS_X.index(0.0) * len(layout.SCANDOTS_Y) + layout.SCANDOTS_Y.index(0.0)
+
+
+class _FlatGround(nn.Module):
+    def forward(self, scandots: torch.Tensor) -> torch.Tensor:
+        return scandots[..., SCANDOT_UNDER_BASE:SCANDOT_UNDER_BASE + 1].expand_as(scandots).clone()
+
+
+def flat_scandots_policy(policy: TensorDictModuleBase,
+                         scandots_key: NestedKey = layout.SCANDOTS_KEY) -> TensorDictSequential:
+    """``policy`` shown flat ground under and ahead of it: does the teacher use its scandots?
+
+    Every scandot takes the value of the dot under the base, ``clip(base_z - 0.3 - h, -1, 1)``
+    with ``h`` the ground right below the robot: the base height it reads stays as it is,
+    the terrain around it (a box face ahead, a gap, a hurdle) disappears. A teacher that
+    walks its obstacle tiles by perception reaches fewer goals and falls more with it.
+
+    Examples:
+        >>> import torch
+        >>> td = example_teacher_observation(2)
+        >>> td["scandots"] = torch.rand(2, 132)
+        >>> out = flat_scandots_policy(TeacherModel("mlp_small").policy)(td)
+        >>> bool((out["scandots"] == out["scandots"][:, :1]).all()), "action" in out.keys()
+        (True, True)
+    """
+    return TensorDictSequential(TensorDictModule(_FlatGround(), in_keys=[scandots_key], out_keys=[scandots_key]),
+                                policy)

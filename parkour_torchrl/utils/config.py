@@ -241,6 +241,7 @@ PPO_TEACHER_SCHEMA: dict[str, Rule] = {
     "resume": optional(text),
     "noise": boolean,
     "torch_threads": optional(positive_int),
+    "update_threads": optional(positive_int),
     "env.num_envs": positive_int,
     "algo.max_iterations": positive_int,
     "algo.max_minutes": optional(positive_number),

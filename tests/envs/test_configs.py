@@ -31,11 +31,15 @@ def test_env_config_keys_are_parkour_env_arguments(name):
 def test_paper_yaml_is_small_with_its_differences_and_equals_the_paper_preset():
     small, paper = _env_group("small"), _env_group("paper")
     differ = {key for key in paper if paper[key] != small[key]}
-    assert differ == {"name", "num_envs", "terrain", "randomization", "curriculum", "episode_length_s", "backend"}
+    assert differ == {"name", "num_envs", "terrain", "randomization", "curriculum", "episode_length_s", "backend",
+                      "rewards", "termination_penalty"}
     assert {k for k in paper["terrain"] if paper["terrain"][k] != small["terrain"][k]} == {
         "num_rows", "num_cols", "types", "weights", "roughness"}
     del paper["name"]
-    assert ParkourEnvConfig(**paper) == ParkourEnvConfig.paper()
+    # paper.yaml restates Table III's weight for each term small.yaml departs from: the same terms as .paper()'s
+    assert set(paper["rewards"]) == set(small["rewards"])
+    assert ParkourEnvConfig(**paper).reward_terms == ParkourEnvConfig.paper().reward_terms
+    assert ParkourEnvConfig(**{**paper, "rewards": {}}) == ParkourEnvConfig.paper()
     assert ParkourEnvConfig.paper(num_envs=8).num_envs == 8
 
 
@@ -45,3 +49,20 @@ def test_terms_are_dropped_and_reweighted_from_the_command_line():
     config = ParkourEnvConfig(**cfg)
     assert "time_out" not in config.termination_terms and "feet_edge" not in config.reward_terms
     assert config.reward_terms["torques"].weight == -1e-4
+
+
+def _algo(env: str, *overrides: str) -> dict:
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return OmegaConf.to_container(compose(config_name="ppo_teacher", overrides=[f"env={env}", *overrides]).algo)
+
+
+def test_each_env_brings_its_own_ppo_settings_paper_eps_and_small_the_cpu_preset():
+    paper, small = _algo("paper"), _algo("small")
+    # EP's LeggedRobotCfgPPO (and extreme-parkour's): what env=paper trains with
+    assert {k: paper[k] for k in ("epochs", "num_minibatches", "lr", "adaptive_kl", "target_kl", "init_action_std",
+                                  "gamma", "lmbda", "clip_epsilon", "entropy_coeff")} == {
+        "epochs": 5, "num_minibatches": 4, "lr": 2e-4, "adaptive_kl": True, "target_kl": 0.01, "init_action_std": 1.0,
+        "gamma": 0.99, "lmbda": 0.95, "clip_epsilon": 0.2, "entropy_coeff": 0.01}
+    assert {k for k in paper if paper[k] != small[k]} == {"max_iterations", "epochs", "adaptive_kl", "lr",
+                                                          "init_action_std"}
+    assert _algo("paper", "algo=small") == small  # any env with the CPU preset's PPO

@@ -62,6 +62,22 @@ def test_reward_terms_add_up_to_reward_and_total_is_clipped_at_zero():
     assert (clipped["next", "reward"] >= 0).all()
 
 
+def test_termination_penalty_is_added_after_the_clip_on_the_failing_step_only():
+    # Upside down at the start: roll past EP's 1.5 rad ends the first step as a failure.
+    kwargs = dict(terrain=FLAT_GRID, randomization=NO_PUSH, reset_joint_noise=None)
+    plain, penalised = _env(2, **kwargs), _env(2, termination_penalty=-3.0, **kwargs)
+    rewards = []
+    for env in (plain, penalised):
+        env.reset()
+        env.sim.qpos[0, 3:7] = torch.tensor([0.0, 1.0, 0.0, 0.0], dtype=env.sim.qpos.dtype)  # env 0 upside down
+        env.sim.forward(torch.arange(2))
+        out = env.step(_zero_action(env))["next"]
+        assert out["terminated"][:, 0].tolist() == [True, False]
+        rewards.append(out["reward"][:, 0])
+    assert rewards[0][0] >= 0  # the clip at 0 holds before the penalty
+    torch.testing.assert_close(rewards[1], rewards[0] + torch.tensor([-3.0, 0.0]))
+
+
 def test_standing_still_under_zero_actions_stays_alive_5s_on_flat_ground():
     # A COM offset of up to 0.2 m (paper Table II) can lift a foot; the rest is randomised.
     env = _env(2, terrain=FLAT_GRID, randomization={**NO_PUSH, "com_offset": (0.0, 0.0)}, reset_joint_noise=None)

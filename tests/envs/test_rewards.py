@@ -3,6 +3,8 @@ import math
 import pytest
 import torch
 
+from parkour_torchrl.errors import ConfigError
+
 from parkour_torchrl.envs import rewards as R
 from parkour_torchrl.robots import go2
 
@@ -29,7 +31,7 @@ def _default_pose(n=N):
 
 
 def test_paper_scales_cover_every_term_with_table_iii_signs():
-    assert set(R.PAPER_REWARD_SCALES) == set(R.REWARD_TERMS)
+    assert set(R.PAPER_REWARD_SCALES) == set(R.REWARD_TERMS) - set(R.OPTIONAL_REWARD_TERMS)
     positive = {k for k, v in R.PAPER_REWARD_SCALES.items() if v > 0}
     assert positive == {"tracking_goal_vel", "tracking_yaw"}
 
@@ -133,3 +135,11 @@ def test_a_term_of_your_own_with_params_sums_with_the_built_in_ones(make_state):
     torch.testing.assert_close(total, terms["tracking_goal_vel"] + terms["height"])
     with pytest.raises(ValueError, match="RewardTerm.weight must be a finite number"):
         R.RewardTerm(R.torques, float("inf"))
+
+
+def test_an_optional_term_is_off_by_default_and_on_by_its_weight_alone():
+    assert "alive" not in R.resolve_reward_terms()
+    terms = R.resolve_reward_terms({"alive": 0.5})
+    assert terms["alive"].weight == 0.5 and list(terms)[-1] == "alive"
+    with pytest.raises(ConfigError, match="'alivee'.*alive"):
+        R.resolve_reward_terms({"alivee": 0.5})
