@@ -58,6 +58,7 @@ from parkour_torchrl.utils import (
     load_checkpoint,
     log_metrics,
     make_loggers,
+    REFERENCE_TEACHER,
     newest_teacher_checkpoint,
     register_resolvers,
     resolve_device,
@@ -128,10 +129,14 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     else:
         # The teacher first: a missing, corrupt or non-teacher checkpoint fails before the (slow) env is built.
         # Rank 0 picks the newest one, so that every rank distils the same teacher.
-        teacher_path = Path(cfg.teacher) if cfg.teacher else on_main_rank(newest_teacher_checkpoint)
+        given = bool(cfg.teacher)
+        teacher_path = Path(cfg.teacher) if given else on_main_rank(newest_teacher_checkpoint)
         teacher = load_teacher_checkpoint(teacher_path)
         cfg.teacher = str(teacher_path)  # the saved config names the teacher actually used
-        if ctx.is_main:
+        if ctx.is_main and not given and teacher_path.resolve() == REFERENCE_TEACHER.resolve():
+            print(f"teacher: none given (teacher=) and none trained under outputs/ppo_teacher: distilling the "
+                  f"committed reference CPU teacher {teacher_path} ({teacher.name}; docs/cpu_training.md)")
+        elif ctx.is_main:
             print(f"teacher: {teacher_path} ({teacher.name})")
     teacher = teacher.to(device)
     student = StudentModel.from_teacher(teacher, hidden_size=cfg.student.hidden_size,

@@ -27,6 +27,7 @@ from parkour_torchrl.utils.config import (
 from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, keep_scalars_through, log_metrics, make_loggers
 from parkour_torchrl.utils.runs import (
     exit_on_config_error,
+    REFERENCE_TEACHER,
     newest_teacher_checkpoint,
     prepare_run_dir,
     register_resolvers,

@@ -58,6 +58,7 @@ __all__ = [
     "hydra_groups",
     "hydra_overrides_for_rank",
     "newest_teacher_checkpoint",
+    "REFERENCE_TEACHER",
     "prepare_run_dir",
     "reduce_over_ranks",
     "register_resolvers",
@@ -169,11 +170,22 @@ def prepare_run_dir(checkpoint: dict[str, Any], resume: str | os.PathLike, run_d
     return f"resuming after iteration {iteration} as a new run in {run_dir}"
 
 
-def newest_teacher_checkpoint(root: str | os.PathLike = ".") -> Path:
-    """The most recently written ``outputs/ppo_teacher/*/*/checkpoints/last.pt`` under ``root``.
+#: The reference CPU teacher committed with the repository (weights only, docs/cpu_training.md):
+#: what ``recipes/student.py`` distils when no teacher is given and none was trained.
+REFERENCE_TEACHER = Path("pretrained") / "teacher_moe_cpu.pt"
+
+
+def newest_teacher_checkpoint(root: str | os.PathLike = ".",
+                              reference: str | os.PathLike | None = REFERENCE_TEACHER) -> Path:
+    """The most recently written ``outputs/ppo_teacher/*/*/checkpoints/last.pt`` under ``root``, else ``root/reference``.
+
+    Args:
+        root: the folder the recipes run in.
+        reference: the teacher to fall back to when no run has written one
+            (:data:`REFERENCE_TEACHER`); ``None`` falls back to nothing.
 
     Raises:
-        ConfigError: when there is none, saying how to train one.
+        ConfigError: when there is neither, saying how to train one.
 
     Examples:
         >>> import tempfile
@@ -183,6 +195,8 @@ def newest_teacher_checkpoint(root: str | os.PathLike = ".") -> Path:
         parkour_torchrl.errors.ConfigError: teacher is not set and there is no outputs/ppo_teacher/*/*/checkpoints/last.pt to default to; train one with `python recipes/ppo_teacher.py model=moe`, or pass teacher=<checkpoint>
     """
     found = [p for p in Path(root).glob(TEACHER_CHECKPOINT_GLOB) if p.is_file()]
+    if not found and reference is not None and (Path(root) / reference).is_file():
+        return Path(root) / reference
     if not found:
         raise ConfigError(
             f"teacher is not set and there is no {TEACHER_CHECKPOINT_GLOB} to default to; train one with "

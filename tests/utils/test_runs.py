@@ -1,5 +1,8 @@
 from pathlib import Path
 
+import pytest
+
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils import load_checkpoint, save_iteration_checkpoint, stop_report, time_budget_spent
 
 
@@ -59,3 +62,19 @@ def test_a_failed_collective_is_one_line_and_exit_status_1(capsys, monkeypatch):
     assert exit_info.value.code == 1
     assert capsys.readouterr().err == ("ppo_teacher: error: rank 1 of 2: all-reduce of the gradients failed "
                                        "(Connection closed by peer)\n")
+
+
+def test_the_student_falls_back_to_the_committed_reference_teacher_only_when_no_run_wrote_one(tmp_path):
+    from parkour_torchrl.utils.runs import REFERENCE_TEACHER, newest_teacher_checkpoint
+
+    reference = tmp_path / REFERENCE_TEACHER
+    reference.parent.mkdir(parents=True)
+    reference.write_bytes(b"weights")
+    assert newest_teacher_checkpoint(tmp_path) == reference
+    trained = tmp_path / "outputs" / "ppo_teacher" / "moe" / "run" / "checkpoints" / "last.pt"
+    trained.parent.mkdir(parents=True)
+    trained.write_bytes(b"weights")
+    assert newest_teacher_checkpoint(tmp_path) == trained  # a teacher the user trained comes first
+    trained.unlink()
+    with pytest.raises(ConfigError, match="teacher is not set"):
+        newest_teacher_checkpoint(tmp_path, reference=None)
