@@ -12,6 +12,20 @@ from torchrl.envs import EnvBase
 from parkour_torchrl.utils.metrics import curriculum_metrics, mean_metrics, rollout_metrics
 
 
+def _device_of(td: TensorDictBase) -> torch.device | None:
+    """Where ``td``'s tensors live: its device, or that of its first tensor when it has none.
+
+    A ``TransformedEnv``'s tensordicts carry no device (``td.device is None``) even on a
+    CUDA env: an action made on the default device would be copied to the env every step.
+    """
+    if td.device is not None:
+        return td.device
+    for value in td.values(include_nested=True, leaves_only=True):
+        if isinstance(value, torch.Tensor):
+            return value.device
+    return None
+
+
 def gaussian_random_policy(std: float = 1.0, generator: torch.Generator | None = None) -> Callable:
     """A policy writing ``action ~ N(0, std^2)`` per element, clipped to the env's bounds by the env.
 
@@ -33,7 +47,7 @@ def gaussian_random_policy(std: float = 1.0, generator: torch.Generator | None =
 
     def policy(td: TensorDictBase) -> TensorDictBase:
         shape = (*td.batch_size, layout.ACTION_DIM)
-        td.set("action", std * torch.randn(shape, generator=generator, device=td.device))
+        td.set("action", std * torch.randn(shape, generator=generator, device=_device_of(td)))
         return td
 
     return policy
@@ -55,7 +69,7 @@ def zero_action_policy() -> Callable:
     from parkour_torchrl import layout
 
     def policy(td: TensorDictBase) -> TensorDictBase:
-        td.set("action", torch.zeros(*td.batch_size, layout.ACTION_DIM, device=td.device))
+        td.set("action", torch.zeros(*td.batch_size, layout.ACTION_DIM, device=_device_of(td)))
         return td
 
     return policy

@@ -325,16 +325,18 @@ def run_box_benchmark(
                 raise ConfigError(f"the box benchmark needs an env on make_box_course(...); its terrain is a "
                                   f"{type(step.env.terrain).__name__}")
             course.append(step.env.terrain)
-        traces["base"].append(step.state.base_pos.detach().cpu())
-        traces["feet"].append(step.state.foot_pos.detach().cpu())
-        traces["contact"].append(step.contact.detach().cpu())
+        # kept where the simulation runs and read back once at the end: a copy per step
+        # would wait for the GPU at every step
+        traces["base"].append(step.state.base_pos.detach().clone())
+        traces["feet"].append(step.state.foot_pos.detach().clone())
+        traces["contact"].append(step.contact.detach().clone())
         if observer is not None:
             observer(step)
 
     result = evaluate_locomotion(env, policy, seconds=time_limit, seed=seed, noise=noise, progress=progress,
                                  desc=desc, observer=record)
     box = course[0]
-    base, feet, contact = (torch.stack(traces[k], 1) for k in ("base", "feet", "contact"))  # (n, T, ...)
+    base, feet, contact = (torch.stack(traces[k], 1).cpu() for k in ("base", "feet", "contact"))  # (n, T, ...)
     dt, per_env = result["dt"], result["per_env"]
     trials = []
     for i in range(result["num_envs"]):

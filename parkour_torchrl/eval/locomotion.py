@@ -138,7 +138,7 @@ def spread_levels(env: Any) -> None:
     rows = torch.zeros_like(cols)
     for col in cols.unique():
         members = (cols == col).nonzero().squeeze(-1)
-        rows[members] = torch.arange(members.numel()) % base.terrain.num_rows
+        rows[members] = torch.arange(members.numel(), device=rows.device) % base.terrain.num_rows
     state = base.curriculum_state_dict()
     state["rows"] = rows
     base.load_curriculum_state_dict(state)
@@ -293,14 +293,17 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
         spawn_x = base.sim.qpos[:, x_index].clone()  # the reset wrote the spawn point there
         last_x = spawn_x.clone()
         rows, cols = base.terrain_levels, base.terrain_cols
-        ended = torch.zeros(n, dtype=torch.bool)
-        fell = torch.zeros(n, dtype=torch.bool)
-        reached_goals = torch.zeros(n, dtype=torch.bool)
-        survived_steps = torch.full((n,), steps, dtype=torch.long)
-        goals = torch.zeros(n, dtype=torch.long)
-        edge_violations = torch.zeros(n, dtype=torch.long)
-        reader = StateReader(base.indices, base.sim.device)
-        raw_contact = torch.zeros(n, 4, dtype=torch.bool, device=base.sim.device)
+        # every per-env figure lives with the simulation (its device, e.g. cuda:0): the
+        # loop mixes them with the state and the goal index, and reads none back per step
+        dev = base.sim.device
+        ended = torch.zeros(n, dtype=torch.bool, device=dev)
+        fell = torch.zeros(n, dtype=torch.bool, device=dev)
+        reached_goals = torch.zeros(n, dtype=torch.bool, device=dev)
+        survived_steps = torch.full((n,), steps, dtype=torch.long, device=dev)
+        goals = torch.zeros(n, dtype=torch.long, device=dev)
+        edge_violations = torch.zeros(n, dtype=torch.long, device=dev)
+        reader = StateReader(base.indices, dev)
+        raw_contact = torch.zeros(n, 4, dtype=torch.bool, device=dev)
         # A hand-written loop rather than env.rollout: the base position must be read
         # between the step and any reset, and a rollout would keep every entry (the teacher
         # on the small config: 128 envs x 500 steps x ~2,300 floats, ~0.6 GB) for a few a step.
@@ -312,7 +315,7 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
                 state = reader.read(base.sim)
                 raw_contact, contact = foot_contact(state.foot_force, raw_contact)
                 on_edge = contact & base.terrain.edge_at(state.foot_pos[..., :2].float())
-                edge_violations += torch.where(active, on_edge.sum(-1).cpu(), 0)
+                edge_violations += torch.where(active, on_edge.sum(-1).to(dev), 0)
                 if observer is not None:
                     observer(EvalStep(step=step, td=td, env=base, state=state, contact=contact, active=active))
                 x = base.sim.qpos[:, x_index]
@@ -320,9 +323,10 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
                 update = active & torch.isfinite(x)
                 last_x = torch.where(update, x, last_x)
                 goals = torch.where(active, base.goal_index, goals)
-                done = td.get(("next", "done")).reshape(n).cpu()
+                # the env's outputs live on env.device, which may differ from the simulation's
+                done = td.get(("next", "done")).reshape(n).to(dev)
                 first_end = active & done
-                fell |= first_end & td.get(("next", "terminated")).reshape(n).cpu()
+                fell |= first_end & td.get(("next", "terminated")).reshape(n).to(dev)
                 reached_goals |= first_end & (base.goal_index >= NUM_GOALS)
                 survived_steps = torch.where(first_end, torch.full_like(survived_steps, step), survived_steps)
                 ended |= first_end
