@@ -25,3 +25,45 @@ def test_benchmark_runs_on_papers_rough_ground(monkeypatch):
                            "--rows", "2", "--cols", "6", "--roughness", "0.02", "0.06"])
     assert rows[0]["env_steps_per_s"] > 0
     assert built[0].mj_model.nhfield > 0  # rough tiles are height fields
+
+
+def test_the_physics_clock_waits_for_the_device_before_it_reads(monkeypatch):
+    # a CUDA step queues its kernels and returns: a clock that does not synchronise times the launch
+    import time
+    from types import SimpleNamespace
+
+    import torch
+
+    pending = []
+
+    def step(nstep):  # returns at once, its work still "running" on the device
+        pending.append(0.05)
+        return torch.zeros(1, dtype=torch.bool)
+
+    def synchronize(device):
+        assert device == torch.device("cuda", 0)
+        time.sleep(sum(pending))
+        pending.clear()
+
+    monkeypatch.setattr(benchmark, "synchronize", synchronize)
+    env = SimpleNamespace(sim=SimpleNamespace(step=step, device=torch.device("cuda", 0)))
+    clock = benchmark._PhysicsClock(env)
+    env.sim.step(4)
+    assert clock.seconds >= 0.05 and not pending
+
+
+def test_the_benchmarks_make_their_tensors_on_the_env_device():
+    import os
+
+    import parkour_torchrl.envs as envs_package
+    import parkour_torchrl.sensors as sensors_package
+    from parkour_torchrl.sensors import benchmark as camera_benchmark
+    from tests.device_mixing import foreign_default_device
+
+    files = [os.path.join(os.path.dirname(p.__file__), "benchmark.py") for p in (envs_package, sensors_package)]
+    with foreign_default_device(*files) as check:
+        benchmark.main(["--num-envs", "2", "--steps", "1", "--repeats", "1", "--threads", "1", "--rows", "1",
+                        "--cols", "2"])
+        camera_benchmark.main(["--num-envs", "2", "--repeats", "1", "--threads", "1", "--rows", "1", "--cols", "2",
+                               "--env-steps", "1"])
+    assert check.moved == []
