@@ -49,17 +49,26 @@ def timed(fn: Callable[[], Any], device: torch.device) -> tuple[float, Any]:
 
 
 class _PhysicsClock:
-    """Accumulates the seconds an env spends inside its backend's ``step``."""
+    """Accumulates the seconds an env spends inside its backend's ``step``.
+
+    On CUDA a step only queues its kernels (or replays its graph) and returns: the
+    clock waits for the device before it starts (the env's own work queued earlier is
+    not physics) and before it reads, so that it times the physics, not its launch.
+    Those waits cost the timed env a little (two syncs a step), the price of the share.
+    """
 
     def __init__(self, env: ParkourEnv):
         self.seconds = 0.0
         self._step = env.sim.step
+        device = env.sim.device
 
         def timed(nstep: int):
+            synchronize(device)
             start = time.perf_counter()
             try:
                 return self._step(nstep)
             finally:
+                synchronize(device)
                 self.seconds += time.perf_counter() - start
 
         env.sim.step = timed
@@ -85,10 +94,11 @@ def bare_backend(env: ParkourEnv, **options):
     sim = env.sim
     bare = make_backend(sim.name, env.mj_model, env.num_envs, per_env_fields=PER_ENV_FIELDS,
                         num_threads=getattr(sim, "num_threads", 0), device=sim.device, **options)
-    env.terrain.write_tile_fields(bare, torch.arange(env.num_envs), env.terrain_levels, env.terrain_cols)
+    every = torch.arange(env.num_envs, device=sim.device)
+    env.terrain.write_tile_fields(bare, every, env.terrain_levels, env.terrain_cols)
     for name in ("qpos", "qvel", "ctrl"):
         getattr(bare, name).copy_(getattr(sim, name))
-    bare.forward(torch.arange(env.num_envs))
+    bare.forward(every)
     return bare
 
 
