@@ -140,6 +140,19 @@ def _quat_products_to_matrix() -> tuple[torch.Tensor, torch.Tensor]:
 
 
 _QUAT_TO_MATRIX, _MATRIX_OFFSET = _quat_products_to_matrix()
+# the two constants per (device, dtype) they are used on: ``.to(quat)`` per call was two
+# blocking host-to-device copies per StateReader.read on a GPU
+_MATRIX_CONSTANTS: dict[tuple[torch.device, torch.dtype], tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def _matrix_constants(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    if torch.compiler.is_compiling():  # traced into the graph as constants; no dict to guard on
+        return _QUAT_TO_MATRIX.to(like), _MATRIX_OFFSET.to(like)
+    key = (like.device, like.dtype)
+    constants = _MATRIX_CONSTANTS.get(key)
+    if constants is None:
+        constants = _MATRIX_CONSTANTS[key] = (_QUAT_TO_MATRIX.to(like), _MATRIX_OFFSET.to(like))
+    return constants
 
 
 def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
@@ -155,8 +168,8 @@ def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
         [0.0, 1.0, 0.0]
     """
     outer = (quat[:, :, None] * quat[:, None, :]).reshape(-1, 16)
-    m = _QUAT_TO_MATRIX.to(quat)
-    return torch.addmm(_MATRIX_OFFSET.to(quat), outer, m).reshape(-1, 3, 3)
+    m, offset = _matrix_constants(quat)
+    return torch.addmm(offset, outer, m).reshape(-1, 3, 3)
 
 
 def yaw_to_quat(yaw: torch.Tensor) -> torch.Tensor:
