@@ -60,6 +60,8 @@ _RULES = {
     "torch_threads": optional(positive_int),
     "compile_step_math": boolean,
     "seed": optional(non_negative_int),
+    "nconmax": optional(positive_int),
+    "njmax": optional(positive_int),
 }
 
 
@@ -174,6 +176,16 @@ class ParkourEnvConfig:
             :func:`~parkour_torchrl.envs.parkour_env.compose_model` of this ``terrain``
             with ``num_envs`` simulations holding
             :data:`~parkour_torchrl.envs.parkour_env.PER_ENV_FIELDS`.
+        nconmax: ``mujoco_warp``'s contacts per world, on average over the worlds (one
+            array holds them all); ``None``: the backend's default, sized for a fallen
+            robot on the terrain pool
+            (:data:`~parkour_torchrl.envs.backends.mujoco_warp.DEFAULT_NCONMAX`, 64, or
+            mujoco-warp's larger default for height-field models). An overflow drops
+            contacts in every world and raises an error naming this setting.
+            ``mujoco_batch`` grows its own buffers and ignores it.
+        njmax: ``mujoco_warp``'s constraint rows per world (``None``: 192 on box pools,
+            mujoco-warp's default on height fields); a world with more is reported
+            diverged, with a warning naming this setting. Ignored by ``mujoco_batch``.
         device: where output tensors live; ``"cpu"``, ``"cuda"`` or ``"cuda:<index>"``
             of this machine. With ``mujoco_warp`` the simulation and all of the env's
             tensor work run there too; ``mujoco_batch`` simulates on the CPU and moves
@@ -226,6 +238,8 @@ class ParkourEnvConfig:
     compile_step_math: bool = False
     depth_camera: "bool | DepthCameraConfig | Mapping | None" = None
     backend: str | SimBackend = "mujoco_batch"
+    nconmax: int | None = None
+    njmax: int | None = None
     device: torch.device | str | None = None
     seed: int | None = None
     reward_terms: dict = field(init=False, repr=False, compare=False)
@@ -287,7 +301,7 @@ class ParkourEnvConfig:
             >>> ParkourEnvConfig.from_kwargs(num_envz=4)
             Traceback (most recent call last):
             ...
-            parkour_torchrl.errors.ConfigError: ParkourEnv has no setting 'num_envz'; expected some of ['action_delay', 'backend', 'clip_reward_at_zero', 'command_resample_s', 'compile_step_math', 'curriculum', 'depth_camera', 'device', 'episode_length_s', 'goal_reach_delay_s', 'goal_reach_radius', 'max_pitch', 'max_roll', 'min_base_height', 'num_envs', 'num_threads', 'obs_refresh_steps', 'random_initial_episode_length', 'randomization', 'reset_joint_noise', 'rewards', 'robot_mjcf', 'seed', 'spawn_xy_range', 'spawn_yaw_range', 'terminations', 'terrain', 'torch_threads']
+            parkour_torchrl.errors.ConfigError: ParkourEnv has no setting 'num_envz'; expected some of ['action_delay', 'backend', 'clip_reward_at_zero', 'command_resample_s', 'compile_step_math', 'curriculum', 'depth_camera', 'device', 'episode_length_s', 'goal_reach_delay_s', 'goal_reach_radius', 'max_pitch', 'max_roll', 'min_base_height', 'nconmax', 'njmax', 'num_envs', 'num_threads', 'obs_refresh_steps', 'random_initial_episode_length', 'randomization', 'reset_joint_noise', 'rewards', 'robot_mjcf', 'seed', 'spawn_xy_range', 'spawn_yaw_range', 'terminations', 'terrain', 'torch_threads']
         """
         known = {f.name for f in dataclasses.fields(cls) if f.init}
         for name in changes:

@@ -304,9 +304,10 @@ class ParkourEnv(EnvBase):
             return backend
         model = compose_model(self.terrain, robot_mjcf)
         sim_device = None if backend == "mujoco_batch" else device
+        buffers = {} if backend == "mujoco_batch" else {"nconmax": self.config.nconmax, "njmax": self.config.njmax}
         try:
             return make_backend(backend, model, num_envs, per_env_fields=PER_ENV_FIELDS, num_threads=num_threads,
-                                device=sim_device)
+                                device=sim_device, **buffers)
         except ValueError as error:
             raise ConfigError(str(error)) from None
 

@@ -12,12 +12,23 @@ tolerance, see ``tests/envs/test_backend_parity.py``):
 * float32 instead of float64 state and arithmetic;
 * Warp's own collision pipeline (broadphase over ``geom_aabb``/``geom_rbound``, no
   ``bvh_aabb`` midphase, which :meth:`MujocoWarpBackend.has_model_field` reports absent);
-* contacts and constraint rows live in buffers sized at construction (``nconmax``,
-  ``njmax`` per world): a world that overflows them is reported as diverged by
-  :meth:`MujocoWarpBackend.step`, as MuJoCo reports its warnings;
-* ``forward`` and ``refresh_constants`` run over every world (kernels are launched for
-  the whole batch; recomputing an untouched world's outputs or constants at its own
-  state changes nothing it reads later).
+* contacts and constraint rows live in buffers sized at construction (``nconmax``
+  contacts per world on average, in one array shared by every world; ``njmax``
+  constraint rows per world), where MuJoCo C grows its arena. A world whose own rows
+  overflow is reported diverged by :meth:`MujocoWarpBackend.step` (its solve dropped
+  constraints); an overflow of the shared contact array hits every world at once
+  (mujoco-warp flags all of them), so it is not a divergence of any: it raises
+  :class:`ContactOverflowError` naming the setting to raise (or, with
+  ``on_overflow="warn"``, a counted warning). The soft bits (EPA's horizon, CCD, the
+  height-field contact cap, solver iteration limits) are not failures at all:
+  MuJoCo C too settles for a coarser contact or an unconverged solve there.
+  Warp's own per-world printf of an overflow is silenced (``opt.warn_overflow = 0``):
+  at 6,144 worlds it printed a line per world and step;
+* ``forward`` and ``refresh_constants`` run over every world (mujoco-warp's kernels
+  have no world mask; recomputing an untouched world's outputs or constants at its own
+  state changes nothing it reads later). On CUDA they are captured in graphs as the
+  step is: eager, the solver's ``capture_while`` reads its condition back to the host
+  once per iteration.
 
 Per-environment fields must be named at construction (``per_env_fields``): Warp
 allocates an array with a world dimension only for those (``put_model(batch_sizes=)``);
@@ -26,7 +37,12 @@ the constants ``mj_setConst`` derives from them.
 
 On CUDA the ``nstep`` substeps of :meth:`MujocoWarpBackend.step` are captured once in a
 CUDA graph and replayed (Warp's ``ScopedCapture``), ordered after the torch work
-already queued on torch's current stream, with no host synchronisation.
+already queued on torch's current stream, with no host synchronisation. Capture needs
+Warp's memory pool on the device (mujoco-warp allocates inside a solve): without it,
+or when a capture raises, the backend steps eagerly and logs one line why. The
+garbage collector is held off during a capture (a collected Warp array would free
+device memory inside it). The device is held with its index (``cuda:0``), as the env
+normalises it, so that the env's outputs are not moved onto the device they are on.
 
 Warp compiles its kernels the first time a model structure is stepped (about a minute
 on a 2-core CPU for the Go2 on boxes) and caches them on disk (``WARP_CACHE_PATH`` or
@@ -37,7 +53,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from typing import Sequence
+import gc
+import logging
+import warnings
+from typing import Callable, Hashable, Sequence
 
 import mujoco
 import numpy as np
@@ -56,6 +75,88 @@ _C_ONLY_FIELDS = ("bvh_aabb", "geom_sameframe")
 #: MuJoCo reports a bad acceleration above this (``mju_isBad``) and resets the simulation.
 _BAD_QACC = 1e10
 
+_log = logging.getLogger(__name__)
+
+# mujoco-warp's overflow bits (``mjw.OverflowType``, mujoco-warp 4.0).
+_NEFC, _NJMAX_NNZ, _BROADPHASE, _NARROWPHASE = 1 << 0, 1 << 1, 1 << 2, 1 << 3
+#: Bits of a world's own buffers (its constraint rows): that world's solve dropped rows, a divergence of it.
+WORLD_OVERFLOW: int = _NEFC | _NJMAX_NNZ
+#: Bits of the contact array every world shares: mujoco-warp sets them in every world at once.
+GLOBAL_OVERFLOW: int = _BROADPHASE | _NARROWPHASE
+#: Contacts per world (on average; mujoco-warp's array is shared) and constraint rows per
+#: world when ``nconmax``/``njmax`` are not given, each at least mujoco-warp's own default
+#: for the model. mujoco-warp 4.0 gives a box-pool model (no height field: the small
+#: config, the camera benchmark, the box course) 48 and 64; a Go2 lying on the pool in
+#: random poses made up to 29 contacts and 89 constraint rows in one world (MuJoCo C,
+#: 3,600 poses on the small grid and the box course, 2026-12-23; docs/gpu.md): twice that,
+#: rounded up to mujoco-warp's sizes. Height-field models get mujoco-warp's larger defaults.
+DEFAULT_NCONMAX: int = 64
+DEFAULT_NJMAX: int = 192
+#: How many :meth:`MujocoWarpBackend.step` calls on CUDA between two reads of the
+#: overflow counters (a read waits for the GPU; the CPU reads every call).
+OVERFLOW_CHECK_EVERY: int = 50
+#: What a shared-contact-array overflow does: raise, or warn (counted in ``overflows``).
+ON_OVERFLOW: tuple[str, ...] = ("raise", "warn")
+
+
+class ContactOverflowError(RuntimeError):
+    """mujoco-warp's contact array, shared by every world, overflowed: contacts were dropped."""
+
+
+class GraphRunner:
+    """Runs Warp work eagerly the first time per key, then captured in a CUDA graph and replayed.
+
+    The first call of a key loads (or compiles) every kernel it launches: none may
+    load during a capture. The second captures (with the garbage collector held off:
+    a collected Warp array would free device memory inside the capture) and every
+    later call replays. A capture that raises turns the runner eager for good, with
+    one logged line.
+
+    Args:
+        enabled: capture at all (CUDA with Warp's memory pool on).
+        capture: ``capture(fn) -> graph``, records ``fn``'s launches.
+        replay: ``replay(graph)``, launches a recorded graph.
+
+    Examples:
+        >>> log = []
+        >>> runner = GraphRunner(True, capture=lambda fn: "graph", replay=lambda g: log.append(g))
+        >>> for _ in range(3):
+        ...     runner("step", lambda: log.append("eager"))
+        >>> log
+        ['eager', 'graph', 'graph']
+    """
+
+    def __init__(self, enabled: bool, capture: Callable[[Callable[[], None]], object],
+                 replay: Callable[[object], None]):
+        self.enabled = bool(enabled)
+        self._capture, self._replay = capture, replay
+        self._warm: set = set()
+        self._graphs: dict = {}
+
+    def __call__(self, key: Hashable, fn: Callable[[], None]) -> None:
+        if not self.enabled:
+            fn()
+            return
+        if key not in self._warm:
+            fn()
+            self._warm.add(key)
+            return
+        if key not in self._graphs:
+            collecting = gc.isenabled()
+            gc.disable()
+            try:
+                self._graphs[key] = self._capture(fn)
+            except Exception as error:  # any capture failure: stepping eagerly is always correct
+                self.enabled = False
+                _log.warning("mujoco_warp: CUDA graph capture of %r failed (%s: %s); running eagerly from now on",
+                             key, type(error).__name__, error)
+                fn()
+                return
+            finally:
+                if collecting:
+                    gc.enable()
+        self._replay(self._graphs[key])
+
 
 def _import_warp():
     try:
@@ -69,12 +170,23 @@ def _import_warp():
     return wp, mjw
 
 
-def _warp_device(device: torch.device) -> str:
+def normalize_device(device: torch.device | str) -> torch.device:
+    """``cpu``, or ``cuda:<index>`` with the index filled in (the current device's for a bare ``cuda``).
+
+    ``torch.device("cuda") != torch.device("cuda:0")``: the env, which normalises its
+    device so, would otherwise move every output onto the device it is already on.
+    """
+    device = torch.device(device)
     if device.type == "cpu":
-        return "cpu"
+        return device
     if device.type == "cuda":
-        return f"cuda:{device.index if device.index is not None else torch.cuda.current_device()}"
+        return torch.device("cuda", device.index if device.index is not None else torch.cuda.current_device())
     raise ValueError(f"mujoco_warp runs on 'cpu' or 'cuda[:index]', got device {device}")
+
+
+def _warp_device(device: torch.device) -> str:
+    device = normalize_device(device)
+    return "cpu" if device.type == "cpu" else f"cuda:{device.index}"
 
 
 def _shared_field(values: np.ndarray, like: torch.Tensor) -> torch.Tensor:
@@ -91,10 +203,19 @@ class MujocoWarpBackend(SimBackend):
         per_env_fields: MjModel fields each world gets its own copy of (tile geometry,
             randomised friction, masses, gains); :meth:`model_field` serves only these.
         device: ``"cpu"`` or ``"cuda[:index]"``; ``None``: CUDA when available.
-        nconmax: contacts allocated per world (mujoco-warp's default for this model
-            when ``None``); a world with more is reported diverged.
-        njmax: constraint rows per world (the same).
-        cuda_graph: capture the substeps in a CUDA graph (CUDA only).
+        nconmax: contacts allocated per world, on average over the worlds (one array
+            holds every world's); ``None``: the larger of :data:`DEFAULT_NCONMAX` and
+            mujoco-warp's default for the model. An overflow drops contacts in every
+            world: see ``on_overflow``.
+        njmax: constraint rows per world; ``None``: the larger of
+            :data:`DEFAULT_NJMAX` and mujoco-warp's default. A world with more is
+            reported diverged.
+        on_overflow: ``"raise"`` a :class:`ContactOverflowError` when the contact
+            array overflows, or ``"warn"`` (each time the count rises; counted in
+            :attr:`overflows`). Checked every call on the CPU, every
+            :data:`OVERFLOW_CHECK_EVERY` calls on CUDA (a read waits for the GPU).
+        cuda_graph: capture the substeps, ``forward`` and ``refresh_constants`` in
+            CUDA graphs (CUDA with Warp's memory pool only).
         quiet: silence Warp's line per loaded kernel module (``warp.config.log_level``
             raised to warnings, a process-wide setting).
 
@@ -118,6 +239,7 @@ class MujocoWarpBackend(SimBackend):
         device: torch.device | str | None = None,
         nconmax: int | None = None,
         njmax: int | None = None,
+        on_overflow: str = "raise",
         cuda_graph: bool = True,
         quiet: bool = True,
     ):
@@ -125,6 +247,9 @@ class MujocoWarpBackend(SimBackend):
         for label, value in (("nconmax", nconmax), ("njmax", njmax)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
                 raise ValueError(f"{label} must be an integer >= 1 or None, got {value!r}")
+        if on_overflow not in ON_OVERFLOW:
+            raise ValueError(f"on_overflow must be one of {ON_OVERFLOW}, got {on_overflow!r}")
+        self.on_overflow = on_overflow
         wp, mjw = _import_warp()
         self._wp, self._mjw = wp, mjw
         if quiet:  # Warp 1.20 logs by level; older releases had a quiet flag
@@ -134,7 +259,7 @@ class MujocoWarpBackend(SimBackend):
                 wp.config.quiet = True
         if device is None:
             device = "cuda" if torch.cuda.is_available() else "cpu"
-        self._device = torch.device(device)
+        self._device = normalize_device(device)
         self._wp_device = _warp_device(self._device)
         self.model = model
         self.num_envs = num_envs
@@ -147,9 +272,15 @@ class MujocoWarpBackend(SimBackend):
         if batched & set(_MASS_FIELDS):
             batched |= set(MASS_DERIVED_FIELDS)
         self._per_env = frozenset(batched)
+        from mujoco_warp._src.io import _default_nconmax, _default_njmax  # what make_data(None) would take
+
+        self.nconmax = nconmax if nconmax is not None else max(DEFAULT_NCONMAX, _default_nconmax(model))
+        self.njmax = njmax if njmax is not None else max(DEFAULT_NJMAX, _default_njmax(model))
         with wp.ScopedDevice(self._wp_device):
             self._m = mjw.put_model(model, batch_sizes={f: num_envs for f in sorted(batched)})
-            self._d = mjw.make_data(model, nworld=num_envs, nconmax=nconmax, njmax=njmax)
+            self._d = mjw.make_data(model, nworld=num_envs, nconmax=self.nconmax, njmax=self.njmax)
+        # reported by step() once for all worlds, not printed by every world's kernel thread
+        self._m.opt.warn_overflow = 0
         d = self._d
         self.qpos = wp.to_torch(d.qpos)
         self.qvel = wp.to_torch(d.qvel)
@@ -163,6 +294,11 @@ class MujocoWarpBackend(SimBackend):
                          ("act", "qacc_warmstart", "qfrc_applied", "xfrc_applied", "time")
                          if getattr(d, name, None) is not None]
         self._overflow = wp.to_torch(d.overflow) if getattr(d, "overflow", None) is not None else None
+        # counted on the device (no host read per step): calls with a shared-array
+        # overflow, worlds with a world overflow; read every OVERFLOW_CHECK_EVERY calls
+        self._overflow_counts = torch.zeros(2, dtype=torch.long, device=self._device)
+        self._overflows_seen = [0, 0]
+        self._calls = 0
         self._qpos0 = torch.as_tensor(model.qpos0, dtype=self.qpos.dtype, device=self._device)
         self._fields = {name: wp.to_torch(getattr(self._m, name)) for name in sorted(self._per_env)}
         # Warp computes the pose of geoms welded to the world once, in make_data, and
@@ -179,10 +315,25 @@ class MujocoWarpBackend(SimBackend):
             # static bodies' world poses, as make_data computed them (world 0's: they are shared)
             self._static_body_pos = wp.to_torch(d.xpos)[0, body].clone()
             self._static_body_quat = wp.to_torch(d.xquat)[0, body].clone()
-        self._use_graph = bool(cuda_graph) and self._device.type == "cuda"
-        self._graphs: dict[int, object] = {}
-        self._warm: set[int] = set()
         self._stream = wp.get_stream(self._wp_device) if self._device.type == "cuda" else None
+        use_graph = bool(cuda_graph) and self._device.type == "cuda"
+        if use_graph and not wp.is_mempool_enabled(self._wp_device):
+            _log.warning("mujoco_warp: Warp's memory pool is off on %s, which a captured solve needs "
+                         "(it allocates); stepping without CUDA graphs", self._wp_device)
+            use_graph = False
+        self._graph = GraphRunner(use_graph, capture=self._capture, replay=self._replay)
+
+    def _capture(self, fn: Callable[[], None]) -> object:
+        with self._wp.ScopedCapture(stream=self._stream) as captured:
+            fn()
+        return captured.graph
+
+    def _replay(self, graph: object) -> None:
+        self._wp.capture_launch(graph)
+
+    @property
+    def _use_graph(self) -> bool:
+        return self._graph.enabled
 
     @staticmethod
     def _is_batchable(name: str) -> bool:
@@ -215,30 +366,58 @@ class MujocoWarpBackend(SimBackend):
         for _ in range(nstep):
             self._mjw.step(self._m, self._d)
 
+    def _run(self, key: Hashable, fn: Callable[[], None]) -> None:
+        """``fn``'s Warp launches, ordered on torch's stream, through the graph runner on CUDA."""
+        self._launch(lambda: self._graph(key, fn))
+
     def step(self, nstep: int) -> torch.Tensor:
         if isinstance(nstep, bool) or not isinstance(nstep, int) or nstep < 1:
             raise ValueError(f"nstep must be an integer >= 1, got {nstep!r}")
         if self._overflow is not None:
             self._overflow.zero_()
-        if not self._use_graph:
-            self._launch(lambda: self._substeps(nstep))
-        elif nstep not in self._warm:
-            # the first call loads (or compiles) every kernel: none may load during a capture
-            self._launch(lambda: self._substeps(nstep))
-            self._warm.add(nstep)
-        else:
-            if nstep not in self._graphs:
-                def capture():
-                    with self._wp.ScopedCapture(stream=self._stream) as captured:
-                        self._substeps(nstep)
-                    self._graphs[nstep] = captured.graph
-                self._launch(capture)  # a capture records, it does not run: launch it below
-            self._launch(lambda: self._wp.capture_launch(self._graphs[nstep]))
+        self._run(("step", nstep), lambda: self._substeps(nstep))
         failed = ~(torch.isfinite(self.qpos).all(dim=1) & torch.isfinite(self.qvel).all(dim=1))
         failed |= (self._qacc.abs() > _BAD_QACC).any(dim=1)
         if self._overflow is not None:
-            failed |= self._overflow != 0
+            world = (self._overflow & WORLD_OVERFLOW) != 0
+            failed |= world
+            self._overflow_counts[0] += ((self._overflow & GLOBAL_OVERFLOW) != 0).any()
+            self._overflow_counts[1] += world.sum()
+            self._calls += 1
+            if self._device.type == "cpu" or self._calls % OVERFLOW_CHECK_EVERY == 0:
+                self.check_overflow()
         return failed
+
+    @property
+    def overflows(self) -> dict[str, int]:
+        """Counts so far: ``contact_array`` (step calls whose shared contact array overflowed)
+        and ``constraint_rows`` (worlds whose constraint rows overflowed, reported diverged).
+        Reading them waits for the device."""
+        calls, worlds = (int(v) for v in self._overflow_counts.tolist())
+        return {"contact_array": calls, "constraint_rows": worlds}
+
+    def check_overflow(self) -> None:
+        """Report the overflows counted since the last check (a host read).
+
+        Raises:
+            ContactOverflowError: the shared contact array overflowed and ``on_overflow`` is ``"raise"``.
+        """
+        counts = self.overflows
+        calls, worlds = counts["contact_array"], counts["constraint_rows"]
+        new_calls, new_worlds = calls - self._overflows_seen[0], worlds - self._overflows_seen[1]
+        self._overflows_seen = [calls, worlds]
+        if new_worlds:
+            warnings.warn(f"mujoco_warp: {new_worlds} world(s) had more than njmax={self.njmax} constraint rows "
+                          f"({worlds} so far) and were reported diverged; raise the env's njmax setting",
+                          RuntimeWarning, stacklevel=3)
+        if new_calls:
+            message = (f"mujoco_warp: the contact array of all {self.num_envs} worlds overflowed in {new_calls} "
+                       f"step call(s) ({calls} so far): more than nconmax={self.nconmax} contacts per world on "
+                       f"average, so contacts were dropped in every world; raise the env's nconmax setting "
+                       f"(e.g. nconmax={2 * self.nconmax})")
+            if self.on_overflow == "raise":
+                raise ContactOverflowError(message)
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
 
     def reset(self, env_ids: torch.Tensor) -> None:
         ids = env_ids.to(self._device)
@@ -249,7 +428,7 @@ class MujocoWarpBackend(SimBackend):
 
     def forward(self, env_ids: torch.Tensor) -> None:
         self._place_static_geoms(env_ids.to(self._device))
-        self._launch(lambda: self._mjw.forward(self._m, self._d))
+        self._run("forward", lambda: self._mjw.forward(self._m, self._d))
 
     def _place_static_geoms(self, ids: torch.Tensor) -> None:
         """World poses of the world-welded geoms of worlds ``ids`` from their (written) local poses."""
@@ -268,7 +447,7 @@ class MujocoWarpBackend(SimBackend):
 
     def refresh_constants(self, env_ids: torch.Tensor) -> None:
         # restore=True: set_const works in d's buffers and puts the state back
-        self._launch(lambda: self._mjw.set_const(self._m, self._d))
+        self._run("set_const", lambda: self._mjw.set_const(self._m, self._d))
 
     # ------------------------------------------------------------------ model fields
     def has_model_field(self, name: str) -> bool:
@@ -365,4 +544,14 @@ class MujocoWarpBackend(SimBackend):
         return model
 
 
-__all__ = ["MujocoWarpBackend", "MASS_DERIVED_FIELDS"]
+__all__ = [
+    "ContactOverflowError",
+    "DEFAULT_NCONMAX",
+    "DEFAULT_NJMAX",
+    "GLOBAL_OVERFLOW",
+    "GraphRunner",
+    "MASS_DERIVED_FIELDS",
+    "MujocoWarpBackend",
+    "WORLD_OVERFLOW",
+    "normalize_device",
+]
