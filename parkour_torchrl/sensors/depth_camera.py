@@ -45,7 +45,15 @@ from parkour_torchrl.envs.state import quat_to_matrix
 from parkour_torchrl.robots import go2
 from parkour_torchrl.transforms.depth import MAX_DEPTH_M
 
-__all__ = ["DepthCamera", "DepthCameraConfig", "pinhole_directions", "mount_rotation"]
+__all__ = ["DepthCamera", "DepthCameraConfig", "MAX_RAYS_PER_CAST", "pinhole_directions", "mount_rotation"]
+
+#: Rays cast in one call of :meth:`~parkour_torchrl.envs.backends.SimBackend.cast_rays`
+#: (all envs x a block of image rows): a capture of every env's whole image at once
+#: allocated about 7 GB at 6,144 envs (points, directions, distances, geom ids and
+#: normals of 118 M rays); in blocks of 4 M rays those take about 0.2 GB, and a capture
+#: holds about 0.25 MB per env beyond them (docs/gpu.md, "The depth camera's memory").
+#: 192 envs (the camera benchmark) fit in one block.
+MAX_RAYS_PER_CAST: int = 1 << 22
 
 
 def _pair(name: str, value, *, low: float | None = None, high: float | None = None) -> tuple[float, float]:
@@ -211,6 +219,8 @@ class DepthCamera:
         config: the camera (defaults: :class:`DepthCameraConfig`).
         generator: where the per-episode draws come from (a CPU ``torch.Generator``;
             ``None``: a fresh one seeded from torch's global generator).
+        max_rays_per_cast: rays per ray cast (:data:`MAX_RAYS_PER_CAST`): a capture casts
+            blocks of whole image rows, each block for every env at once.
 
     Attributes:
         position: (n, 3) mount positions in the body frame (m).
@@ -231,7 +241,10 @@ class DepthCamera:
     """
 
     def __init__(self, sim: SimBackend, config: DepthCameraConfig | None = None, *,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, max_rays_per_cast: int = MAX_RAYS_PER_CAST):
+        if isinstance(max_rays_per_cast, bool) or not isinstance(max_rays_per_cast, int) or max_rays_per_cast < 1:
+            raise ValueError(f"max_rays_per_cast must be an integer >= 1, got {max_rays_per_cast!r}")
+        self.max_rays_per_cast = max_rays_per_cast
         self.config = DepthCameraConfig() if config is None else config
         if not isinstance(self.config, DepthCameraConfig):
             raise ValueError(f"config must be a DepthCameraConfig, got {type(self.config).__name__}")
@@ -260,11 +273,10 @@ class DepthCamera:
         self._scale = torch.zeros(self.num_envs, dtype=dtype, device=device)
         self._col_offsets = torch.arange(self.config.width, dtype=dtype, device=device) + 0.5 - self.config.width / 2
         self._row_offsets = torch.arange(self.config.height, dtype=dtype, device=device) + 0.5 - self.config.height / 2
-        # the world rays of a whole-batch capture, written in place: a fresh (n, R, 3)
-        # tensor cost more in page faults than the add that fills it (~70 of ~100 ms at
-        # 192 envs, 2026-12-17)
-        self._directions = torch.empty(self.num_envs, self.config.height, self.config.width, 3, dtype=dtype,
-                                       device=device)
+        # the world rays of a block of rows of a whole-batch capture, written in place: a
+        # fresh tensor cost more in page faults than the add that fills it (~70 of ~100 ms
+        # at 192 envs, 2026-12-17); allocated at the first capture's block size
+        self._directions: torch.Tensor | None = None
         self.reset()
 
     @property
@@ -327,16 +339,23 @@ class DepthCamera:
             self._scale[ids] = torch.tan(self.horizontal_fov[ids] / 2) / (self.config.width / 2)
 
     # ------------------------------------------------------------------ rays
-    def world_rays(self, env_ids: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def world_rays(self, env_ids: torch.Tensor | None = None,
+                   rows: slice | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The cameras' pixel rays in the world at the current state.
+
+        Args:
+            env_ids: the envs (``None``: all).
+            rows: the image rows (a ``slice(start, stop)``; ``None``: all).
 
         Returns:
             ``(origins (k, 1, 3), directions (k, R, 3))``: the camera centres and, per
-            pixel, the world direction whose optical-axis component is 1 (not a unit
-            vector), so that ``origin + t * direction`` lies at z-depth ``t``. For all
-            envs, ``directions`` is a buffer the next call overwrites.
+            pixel of ``rows`` (row-major), the world direction whose optical-axis
+            component is 1 (not a unit vector), so that ``origin + t * direction`` lies
+            at z-depth ``t``. For all envs, ``directions`` is a buffer the next call of
+            the same block size overwrites.
         """
         sel = slice(None) if env_ids is None else env_ids.to(self.position.device)
+        row_offsets = self._row_offsets if rows is None else self._row_offsets[rows]
         base = self.sim.qpos[sel, self._qpos_adr : self._qpos_adr + 7]
         quat = base[:, 3:]
         rotation = quat_to_matrix(quat / quat.norm(dim=-1, keepdim=True))  # body -> world
@@ -347,10 +366,19 @@ class DepthCamera:
         # (k, H, W, 3) broadcast add; a batched 3 x 3 matmul of every pixel's camera-frame
         # ray measured ~3x slower (160 vs ~50 ms at 192 envs, 2 busy cores, 2026-12-17)
         columns = camera[:, None, :, 0] - self._col_offsets[None, :, None] * (scale * camera[:, None, :, 1])
-        rows = -self._row_offsets[None, :, None] * (scale * camera[:, None, :, 2])
-        out = self._directions if env_ids is None else None
-        directions = torch.add(columns[:, None, :, :], rows[:, :, None, :], out=out)
-        return origins[:, None, :], directions.reshape(-1, self.num_pixels, 3)
+        ups = -row_offsets[None, :, None] * (scale * camera[:, None, :, 2])
+        out = None
+        if env_ids is None:
+            shape = (self.num_envs, row_offsets.numel(), self.config.width, 3)
+            if self._directions is None or self._directions.shape != shape:
+                self._directions = torch.empty(shape, dtype=columns.dtype, device=columns.device)
+            out = self._directions
+        directions = torch.add(columns[:, None, :, :], ups[:, :, None, :], out=out)
+        return origins[:, None, :], directions.reshape(directions.shape[0], -1, 3)
+
+    def rows_per_cast(self, num_envs: int) -> int:
+        """Image rows cast per call for ``num_envs`` envs: as many as :attr:`max_rays_per_cast` allows, at least one."""
+        return max(1, min(self.config.height, self.max_rays_per_cast // (num_envs * self.config.width)))
 
     def render(self, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """(k, 1, H, W) float32 z-depth (m) of ``env_ids`` (``None``: all) at the current state.
@@ -359,9 +387,20 @@ class DepthCamera:
         diverged simulation's pose). The state and the physics are unchanged (see
         :meth:`SimBackend.cast_rays`).
         """
-        origins, directions = self.world_rays(env_ids)
-        # the rays' axis component is 1: the cast's parameter is the z-depth itself
-        depth = self.sim.cast_rays(origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
+        k = self.num_envs if env_ids is None else int(env_ids.numel())
+        height, width = self.config.height, self.config.width
+        block = self.rows_per_cast(k)
+        if block >= height:
+            origins, directions = self.world_rays(env_ids)
+            # the rays' axis component is 1: the cast's parameter is the z-depth itself
+            depth = self.sim.cast_rays(origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
+            return self.assemble(depth)
+        depth = torch.empty(k, height * width, dtype=torch.float32, device=self.position.device)
+        for start in range(0, height, block):
+            rows = slice(start, min(start + block, height))
+            origins, directions = self.world_rays(env_ids, rows)
+            depth[:, rows.start * width : rows.stop * width] = self.sim.cast_rays(
+                origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
         return self.assemble(depth)
 
     def assemble(self, depth: torch.Tensor) -> torch.Tensor:

@@ -243,3 +243,39 @@ def test_the_ray_parameter_is_the_z_depth_on_every_terrain(roughness):
     assert torch.equal(depth >= 0, hit) and hit.float().mean() > 0.5
     torch.testing.assert_close(depth[hit], length[hit] / norm[hit], atol=1e-9, rtol=0)
     assert (env.mj_model.nhfield > 0) == (roughness is not None)
+
+
+class _LargestTensor(torch.utils._python_dispatch.TorchDispatchMode):
+    """The most elements of any tensor an op produced inside the block."""
+
+    def __init__(self):
+        super().__init__()
+        self.numel = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        out = func(*args, **(kwargs or {}))
+        for t in out if isinstance(out, (tuple, list)) else (out,):
+            if isinstance(t, torch.Tensor):
+                self.numel = max(self.numel, t.numel())
+        return out
+
+
+def test_a_capture_casts_blocks_of_rows_with_the_same_image_and_no_whole_batch_ray_tensors():
+    # at 6,144 envs one whole-batch cast allocated ~7 GB of (n, 19200, 3) points,
+    # directions and normals; in blocks no tensor holds more than the image itself
+    num_envs = 3
+    sim, whole = _ground_scene(num_envs)
+    _place_base(sim, [0.3, -0.2, BASE_HEIGHT], yaw=0.4)
+    whole_image = whole.render()
+    pixels = whole.num_pixels
+    blocks = DepthCamera(sim, FIXED, generator=torch.Generator().manual_seed(0),
+                         max_rays_per_cast=num_envs * 160 * 7)  # 7 rows a block: 18 blocks, a shorter last one
+    assert blocks.rows_per_cast(num_envs) == 7 and whole.rows_per_cast(num_envs) == 120
+    with _LargestTensor() as largest:
+        image = blocks.render()
+    assert torch.equal(image, whole_image)
+    assert largest.numel <= num_envs * pixels  # the (k, R) depths; no (k, R, 3) rays
+    some = torch.tensor([0, 2])
+    assert torch.equal(blocks.render(some), whole_image[some])
+    with pytest.raises(ValueError, match="^max_rays_per_cast must be an integer >= 1, got 0"):
+        DepthCamera(sim, FIXED, max_rays_per_cast=0)

@@ -67,6 +67,24 @@ def test_warp_images_match_mujoco_batch_at_reset_and_after_steps(env_pair):
     _assert_same_image(cameras[1].render(ids).repeat(2, 1, 1, 1), cameras[1].render()[ids].repeat(2, 1, 1, 1))
 
 
+def test_casts_in_chunks_of_rays_give_the_same_images(env_pair, monkeypatch):
+    # at 6,144 worlds one mjw.rays launch over a whole image took ~5 GB of inputs and outputs
+    from parkour_torchrl.envs.backends import mujoco_warp
+
+    _, warp = env_pair
+    warp.reset()
+    camera = DepthCamera(warp.sim, generator=torch.Generator().manual_seed(0))
+    ids = torch.tensor([0, 2])
+    whole, some = camera.render(), camera.render(ids)
+    launches = []
+    real_rays = warp.sim._mjw.rays
+    monkeypatch.setattr(warp.sim, "_mjw", type("mjw", (), {"rays": staticmethod(
+        lambda *a: (launches.append(a[2].shape), real_rays(*a))[1]), "kinematics": warp.sim._mjw.kinematics})())
+    monkeypatch.setattr(mujoco_warp, "MAX_RAYS_PER_CAST", NUM_ENVS * 5000)  # 4 chunks, a shorter last one
+    assert torch.equal(camera.render(), whole) and torch.equal(camera.render(ids), some)
+    assert launches[:4] == [(NUM_ENVS, 5000)] * 3 + [(NUM_ENVS, 4200)]
+
+
 def test_rays_that_may_hit_the_robot_see_it_at_its_current_pose(env_pair):
     """Without the robot excluded, warp runs kinematics first: the base is hit where the state puts it."""
     for env in env_pair:

@@ -55,6 +55,7 @@ import copy
 import dataclasses
 import gc
 import logging
+import os
 import warnings
 from typing import Callable, Hashable, Sequence
 
@@ -95,6 +96,10 @@ DEFAULT_NJMAX: int = 192
 #: How many :meth:`MujocoWarpBackend.step` calls on CUDA between two reads of the
 #: overflow counters (a read waits for the GPU; the CPU reads every call).
 OVERFLOW_CHECK_EVERY: int = 50
+#: Rays (all worlds together) per ``mjw.rays`` launch of :meth:`MujocoWarpBackend.cast_rays`:
+#: its points, directions and outputs take 44 bytes a ray, 5 GB for a whole 160 x 120
+#: image of 6,144 worlds at once; chunks of 4 M rays take 0.2 GB.
+MAX_RAYS_PER_CAST: int = 1 << 22
 #: What a shared-contact-array overflow does: raise, or warn (counted in ``overflows``).
 ON_OVERFLOW: tuple[str, ...] = ("raise", "warn")
 
@@ -217,7 +222,9 @@ class MujocoWarpBackend(SimBackend):
         cuda_graph: capture the substeps, ``forward`` and ``refresh_constants`` in
             CUDA graphs (CUDA with Warp's memory pool only).
         quiet: silence Warp's line per loaded kernel module (``warp.config.log_level``
-            raised to warnings, a process-wide setting).
+            raised to warnings, a process-wide setting); the environment variable
+            ``PARKOUR_WARP_LOG_MODULES=1`` keeps them (``scripts/gpu_check.sh`` logs
+            each module's compile or load time so).
 
     Examples:
         >>> import torch
@@ -252,7 +259,7 @@ class MujocoWarpBackend(SimBackend):
         self.on_overflow = on_overflow
         wp, mjw = _import_warp()
         self._wp, self._mjw = wp, mjw
-        if quiet:  # Warp 1.20 logs by level; older releases had a quiet flag
+        if quiet and os.environ.get("PARKOUR_WARP_LOG_MODULES") != "1":  # Warp 1.20 logs by level; older: quiet
             if hasattr(wp, "LOG_WARNING"):
                 wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
             else:
@@ -470,7 +477,7 @@ class MujocoWarpBackend(SimBackend):
         exclude_tree: int | None = None,
         env_ids: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """:meth:`SimBackend.cast_rays` by ``mjw.rays`` (one kernel over every world and ray).
+        """:meth:`SimBackend.cast_rays` by ``mjw.rays`` (kernels over every world, :data:`MAX_RAYS_PER_CAST` rays each).
 
         The kernel reads ``geom_xpos``/``geom_xmat``: geoms welded to the world hold
         the poses :meth:`reset` and :meth:`forward` place them at, the others those of
@@ -489,38 +496,45 @@ class MujocoWarpBackend(SimBackend):
         num_rays = directions.shape[-2]
         ids = None if env_ids is None else env_ids.to(self._device)
         k = n if ids is None else ids.numel()
-        pnt = origins.detach().to(device=self._device, dtype=torch.float32).expand(k, num_rays, 3)
-        vec = directions.detach().to(device=self._device, dtype=torch.float32).expand(k, num_rays, 3)
-        if ids is not None:
-            # row i of the kernel's input is world i; the worlds not asked for cast a ray
-            # up from far above everything, which hits nothing
-            full_pnt = pnt.new_zeros(n, num_rays, 3)
-            full_pnt[..., 2] = 1e6
-            full_vec = torch.zeros_like(full_pnt)
-            full_vec[..., 2] = 1.0
-            full_pnt[ids], full_vec[ids] = pnt, vec
-            pnt, vec = full_pnt, full_vec
-        pnt, vec = pnt.contiguous(), vec.contiguous()
-        buffers = self.__dict__.setdefault("_ray_buffers", {})
-        if num_rays not in buffers:
-            with wp.ScopedDevice(self._wp_device):
-                buffers[num_rays] = (wp.full(num_rays, -1, dtype=int), wp.empty((n, num_rays), dtype=float),
-                                     wp.empty((n, num_rays), dtype=int), wp.empty((n, num_rays), dtype=wp.vec3))
-        exclude, dist, geomid, normal = buffers[num_rays]
-        wp_pnt = wp.from_torch(pnt, dtype=wp.vec3)
-        wp_vec = wp.from_torch(vec, dtype=wp.vec3)
+        origins = origins.detach().to(device=self._device, dtype=torch.float32)
+        directions = directions.detach().to(device=self._device, dtype=torch.float32)
         from mujoco_warp._src.types import vec6  # the type mjw.rays' geomgroup is declared with
 
         group_mask = vec6(*mask)
-
-        def cast():
-            if needs_kinematics:
-                mjw.kinematics(self._m, self._d)
-            mjw.rays(self._m, self._d, wp_pnt, wp_vec, group_mask, True, exclude, dist, geomid, normal)
-
-        self._launch(cast)
-        out = wp.to_torch(dist)
-        return (out if ids is None else out[ids]).clone()
+        if needs_kinematics:
+            self._launch(lambda: mjw.kinematics(self._m, self._d))
+        # every world casts (the kernel runs over all of them) a chunk of rays at a time:
+        # the kernel's inputs and outputs are (nworld, nray), several GB at once at scale
+        chunk = max(1, min(num_rays, MAX_RAYS_PER_CAST // n))
+        out = torch.empty(k, num_rays, dtype=torch.float32, device=self._device)
+        buffers = self.__dict__.setdefault("_ray_buffers", {})
+        for begin in range(0, num_rays, chunk):
+            stop = min(begin + chunk, num_rays)
+            count = stop - begin
+            pnt = (origins if origins.shape[-2] == 1 else origins[:, begin:stop]).expand(k, count, 3)
+            vec = directions[:, begin:stop].expand(k, count, 3)
+            if ids is not None:
+                # row i of the kernel's input is world i; the worlds not asked for cast a ray
+                # up from far above everything, which hits nothing
+                full_pnt = pnt.new_zeros(n, count, 3)
+                full_pnt[..., 2] = 1e6
+                full_vec = torch.zeros_like(full_pnt)
+                full_vec[..., 2] = 1.0
+                full_pnt[ids], full_vec[ids] = pnt, vec
+                pnt, vec = full_pnt, full_vec
+            pnt, vec = pnt.contiguous(), vec.contiguous()
+            if count not in buffers:
+                with wp.ScopedDevice(self._wp_device):
+                    buffers[count] = (wp.full(count, -1, dtype=int), wp.empty((n, count), dtype=float),
+                                      wp.empty((n, count), dtype=int), wp.empty((n, count), dtype=wp.vec3))
+            exclude, dist, geomid, normal = buffers[count]
+            wp_pnt = wp.from_torch(pnt, dtype=wp.vec3)
+            wp_vec = wp.from_torch(vec, dtype=wp.vec3)
+            self._launch(lambda: mjw.rays(self._m, self._d, wp_pnt, wp_vec, group_mask, True, exclude, dist,
+                                          geomid, normal))
+            cast = wp.to_torch(dist)
+            out[:, begin:stop] = cast if ids is None else cast[ids]
+        return out
 
     def _ray_setup(self, exclude_tree: int | None) -> tuple[list[int], bool]:
         cache = self.__dict__.setdefault("_ray_setups", {})
@@ -551,6 +565,7 @@ __all__ = [
     "GLOBAL_OVERFLOW",
     "GraphRunner",
     "MASS_DERIVED_FIELDS",
+    "MAX_RAYS_PER_CAST",
     "MujocoWarpBackend",
     "WORLD_OVERFLOW",
     "normalize_device",
