@@ -1,23 +1,29 @@
 """The figures of a ``scripts/gpu_check.sh`` folder against issue 13's targets, as Markdown.
 
     python scripts/gpu_check_summary.py <out_dir>            # prints, and writes <out_dir>/summary.md
+    python scripts/gpu_check_summary.py --check-limits <dir> # the device's limits on what comes back
 
-Reads what the check left there: ``system.json``, ``env_benchmark*.json`` (env and
-bare-physics steps/s), ``inference.txt`` (paper Table I timings), the training run's
-CSV scalars under ``teacher/``, and the evaluation's ``eval/locomotion.json`` and
-``eval/evaluation.json`` (the box benchmark). A missing part is reported as not
-measured, never filled in.
+Reads what the check left there: ``steps.tsv`` (each step's status, seconds and limit),
+``stage.log`` (call 1: the install and the CUDA-only tests), ``smoke.json``,
+``system.json``, Warp's module lines in the steps' logs (``Module ... took N ms
+(compiled)``: the compile time per kernel module, to size the next run),
+``env_benchmark*.json`` (env and bare-physics steps/s), ``inference.log`` (paper
+Table I timings), the training run's CSV scalars under ``teacher/``, and the
+evaluation's ``eval/locomotion.json`` and ``eval/evaluation.json`` (the box benchmark).
+A missing part is reported as not measured, never filled in. Only the training section
+imports the project (its CSV reader): the rest is the standard library, so that a
+summary is written even where the install failed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
+import sys
 from pathlib import Path
 from typing import Any
-
-from parkour_torchrl.eval.curves import read_scalars
 
 # issue 13, on one H100
 TARGET_ENV_STEPS_4096 = 200_000
@@ -25,8 +31,106 @@ TARGET_TRAIN_STEPS = 100_000
 TARGET_RATIO = 0.8
 
 
+# the device tool: what comes back from $OUT
+MAX_FILES, MAX_FILE_MIB, MAX_TOTAL_MIB, MAX_FOLDERS = 8, 16, 64, 2
+_NAME = re.compile(r"^[A-Za-z0-9._-]+$")
+_MODULE_LINE = re.compile(r"Module (\S+)(?: [0-9a-f]{7})? load on device '([^']+)' took ([0-9.]+) ms(?: \((\w+)\))?")
+
+
 def _load(path: Path) -> Any:
-    return json.loads(path.read_text()) if path.is_file() else None
+    try:
+        return json.loads(path.read_text()) if path.is_file() else None
+    except ValueError:  # a step killed while writing
+        return None
+
+
+def steps_section(out: Path) -> list[str]:
+    lines = ["## Steps", ""]
+    path = out / "steps.tsv"
+    if not path.is_file():
+        return lines + ["no steps.tsv: the check did not start", ""]
+    rows = [line.split("\t") for line in path.read_text().splitlines()[1:] if line.strip()]
+    lines += ["| step | status | seconds | limit (s) |", "|---|---|---:|---:|"]
+    lines += [f"| {' | '.join(row)} |" for row in rows]
+    stage = out / "stage.log"
+    if stage.is_file():
+        text = stage.read_text()
+        status = re.search(r"cuda_only_tests status (\d+)", text)
+        summary = [line for line in text.splitlines() if re.search(r"\d+ (passed|failed|skipped|error)", line)]
+        lines += ["", f"- call 1 (install, CUDA-only tests): "
+                  + ("not run to the end" if status is None else f"pytest status {status.group(1)}")
+                  + (f" ({summary[-1].strip()})" if summary else "")]
+    return lines + [""]
+
+
+def smoke_section(out: Path) -> list[str]:
+    lines = ["## Smoke (imports, warp.init, paper-grid env with and without the graph, a depth render)", ""]
+    smoke = _load(out / "smoke.json")
+    if not smoke:
+        return lines + ["not measured", ""]
+    for part in ("warp", "paper_grid", "depth"):
+        result = smoke.get(part)
+        if result is None:
+            lines.append(f"- {part}: not reached")
+        elif not result.get("ok"):
+            lines.append(f"- {part}: FAILED, {result.get('error')}")
+        elif part == "paper_grid":
+            graph, eager = result["graph"], result["eager"]
+            lines.append(f"- paper_grid: with the graph {graph['seconds']:.2f} s (graph used: {graph['uses_graph']}), "
+                         f"without {eager['seconds']:.2f} s; diverged {graph['diverged']}/{eager['diverged']}; "
+                         f"overflows {graph['overflows']}; max |qpos difference| {result['max_qpos_difference']:.2e}")
+        else:
+            shown = {k: v for k, v in result.items() if k not in ("ok", "traceback")}
+            lines.append(f"- {part}: {shown}")
+    return lines + [""]
+
+
+def compile_section(out: Path) -> list[str]:
+    lines = ["## Warp kernel modules (compile or load time, to size the next run)", ""]
+    modules: dict[str, dict[str, float]] = {}
+    per_step: dict[str, float] = {}
+    for log in sorted(out.glob("*.log")):
+        for name, _device, ms, how in _MODULE_LINE.findall(log.read_text(errors="replace")):
+            entry = modules.setdefault(name, {"compiled_ms": 0.0, "loads": 0, "compiles": 0})
+            entry["loads"] += 1
+            if how == "compiled":
+                entry["compiles"] += 1
+                entry["compiled_ms"] += float(ms)
+                per_step[log.stem] = per_step.get(log.stem, 0.0) + float(ms) / 1000
+    if not modules:
+        return lines + ["no module lines logged", ""]
+    total = sum(m["compiled_ms"] for m in modules.values()) / 1000
+    lines += [f"- {len(modules)} modules, {sum(m['compiles'] for m in modules.values())} compiles, "
+              f"{total:.1f} s compiling in all; per step: "
+              + ", ".join(f"{k} {v:.1f} s" for k, v in per_step.items()), "",
+              "| module | compiles | compile time (s) | loads |", "|---|---:|---:|---:|"]
+    slowest = sorted(modules.items(), key=lambda kv: -kv[1]["compiled_ms"])[:15]
+    lines += [f"| {name} | {m['compiles']} | {m['compiled_ms'] / 1000:.1f} | {m['loads']} |" for name, m in slowest]
+    return lines + [""]
+
+
+def check_limits(root: Path) -> list[str]:
+    """What under ``root`` (the device's $OUT) the device tool would not bring back."""
+    problems, files, total = [], [], 0
+    for path in sorted(root.rglob("*")):
+        rel = path.relative_to(root)
+        if any(not _NAME.match(part) for part in rel.parts):
+            problems.append(f"{rel}: a name outside letters, digits, '.', '_' and '-'")
+        if path.is_symlink() or not (path.is_file() or path.is_dir()):
+            problems.append(f"{rel}: not a plain file or folder")
+        elif path.is_file():
+            files.append(rel)
+            size = path.stat().st_size
+            total += size
+            if len(rel.parts) - 1 > MAX_FOLDERS:
+                problems.append(f"{rel}: more than {MAX_FOLDERS} folders down")
+            if size > MAX_FILE_MIB * 2**20:
+                problems.append(f"{rel}: {size / 2**20:.1f} MiB, over {MAX_FILE_MIB} MiB")
+    if len(files) > MAX_FILES:
+        problems.append(f"{len(files)} files, over {MAX_FILES}: {[str(f) for f in files]}")
+    if total > MAX_TOTAL_MIB * 2**20:
+        problems.append(f"{total / 2**20:.1f} MiB in all, over {MAX_TOTAL_MIB} MiB")
+    return problems
 
 
 def _mark(ok: bool | None) -> str:
@@ -60,7 +164,12 @@ def training_section(out: Path) -> list[str]:
     scalars = list((out / "teacher").glob("csv/*/scalars"))
     if not scalars:
         return lines + ["not measured", ""]
-    data = read_scalars(scalars[0])
+    try:
+        from parkour_torchrl.eval.curves import read_scalars
+
+        data = read_scalars(scalars[0])
+    except Exception as error:  # the project or its CSV did not load: say so, keep the rest
+        return lines + [f"the CSV logs could not be read ({type(error).__name__}: {error})", ""]
     steps = data.get("time/steps_per_s")
     if steps is None or len(steps) == 0:
         return lines + ["no iteration completed", ""]
@@ -112,8 +221,8 @@ def summarize(out: Path) -> str:
     lines = ["# GPU check", "", f"- device: {system.get('device', 'unknown')}",
              f"- torch {system.get('torch', '?')}, warp {system.get('warp', '?')}, mujoco {system.get('mujoco', '?')}, "
              f"mujoco-warp {system.get('mujoco_warp', '?')}", f"- date: {system.get('date', '?')}", ""]
-    lines += env_section(out)
-    inference = out / "inference.txt"
+    lines += steps_section(out) + smoke_section(out) + compile_section(out) + env_section(out)
+    inference = out / "inference.log"
     lines += ["## Inference (paper Table I)", "", "```", inference.read_text().strip() if inference.is_file()
               else "not measured", "```", ""]
     camera = _load(out / "camera_benchmark.json")
@@ -129,8 +238,16 @@ def summarize(out: Path) -> str:
 def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out_dir")
+    parser.add_argument("--check-limits", action="store_true",
+                        help="check out_dir (the device's $OUT) against the limits on what comes back; exit 1 if over")
     args = parser.parse_args(argv)
     out = Path(args.out_dir)
+    if args.check_limits:
+        problems = check_limits(out)
+        print("\n".join(problems) if problems else f"{out}: within the device's limits on what comes back")
+        if problems:
+            sys.exit(1)
+        return ""
     text = summarize(out)
     (out / "summary.md").write_text(text + "\n")
     print(text)
