@@ -38,7 +38,8 @@
 # The CPU rehearsal (the same steps and file limits, sizes that finish in minutes):
 #   DEVICE=cpu ENV_SIZES=8 TRAIN_ENVS=8 TRAIN_MINUTES=0.3 EVAL_ENVS=8 EVAL_SECONDS=1 BENCH_STEPS=2 \
 #     BENCH_REPEATS=1 INFERENCE_REPEATS=3 CAMERA_ENVS=4 GRID_ROWS=2 GRID_COLS=4 \
-#     TRAIN_OVERRIDES="env.terrain.num_rows=2 env.terrain.num_cols=4" bash scripts/gpu_check.sh /tmp/out/gpu_check
+#     TRAIN_OVERRIDES="env.terrain.num_rows=2 env.terrain.num_cols=4" STEP_SCALE=10 BUDGET_S=6000 \
+#     bash scripts/gpu_check.sh /tmp/out/gpu_check
 #   python scripts/gpu_check_summary.py --check-limits /tmp/out      # the device's file limits
 set -uo pipefail  # no -e: a failing step is recorded and the next one runs
 cd "$(dirname "$0")/.."
@@ -91,6 +92,7 @@ BUDGET_S=${BUDGET_S:-560}
 SMOKE_S=${SMOKE_S:-60}
 RESERVE_S=${RESERVE_S:-25}  # kept for the summary and the archive
 MAX_STEP_S=${MAX_STEP_S:-}  # caps every step's limit (the script's own tests)
+STEP_SCALE=${STEP_SCALE:-1}  # multiplies every step's limit (the CPU rehearsal: Warp's CPU kernels are slower)
 TRAIN_OVERRIDES=${TRAIN_OVERRIDES:-}
 DEADLINE=$((SECONDS + BUDGET_S))
 KEEP=(summary.md log.txt steps.tsv teacher_moe_weights.pt)
@@ -99,7 +101,7 @@ printf 'step\tstatus\tseconds\tlimit_s\n' > "$OUT/steps.tsv"
 log() { echo "[gpu_check $(date -u +%H:%M:%S) +${SECONDS}s] $*" | tee -a "$OUT/log.txt"; }
 
 step() {  # step NAME LIMIT_S COMMAND...: run under min(LIMIT_S, what the budget leaves); record the outcome
-  local name=$1 limit=$2; shift 2
+  local name=$1 limit=$(($2 * STEP_SCALE)); shift 2
   local left=$((DEADLINE - RESERVE_S - SECONDS))
   if [ "$left" -lt 5 ]; then
     log "$name: skipped, out of time"
