@@ -76,7 +76,8 @@ rm -rf "$DIR" && mkdir -p "$DIR"/download "$DIR"/call1 "$DIR"/call2
 import glob, io, os, sys, tarfile, zipfile
 out, limit = sys.argv[1], float(sys.argv[2]) * 2**20
 other = 0
-for path in glob.glob(os.path.join(out, "download", "*.whl")):
+# Warp's last: the split of its library counts every other wheel
+for path in sorted(glob.glob(os.path.join(out, "download", "*.whl")), key=lambda p: "warp_lang-" in p):
     name = os.path.basename(path)
     if not name.startswith("warp_lang-"):
         os.replace(path, os.path.join(out, "call1", name))

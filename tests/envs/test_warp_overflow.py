@@ -134,13 +134,20 @@ def test_the_graph_runner_warms_captures_without_the_collector_then_replays():
 def test_a_failed_capture_falls_back_to_eager_with_one_logged_line(caplog):
     calls = []
 
-    def capture(fn):
-        raise RuntimeError("operation not permitted when stream is capturing")
+    def capture_but_set_const(fn):
+        if fn is set_const:
+            raise RuntimeError("operation not permitted when stream is capturing")
+        return "graph"
 
-    runner = GraphRunner(True, capture=capture, replay=calls.append)
+    def set_const():
+        calls.append("eager set_const")
+
+    runner = GraphRunner(True, capture=capture_but_set_const, replay=calls.append)
     with caplog.at_level(logging.WARNING, logger="parkour_torchrl.envs.backends.mujoco_warp"):
         for _ in range(4):
-            runner("step", lambda: calls.append("eager"))
-    assert calls == ["eager"] * 4 and not runner.enabled and gc.isenabled()
+            runner("set_const", set_const)
+            runner("step", lambda: calls.append("eager step"))
+    assert calls == ["eager set_const", "eager step"] + ["eager set_const", "graph"] * 3 and gc.isenabled()
+    assert runner.eager == {"set_const"}  # the step keeps its graph
     lines = [r.getMessage() for r in caplog.records]
-    assert len(lines) == 1 and "capture of 'step' failed (RuntimeError" in lines[0] and "eagerly" in lines[0]
+    assert len(lines) == 1 and "capture of 'set_const' failed (RuntimeError" in lines[0] and "eagerly" in lines[0]

@@ -114,8 +114,8 @@ class GraphRunner:
     The first call of a key loads (or compiles) every kernel it launches: none may
     load during a capture. The second captures (with the garbage collector held off:
     a collected Warp array would free device memory inside the capture) and every
-    later call replays. A capture that raises turns the runner eager for good, with
-    one logged line.
+    later call replays. A key whose capture raises runs eagerly from then on, with one
+    logged line; the other keys keep their graphs.
 
     Args:
         enabled: capture at all (CUDA with Warp's memory pool on).
@@ -137,9 +137,10 @@ class GraphRunner:
         self._capture, self._replay = capture, replay
         self._warm: set = set()
         self._graphs: dict = {}
+        self.eager: set = set()  # the keys whose capture failed
 
     def __call__(self, key: Hashable, fn: Callable[[], None]) -> None:
-        if not self.enabled:
+        if not self.enabled or key in self.eager:
             fn()
             return
         if key not in self._warm:
@@ -151,8 +152,8 @@ class GraphRunner:
             gc.disable()
             try:
                 self._graphs[key] = self._capture(fn)
-            except Exception as error:  # any capture failure: stepping eagerly is always correct
-                self.enabled = False
+            except Exception as error:  # any capture failure: running eagerly is always correct
+                self.eager.add(key)
                 _log.warning("mujoco_warp: CUDA graph capture of %r failed (%s: %s); running eagerly from now on",
                              key, type(error).__name__, error)
                 fn()
