@@ -15,8 +15,9 @@
 #   1. smoke (SMOKE_S, 60 s): imports, warp.init(), a 64-env paper-grid env with and
 #      without the CUDA graph for 20 steps, one 8-env depth render (scripts/gpu_smoke.py),
 #      and the CUDA-only tests if call 1 did not run them; if Warp or the paper-grid env
-#      fails there, the rest is skipped (it would fail the same way) and the device
-#      time saved is left for a rerun;
+#      raises there, the rest is skipped (it would fail the same way) and the device
+#      time saved is left for a rerun (a smoke stage only cut short by cold compiles
+#      goes on: the modules it compiled are cached);
 #   2. env steps/s on mujoco_warp (paper grid, EP's roughness) at ENV_SIZES envs against a
 #      bare backend, then at 4096 envs with the step math compiled; the actors' inference
 #      times (paper Table I); the depth camera's images/s at CAMERA_ENVS envs;
@@ -196,9 +197,11 @@ if ! grep -q "cuda_only_tests status" "$STAGE/stage.log" 2>/dev/null; then
   step cuda_only_tests $((SMOKE_END - SECONDS > 10 ? SMOKE_END - SECONDS : 10)) \
     "$PY" -m pytest -q -p no:cacheprovider -rs "${CUDA_ONLY_TESTS[@]}"
 fi
-if ! "$PY" -c 'import json, sys; r = json.load(open(sys.argv[1])); sys.exit(not (r["warp"]["ok"] and r["paper_grid"]["ok"]))' \
+# Gate on a failure, not on the clock: a smoke stage cut short by cold Warp compiles leaves
+# every module it finished in the kernel cache, which the next steps load.
+if ! "$PY" -c 'import json, sys; r = json.load(open(sys.argv[1])); sys.exit(not r.get("warp", {}).get("ok") or r.get("paper_grid", {}).get("ok") is False)' \
     "$OUT/smoke.json" 2>/dev/null; then
-  log "the smoke stage failed (Warp or the paper-grid env): the rest would fail the same way, skipped"
+  log "the smoke stage failed (Warp, or the paper-grid env raised): the rest would fail the same way, skipped"
   for name in env_benchmark env_benchmark_compiled inference camera_benchmark train evaluate weights; do
     skip "$name" "the smoke stage failed"
   done

@@ -38,7 +38,9 @@ case "$1" in
   scripts/gpu_smoke.py)
     echo "Module mujoco_warp._src.smooth 1a2b3c4 load on device 'cpu' took 1500.00 ms (compiled)"
     echo "Module mujoco_warp._src.smooth 1a2b3c4 load on device 'cpu' took 3.00 ms (cached)"
-    if [ "${FAKE_SMOKE:-ok}" = ok ]; then
+    if [ "${FAKE_SMOKE:-ok}" = hang ]; then  # cold compiles: warp ok, then cut short
+      echo '{"warp": {"ok": true}}' > "$2"; sleep 120
+    elif [ "${FAKE_SMOKE:-ok}" = ok ]; then
       echo '{"warp": {"ok": true}, "paper_grid": {"ok": true, "graph": {"seconds": 1, "uses_graph": false,
       "diverged": 0, "overflows": {}}, "eager": {"seconds": 1, "diverged": 0}, "max_qpos_difference": 0},
       "depth": {"ok": true}}' > "$2"
@@ -102,6 +104,13 @@ def test_a_failed_smoke_stage_skips_the_rest(tmp_path):
     assert steps["smoke"] == "ok" and steps["train"] == "skipped (the smoke stage failed)"
     assert "- warp: FAILED, RuntimeError: no CUDA driver" in (out / "summary.md").read_text()
     assert summary.check_limits(tmp_path / "OUT") == []
+
+
+def test_a_smoke_stage_cut_short_by_the_clock_goes_on(tmp_path):
+    done, out = _run(tmp_path, FAKE_SMOKE="hang")
+    assert done.returncode == 0
+    steps = _steps(out)
+    assert steps["smoke"] == "timed out" and steps["train"] == "ok" and steps["env_benchmark"] == "ok"
 
 
 def test_the_trap_summarises_a_run_stopped_by_a_signal(tmp_path):
