@@ -34,7 +34,7 @@ TARGET_RATIO = 0.8
 # the device tool: what comes back from $OUT
 MAX_FILES, MAX_FILE_MIB, MAX_TOTAL_MIB, MAX_FOLDERS = 8, 16, 64, 2
 _NAME = re.compile(r"^[A-Za-z0-9._-]+$")
-_MODULE_LINE = re.compile(r"Module (\S+)(?: [0-9a-f]{7})? load on device '([^']+)' took ([0-9.]+) ms(?: \((\w+)\))?")
+_MODULE_LINE = re.compile(r"Module (\S+)(?: [0-9a-f]{7})? load on device '([^']+)' took ([0-9.]+) ms\s*(?:\((\w+)\))?")
 
 
 def _load(path: Path) -> Any:

@@ -36,7 +36,8 @@ esac
 case "$1" in
   -) cat > /dev/null; echo '{"device": "stand-in", "torch": "0"}' > "$2" ;;
   scripts/gpu_smoke.py)
-    echo "Module mujoco_warp._src.smooth 1a2b3c4 load on device 'cpu' took 1500.00 ms (compiled)"
+    # as Warp 1.20 prints them: two spaces before the parenthesis
+    echo "Module mujoco_warp._src.smooth 1a2b3c4 load on device 'cpu' took 1500.00 ms  (compiled)"
     echo "Module mujoco_warp._src.smooth 1a2b3c4 load on device 'cpu' took 3.00 ms (cached)"
     if [ "${FAKE_SMOKE:-ok}" = hang ]; then  # cold compiles: warp ok, then cut short
       echo '{"warp": {"ok": true}}' > "$2"; sleep 120
