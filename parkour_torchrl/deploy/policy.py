@@ -121,9 +121,9 @@ def torque_limited_targets(
         (4.800000190734863, 23.7)
     """
     if default_joint_pos is None:
-        default_joint_pos = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=mean_action.dtype)
+        default_joint_pos = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=mean_action.dtype, device=mean_action.device)
     if torque_limit is None:
-        torque_limit = torch.tensor(go2.TORQUE_LIMIT_VEC, dtype=mean_action.dtype)
+        torque_limit = torch.tensor(go2.TORQUE_LIMIT_VEC, dtype=mean_action.dtype, device=mean_action.device)
     action = mean_action.clamp(-go2.ACTION_CLIP, go2.ACTION_CLIP)
     target = default_joint_pos + go2.ACTION_SCALE * action
     q = default_joint_pos + proprio[..., layout.proprio_slice("joint_pos")] / layout.PROPRIO_SCALES["joint_pos"]

@@ -62,3 +62,13 @@ def test_the_box_benchmark_and_the_parkour_evaluation_make_their_tensors_on_the_
         boxes = run_box_benchmark(lambda: ParkourEnv(seed=0, **box), zero_action_policy(), time_limit=0.1)
         parkour = evaluate_parkour(lambda: _env(**kwargs), zero_action_policy(), seconds=0.1)
     assert len(boxes["trials"]) == 2 and len(parkour["by_tile"]) == 4 and check.moved == []
+
+
+def test_the_deployed_torque_limit_makes_its_constants_on_the_action_device():
+    import parkour_torchrl.deploy as deploy_package
+    from parkour_torchrl.deploy.policy import torque_limited_targets
+
+    action, proprio = torch.full((2, 12), 9.0), torch.zeros(2, 48)
+    with foreign_default_device(os.path.dirname(deploy_package.__file__)) as check:
+        target, clipped = torque_limited_targets(action, proprio)
+    assert target.shape == (2, 12) and check.moved == []
