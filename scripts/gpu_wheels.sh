@@ -7,6 +7,7 @@
 #   bash scripts/gpu_wheels.sh [DIR]                # here: download into DIR (default .gpu_wheels)
 #   bash scripts/gpu_wheels.sh --install-call1 DIR  # there, call 1: the wheels into $SITE, part 1 kept in $STAGE
 #   bash scripts/gpu_wheels.sh --install-call2 DIR  # there, call 2: Warp's library from $STAGE's part 1 and DIR/call2
+#   bash scripts/gpu_wheels.sh --split DIR          # the cut alone, of the wheels in DIR/download (its tests)
 #
 # The versions are those the project's .venv resolves (tests/scripts/test_gpu_check.py
 # checks them against it): tensordict 0.15.7 and torchrl 0.15.0 declare torch>=2.11, which
@@ -59,19 +60,25 @@ case "${1:-}" in
 import sys, tarfile
 with tarfile.open(fileobj=sys.stdin.buffer, mode="r|xz") as tar:
     tar.extractall(sys.argv[1], filter="data")' "$BIN"
+    [ "${CHECK_IMPORTS:-1}" = 0 ] && exit 0
     PYTHONPATH="$SITE${PYTHONPATH:+:$PYTHONPATH}" "$PY" -c 'import mujoco, mujoco_warp, warp, torchrl, tensordict, hydra; print("installed: mujoco", mujoco.__version__, "mujoco_warp", mujoco_warp.__version__, "warp", warp.__version__, "torchrl", torchrl.__version__, "tensordict", tensordict.__version__)'
     exit 0 ;;
 esac
 
-DIR=${1:-.gpu_wheels}
-BINARY=()
-for wheel in "${WHEELS[@]}"; do [[ $wheel == antlr4-python3-runtime==* ]] || BINARY+=("$wheel"); done
-rm -rf "$DIR" && mkdir -p "$DIR"/download "$DIR"/call1 "$DIR"/call2
-"$PY" -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
-  --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
-  --platform manylinux2014_x86_64 --platform any -d "$DIR"/download "${BINARY[@]}"
-# antlr4-python3-runtime 4.9.3 (hydra's pin) is published as a source archive only: pure Python, built here.
-"$PY" -m pip wheel -q --no-deps -w "$DIR"/download antlr4-python3-runtime==4.9.3
+if [ "${1:-}" = "--split" ]; then
+  DIR=${2:?usage: gpu_wheels.sh --split DIR}
+  rm -rf "$DIR"/call1 "$DIR"/call2 && mkdir -p "$DIR"/call1 "$DIR"/call2
+else
+  DIR=${1:-.gpu_wheels}
+  BINARY=()
+  for wheel in "${WHEELS[@]}"; do [[ $wheel == antlr4-python3-runtime==* ]] || BINARY+=("$wheel"); done
+  rm -rf "$DIR" && mkdir -p "$DIR"/download "$DIR"/call1 "$DIR"/call2
+  "$PY" -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+    --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+    --platform manylinux2014_x86_64 --platform any -d "$DIR"/download "${BINARY[@]}"
+  # antlr4-python3-runtime 4.9.3 (hydra's pin) is published as a source archive only: pure Python, built here.
+  "$PY" -m pip wheel -q --no-deps -w "$DIR"/download antlr4-python3-runtime==4.9.3
+fi
 "$PY" - "$DIR" "$LIMIT_MIB" <<'EOF'
 import glob, io, os, sys, tarfile, zipfile
 out, limit = sys.argv[1], float(sys.argv[2]) * 2**20

@@ -167,3 +167,39 @@ def test_the_wheels_are_the_versions_the_venv_resolves_and_fit_two_calls():
     assert 'tarfile.TarInfo("warp.so")' in text and "part1" in text and "part2" in text
     check = (ROOT / "scripts" / "gpu_check.sh").read_text()
     assert "call1" in check and "call2" in check and "call3" not in check + text
+
+
+def test_the_two_calls_carry_every_wheel_and_warp_so_joins_back(tmp_path):
+    import shutil
+    import zipfile
+
+    wheels = tmp_path / "wheels"
+    (wheels / "download").mkdir(parents=True)
+    library = os.urandom(300_000)  # incompressible: the cut is by bytes
+    with zipfile.ZipFile(wheels / "download" / "warp_lang-1.20.1-py3-none-manylinux_2_28_x86_64.whl", "w") as z:
+        z.writestr("warp/__init__.py", "__version__ = '1.20.1'\n")
+        z.writestr("warp/bin/warp.so", library)
+        z.writestr("warp/bin/warp-clang.so", b"llvm" * 1000)
+        z.writestr("warp/examples/example.py", "")
+    (wheels / "download" / "other-1.0-py3-none-any.whl").write_bytes(os.urandom(100_000))
+    env = {**os.environ, "PYTHON": sys.executable, "SITE": str(tmp_path / "site"), "STAGE": str(tmp_path / "stage"),
+           "CHECK_IMPORTS": "0"}
+    script = str(ROOT / "scripts" / "gpu_wheels.sh")
+    subprocess.run(["bash", script, "--split", str(wheels)], env=env, check=True, capture_output=True, timeout=120)
+    call1, call2 = (sorted(p.name for p in (wheels / c).iterdir()) for c in ("call1", "call2"))
+    assert call1 == ["other-1.0-py3-none-any.whl", "warp_bin.tar.xz.part1", "warp_lang-1.20.1-py3-none-manylinux_2_28_x86_64.whl"]
+    assert call2 == ["warp_bin.tar.xz.part2"]
+    with zipfile.ZipFile(wheels / "call1" / call1[2]) as slim:
+        assert slim.namelist() == ["warp/__init__.py"]  # no native library, no CPU compiler, no examples
+    sizes = [sum(p.stat().st_size for p in (wheels / c).iterdir()) for c in ("call1", "call2")]
+    assert abs(sizes[0] - sizes[1]) < 0.05 * sum(sizes)  # the two calls as even as they can be
+
+    missing = subprocess.run(["bash", script, "--install-call2", str(wheels)], env=env, capture_output=True, text=True)
+    assert missing.returncode == 2 and "call 1's files are gone" in missing.stderr
+    (tmp_path / "site" / "warp" / "bin").mkdir(parents=True)  # what call 1's pip install leaves
+    (tmp_path / "site" / "warp" / "__init__.py").write_text("")
+    (tmp_path / "stage").mkdir()
+    shutil.copy(wheels / "call1" / "warp_bin.tar.xz.part1", tmp_path / "stage")
+    subprocess.run(["bash", script, "--install-call2", str(wheels)], env=env, check=True, capture_output=True,
+                   timeout=120)
+    assert (tmp_path / "site" / "warp" / "bin" / "warp.so").read_bytes() == library
