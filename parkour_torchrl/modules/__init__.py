@@ -34,6 +34,7 @@ from parkour_torchrl.modules.auxiliary import (
     aux_loss_terms,
     replay_keys,
     replay_recorded_noise,
+    total_aux_loss,
 )
 from parkour_torchrl.modules.encoders import (
     DEPTH_YAW_SCALE,
@@ -45,7 +46,7 @@ from parkour_torchrl.modules.encoders import (
     VelocityEstimator,
     make_critic_net,
 )
-from parkour_torchrl.modules.moe import SparseMoE, cv_squared
+from parkour_torchrl.modules.moe import SparseMoE, SparseMoEModule, cv_squared
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.modules.student import StudentModel
 
@@ -66,6 +67,7 @@ __all__ = [
     "PhysicsEncoder",
     "ScandotsEncoder",
     "SparseMoE",
+    "SparseMoEModule",
     "StudentModel",
     "TeacherModel",
     "VelocityEstimator",
@@ -79,4 +81,5 @@ __all__ = [
     "replay_keys",
     "replay_recorded_noise",
     "replay_routing_noise",
+    "total_aux_loss",
 ]

@@ -37,7 +37,7 @@ from parkour_torchrl._attributes import set_attribute
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.layout import ACTION_DIM, ACTOR_INPUT_DIM
 from parkour_torchrl.modules.input_grad import limit_input_gradient
-from parkour_torchrl.modules.moe import SparseMoE
+from parkour_torchrl.modules.moe import SparseMoE, SparseMoEModule
 
 __all__ = [
     "ACTOR_NAMES",
@@ -47,6 +47,8 @@ __all__ = [
     "MOE_NOISE_KEY",
     "MoEActorNet",
     "MoEActor",
+    "PAPER_MOE_HIDDEN",
+    "moe_widths",
     "make_actor_net",
     "make_actor",
     "count_parameters",
@@ -76,6 +78,29 @@ _MOE_KWARGS = (
 )
 
 
+PAPER_MOE_HIDDEN: tuple[int, ...] = (512, 256)
+PAPER_MOE_POST_HIDDEN: int = 256
+_MIN_MOE_WIDTH = 32
+
+
+def moe_widths(in_features: int, out_features: int) -> tuple[tuple[int, ...], int]:
+    """The default ``(hidden, post_hidden)`` of the MoE actor for a task's widths.
+
+    The paper's ``(512, 256)`` and ``256``, each capped at ``4 * max(in_features,
+    out_features)`` rounded up to a power of two (at least 32): the paper's 591 -> 12
+    actor keeps its widths, a small task gets a small network (6 -> 2: 32, 32, 32)
+    instead of the paper's 1.26M parameters.
+
+    Examples:
+        >>> moe_widths(591, 12)
+        ((512, 256), 256)
+        >>> moe_widths(6, 2)
+        ((32, 32), 32)
+    """
+    cap = max(_MIN_MOE_WIDTH, 1 << max(0, 4 * max(int(in_features), int(out_features)) - 1).bit_length())
+    return tuple(min(w, cap) for w in PAPER_MOE_HIDDEN), min(PAPER_MOE_POST_HIDDEN, cap)
+
+
 class MoEActorNet(nn.Module):
     """The paper's MoE actor: ``Linear 512 - Linear 256 - SparseMoE 256->256 - Linear 256 - out``.
 
@@ -84,8 +109,10 @@ class MoEActorNet(nn.Module):
     Args:
         in_features: actor input width (591).
         out_features: action width (12).
-        hidden: widths of the dense layers before the MoE; the last is the MoE width.
-        post_hidden: width of the dense layer after the MoE.
+        hidden: widths of the dense layers before the MoE; the last is the MoE's width
+            (in and out). ``None``: the paper's ``(512, 256)`` for the paper's widths,
+            smaller for a small task (:func:`moe_widths`).
+        post_hidden: width of the dense layer after the MoE; ``None``: as ``hidden``.
         **moe_kwargs: forwarded to :class:`SparseMoE` (``num_experts``, ``top_k``,
             ``noisy_gating``, ``noise_activation``, ``importance_weight``,
             ``load_weight``, ``noise_epsilon``).
@@ -99,20 +126,25 @@ class MoEActorNet(nn.Module):
         >>> loc, gates, aux_loss, noise = net(torch.randn(3, 591))
         >>> loc.shape, gates.shape, noise.shape
         (torch.Size([3, 12]), torch.Size([3, 16]), torch.Size([3, 16]))
+        >>> MoEActorNet(6, 2).moe.in_features, MoEActorNet(6, 2, hidden=(64,)).moe.in_features
+        (32, 64)
     """
 
     def __init__(
         self,
         in_features: int = ACTOR_INPUT_DIM,
         out_features: int = ACTION_DIM,
-        hidden: Sequence[int] = (512, 256),
-        post_hidden: int = 256,
+        hidden: Sequence[int] | None = None,
+        post_hidden: int | None = None,
         **moe_kwargs,
     ) -> None:
         super().__init__()
         unknown = set(moe_kwargs) - set(_MOE_KWARGS)
         if unknown:
             raise ConfigError(f"unknown MoE arguments {sorted(unknown)}; allowed: {_MOE_KWARGS}")
+        default_hidden, default_post = moe_widths(in_features, out_features)
+        hidden = default_hidden if hidden is None else tuple(hidden)
+        post_hidden = default_post if post_hidden is None else post_hidden
         if not hidden:
             raise ValueError("hidden must name at least one layer width before the MoE")
         self.in_features = in_features
@@ -143,6 +175,7 @@ def make_actor_net(
     in_features: int = ACTOR_INPUT_DIM,
     out_features: int = ACTION_DIM,
     input_grad_columns: slice | None = None,
+    hidden: Sequence[int] | None = None,
     **moe_kwargs,
 ) -> nn.Module:
     """Build one actor of the zoo as a plain ``nn.Module``.
@@ -155,10 +188,14 @@ def make_actor_net(
             teacher's encoder latents): the first layer computes the input gradient
             of these only (:class:`~parkour_torchrl.modules.input_grad.InputColumnsGradLinear`);
             ``None``: of every column, as ``nn.Linear``.
-        **moe_kwargs: only for ``"moe"``: the :class:`SparseMoE` arguments, so that a
-            Hydra ``model`` config can be splatted (``make_actor_net(**cfg.model)``).
-            The MLPs accept none (a ValueError names any given), so that a MoE setting
-            never silently does nothing.
+        hidden: the hidden widths. For an MLP its layers (default :data:`MLP_HIDDEN`);
+            for ``"moe"`` the dense layers before the MoE, the last being the MoE's
+            width (default :func:`moe_widths`: the paper's for the paper's widths,
+            smaller for a small task).
+        **moe_kwargs: only for ``"moe"``: ``post_hidden`` and the :class:`SparseMoE`
+            arguments, so that a Hydra ``model`` config can be splatted
+            (``make_actor_net(**cfg.model)``). The MLPs accept none (a ValueError names
+            any given), so that a MoE setting never silently does nothing.
 
     Returns:
         For ``"moe"`` a :class:`MoEActorNet` (tensor in; ``(loc, gates, aux_loss,
@@ -173,9 +210,11 @@ def make_actor_net(
         >>> moe = make_actor_net("moe", top_k=2)
         >>> moe(torch.randn(2, 591))[0].shape
         torch.Size([2, 12])
+        >>> count_parameters(make_actor_net("moe", in_features=6, out_features=2))[0]
+        20322
     """
     if name == "moe":
-        net = MoEActorNet(in_features, out_features, **moe_kwargs)
+        net = MoEActorNet(in_features, out_features, hidden=hidden, **moe_kwargs)
     elif name in MLP_HIDDEN:
         if moe_kwargs:
             raise ConfigError(
@@ -184,7 +223,7 @@ def make_actor_net(
         net = MLP(
             in_features=in_features,
             out_features=out_features,
-            num_cells=list(MLP_HIDDEN[name]),
+            num_cells=list(MLP_HIDDEN[name] if hidden is None else hidden),
             activation_class=nn.ELU,
         )
     else:
@@ -219,7 +258,8 @@ def count_parameters(net: nn.Module) -> tuple[int, int]:
 class MoEActor(TensorDictModuleBase):
     """TensorDict wrapper of :class:`MoEActorNet` that also writes the routing data.
 
-    Reads ``in_keys`` (concatenated along the last dim, in order) and writes:
+    Reads ``in_keys`` (concatenated along the last dim, in order) and writes, with
+    ``prefix="moe"`` (the default):
 
     - ``out_keys[0]`` (default ``"loc"``): the action mean ``(*batch, out_features)``;
     - ``("moe", "gates")``: dense gates ``(*batch, num_experts)``, ``top_k`` non-zeros
@@ -230,12 +270,16 @@ class MoEActor(TensorDictModuleBase):
       gradient);
     - ``("moe", "noise")``: the routing noise ``eps`` actually used
       ``(*batch, num_experts)``: a fresh N(0, 1) sample per call in training mode,
-      zeros in eval mode or without noisy gating.
+      zeros in eval mode or without noisy gating. Call ``.eval()`` for a deterministic
+      evaluation: TorchRL's ``ExplorationType.DETERMINISTIC`` picks the Gaussian's mean
+      but leaves the routing noise on in training mode (see :class:`SparseMoE`).
 
     It declares its auxiliary loss and its recorded noise through the interface of
     :mod:`parkour_torchrl.modules.auxiliary` (``aux_loss_keys = {"moe_aux": ("moe",
     "aux_loss")}``, ``replay_keys = [("moe", "noise")]``), which is how the PPO and
-    DAgger losses find them.
+    DAgger losses find them. Another ``prefix`` moves the three entries under it and
+    names the loss ``f"{prefix}_aux"``, so that two MoE actors in one pipeline keep
+    their losses apart.
 
     Replay: with :attr:`replay_noise` set (see :func:`replay_routing_noise`) the module
     reads ``("moe", "noise")`` from the input instead of drawing, so that a PPO loss
@@ -249,6 +293,9 @@ class MoEActor(TensorDictModuleBase):
         net: the :class:`MoEActorNet`.
         in_keys: keys of the actor input pieces.
         out_keys: one key, for the action mean.
+
+    Keyword Args:
+        prefix: the root of the gate, aux-loss and noise entries and the loss name.
 
     Examples:
         >>> import torch
@@ -269,6 +316,8 @@ class MoEActor(TensorDictModuleBase):
         net: MoEActorNet,
         in_keys: Sequence[NestedKey] = ("actor_input",),
         out_keys: Sequence[NestedKey] = ("loc",),
+        *,
+        prefix: str = "moe",
     ) -> None:
         super().__init__()
         in_keys = list(in_keys)
@@ -277,37 +326,41 @@ class MoEActor(TensorDictModuleBase):
             raise ValueError("in_keys must name at least one key")
         if len(out_keys) != 1:
             raise ValueError(f"out_keys must be one key (the action mean), got {out_keys}")
+        if not isinstance(prefix, str) or not prefix:
+            raise ValueError(f"prefix must be a non-empty string, got {prefix!r}")
         self.net = net
+        self.prefix = prefix
+        self.gates_key, self.aux_loss_key, self.noise_key = (prefix, "gates"), (prefix, "aux_loss"), (prefix, "noise")
         self.in_keys = in_keys
-        self.out_keys = [*out_keys, MOE_GATES_KEY, MOE_AUX_LOSS_KEY, MOE_NOISE_KEY]
+        self.out_keys = [*out_keys, self.gates_key, self.aux_loss_key, self.noise_key]
         self.replay_noise = False
         # The interface of parkour_torchrl.modules.auxiliary, read by the losses.
-        self.aux_loss_keys: dict[str, NestedKey] = {"moe_aux": MOE_AUX_LOSS_KEY}
-        self.replay_keys: list[NestedKey] = [MOE_NOISE_KEY]
+        self.aux_loss_keys: dict[str, NestedKey] = {f"{prefix}_aux": self.aux_loss_key}
+        self.replay_keys: list[NestedKey] = [self.noise_key]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         pieces = [tensordict.get(key) for key in self.in_keys]
         x = pieces[0] if len(pieces) == 1 else torch.cat(pieces, dim=-1)
         noise = None
         if self.replay_noise:
-            if MOE_NOISE_KEY not in tensordict.keys(include_nested=True):
+            if self.noise_key not in tensordict.keys(include_nested=True):
                 raise ValueError(
-                    f"replay_noise is on but the input has no {MOE_NOISE_KEY} entry to replay"
+                    f"replay_noise is on but the input has no {self.noise_key} entry to replay"
                 )
             if self.net.moe.noisy_gating:
-                noise = tensordict.get(MOE_NOISE_KEY)
+                noise = tensordict.get(self.noise_key)
         loc, gates, aux_loss, used_noise = self.net(x, noise=noise)
         batch_shape = x.shape[:-1]
         tensordict.set(self.out_keys[0], loc)
-        tensordict.set(MOE_GATES_KEY, gates)
-        tensordict.set(MOE_AUX_LOSS_KEY, aux_loss.expand(batch_shape))
-        tensordict.set(MOE_NOISE_KEY, used_noise)
+        tensordict.set(self.gates_key, gates)
+        tensordict.set(self.aux_loss_key, aux_loss.expand(batch_shape))
+        tensordict.set(self.noise_key, used_noise)
         return tensordict
 
 
 @contextlib.contextmanager
 def replay_routing_noise(module: nn.Module, enabled: bool = True) -> Iterator[nn.Module]:
-    """Within the block, every :class:`MoEActor` inside ``module`` replays the recorded noise.
+    """Within the block, every :class:`MoEActor` (and :class:`SparseMoEModule`) inside ``module`` replays the recorded noise.
 
     Args:
         module: a :class:`MoEActor` or anything containing one (a ProbabilisticActor,
@@ -330,9 +383,9 @@ def replay_routing_noise(module: nn.Module, enabled: bool = True) -> Iterator[nn
         >>> torch.equal(again["moe", "gates"], td["moe", "gates"])
         True
     """
-    actors = [m for m in module.modules() if isinstance(m, MoEActor)]
+    actors = [m for m in module.modules() if isinstance(m, (MoEActor, SparseMoEModule))]
     if not actors:
-        raise ValueError(f"{type(module).__name__} contains no MoEActor whose noise could be replayed")
+        raise ValueError(f"{type(module).__name__} contains no MoEActor or SparseMoEModule whose noise could be replayed")
     with set_attribute(actors, "replay_noise", enabled):
         yield module
 
@@ -344,6 +397,8 @@ def make_actor(
     in_features: int = ACTOR_INPUT_DIM,
     out_features: int = ACTION_DIM,
     input_grad_columns: slice | None = None,
+    hidden: Sequence[int] | None = None,
+    prefix: str = "moe",
     **moe_kwargs,
 ) -> TensorDictModuleBase:
     """Build an actor of the zoo as a TensorDict module writing the action mean.
@@ -355,11 +410,14 @@ def make_actor(
         in_features: total width of the concatenated input.
         out_features: action width.
         input_grad_columns: as for :func:`make_actor_net`.
+        hidden: the hidden widths, as for :func:`make_actor_net` (``None``: the zoo's,
+            the MoE's sized to the task by :func:`moe_widths`).
+        prefix: ``"moe"`` only: the root of the MoE's entries (:class:`MoEActor`).
         **moe_kwargs: as for :func:`make_actor_net` (``"moe"`` only).
 
     Returns:
-        For ``"moe"`` a :class:`MoEActor` (also writes ``("moe", "gates")``,
-        ``("moe", "aux_loss")``, ``("moe", "noise")``); for the MLPs a
+        For ``"moe"`` a :class:`MoEActor` (also writes ``(prefix, "gates")``,
+        ``(prefix, "aux_loss")``, ``(prefix, "noise")``); for the MLPs a
         ``TensorDictModule`` over a :class:`torchrl.modules.MLP` (which concatenates
         its inputs itself) writing only ``out_keys``.
 
@@ -375,7 +433,9 @@ def make_actor(
     if len(out_keys) != 1:
         raise ValueError(f"out_keys must be one key (the action mean), got {out_keys}")
     net = make_actor_net(name, in_features=in_features, out_features=out_features,
-                         input_grad_columns=input_grad_columns, **moe_kwargs)
+                         input_grad_columns=input_grad_columns, hidden=hidden, **moe_kwargs)
     if isinstance(net, MoEActorNet):
-        return MoEActor(net, in_keys=in_keys, out_keys=out_keys)
+        return MoEActor(net, in_keys=in_keys, out_keys=out_keys, prefix=prefix)
+    if prefix != "moe":
+        raise ConfigError(f"prefix applies to the 'moe' actor only, got prefix={prefix!r} for {name!r}")
     return TensorDictModule(net, in_keys=list(in_keys), out_keys=out_keys)

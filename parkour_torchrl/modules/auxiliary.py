@@ -1,6 +1,7 @@
 """How an actor declares auxiliary losses (and recorded noise) to the losses that train it.
 
-The one interface, read by :class:`~parkour_torchrl.objectives.TeacherPPOLoss` and
+The one interface, read by :class:`~parkour_torchrl.objectives.MoEPPOLoss` (and the
+:class:`~parkour_torchrl.objectives.TeacherPPOLoss` built on it) and
 :class:`~parkour_torchrl.objectives.DAggerLoss`: a TensorDict module anywhere inside the
 policy may carry
 
@@ -51,6 +52,7 @@ __all__ = [
     "aux_loss_keys",
     "aux_loss_terms",
     "replay_keys",
+    "total_aux_loss",
     "replay_recorded_noise",
 ]
 
@@ -72,9 +74,12 @@ def aux_loss_keys(module: nn.Module) -> dict[str, NestedKey]:
         module: a policy, an actor, or anything containing them.
 
     Raises:
-        ConfigError: two modules declare the same name for different entries.
+        ConfigError: two modules declare the same name, or the same entry (the later
+            module would overwrite the earlier one's loss: give the MoE layers
+            different ``prefix`` values).
     """
     declared: dict[str, NestedKey] = {}
+    owner: dict[str, nn.Module] = {}
     for sub in module.modules():
         for name, key in dict(getattr(sub, "aux_loss_keys", None) or {}).items():
             if name in declared and declared[name] != key:
@@ -82,8 +87,42 @@ def aux_loss_keys(module: nn.Module) -> dict[str, NestedKey]:
                     f"auxiliary loss {name!r} is declared for two entries, {declared[name]!r} and {key!r}; "
                     "names must be unique within a policy"
                 )
+            if name in declared and owner[name] is not sub:
+                raise ConfigError(
+                    f"auxiliary loss {name!r} at {key!r} is written by two modules ({type(owner[name]).__name__} and "
+                    f"{type(sub).__name__}): the second overwrites the first; give them different prefixes"
+                )
+            clash = [other for other, k in declared.items() if k == key and other != name]
+            if clash:
+                raise ConfigError(f"auxiliary losses {clash[0]!r} and {name!r} are declared at the same entry {key!r}")
             declared[name] = key
+            owner[name] = sub
     return declared
+
+
+def total_aux_loss(tensordict: TensorDictBase, module: nn.Module | Mapping[str, NestedKey]) -> torch.Tensor:
+    """The sum of the auxiliary losses that ``module`` declares, read from its output ``tensordict``.
+
+    For a pipeline with several MoE layers that wants one term (the PPO loss keeps them
+    apart by name instead: ``loss_<name>``).
+
+    Args:
+        tensordict: the module's output.
+        module: the module (its declarations are read with :func:`aux_loss_keys`), or
+            the declarations themselves.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({("a", "aux_loss"): torch.full((3,), 0.5), ("b", "aux_loss"): torch.full((3,), 0.25)}, [3])
+        >>> total_aux_loss(td, {"a_aux": ("a", "aux_loss"), "b_aux": ("b", "aux_loss")})
+        tensor(0.7500)
+    """
+    declared = aux_loss_keys(module) if isinstance(module, nn.Module) else dict(module)
+    terms = list(aux_loss_terms(tensordict, declared).values())
+    if not terms:
+        return torch.zeros((), device=tensordict.device)
+    return torch.stack(terms).sum()
 
 
 def aux_loss_terms(tensordict: TensorDictBase, declared: Mapping[str, NestedKey]) -> dict[str, torch.Tensor]:

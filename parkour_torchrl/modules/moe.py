@@ -20,9 +20,13 @@ from typing import Sequence
 
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
 from torch import nn
 
-__all__ = ["SparseMoE", "cv_squared", "dense_moe_reference"]
+__all__ = ["SparseMoE", "SparseMoEModule", "cv_squared", "dense_moe_reference"]
+
 
 _NOISE_ACTIVATIONS = ("softplus", "softmax")
 
@@ -140,7 +144,15 @@ class SparseMoE(nn.Module):
 
     with ``act = softplus`` (Shazeer's reference) or ``softmax`` over the experts (the
     equation as printed in the paper). In eval mode ``eps = 0`` unless a noise sample is
-    passed explicitly. The auxiliary loss is
+    passed explicitly.
+
+    ``.eval()``, not TorchRL's exploration type, turns the routing noise off: evaluate a
+    policy with ``policy.eval()`` (as :func:`~parkour_torchrl.eval.evaluate_locomotion`
+    does) and ``set_exploration_type(ExplorationType.DETERMINISTIC)`` for the action. The
+    layer cannot follow the exploration type because TorchRL runs every loss's forward
+    under ``DETERMINISTIC`` (``LossModule.deterministic_sampling_mode``), where the
+    training noise must stay (the DAgger student's gates are trained with it); under
+    ``DETERMINISTIC`` in training mode the routing is therefore still random. The auxiliary loss is
     ``importance_weight * cv_squared(Importance) + load_weight * cv_squared(Load)``
     where ``Importance = sum over the batch of G(x)`` and ``Load`` is Shazeer's smooth
     estimate of the number of tokens per expert (differentiable only while noise is
@@ -181,10 +193,24 @@ class SparseMoE(nn.Module):
     is also kept in ``self.last_noise`` (``None`` when no noise was applied) for
     inspection; do not rely on it across calls.
 
-    Compilation: ``torch.compile`` (inductor, CPU) works in eval and training mode
-    (tested); the host read of the block sizes makes a graph break in the dispatch.
-    TorchScript is not supported (data-dependent Python control flow and optional
-    return arity).
+    In a TensorDict pipeline use :class:`SparseMoEModule` (configurable keys; the aux loss
+    broadcast to the batch shape, where TorchRL's losses and modules expect entries).
+
+    Compilation and batching transforms (torch 2.13, CPU, tested in ``tests/modules/test_moe.py``):
+
+    - ``torch.compile`` (inductor, default ``fullgraph=False``) works in eval and training
+      mode; ``dynamic=True`` avoids the recompilation for each new batch size.
+    - ``fullgraph=True`` fails: the dispatch reads the block sizes on the host
+      (``tolist``), a data-dependent graph break by design. It stays: the sizes give one
+      exact-size matmul per expert, with no padding to a capacity (the top-k FLOPs only),
+      which is what makes the layer sparse; a compile-friendly fixed-capacity dispatch
+      would run ``num_experts / top_k`` times the FLOPs, as :func:`dense_moe_reference`.
+    - ``torch.vmap`` and ``torch.func.stack_module_state`` ensembles fail (in-place
+      ``scatter_`` and the host read). For an ensemble, loop over the members or vmap
+      :func:`dense_moe_reference` through ``torch.func.functional_call``
+      (same values, dense FLOPs).
+    - TorchScript is not supported (data-dependent Python control flow and optional
+      return arity).
 
     Args:
         in_features: width of the input.
@@ -573,3 +599,102 @@ def dense_moe_reference(
         gates.reshape(*lead_shape, moe.num_experts),
         aux_loss,
     )
+
+
+class SparseMoEModule(TensorDictModuleBase):
+    """A :class:`SparseMoE` layer as a TensorDict module: configurable keys, composable aux losses.
+
+    Reads ``in_keys`` (concatenated along the last dim, in order) and writes four entries:
+
+    - ``out_keys[0]``: the mixture's output ``(*batch, out_features)``;
+    - the gates ``(*batch, num_experts)`` (``out_keys[1]``, default ``(prefix, "gates")``);
+    - the auxiliary (load-balancing) loss of this call (``out_keys[2]``, default
+      ``(prefix, "aux_loss")``): one scalar over the whole batch, broadcast to the
+      input's batch shape so that it fits the tensordict; ``.mean()`` recovers the
+      scalar and its gradient;
+    - the routing noise actually used (``out_keys[3]``, default ``(prefix, "noise")``):
+      N(0, 1) draws in training mode, zeros in eval mode (``.eval()`` is what turns the
+      noise off, not the exploration type: see :class:`SparseMoE`).
+
+    The module declares its loss under the name ``f"{prefix}_aux"`` and its noise as a
+    replay entry (``aux_loss_keys``, ``replay_keys``: the interface of
+    :mod:`parkour_torchrl.modules.auxiliary`), so that several layers in one
+    ``TensorDictSequential`` with different prefixes keep their losses apart
+    (``loss_<prefix>_aux`` in :class:`~parkour_torchrl.objectives.MoEPPOLoss`) or sum
+    them (:func:`~parkour_torchrl.modules.auxiliary.total_aux_loss`). Two layers with
+    the same prefix would overwrite each other's entries: that is refused when the
+    losses read the declarations.
+
+    With ``replay_noise`` set (:func:`~parkour_torchrl.modules.auxiliary.replay_recorded_noise`,
+    as the PPO losses do) the module reads its noise entry back instead of drawing, so a
+    recomputation reproduces the gates of collection exactly.
+
+    Args:
+        moe: the layer (its widths, experts, top k and loss weights).
+        in_keys: entries read and concatenated along the last dim.
+        out_keys: the output key, optionally followed by the gates, aux-loss and noise keys.
+
+    Keyword Args:
+        prefix: the root of the default gate, aux-loss and noise keys and the loss name.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictSequential
+        >>> seq = TensorDictSequential(
+        ...     SparseMoEModule(SparseMoE(16, 16, 8, 2), in_keys=["h"], out_keys=["h1"], prefix="moe1"),
+        ...     SparseMoEModule(SparseMoE(16, 4, 8, 2), in_keys=["h1"], out_keys=["y"], prefix="moe2"),
+        ... )
+        >>> td = seq(TensorDict(h=torch.randn(5, 3, 16), batch_size=[5, 3]))
+        >>> td["y"].shape, td["moe1", "gates"].shape, td["moe2", "aux_loss"].shape
+        (torch.Size([5, 3, 4]), torch.Size([5, 3, 8]), torch.Size([5, 3]))
+        >>> from parkour_torchrl.modules.auxiliary import aux_loss_keys
+        >>> aux_loss_keys(seq)
+        {'moe1_aux': ('moe1', 'aux_loss'), 'moe2_aux': ('moe2', 'aux_loss')}
+    """
+
+    def __init__(
+        self,
+        moe: SparseMoE,
+        in_keys: Sequence[NestedKey],
+        out_keys: Sequence[NestedKey],
+        *,
+        prefix: str = "moe",
+    ) -> None:
+        super().__init__()
+        if not isinstance(moe, SparseMoE):
+            raise TypeError(f"moe must be a SparseMoE, got {type(moe).__name__}")
+        if not isinstance(prefix, str) or not prefix:
+            raise ValueError(f"prefix must be a non-empty string, got {prefix!r}")
+        in_keys, out_keys = list(in_keys), list(out_keys)
+        if not in_keys:
+            raise ValueError("in_keys must name at least one key")
+        if not 1 <= len(out_keys) <= 4:
+            raise ValueError(f"out_keys must be 1 to 4 keys (output, gates, aux loss, noise), got {out_keys}")
+        defaults = [None, (prefix, "gates"), (prefix, "aux_loss"), (prefix, "noise")]
+        out_keys = out_keys + defaults[len(out_keys):]
+        self.moe = moe
+        self.prefix = prefix
+        self.in_keys = in_keys
+        self.out_keys = out_keys
+        self.replay_noise = False
+        self.aux_loss_keys: dict[str, NestedKey] = {f"{prefix}_aux": out_keys[2]}
+        self.replay_keys: list[NestedKey] = [out_keys[3]]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        pieces = [tensordict.get(key) for key in self.in_keys]
+        x = pieces[0] if len(pieces) == 1 else torch.cat(pieces, dim=-1)
+        out_key, gates_key, aux_key, noise_key = self.out_keys
+        noise = None
+        if self.replay_noise:
+            noise = tensordict.get(noise_key, None)
+            if noise is None:
+                raise ValueError(f"replay_noise is on but the input has no {noise_key!r} entry to replay")
+            if not self.moe.noisy_gating:
+                noise = None
+        y, gates, aux_loss, used_noise = self.moe(x, noise=noise, return_noise=True)
+        tensordict.set(out_key, y)
+        tensordict.set(gates_key, gates)
+        tensordict.set(aux_key, aux_loss.expand(x.shape[:-1]))
+        tensordict.set(noise_key, used_noise)
+        return tensordict

@@ -1,7 +1,9 @@
 """Losses and optimisation helpers for training the parkour policies.
 
-Phase 1 (the privileged PPO teacher): :class:`TeacherPPOLoss` (torchrl's
-``ClipPPOLoss`` plus the actor's auxiliary losses, such as the MoE's load-balancing
+Any MoE policy in a TorchRL pipeline: :class:`MoEPPOLoss` (``ClipPPOLoss`` that adds the
+policy's auxiliary losses and replays the routing noise of collection).
+
+Phase 1 (the privileged PPO teacher): :class:`TeacherPPOLoss` (a :class:`MoEPPOLoss` plus the actor's auxiliary losses, such as the MoE's load-balancing
 loss, the ROA regulariser and the velocity estimator's MSE), :class:`HistoryEncoderLoss` (the periodic ROA
 history-encoder update), :func:`roa_coefficient` and
 :class:`AdaptiveKLLearningRate` (EP's KL-tracking learning rate).
@@ -18,6 +20,7 @@ Both read an actor's auxiliary losses through :mod:`parkour_torchrl.modules.auxi
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
 from parkour_torchrl.objectives.dagger import DAggerLoss, dagger_update
+from parkour_torchrl.objectives.moe_ppo import MoEPPOLoss
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
 from parkour_torchrl.objectives.update import history_encoder_update, normalize_advantage, ppo_update
 from parkour_torchrl.objectives.roa import (
@@ -35,6 +38,7 @@ __all__ = [
     "dagger_update",
     "HISTORY_UPDATE_EVERY",
     "HistoryEncoderLoss",
+    "MoEPPOLoss",
     "ROA_MAX_COEFF",
     "ROA_RAMP_ITERATIONS",
     "ROA_START_ITERATION",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -12,8 +11,7 @@ from tensordict.utils import NestedKey
 from torch import distributions as D
 from torchrl.objectives import ClipPPOLoss
 
-from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms, replay_keys, replay_recorded_noise
+from parkour_torchrl.objectives.moe_ppo import MoEPPOLoss
 from parkour_torchrl.modules.teacher import (
     HISTORY_LATENT_KEY,
     PHYS_LATENT_KEY,
@@ -34,22 +32,19 @@ EP_CRITIC_COEFF: float = 1.0
 VELOCITY_DIM: int = 3  # the velocity part of priv_robot; the rest is zero padding
 
 
-class TeacherPPOLoss(ClipPPOLoss):
+class TeacherPPOLoss(MoEPPOLoss):
     """Clipped PPO with the teacher's MoE, ROA and velocity-estimator terms.
 
-    On top of :class:`~torchrl.objectives.ClipPPOLoss` (EP's defaults: clip 0.2,
+    A :class:`~parkour_torchrl.objectives.MoEPPOLoss` (itself a
+    :class:`~torchrl.objectives.ClipPPOLoss`: EP's defaults: clip 0.2,
     value loss L2 with value clipping, critic coefficient 1, entropy 0.01; the
     advantage is *not* normalised per minibatch: :func:`~parkour_torchrl.objectives.ppo_update`
     normalises it once over the whole batch, as rsl_rl does), the output holds:
 
-    * ``loss_<name>`` for every auxiliary loss the policy's modules declare
-      (:mod:`parkour_torchrl.modules.auxiliary`), read from the policy's own pass over
-      the minibatch: for the MoE actor ``loss_moe_aux``, its load-balancing loss
-      (``("moe", "aux_loss")``; absent for MLP actors). Modules that declare
-      ``replay_keys`` (the MoE: its routing noise) replay what they recorded at
-      collection (:func:`~parkour_torchrl.modules.auxiliary.replay_recorded_noise`),
-      so the gates are those of collection and the importance ratio of a fresh batch
-      is exactly 1;
+    * from :class:`~parkour_torchrl.objectives.MoEPPOLoss`: ``loss_<name>`` for every
+      auxiliary loss the policy's modules declare (for the MoE actor ``loss_moe_aux``;
+      absent for MLP actors), and the replay of the recorded routing noise, so the
+      importance ratio of a fresh batch is exactly 1;
     * ``loss_roa``: ``c(it) * ||z_priv - sg(z_hist)||_2`` with
       ``c = roa_max_coeff * clip((it - roa_start) / roa_ramp, 0, 1)``, where the
       iteration is set with :meth:`set_iteration`; ``roa_coeff`` is logged;
@@ -156,14 +151,9 @@ class TeacherPPOLoss(ClipPPOLoss):
         self.register_buffer("iteration", torch.zeros((), dtype=torch.long))
         self._set_roa_active(0)
         self.register_load_state_dict_post_hook(_after_load)  # the buffer may be loaded rather than set
-        # What the actor declares (modules.auxiliary), read once: not searched per minibatch.
-        self._aux_loss_keys = aux_loss_keys(actor_network)
-        self._replay_keys = replay_keys(actor_network)
-        own = {"loss_objective", "loss_critic", "loss_entropy", "loss_roa", "loss_velocity"}
-        clashes = sorted(name for name in self._aux_loss_keys if f"loss_{name}" in own)
-        if clashes:
-            raise ConfigError(f"auxiliary loss names {clashes} would overwrite the PPO loss's own terms {sorted(own)}")
-        self._policy_td: TensorDictBase | None = None
+
+    def _own_terms(self) -> set[str]:
+        return {"loss_roa", "loss_velocity"}
 
     def set_iteration(self, iteration: int) -> None:
         """Sets the PPO iteration that the ROA schedule reads."""
@@ -184,8 +174,7 @@ class TeacherPPOLoss(ClipPPOLoss):
 
     @property
     def out_keys(self) -> list[str]:
-        keys = list(super().out_keys)
-        keys += [f"loss_{name}" for name in getattr(self, "_aux_loss_keys", {})]
+        keys = list(super().out_keys)  # the aux losses included
         keys.append("kl")
         if getattr(self, "history_encoder", None) is not None:
             keys += ["loss_roa", "roa_coeff"]
@@ -219,23 +208,12 @@ class TeacherPPOLoss(ClipPPOLoss):
             wanted += [*self.velocity_estimator.in_keys, keys.velocity_target]
         return list(dict.fromkeys(_unravel(k) for k in wanted))
 
-    def _get_cur_log_prob(self, tensordict: TensorDictBase, params=None):
-        # ClipPPOLoss runs the policy here on its own shallow copy of the batch; keep
-        # that copy so the extra terms can use the policy's intermediate outputs
-        # (gates, aux loss, privileged latent) without a second forward pass.
-        log_prob, dist, is_composite = super()._get_cur_log_prob(tensordict, params)
-        if params is None:
-            self._policy_td = tensordict
-        return log_prob, dist, is_composite
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        with replay_recorded_noise(self.actor_network) if self._replay_keys else contextlib.nullcontext():
-            td_out = super().forward(tensordict)
-        policy_td, self._policy_td = self._policy_td, None
+    def add_policy_terms(self, td_out: TensorDictBase, tensordict: TensorDictBase,
+                         policy_output: TensorDictBase) -> None:
+        """The aux losses (:class:`MoEPPOLoss`), then the KL, ROA and velocity terms."""
+        super().add_policy_terms(td_out, tensordict, policy_output)
+        policy_td = policy_output
         keys = self.tensor_keys
-
-        for name, term in aux_loss_terms(policy_td, self._aux_loss_keys).items():
-            td_out.set(name, term)
 
         with torch.no_grad():
             old_loc = _require(tensordict, keys.loc, "the KL to the behaviour policy")
@@ -267,7 +245,6 @@ class TeacherPPOLoss(ClipPPOLoss):
                 "loss_velocity",
                 torch.nn.functional.mse_loss(est[..., :VELOCITY_DIM], target[..., :VELOCITY_DIM].detach()),
             )
-        return td_out
 
 
 def _require(td: TensorDictBase, key: NestedKey, purpose: str) -> torch.Tensor:
