@@ -15,6 +15,10 @@ transform seeds its generator from torch's global RNG on first use; inside
 RNG differently) or seed the transforms in the env factory, or every worker
 draws the same noise.
 
+The streams are part of each transform's ``state_dict`` (``get_extra_state``: the seed
+and every device's generator state), so ``env.state_dict()`` of a ``TransformedEnv``
+saves the noise where it is and ``env.load_state_dict(...)`` resumes it, draw for draw.
+
 With a ``ParallelEnv``, put the stochastic transforms on a ``TransformedEnv``
 around it (``TransformedEnv(ParallelEnv(n, make_env), ObservationNoise.paper())``):
 :func:`disable_noise`, :func:`set_noise_seed` and :func:`stochastic_transforms` reach
@@ -179,6 +183,40 @@ class StochasticTransform(ApplyOnResetMixin, ObservationTransform):
             gen.manual_seed(seed)
             generators[key] = gen
         return gen
+
+    def get_extra_state(self) -> dict:
+        """The random streams, for ``state_dict``: the seed and each device's generator state.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from parkour_torchrl.transforms import ObservationNoise
+            >>> noise = ObservationNoise(in_keys=["a"], std=1.0, seed=0)
+            >>> _ = noise(TensorDict(a=torch.zeros(3)))
+            >>> saved = noise.state_dict()
+            >>> first = noise(TensorDict(a=torch.zeros(3)))["a"]
+            >>> _ = noise.load_state_dict(saved)
+            >>> torch.equal(noise(TensorDict(a=torch.zeros(3)))["a"], first)
+            True
+        """
+        generators = self.__dict__["_generators"]
+        return {"seed": self.__dict__["_seed"], "generators": {key: gen.get_state() for key, gen in generators.items()}}
+
+    def set_extra_state(self, state: dict) -> None:
+        """Restores the random streams saved by :meth:`get_extra_state`."""
+        if not isinstance(state, dict) or set(state) != {"seed", "generators"}:
+            raise ValueError(f"{type(self).__name__}: expected extra state with keys 'seed' and 'generators', got {state!r}")
+        generators = {}
+        for key, gen_state in state["generators"].items():
+            try:
+                gen = torch.Generator(device=torch.device(key))
+            except RuntimeError as err:
+                raise ValueError(f"{type(self).__name__}: the saved noise stream of device {key!r} cannot be "
+                                 f"restored on this machine ({err})") from None
+            gen.set_state(gen_state.cpu())
+            generators[key] = gen
+        self.__dict__["_seed"] = state["seed"]
+        self.__dict__["_generators"] = generators
 
     def clone(self) -> StochasticTransform:
         # Transform.clone copies __dict__ shallowly: without this the copy would

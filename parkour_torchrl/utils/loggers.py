@@ -1,4 +1,4 @@
-"""Logger construction for the recipes: a CSV log always, W&B (offline by default) on request."""
+"""Logger construction for the recipes: a CSV log always, W&B (offline by default) or TensorBoard on request."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 
 from torchrl.record.loggers import CSVLogger, Logger
 
-LOGGER_KINDS: tuple[str, ...] = ("csv", "wandb")
+LOGGER_KINDS: tuple[str, ...] = ("csv", "wandb", "tensorboard")
 WANDB_MODES: tuple[str, ...] = ("offline", "online", "disabled")
 
 
@@ -22,16 +22,18 @@ def make_loggers(
     wandb_project: str | None = "parkour_torchrl",
     config: Mapping[str, Any] | None = None,
 ) -> list[Logger]:
-    """torchrl loggers writing into ``run_dir``: a :class:`CSVLogger` and, for ``"wandb"``, a ``WandbLogger``.
+    """torchrl loggers writing into ``run_dir``: a :class:`CSVLogger` and a ``WandbLogger`` or ``TensorboardLogger``.
 
-    The CSV is written in both cases (``run_dir/csv/<exp_name>/scalars/<name>.csv``,
+    The CSV is written in every case (``run_dir/csv/<exp_name>/scalars/<name>.csv``,
     one ``step,value`` line per call), so that curves can be plotted without W&B.
     W&B runs offline unless ``wandb_mode="online"``; in offline mode nothing
     tries to reach the network (``WANDB_MODE=offline`` is set before
-    ``wandb.init``) and the run lands in ``run_dir/wandb``.
+    ``wandb.init``) and the run lands in ``run_dir/wandb``. TensorBoard's event files land
+    in ``run_dir/tensorboard/<exp_name>`` (``tensorboard --logdir run_dir/tensorboard``);
+    it needs the ``tensorboard`` package (``pip install -e .[tensorboard]``).
 
     Args:
-        kind: ``"csv"`` or ``"wandb"``.
+        kind: ``"csv"``, ``"wandb"`` or ``"tensorboard"``.
         run_dir: the run directory.
         exp_name: the experiment name.
         wandb_mode: ``"offline"``, ``"online"`` or ``"disabled"``.
@@ -71,10 +73,32 @@ def make_loggers(
                 mode=wandb_mode,
             )
         )
+    elif kind == "tensorboard":
+        from torchrl.record.loggers import get_logger
+
+        try:
+            import tensorboard  # noqa: F401  (torch's SummaryWriter needs it)
+        except ImportError:
+            raise ImportError(
+                "logger=tensorboard needs the tensorboard package: pip install -e .[tensorboard]"
+            ) from None
+        loggers.append(get_logger("tensorboard", str(run_dir / "tensorboard"), exp_name))
     if config is not None:
         for lg in loggers:
-            lg.log_hparams(dict(config))
+            # SummaryWriter.add_hparams takes flat scalars and strings only
+            lg.log_hparams(_flat_hparams(config) if kind == "tensorboard" and lg is not loggers[0] else dict(config))
     return loggers
+
+
+def _flat_hparams(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(_flat_hparams(value, f"{name}."))
+        else:
+            flat[name] = value if isinstance(value, (bool, int, float, str)) else str(value)
+    return flat
 
 
 def log_metrics(loggers: Sequence[Logger], metrics: Mapping[str, float], step: int) -> None:
@@ -89,12 +113,14 @@ def csv_scalars_dir(run_dir: str | os.PathLike, exp_name: str = "run") -> Path:
 
 
 def close_loggers(loggers: Sequence[Logger]) -> None:
-    """Finishes the W&B run (flushing the offline files); the CSV needs nothing."""
+    """Finishes the W&B run (flushing the offline files) and closes TensorBoard's writer; the CSV needs nothing."""
     for lg in loggers:
         experiment = getattr(lg, "experiment", None)
-        finish = getattr(experiment, "finish", None)
-        if callable(finish):
-            finish()
+        for name in ("finish", "close"):  # wandb's Run.finish, torch's SummaryWriter.close
+            method = getattr(experiment, name, None)
+            if callable(method):
+                method()
+                break
 
 
 def keep_scalars_through(source_dir: str | os.PathLike, last_step: int, dest_dir: str | os.PathLike | None = None) -> int:

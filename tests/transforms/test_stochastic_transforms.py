@@ -134,3 +134,23 @@ def test_pickled_transform_continues_the_same_stream():
     noise(TensorDict(a=torch.zeros(3)))
     restored = pickle.loads(pickle.dumps(noise))
     assert torch.equal(noise(TensorDict(a=torch.zeros(3)))["a"], restored(TensorDict(a=torch.zeros(3)))["a"])
+
+
+def test_env_state_dict_saves_and_resumes_the_noise_streams(mock_env_cls):
+    env = TransformedEnv(mock_env_cls(num_envs=2, with_depth=True),
+                         Compose(ObservationNoise.paper(), FootContactFlip(), make_depth_pipeline("train")))
+    set_noise_seed(env, 5)
+    env.reset()
+    td = env.base_env.reset()  # raw observations, for the transforms to apply again and again
+    saved = env.state_dict()
+    assert any(k.endswith("_extra_state") for k in saved)
+    first = [env.transform(td.clone()) for _ in range(3)]
+    for t in stochastic_transforms(env):  # a different stream: the load must bring the saved one back
+        t.set_seed(123)
+    env.load_state_dict(saved)
+    again = [env.transform(td.clone()) for _ in range(3)]
+    for a, b in zip(first, again):
+        assert (a == b).all()
+    fresh = ObservationNoise.paper()
+    with pytest.raises(ValueError, match="extra state"):
+        fresh.set_extra_state({"seed": 0})

@@ -24,7 +24,7 @@ def test_wandb_offline_writes_a_local_run_and_the_csv(tmp_path, monkeypatch):
     assert (csv_scalars_dir(tmp_path, "run") / "episode" / "return.csv").read_text().strip() == "0,1.0"
 
 
-@pytest.mark.parametrize("kind, mode, match", [("tensorboard", "offline", "logger kind"), ("wandb", "cloud", "logger.mode")])
+@pytest.mark.parametrize("kind, mode, match", [("mlflow", "offline", "logger kind"), ("wandb", "cloud", "logger.mode")])
 def test_bad_logger_settings_are_named(tmp_path, kind, mode, match):
     with pytest.raises(ValueError, match=match):
         make_loggers(kind, tmp_path, wandb_mode=mode)
@@ -41,3 +41,28 @@ def test_keep_scalars_through_trims_in_place_and_copies(tmp_path):
     (src / "train" / "loss.csv").write_text("0,1.0\n1,0.5\n2,")
     assert keep_scalars_through(src, 5) == 1
     assert (src / "train" / "loss.csv").read_text() == "0,1.0\n1,0.5\n"
+
+
+def test_tensorboard_writes_event_files_and_the_csv(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    loggers = make_loggers("tensorboard", tmp_path, exp_name="run",
+                           config={"seed": 0, "algo": {"lr": 1e-3, "hidden": [1, 2]}, "note": None})
+    assert [type(lg).__name__ for lg in loggers] == ["CSVLogger", "TensorboardLogger"]
+    for step in range(3):
+        log_metrics(loggers, {"episode/return": float(step)}, step=step)
+    close_loggers(loggers)
+    events = EventAccumulator(str(tmp_path / "tensorboard" / "run"))
+    events.Reload()
+    assert [e.value for e in events.Scalars("episode/return")] == [0.0, 1.0, 2.0]
+    assert (csv_scalars_dir(tmp_path, "run") / "episode" / "return.csv").exists()
+
+
+def test_logger_tensorboard_config_group_exists_for_both_recipes():
+    from pathlib import Path
+
+    import yaml
+
+    conf = Path(__file__).resolve().parents[2] / "conf" / "logger" / "tensorboard.yaml"
+    assert yaml.safe_load(conf.read_text())["kind"] == "tensorboard"
