@@ -104,7 +104,7 @@ def one_of(*choices: Any) -> Rule:
     """A rule accepting exactly ``choices``.
 
     Examples:
-        >>> one_of("csv", "wandb")("tensorboard")
+        >>> one_of("csv", "wandb")("mlflow")
         "one of ('csv', 'wandb')"
     """
 
@@ -267,7 +267,7 @@ PPO_TEACHER_SCHEMA: dict[str, Rule] = {
     "algo.history_lr": positive_number,
     "algo.velocity_lr": positive_number,
     "checkpoint.every": positive_int,
-    "logger.kind": one_of("csv", "wandb"),
+    "logger.kind": one_of("csv", "wandb", "tensorboard"),
     "logger.mode": one_of("offline", "online", "disabled"),
     "logger.project": optional(text),
     "model.name": text,
@@ -331,7 +331,7 @@ STUDENT_SCHEMA: dict[str, Rule] = {
     "algo.moe_aux_coeff": non_negative_number,
     "algo.loss_function": one_of("l2", "l1", "smooth_l1"),
     "checkpoint.every": positive_int,
-    "logger.kind": one_of("csv", "wandb"),
+    "logger.kind": one_of("csv", "wandb", "tensorboard"),
     "logger.mode": one_of("offline", "online", "disabled"),
     "logger.project": optional(text),
 }

@@ -63,7 +63,7 @@ def test_absent_fields_are_skipped():
     ("noise", 1, "true or false"),
     ("algo.epochs", 2.5, "an integer >= 1"),
     ("torch_threads", 0, "an integer >= 1 or null"),
-    ("logger.kind", "tensorboard", "one of"),
+    ("logger.kind", "mlflow", "one of"),
     ("seed", -1, "an integer >= 0"),
 ])
 def test_teacher_schema_rejects_values_out_of_range(field, value, allowed):

@@ -59,10 +59,15 @@ def test_tensorboard_writes_event_files_and_the_csv(tmp_path):
     assert (csv_scalars_dir(tmp_path, "run") / "episode" / "return.csv").exists()
 
 
-def test_logger_tensorboard_config_group_exists_for_both_recipes():
+def test_both_recipes_accept_logger_tensorboard():
+    from hydra import compose, initialize_config_dir
     from pathlib import Path
 
-    import yaml
+    from parkour_torchrl.utils.config import PPO_TEACHER_SCHEMA, STUDENT_SCHEMA
 
-    conf = Path(__file__).resolve().parents[2] / "conf" / "logger" / "tensorboard.yaml"
-    assert yaml.safe_load(conf.read_text())["kind"] == "tensorboard"
+    conf = str(Path(__file__).resolve().parents[2] / "conf")
+    with initialize_config_dir(config_dir=conf, version_base=None):
+        cfg = compose(config_name="ppo_teacher", overrides=["logger=tensorboard"])
+    assert cfg.logger.kind == "tensorboard"  # the group exists (conf/logger/tensorboard.yaml)
+    for schema in (PPO_TEACHER_SCHEMA, STUDENT_SCHEMA):
+        assert schema["logger.kind"](cfg.logger.kind) is None
