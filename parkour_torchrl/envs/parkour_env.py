@@ -25,9 +25,10 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping, Sequence
 
 import mujoco
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
@@ -565,6 +566,46 @@ class ParkourEnv(EnvBase):
     def step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
         with _torch_threads(self.torch_threads):
             return super().step_and_maybe_reset(tensordict)
+
+    def render(self, env_ids: int | Sequence[int] = 0, *, width: int = 480, height: int = 360,
+               distance: float = 2.0, azimuth: float = 20.0, elevation: float = -20.0) -> np.ndarray:
+        """An RGB frame of the chosen envs from a chase camera, side by side (:class:`~parkour_torchrl.envs.render.ChaseCamera`).
+
+        What TorchRL's ``PixelRenderTransform`` calls (its keyword arguments reach this
+        method), so that ``VideoRecorder`` and the loggers can record the env.
+
+        Args:
+            env_ids: the env, or envs, to film.
+            width, height: the frame of one env in pixels.
+            distance, azimuth, elevation: the camera, as for ``ChaseCamera``.
+
+        Returns:
+            ``(height, width * len(env_ids), 3)`` uint8.
+
+        Examples:
+            >>> import glob, tempfile, torch
+            >>> from torchrl.envs import Compose, TransformedEnv
+            >>> from torchrl.record import PixelRenderTransform, VideoRecorder
+            >>> from torchrl.record.loggers import CSVLogger
+            >>> flat = {"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
+            >>> logger = CSVLogger("demo", log_dir=tempfile.mkdtemp(), video_format="pt")
+            >>> env = TransformedEnv(ParkourEnv(2, terrain=flat, num_threads=1, seed=0), Compose(
+            ...     PixelRenderTransform(env_ids=[0, 1], width=32, height=24), VideoRecorder(logger, tag="chase")))
+            >>> _ = env.rollout(3)
+            >>> env.transform[-1].dump()
+            >>> torch.load(glob.glob(f"{logger.log_dir}/demo/videos/chase_0.pt")[0]).shape  # reset + 3 steps
+            torch.Size([1, 4, 3, 24, 64])
+        """
+        from parkour_torchrl.envs.render import ChaseCamera
+
+        settings = (width, height, distance, azimuth, elevation)
+        camera = self.__dict__.get("_chase_camera")
+        if camera is None or self.__dict__.get("_chase_settings") != settings:
+            if camera is not None:
+                camera.close()
+            camera = ChaseCamera(width, height, distance=distance, azimuth=azimuth, elevation=elevation)
+            self.__dict__["_chase_camera"], self.__dict__["_chase_settings"] = camera, settings
+        return camera.render(self, env_ids)
 
     def _write_tiles(self, env_ids: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> None:
         """Give simulations ``env_ids`` the pool geometry of tiles ``(rows, cols)``.

@@ -1,12 +1,18 @@
-"""An MP4 of one env's episode from a chase camera, with the depth image and the MoE gates beside it.
+"""A video of one env's episode from a chase camera, with the depth image and the MoE gates beside it.
 
 :class:`ChaseVideo` is an ``observer`` of :func:`~parkour_torchrl.eval.evaluate_locomotion`
 (or :func:`~parkour_torchrl.eval.run_box_benchmark`): after every policy step it renders
-env ``env_index`` with MuJoCo's :class:`mujoco.Renderer` (offscreen; ``MUJOCO_GL=egl``
-on a machine without a display) on that env's own model (``SimBackend.env_model``: its
-tile, its randomised physics), from a camera that follows the base, and writes the frame
-with OpenCV. Beside the frame it draws, when the step's tensordict holds them, the depth
-image the policy saw (``"depth"``) and the MoE's gates (``("moe", "gates")``) as bars.
+env ``env_index`` with the env's own chase camera (:class:`~parkour_torchrl.envs.render.ChaseCamera`,
+what ``ParkourEnv.render`` draws) and, beside the frame, when the step's tensordict holds
+them, the depth image the policy saw (``"depth"``) and the MoE's gates (``("moe",
+"gates")``) as bars. The frames go to an MP4 written with OpenCV or, given a TorchRL
+``logger``, through TorchRL's :class:`~torchrl.record.VideoRecorder` to that logger
+(CSV, TensorBoard, W&B: the logger's own video format).
+
+The panels are why this is an observer and not only TorchRL's recorder on the env
+(``TransformedEnv(env, Compose(PixelRenderTransform(), VideoRecorder(logger)))``, which
+``ParkourEnv.render`` supports for the bare frame): the depth and the gates are the
+policy's, in the step's tensordict, which an env transform does not see.
 """
 
 from __future__ import annotations
@@ -15,10 +21,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 import torch
 
+from parkour_torchrl.envs.render import ChaseCamera
 from parkour_torchrl.errors import ConfigError
 
 __all__ = ["ChaseVideo"]
@@ -28,7 +34,7 @@ _GATES_KEY = ("moe", "gates")
 
 
 class ChaseVideo:
-    """Renders one env after every policy step of its first episode into an MP4 (OpenCV's ``mp4v``).
+    """Renders one env after every policy step of its first episode into an MP4 (OpenCV's ``mp4v``) or a TorchRL logger.
 
     Use as a context manager (or call :meth:`close`). The clip ends with the env's
     episode (a fall, the last goal, the time limit): the step that ends it is its last frame.
@@ -43,6 +49,11 @@ class ChaseVideo:
             around it (MuJoCo's convention: 0 looks along +x, the way the courses run),
             degrees above it (negative: looking down).
         panels: draw the depth image and the MoE gates beside the frame when present.
+        logger: a TorchRL logger: the frames go through TorchRL's ``VideoRecorder`` to
+            its ``log_video`` under ``tag`` on :meth:`close` (``path`` is then unused:
+            the logger decides where; e.g. ``CSVLogger(..., video_format="pt")``).
+            ``None``: an MP4 at ``path``.
+        tag: the video's name in the logger.
 
     Attributes:
         frames: frames written so far.
@@ -62,7 +73,7 @@ class ChaseVideo:
 
     def __init__(self, path: str | Path, *, env_index: int = 0, width: int = 480, height: int = 360,
                  fps: float | None = None, every: int = 1, distance: float = 2.0, azimuth: float = 20.0,
-                 elevation: float = -20.0, panels: bool = True):
+                 elevation: float = -20.0, panels: bool = True, logger: Any = None, tag: str = "chase"):
         for name, value in (("width", width), ("height", height), ("every", every)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"video {name} must be an integer >= 1, got {value!r}")
@@ -73,14 +84,15 @@ class ChaseVideo:
         self.path = Path(path)
         self.env_index, self.width, self.height, self.every = env_index, width, height, every
         self.fps, self.panels = fps, panels
-        self.camera = mujoco.MjvCamera()
-        self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-        self.camera.distance, self.camera.azimuth, self.camera.elevation = distance, azimuth, elevation
+        self.chase = ChaseCamera(width, height, distance=distance, azimuth=azimuth, elevation=elevation)
         self.frames = 0
-        self._renderer: mujoco.Renderer | None = None
-        self._model: mujoco.MjModel | None = None
-        self._data: mujoco.MjData | None = None
+        self._opened = False
         self._writer: Any = None
+        self._recorder: Any = None
+        if logger is not None:
+            from torchrl.record import VideoRecorder
+
+            self._recorder = VideoRecorder(logger, tag=tag, in_keys=["pixels"])
 
     def __enter__(self) -> "ChaseVideo":
         return self
@@ -91,31 +103,17 @@ class ChaseVideo:
     def _open(self, env: Any) -> None:
         if self.env_index >= env.num_envs:
             raise ConfigError(f"video env_index must be below the env's num_envs {env.num_envs}, got {self.env_index}")
-        # the env's own model: its tile's geometry and randomised physics, as it is simulated
-        self._model = env.sim.env_model(self.env_index)
-        self._model.vis.global_.offwidth = max(self._model.vis.global_.offwidth, self.width)
-        self._model.vis.global_.offheight = max(self._model.vis.global_.offheight, self.height)
-        # the model has no lights and MuJoCo's default headlight leaves it nearly black
-        self._model.vis.headlight.ambient[:] = 0.5
-        self._model.vis.headlight.diffuse[:] = 0.6
-        self._data = mujoco.MjData(self._model)
-        self._renderer = mujoco.Renderer(self._model, self.height, self.width)
         self._fps = self.fps if self.fps is not None else 1.0 / (float(env.dt) * self.every)
+        self._opened = True
 
     def __call__(self, step: Any) -> None:
         """Renders ``step`` (an :class:`~parkour_torchrl.eval.locomotion.EvalStep`) if it is due."""
         if step.step % self.every or not bool(step.active[self.env_index]):
             return  # not due, or the env's episode has ended (its trial is over)
-        if self._renderer is None:
+        if not self._opened:
             self._open(step.env)
         i = self.env_index
-        sim = step.env.sim
-        self._data.qpos[:] = sim.qpos[i].detach().cpu().double().numpy()
-        self._data.qvel[:] = sim.qvel[i].detach().cpu().double().numpy()
-        mujoco.mj_forward(self._model, self._data)
-        self.camera.lookat[:] = step.state.base_pos[i].detach().cpu().double().numpy()
-        self._renderer.update_scene(self._data, self.camera)
-        frame = self._renderer.render()  # (height, width, 3) RGB uint8
+        frame = self.chase.frame(step.env, i)  # (height, width, 3) RGB uint8
         if self.panels:
             frame = np.concatenate([frame] + self._panels(step.td, i), axis=1)
         self._write(frame)
@@ -153,6 +151,15 @@ class ChaseVideo:
     def _write(self, frame: np.ndarray) -> None:
         import cv2
 
+        if self._recorder is not None:
+            if self.frames and frame.shape != self._shape:  # a panel appeared or went: keep the video's size
+                frame = cv2.resize(frame, self._shape[1::-1])
+            self._shape = frame.shape
+            from tensordict import TensorDict
+
+            self._recorder(TensorDict(pixels=torch.from_numpy(np.ascontiguousarray(frame))))
+            self.frames += 1
+            return
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             h, w = frame.shape[:2]
@@ -166,10 +173,10 @@ class ChaseVideo:
         self.frames += 1
 
     def close(self) -> None:
-        """Finishes the file and frees the renderer (called by ``with``)."""
+        """Finishes the file (or hands the frames to the logger) and frees the renderer (called by ``with``)."""
         if self._writer is not None:
             self._writer.release()
             self._writer = None
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        if self._recorder is not None and self._recorder.obs:
+            self._recorder.dump()
+        self.chase.close()

@@ -88,3 +88,16 @@ def test_bad_video_settings_are_refused():
         ChaseVideo("x.mp4", width=0)
     with pytest.raises(ConfigError, match="^video fps must be a number > 0 or None"):
         ChaseVideo("x.mp4", fps=-1)
+
+
+def test_the_panelled_video_goes_through_torchrls_video_recorder_to_a_logger(tmp_path):
+    from torchrl.record.loggers import CSVLogger
+
+    logger = CSVLogger("run", log_dir=str(tmp_path), video_format="pt")
+    model = TeacherModel("moe")
+    with ChaseVideo(tmp_path / "unused.mp4", width=W, height=H, env_index=1, logger=logger, tag="box") as video:
+        run_box_benchmark(_box_env, model.policy, time_limit=0.1, noise=False, observer=video)
+    assert not (tmp_path / "unused.mp4").exists()
+    clip = torch.load(tmp_path / "run" / "videos" / "box_0.pt")
+    assert clip.shape == (1, 5, 3, H, W + 16 * 8) and clip.dtype == torch.uint8  # frame + gate panel, T C H W
+    assert clip[0, 0, :, :, :W].float().std() > 5
