@@ -68,6 +68,31 @@ def synthetic_depth(
     return np.where(np.isfinite(depth), depth, SKY_DEPTH).astype(np.float32)
 
 
+def strip_figure(panels: list[tuple[str, torch.Tensor]]):
+    """The strip: the metric panels on one colour scale (0 to 3.2 m), the normalised one on its own, a bar for each."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(2.6 * len(panels), 3.1), constrained_layout=True)
+    metric_image = normalised_image = None
+    for ax, (title, image) in zip(axes, panels):
+        normalised = title.startswith("7.")
+        shown = ax.imshow(image.numpy(), cmap="viridis", vmin=-0.5 if normalised else 0.0,
+                          vmax=0.5 if normalised else METRIC_VMAX, interpolation="nearest")
+        if normalised:
+            normalised_image = shown
+        else:
+            metric_image = shown
+        ax.set_title(f"{title}\n{tuple(image.shape)}", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    metric_axes = [ax for ax, (title, _) in zip(axes, panels) if not title.startswith("7.")]
+    if metric_image is not None:
+        bar = fig.colorbar(metric_image, ax=metric_axes, location="bottom", fraction=0.08, aspect=60)
+        bar.set_label("depth (m), one scale for panels 0-6", fontsize=8)
+    if normalised_image is not None:
+        bar = fig.colorbar(normalised_image, ax=[axes[-1]], location="bottom", fraction=0.08, aspect=12)
+        bar.set_label("normalised depth", fontsize=8)
+    return fig
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/depth_pipeline.png"))
@@ -94,14 +119,7 @@ def main() -> None:
         data = step(data)
         panels.append((titles[type(step).__name__], data["depth"][0, 0].clone()))
 
-    fig, axes = plt.subplots(1, len(panels), figsize=(2.6 * len(panels), 2.6), constrained_layout=True)
-    for ax, (title, image) in zip(axes, panels):
-        normalised = title.startswith("7.")
-        ax.imshow(image.numpy(), cmap="viridis", vmin=-0.5 if normalised else 0.0,
-                  vmax=0.5 if normalised else METRIC_VMAX, interpolation="nearest")
-        ax.set_title(f"{title}\n{tuple(image.shape)}", fontsize=8)
-        ax.set_xticks([])
-        ax.set_yticks([])
+    fig = strip_figure(panels)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=130)
     print(f"wrote {args.out} ({len(panels)} panels; final image {tuple(panels[-1][1].shape)}, "

@@ -8,34 +8,57 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_PANELS: tuple[tuple[str, str], ...] = (
-    ("episode/return", "mean episode return"),
-    ("rollout/reward", "mean reward per step"),
-    ("terrain/mean_level", "mean terrain level"),
-    ("reward_terms/", "reward terms (mean per step)"),
+#: ``(metric or prefix/, panel title, y label)``; a pair ``(metric, title)`` takes the title as its y label.
+DEFAULT_PANELS: tuple[tuple[str, str, str], ...] = (
+    ("episode/return", "mean episode return", "return"),
+    ("rollout/reward", "mean reward per step", "reward per step"),
+    ("terrain/mean_level", "mean terrain level", "terrain level (row)"),
+    ("reward_terms/", "reward terms (mean per step)", "weighted reward per step"),
 )
 
 #: The depth student's panels (recipes/student.py): the DAgger terms, then how its envs fare.
-STUDENT_PANELS: tuple[tuple[str, str], ...] = (
-    ("train/loss_action", "action MSE to the teacher"),
-    ("train/loss_yaw", "yaw MSE to the heading"),
-    ("train/yaw_error_where_used", "yaw MSE where the estimate is used"),
-    ("train/yaw_ok_fraction", "share of steps on the estimated yaw"),
-    ("episode/return", "mean episode return (student acting)"),
+STUDENT_PANELS: tuple[tuple[str, str, str], ...] = (
+    ("train/loss_action", "action MSE to the teacher", "MSE"),
+    ("train/loss_yaw", "yaw MSE to the heading", "MSE"),
+    ("train/yaw_error_where_used", "yaw MSE where the estimate is used", "MSE"),
+    ("train/yaw_ok_fraction", "share of steps on the estimated yaw", "fraction of steps"),
+    ("episode/return", "mean episode return (student acting)", "return"),
 )
 
-COMPARISON_METRICS: tuple[tuple[str, str], ...] = (
-    ("episode/return", "mean episode return"),
-    ("reward_terms/tracking_goal_vel", "tracking_goal_vel (mean per step)"),
-    ("terrain/mean_level", "mean terrain level"),
-    ("episode/length", "mean episode length (steps)"),
+COMPARISON_METRICS: tuple[tuple[str, str, str], ...] = (
+    ("episode/return", "mean episode return", "return"),
+    ("reward_terms/tracking_goal_vel", "tracking_goal_vel (mean per step)", "weighted reward per step"),
+    ("terrain/mean_level", "mean terrain level", "terrain level (row)"),
+    ("episode/length", "mean episode length (steps)", "steps"),
 )
 
+# Below this many points a curve also draws its points: a run of one iteration is a point.
+_MARKER_BELOW = 10
 
-def _panel_grid(plt, n: int):
+
+def _panel(spec: Sequence[str]) -> tuple[str, str, str]:
+    if len(spec) == 2:
+        return spec[0], spec[1], spec[1]
+    if len(spec) == 3:
+        return tuple(spec)
+    raise ValueError(f"a panel is (metric, title) or (metric, title, y label), got {spec!r}")
+
+
+def _style_axis(ax, title: str, ylabel: str) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    ax.set_title(title)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(ylabel)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # iterations are whole numbers
+    ax.grid(alpha=0.3)
+
+
+def _panel_grid(plt, n: int, legend_room: bool = False):
     cols = 2 if n > 1 else 1
     rows = (n + cols - 1) // cols
-    return plt.subplots(rows, cols, figsize=(6 * cols, 3.5 * rows), squeeze=False)
+    # legend_room: a legend right of a panel, outside its curves, needs the width
+    return plt.subplots(rows, cols, figsize=((7.5 if legend_room else 6) * cols, 3.5 * rows), squeeze=False)
 
 
 def _save_figure(plt, fig, axes, n_used: int, out_path: str | os.PathLike, title: str | None) -> Path:
@@ -46,7 +69,7 @@ def _save_figure(plt, fig, axes, n_used: int, out_path: str | os.PathLike, title
     fig.tight_layout()
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=110)
+    fig.savefig(out_path, dpi=110, bbox_inches="tight")  # keeps a legend outside its axes
     plt.close(fig)
     return out_path
 
@@ -103,12 +126,14 @@ def plot_learning_curves(
     """Writes a PNG with one panel per metric (return, terrain level, reward terms...).
 
     A panel key ending with ``/`` plots every scalar under that prefix (e.g. each
-    reward term) on one axis. Missing metrics give an empty panel saying so.
+    reward term) on one axis, with its legend right of the axis. The x axis counts whole
+    iterations; a short run draws its points (one iteration: one point). Missing metrics
+    give an empty panel saying so.
 
     Args:
         scalars_dir: a CSVLogger ``scalars`` directory (:func:`parkour_torchrl.utils.csv_scalars_dir`).
         out_path: the PNG to write.
-        panels: ``(metric or prefix/, panel title)`` pairs.
+        panels: ``(metric or prefix/, panel title, y label)`` (or ``(metric, title)``).
         title: the figure title.
 
     Returns:
@@ -126,24 +151,30 @@ def plot_learning_curves(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    scalars = read_scalars(scalars_dir)
-    fig, axes = _panel_grid(plt, len(panels))
-    for ax, (key, panel_title) in zip(axes.flat, panels):
+    fig, axes = _draw_learning_curves(plt, read_scalars(scalars_dir), panels)
+    return _save_figure(plt, fig, axes, len(panels), out_path, title)
+
+
+def _draw_learning_curves(plt, scalars: Mapping[str, np.ndarray], panels: Sequence[Sequence[str]]):
+    panels = [_panel(p) for p in panels]
+    many = [key for key, _, _ in panels if key.endswith("/") and sum(k.startswith(key) for k in scalars) > 1]
+    fig, axes = _panel_grid(plt, len(panels), legend_room=bool(many))
+    # tab20: the 14 reward terms of Table III get distinct colours (the default cycle has 10)
+    colours = plt.get_cmap("tab20").colors
+    for ax, (key, panel_title, ylabel) in zip(axes.flat, panels):
         names = [k for k in scalars if k.startswith(key)] if key.endswith("/") else [key] * (key in scalars)
-        # tab20: the 14 reward terms of Table III get distinct colours (the default cycle has 10)
-        colours = plt.get_cmap("tab20").colors
         for i, name in enumerate(names):
             arr = scalars[name]
             label = name.removeprefix(key) if key.endswith("/") else None
-            ax.plot(arr[:, 0], arr[:, 1], label=label, color=colours[i % len(colours)])
+            ax.plot(arr[:, 0], arr[:, 1], label=label, color=colours[i % len(colours)],
+                    marker="o" if len(arr) < _MARKER_BELOW else None, markersize=3)
         if not names:
             ax.text(0.5, 0.5, f"no data for {key!r}", ha="center", va="center", transform=ax.transAxes)
-        elif key.endswith("/") and len(names) > 1:
-            ax.legend(fontsize=6, ncol=2)
-        ax.set_title(panel_title)
-        ax.set_xlabel("iteration")
-        ax.grid(alpha=0.3)
-    return _save_figure(plt, fig, axes, len(panels), out_path, title)
+        elif key in many:
+            # outside the axes, right of the curves: 14 terms over the curves hid them
+            ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        _style_axis(ax, panel_title, ylabel)
+    return fig, axes
 
 
 def plot_run_comparison(
@@ -160,7 +191,7 @@ def plot_run_comparison(
     Args:
         runs: ``label -> scalars directory`` of each run (CSVLogger ``scalars`` dirs).
         out_path: the PNG to write.
-        metrics: ``(metric, panel title)`` pairs.
+        metrics: ``(metric, panel title, y label)`` (or ``(metric, title)``).
         baselines: ``label -> {metric: value}`` drawn as dashed horizontal lines (e.g.
             the output of ``recipes/random_baseline.py``).
         smooth: width of a trailing moving average over iterations (1: raw).
@@ -189,19 +220,19 @@ def plot_run_comparison(
     if smooth < 1:
         raise ValueError(f"smooth must be >= 1, got {smooth}")
     data = {label: read_scalars(path) for label, path in runs.items()}
+    metrics = [_panel(m) for m in metrics]
     fig, axes = _panel_grid(plt, len(metrics))
-    for ax, (key, panel_title) in zip(axes.flat, metrics):
+    for ax, (key, panel_title, ylabel) in zip(axes.flat, metrics):
         for label, scalars in data.items():
             if key in scalars:
                 arr = scalars[key]
                 y = np.convolve(arr[:, 1], np.ones(smooth) / smooth, mode="valid") if len(arr) >= smooth else arr[:, 1]
-                ax.plot(arr[len(arr) - len(y):, 0], y, label=label)
+                ax.plot(arr[len(arr) - len(y):, 0], y, label=label,
+                        marker="o" if len(y) < _MARKER_BELOW else None, markersize=3)
         for label, values in (baselines or {}).items():
             if key in values:
                 ax.axhline(values[key], linestyle="--", color="grey", label=label)
-        ax.set_title(panel_title)
-        ax.set_xlabel("iteration")
-        ax.grid(alpha=0.3)
+        _style_axis(ax, panel_title, ylabel)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
         else:

@@ -169,6 +169,17 @@ def parkour_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def cell_label(value: float, decimals: int) -> str:
+    """A heat-map cell's number, with no ``-0.00`` (a small negative rounds to ``0.00``).
+
+    Examples:
+        >>> cell_label(-0.004, 2), cell_label(-0.006, 2), cell_label(3.14159, 1)
+        ('0.00', '-0.01', '3.1')
+    """
+    text = f"{value:.{decimals}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0 else text
+
+
 def plot_parkour(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> Path:
     """Heat maps (terrain type x row) of each :data:`PARKOUR_METRICS` figure, one row of panels per policy.
 
@@ -179,6 +190,17 @@ def plot_parkour(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    fig = _parkour_figure(plt, results)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _parkour_figure(plt, results: Mapping[str, Mapping[str, Any]]):
     import numpy as np
 
     labels = list(results)
@@ -204,17 +226,14 @@ def plot_parkour(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
             image = ax.imshow(grids[label, metric], cmap="viridis", vmin=low, vmax=high, aspect="auto", origin="lower")
             for (r, c), value in np.ndenumerate(grids[label, metric]):
                 if np.isfinite(value):
-                    ax.text(c, r, f"{value:.2f}" if metric != "edge_violations" else f"{value:.1f}",
+                    ax.text(c, r, cell_label(value, 1 if metric == "edge_violations" else 2),
                             ha="center", va="center", fontsize=7, color="w" if value < (low + high) / 2 else "k")
             ax.set_xticks(range(len(types)), types, fontsize=8)
             ax.set_yticks(range(len(rows)), rows, fontsize=8)
             ax.set_title(f"{label}: {title}", fontsize=9)
+            if i == len(labels) - 1:
+                ax.set_xlabel("terrain type")
             if j == 0:
                 ax.set_ylabel("difficulty row")
             fig.colorbar(image, ax=ax, fraction=0.046)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return fig

@@ -47,3 +47,54 @@ def test_comparison_rejects_bad_arguments(tmp_path):
     _write(tmp_path / "a", "episode/return", [(0, 1.0)])
     with pytest.raises(ValueError, match="smooth"):
         plot_run_comparison({"a": tmp_path / "a"}, tmp_path / "x.png", smooth=0)
+
+
+def _terms_run(tmp_path, iterations):
+    d = tmp_path / "scalars"
+    for name in ("episode/return", "rollout/reward", "terrain/mean_level",
+                 *(f"reward_terms/term_{i:02d}" for i in range(14))):
+        path = d / f"{name}.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("".join(f"{it},{0.1 * it + 0.01 * len(name)}\n" for it in range(iterations)))
+    return d
+
+
+def _figure(scalars_dir):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from parkour_torchrl.eval.curves import DEFAULT_PANELS, _draw_learning_curves
+
+    fig, axes = _draw_learning_curves(plt, read_scalars(scalars_dir), DEFAULT_PANELS)
+    fig.canvas.draw()
+    return plt, fig, list(axes.flat)
+
+
+def test_learning_curves_have_integer_ticks_y_labels_and_the_legend_outside(tmp_path):
+    plt, fig, axes = _figure(_terms_run(tmp_path, 3))
+    try:
+        for ax in axes:
+            ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+            assert ticks and all(float(t).is_integer() for t in ticks), ticks  # no 0.25, 0.5 ... iterations
+            assert ax.get_ylabel() and ax.get_xlabel() == "iteration"
+        terms = axes[3]
+        legend = terms.get_legend()
+        assert legend is not None and len(legend.get_texts()) == 14
+        legend_box = legend.get_window_extent()
+        assert legend_box.x0 >= terms.get_window_extent().x1  # right of the axes, not over the curves
+    finally:
+        plt.close(fig)
+
+
+def test_a_one_iteration_run_draws_points(tmp_path):
+    plt, fig, axes = _figure(_terms_run(tmp_path, 1))
+    try:
+        for ax in axes:
+            line = ax.get_lines()[0]
+            assert len(line.get_xdata()) == 1 and line.get_marker() == "o"
+    finally:
+        plt.close(fig)
+    out = plot_learning_curves(_terms_run(tmp_path, 1), tmp_path / "one.png")
+    assert out.stat().st_size > 0

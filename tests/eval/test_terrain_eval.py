@@ -79,3 +79,28 @@ def test_edge_violations_count_the_feet_in_contact_on_edge_cells_while_the_episo
 def test_per_tile_must_be_a_positive_integer():
     with pytest.raises(ConfigError, match="^per_tile must be an integer >= 1, got 0"):
         parkour_env_kwargs({"terrain": GRID}, per_tile=0)
+
+
+def test_the_heat_map_has_x_labels_colour_bars_and_no_negative_zero():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from parkour_torchrl.eval.terrain_eval import PARKOUR_METRICS, _parkour_figure
+
+    def tiles(speed):
+        return {"by_tile": [{"terrain_type": t, "row": r, "num_envs": 1, "goals_reached": 0.0, "fall_fraction": 0.0,
+                             "edge_violations": 0.0, "mean_speed": speed} for t in ("gap", "flat") for r in (0, 1)]}
+
+    fig = _parkour_figure(plt, {"policy": tiles(0.3), "zero actions": tiles(-0.004)})  # standing still: -0.004 m/s
+    try:
+        heat_maps = [ax for ax in fig.axes if ax.get_title()]
+        assert len(heat_maps) == 2 * len(PARKOUR_METRICS)
+        assert len(fig.axes) == 2 * len(heat_maps)  # a colour bar beside each
+        bottom = [ax for ax in heat_maps if ax.get_title().startswith("zero actions")]
+        assert all(ax.get_xlabel() == "terrain type" for ax in bottom)
+        texts = [t.get_text() for ax in heat_maps for t in ax.texts]
+        assert "0.00" in texts and not any(t.startswith("-0.0") and float(t) == 0 for t in texts)
+    finally:
+        plt.close(fig)
