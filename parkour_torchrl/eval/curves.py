@@ -51,6 +51,11 @@ def _style_axis(ax, title: str, ylabel: str) -> None:
     ax.set_xlabel("iteration")
     ax.set_ylabel(ylabel)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # iterations are whole numbers
+    low, high = ax.get_xlim()
+    if ax.get_lines() and high - low < 1:  # one iteration: matplotlib would tick +-0.05 around it
+        middle = round((low + high) / 2)
+        ax.set_xlim(middle - 0.5, middle + 0.5)
+        ax.set_xticks([middle])
     ax.grid(alpha=0.3)
 
 

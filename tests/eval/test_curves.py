@@ -94,6 +94,7 @@ def test_a_one_iteration_run_draws_points(tmp_path):
         for ax in axes:
             line = ax.get_lines()[0]
             assert len(line.get_xdata()) == 1 and line.get_marker() == "o"
+            assert list(ax.get_xticks()) == [0]  # the one iteration, not ticks at +-0.015
     finally:
         plt.close(fig)
     out = plot_learning_curves(_terms_run(tmp_path, 1), tmp_path / "one.png")
