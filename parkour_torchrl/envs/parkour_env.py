@@ -148,7 +148,10 @@ class ParkourEnv(EnvBase):
         termination_terms: name -> :class:`~parkour_torchrl.envs.terminations.TerminationTerm`.
         num_diverged: count of diverged or non-finite simulations so far.
         initial_seed: the seed the env was built with (drawn from the OS for ``seed=None``;
-            the workers of a ``ParallelEnv`` built without ``set_seed`` differ).
+            the workers of a ``ParallelEnv`` built without ``set_seed`` differ). An unseeded
+            env's terrain is seed 0's (``terrain={"seed": s}`` picks another), and
+            ``set_seed(s)`` before the first step also draws the initial levels again: envs
+            built unseeded then seeded repeat each other.
 
     Examples:
         >>> from torchrl.envs.utils import check_env_specs
@@ -195,7 +198,9 @@ class ParkourEnv(EnvBase):
         self._generator.manual_seed(self.initial_seed)
 
         # --- model: robot + one tile's pool of terrain boxes --------------------------
-        self.terrain = _make_terrain(cfg.terrain, self.initial_seed)
+        # The terrain is built once, here: an unseeded env's is seed 0's, not its drawn seed's,
+        # so that set_seed (which cannot rebuild the model) makes unseeded envs repeat.
+        self.terrain = _make_terrain(cfg.terrain, 0 if seed is None else seed)
         self.sim: SimBackend = self._make_sim(cfg.backend, num_envs, cfg.robot_mjcf, cfg.num_threads, device)
         self.mj_model: mujoco.MjModel = self.sim.model
         self.indices = Go2Indices.from_model(self.mj_model)
@@ -822,3 +827,9 @@ class ParkourEnv(EnvBase):
         self._step_generator.manual_seed(seed + 1)
         if self.depth_camera is not None:
             self.depth_camera.generator.manual_seed(seed + 2)
+        if self._global_step == 0:
+            # Not stepped yet: the initial levels, drawn at construction from the constructor's
+            # seed (the OS's for seed=None), are drawn again from this one, so that
+            # everything that follows repeats as after ParkourEnv(seed=seed) on the same terrain.
+            rows, cols = self.curriculum.initial_levels(self.num_envs, self._generator)
+            self._rows, self._cols = rows.long(), cols.long()

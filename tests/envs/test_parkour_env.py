@@ -486,3 +486,16 @@ def test_action_delay_can_be_switched_between_steps():
     assert env.action_delay
     with pytest.raises(ConfigError, match="action_delay must be a bool, got 1"):
         env.action_delay = 1
+
+
+def test_set_seed_makes_unseeded_envs_repeat():
+    # The README's ParallelEnv recipe: workers built unseeded, then set_seed.
+    def run():
+        env = ParkourEnv(num_envs=4, terrain=SMALL_GRID, num_threads=1)
+        env.set_seed(3)
+        torch.manual_seed(0)
+        return env.rollout(3, break_when_any_done=False)
+
+    a, b = run(), run()
+    assert torch.equal(a["heading"], b["heading"])
+    assert (a == b).all()
