@@ -7,7 +7,8 @@ anyway (``ValueError``, ``FileNotFoundError``), so library users need not know t
 
 from __future__ import annotations
 
-__all__ = ["CheckpointError", "CheckpointNotFoundError", "ConfigError"]
+__all__ = ["CheckpointError", "CheckpointNotFoundError", "CheckpointWriteError", "ConfigError", "NonFiniteTrainingError",
+           "RunStoppedError"]
 
 
 class ConfigError(ValueError):
@@ -28,3 +29,18 @@ class CheckpointError(ConfigError):
 
 class CheckpointNotFoundError(CheckpointError, FileNotFoundError):
     """No checkpoint file at the given path."""
+
+
+class RunStoppedError(RuntimeError):
+    """A run that cannot go on, through no bug: the message says why and what the last good checkpoint holds.
+
+    The recipes print it as one line and exit with status 1 (their loggers closed and plot drawn first).
+    """
+
+
+class NonFiniteTrainingError(RunStoppedError):
+    """A loss, gradient or weight that is NaN or infinite: training would go on with garbage."""
+
+
+class CheckpointWriteError(RunStoppedError, OSError):
+    """A checkpoint that cannot be written (a full disk, a folder without write permission)."""

@@ -31,9 +31,11 @@ evaluation alone, as before), ``parkour.png`` (heat maps), ``box.png`` (bar char
 with ``video=true`` (or ``--video``), ``box_trial.mp4``: the first policy's box trial
 ``video_trial`` (default the first) to its end, from a chase camera, with the depth
 image and the MoE gates beside it when the policy has them (``MUJOCO_GL=egl`` without a
-display). Bad input (a missing or unreadable
-checkpoint, a value out of range, an unknown option) exits with one line on stderr and
-status 2.
+display). ``evaluation.json`` is written before the first suite and again after each
+(``completed`` lists the suites it holds), so a suite that fails, or Ctrl-C (or SIGTERM;
+exit status 130 or 143), leaves the others' results. Bad input (a missing or unreadable
+checkpoint, a value out of range, an unknown option, a run folder that cannot be written)
+exits with one line on stderr and status 2.
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ from parkour_torchrl.modules.student import StudentModel, constant_depth_policy,
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
 from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
 from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
+from parkour_torchrl.utils.signals import interrupted_exit_status, stop_on_signals
 
 #: The evaluations ``suite`` may list, in the order they run.
 SUITES: tuple[str, ...] = ("locomotion", "parkour", "box")
@@ -91,9 +94,14 @@ def _suite(value: Any) -> str | None:
     return None if all(v in SUITES for v in items) and len(set(items)) == len(items) else allowed
 
 
+#: The smallest video frame side: below it the MP4 writer cannot open (1 px) and nothing is visible anyway.
+MIN_VIDEO_SIDE = 16
+
+
 def _video_size(value: Any) -> str | None:
-    ok = isinstance(value, (list, tuple, ListConfig)) and len(value) == 2 and all(positive_int(v) is None for v in value)
-    return None if ok else "[width, height] in pixels, two integers >= 1"
+    ok = isinstance(value, (list, tuple, ListConfig)) and len(value) == 2 \
+        and all(positive_int(v) is None and v >= MIN_VIDEO_SIDE for v in value)
+    return None if ok else f"[width, height] in pixels, two integers >= {MIN_VIDEO_SIDE}"
 
 
 SCHEMA = {"checkpoint": _checkpoint_path, "suite": _suite, "seconds": positive_number, "seed": non_negative_int,
@@ -123,6 +131,10 @@ def _policies(cfg: DictConfig, device: torch.device
     checkpoint = load_checkpoint(cfg.checkpoint)
     student = None
     if (checkpoint.get("model_config") or {}).get("kind") == "student":
+        extra = checkpoint.get("extra") or {}
+        if "teacher_config" not in extra or "teacher_model" not in extra:
+            raise ConfigError(f"checkpoint={cfg.checkpoint} is a student checkpoint without its teacher (a weights-only "
+                              "copy of an older scripts/weights_only.py?); copy the training checkpoint again")
         student = StudentModel.from_checkpoint(cfg.checkpoint, map_location=device)
         model = TeacherModel.from_config(checkpoint["extra"]["teacher_config"])
         model.load_state_dict(checkpoint["extra"]["teacher_model"])
@@ -163,16 +175,29 @@ def evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     print(f"{kind}{model.name} after {iteration} iterations, seed {cfg.seed}, deterministic actions\n")
     report: dict[str, Any] = {"checkpoint": str(Path(cfg.checkpoint).resolve()), "iteration": checkpoint.get("iteration"),
                               "model": model.name, "kind": "student" if student is not None else "teacher",
-                              "seed": cfg.seed, "suite": list(cfg.suite)}
-    for suite in cfg.suite:
-        if suite == "locomotion":
-            report["locomotion"] = _locomotion(cfg, env_kwargs, env_factory, policies, report, run_dir)
-        elif suite == "parkour":
-            report["parkour"] = _parkour(cfg, env_kwargs, env_factory, policies, run_dir)
-        else:
-            report["box"] = _box(cfg, env_kwargs, env_factory, policies, run_dir)
+                              "seed": cfg.seed, "suite": list(cfg.suite), "completed": []}
     out = run_dir / "evaluation.json"
-    out.write_text(json.dumps(report, indent=2))
+    try:  # written now (before any work: a folder that cannot take it is refused) and after every suite
+        out.write_text(json.dumps(report, indent=2))
+    except OSError as error:
+        raise ConfigError(f"cannot write {out} ({error.strerror or error}); pick a writable hydra.run.dir=<dir>") from None
+    suite = None
+    try:
+        for suite in cfg.suite:
+            if suite == "locomotion":
+                report["locomotion"] = _locomotion(cfg, env_kwargs, env_factory, policies, report, run_dir)
+            elif suite == "parkour":
+                report["parkour"] = _parkour(cfg, env_kwargs, env_factory, policies, run_dir)
+            else:
+                report["box"] = _box(cfg, env_kwargs, env_factory, policies, run_dir)
+            report["completed"].append(suite)
+            out.write_text(json.dumps(report, indent=2))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: what is done stays
+        report["interrupted"] = suite
+        out.write_text(json.dumps(report, indent=2))
+        done = ", ".join(report["completed"]) or "no suite"
+        print(f"interrupted during {suite}: {out} holds {done}")
+        return report
     print(f"wrote {out}")
     return report
 
@@ -264,8 +289,14 @@ def _check_override_keys(argv: list[str]) -> None:
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    with exit_on_config_error("evaluate"):
-        evaluate(cfg, HydraConfig.get().runtime.output_dir)
+    try:
+        with stop_on_signals(), exit_on_config_error("evaluate"):  # SIGTERM stops it as Ctrl-C does
+            report = evaluate(cfg, HydraConfig.get().runtime.output_dir)
+    except KeyboardInterrupt:  # before the first suite began
+        print("interrupted before any evaluation ran; nothing written")
+        raise SystemExit(interrupted_exit_status()) from None
+    if "interrupted" in report:
+        raise SystemExit(interrupted_exit_status())
 
 
 if __name__ == "__main__":

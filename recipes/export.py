@@ -12,7 +12,9 @@ student's inputs are recorded from its own deployment pipeline (a plain-MuJoCo b
 run, :mod:`parkour_torchrl.deploy.sim2sim`; needs ``MUJOCO_GL=egl`` headless), a
 teacher's from the env (its privileged inputs). Prints a table (format, status, size,
 max error) and writes ``export.json``. A format that cannot export (ONNX without its
-packages) is reported and skipped; a round trip beyond the tolerance exits with status 1.
+packages) is reported and skipped, the others still written; the exit status is 1 unless
+every format asked for gave an artifact whose round trip is within the tolerance on
+``check_steps`` steps (a policy that outputs NaN or inf fails it).
 Bad input (a missing or unreadable checkpoint, an unknown option, a value out of range)
 is one line on stderr and exit status 2.
 """
@@ -20,6 +22,7 @@ is one line on stderr and exit status 2.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -71,13 +74,19 @@ def record_inputs(policy: torch.nn.Module, steps: int, seed: int) -> list[tuple[
         course = make_box_course(config.box_height)
         model = deploy_scene(course)
         renderer = DepthRenderer(model)
+        recorded: list[tuple[torch.Tensor, ...]] = []
         try:
             with torch.no_grad():
-                record = run_trial(policy, model, course, renderer, config, seed, hidden_size=policy.hidden_size,
-                                   record_steps=steps)
+                # a trial ends early when the robot falls (or the policy outputs NaN): the next trials go on
+                for trial in range(steps):
+                    record = run_trial(policy, model, course, renderer, config, seed + trial,
+                                       hidden_size=policy.hidden_size, record_steps=steps - len(recorded))
+                    recorded.extend(record.recorded_inputs)
+                    if len(recorded) >= steps or not record.recorded_inputs:
+                        break
         finally:
             renderer.close()
-        return record.recorded_inputs
+        return recorded[:steps]
     return _teacher_inputs(policy, steps, seed)
 
 
@@ -127,8 +136,15 @@ def export(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             row.update(status="failed", reason=f"{type(error).__name__}: {str(error).splitlines()[0][:300]}")
         else:
             error = round_trip_error(policy, load_artifact(path), recorded)
-            row.update(status="ok" if error <= cfg.tolerance else "round trip beyond tolerance",
-                       size_bytes=path.stat().st_size, max_abs_error=error)
+            row.update(size_bytes=path.stat().st_size)
+            if math.isnan(error):  # JSON has no NaN: the reason says it
+                row.update(status="non-finite outputs", reason="the policy or its artifact outputs NaN or inf")
+            elif len(recorded) < cfg.check_steps:
+                row.update(status="checked on too few steps", max_abs_error=error,
+                           reason=f"{len(recorded)} of check_steps={cfg.check_steps} recorded")
+            else:
+                row.update(status="ok" if error <= cfg.tolerance else "round trip beyond tolerance",
+                           max_abs_error=error)
         rows.append(row)
     report = {**source, "kind": kind, "recorded_steps": len(recorded), "tolerance": cfg.tolerance, "artifacts": rows}
     out = run_dir / "export.json"
@@ -163,8 +179,14 @@ def check_options(argv: list[str]) -> None:
 def main(cfg: DictConfig) -> None:
     with exit_on_config_error("export"):
         report = export(cfg, HydraConfig.get().runtime.output_dir)
-    if any(row["status"] not in ("ok", "skipped") for row in report["artifacts"]):
-        raise SystemExit(1)
+    status = exit_status(report)
+    if status:
+        raise SystemExit(status)
+
+
+def exit_status(report: dict[str, Any]) -> int:
+    """0 when every format asked for gave an artifact whose round trip passed, else 1 (a skipped one, no onnx, too)."""
+    return 0 if all(row["status"] == "ok" for row in report["artifacts"]) else 1
 
 
 if __name__ == "__main__":

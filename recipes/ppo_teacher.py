@@ -73,6 +73,10 @@ from parkour_torchrl.utils.distributed import (
 )
 from parkour_torchrl.utils.imports import import_modules
 from parkour_torchrl.utils.runs import (
+    apply_changed_learning_rates,
+    check_finite_training,
+    check_resume_checkpoint,
+    claims_run_dir,
     hydra_overrides_for_rank,
     reduce_over_ranks,
     resume_on_ranks,
@@ -104,6 +108,7 @@ def make_optimizers(model: TeacherModel, algo: DictConfig) -> dict[str, torch.op
     }
 
 
+@claims_run_dir  # one run per folder: another run's folder, or one in use, is refused
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the PPO teacher described by ``cfg``; returns the per-iteration metrics and how the run ended."""
     import_modules(cfg.get("imports"))  # the user's terrain types register themselves on import
@@ -118,6 +123,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     algo = cfg.algo
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
     if checkpoint is not None:
+        check_resume_checkpoint(checkpoint, cfg.resume, cfg, "ppo_teacher", ("model.name", "model", "noise"))
         checkpoint, complete = resume_on_ranks(checkpoint, cfg.resume, run_dir, cfg.exp_name,
                                                algo.max_iterations, ctx)
         if complete:
@@ -159,6 +165,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if checkpoint is not None:
         start = restore_training_checkpoint(checkpoint, model=model, optimizers=optimizers, env=env,
                                             path=cfg.resume)
+        for line in apply_changed_learning_rates(optimizers, checkpoint, cfg, {"ppo": "algo.lr", "velocity": "algo.velocity_lr", "history": "algo.history_lr"}):
+            if ctx.is_main:
+                print(line)
     frames_per_batch = cfg.env.num_envs * algo.steps_per_env
     remaining = algo.max_iterations - start
     plain_cfg = OmegaConf.to_container(cfg, resolve=True)
@@ -202,6 +211,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             metrics["time/env_steps"] = float(frames_per_batch * ctx.world_size * (it + 1))
             metrics["env/action_delay"] = float(env.base_env.action_delay)  # as this batch was collected
             metrics = reduce_over_ranks(metrics, model, ctx, it, verify_every)
+            check_finite_training(metrics, it)  # reduced over the ranks: all stop together, before a log or a save
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",

@@ -79,6 +79,10 @@ from parkour_torchrl.utils.distributed import (
 )
 from parkour_torchrl.utils.imports import import_modules
 from parkour_torchrl.utils.runs import (
+    apply_changed_learning_rates,
+    check_finite_training,
+    check_resume_checkpoint,
+    claims_run_dir,
     hydra_overrides_for_rank,
     reduce_over_ranks,
     resume_on_ranks,
@@ -98,6 +102,7 @@ def teacher_of_student_checkpoint(checkpoint: dict[str, Any], path: str | Path) 
     return teacher
 
 
+@claims_run_dir  # one run per folder: another run's folder, or one in use, is refused
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the DAgger student described by ``cfg``; returns the per-iteration metrics and how the run ended."""
     import_modules(cfg.get("imports"))  # the user's terrain types register themselves on import
@@ -114,6 +119,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if checkpoint is not None:
         if checkpoint.get("model_config", {}).get("kind") != "student":
             raise CheckpointError(f"{cfg.resume} is not a student checkpoint of recipes/student.py")
+        check_resume_checkpoint(checkpoint, cfg.resume, cfg, "student", ("student.hidden_size", "noise", "depth_mode"))
         saved_teacher = (checkpoint.get("config") or {}).get("teacher")
         if cfg.teacher != saved_teacher:
             raise ConfigError(f"teacher={cfg.teacher} but {cfg.resume} was distilled from {saved_teacher}, which "
@@ -155,6 +161,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if checkpoint is not None:
         start = restore_training_checkpoint(checkpoint, model=student, optimizers=optimizers, env=env,
                                             path=cfg.resume)
+        for line in apply_changed_learning_rates(optimizers, checkpoint, cfg, {"dagger": "algo.lr"}):
+            if ctx.is_main:
+                print(line)
     frames_per_batch = cfg.env.num_envs * algo.steps_per_env
     remaining = algo.max_iterations - start
     plain_cfg = OmegaConf.to_container(cfg, resolve=True)
@@ -190,6 +199,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             metrics["time/train_s"] = train_s
             metrics["time/env_steps"] = float(frames_per_batch * ctx.world_size * (it + 1))
             metrics = reduce_over_ranks(metrics, student, ctx, it, verify_every)
+            check_finite_training(metrics, it)  # reduced over the ranks: all stop together, before a log or a save
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(action=f"{metrics['train/loss_action']:.4f}", yaw=f"{metrics['train/loss_yaw']:.4f}",

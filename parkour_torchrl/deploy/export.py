@@ -33,7 +33,9 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import warnings
+import zipfile
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -306,6 +308,10 @@ def load_artifact(path: str | Path) -> DeployArtifact:
     if fmt is None:
         raise ConfigError(f"artifact={path}: the suffix must be one of {tuple(by_suffix)} "
                           f"({', '.join(EXPORT_FORMATS)}), got {path.suffix!r}")
+    training = _training_checkpoint_kind(path)
+    if training is not None:
+        raise ConfigError(f"artifact={path} is a training checkpoint ({training}), not an exported artifact: "
+                          f"export it first with `python recipes/export.py checkpoint={path}`")
     try:
         if fmt == "torchscript":
             extra = {METADATA_FILE: ""}
@@ -318,11 +324,28 @@ def load_artifact(path: str | Path) -> DeployArtifact:
         else:
             text, run = _load_onnx(path)
         metadata = json.loads(text)
-    except (RuntimeError, ValueError, OSError, KeyError) as error:
-        raise ConfigError(f"artifact={path} is not a policy artifact of parkour_torchrl.deploy ({error})") from None
+    except (RuntimeError, ValueError, OSError, KeyError, zipfile.BadZipFile, EOFError) as error:
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ConfigError(f"artifact={path} cannot be read as a {fmt} artifact of parkour_torchrl.deploy "
+                          f"({path.stat().st_size} bytes; truncated or another kind of file): {reason}") from None
     if not isinstance(metadata, dict) or metadata.get("format_version") != METADATA_VERSION:
         raise ConfigError(f"artifact={path} carries no parkour_torchrl deploy metadata of version {METADATA_VERSION}")
     return DeployArtifact(path, fmt, metadata, run)
+
+
+def _training_checkpoint_kind(path: Path) -> str | None:
+    """``recipes/<x>.py``'s name for a training checkpoint at ``path`` (a pickled dict in a zip, no TorchScript), else None."""
+    if not zipfile.is_zipfile(path):
+        return None
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return None
+    if any(n.endswith("/constants.pkl") for n in names) or not any(n.endswith("/data.pkl") for n in names) \
+            or any(n.endswith(".json") or "/extra/" in n or "/serialized_exported_program" in n for n in names):
+        return None
+    return "recipes/ppo_teacher.py or recipes/student.py"
 
 
 def _load_onnx(path: Path):
@@ -345,7 +368,8 @@ def round_trip_error(reference: nn.Module, artifact: DeployArtifact,
                      recorded_inputs: Iterable[Sequence[torch.Tensor]]) -> float:
     """The largest absolute difference between ``artifact``'s outputs and the eager ``reference``'s.
 
-    Over every output tensor of every input tuple of ``recorded_inputs``.
+    Over every output tensor of every input tuple of ``recorded_inputs``; NaN when any
+    output of either is NaN or infinite (a policy that outputs NaN passes no check).
 
     Examples:
         >>> from parkour_torchrl.modules.teacher import TeacherModel
@@ -361,5 +385,8 @@ def round_trip_error(reference: nn.Module, artifact: DeployArtifact,
             expected = reference(*inputs)
             actual = artifact(*inputs)
             for e, a in zip(expected, actual, strict=True):
+                # max() would skip a NaN (max(0.0, nan) is 0.0): a NaN output, on either side, is no round trip
+                if not (torch.isfinite(e).all() and torch.isfinite(a).all()):
+                    return math.nan
                 worst = max(worst, float((e - a.to(e.dtype)).abs().max()))
     return worst

@@ -22,8 +22,9 @@ in-env evaluation of the checkpoint the artifact came from (eager policy, the en
 ray-cast camera, identical settings), so that the two can be compared: a large gap
 means the simulation and the deployment code disagree somewhere.
 
-Bad input (an unknown option, a value out of range, a missing artifact) is one line
-on stderr and exit status 2.
+Bad input (an unknown option, a value out of range, a missing artifact, a ``checkpoint=``
+whose student is not the artifact's policy, an ``out=`` that cannot be written, both
+checked before the run) is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -636,6 +637,44 @@ def paired_summary(env: Mapping[str, Any], sim: Mapping[str, Any]) -> str:
             f"|forward distance difference| median {distance_gap[len(pairs) // 2]:.2f} m, max {distance_gap[-1]:.2f} m")
 
 
+def _writable_out(value: str) -> Path:
+    out = Path(value)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"out={value}: its folder cannot be made ({error.strerror or error})") from None
+    if out.is_dir() or not os.access(out.parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise ConfigError(f"out={value} cannot be written (a folder, or no write permission); pick another file")
+    return out
+
+
+def check_artifact_source(artifact: Any, student: torch.nn.Module, checkpoint: str | Path,
+                          tolerance: float = 1e-3) -> None:
+    """Refuses a ``checkpoint=`` whose student is not the policy ``artifact`` was exported from.
+
+    The artifact and the checkpoint's eager student must give the same outputs (within
+    ``tolerance``, the export's round-trip check) on the same inputs: another run, another
+    iteration or another actor would make the paired comparison one of two different policies.
+
+    Raises:
+        ConfigError: naming the checkpoint, the artifact and the source its metadata names.
+    """
+    from parkour_torchrl.deploy.export import round_trip_error
+    from parkour_torchrl.deploy.policy import StudentDeployPolicy
+
+    eager = StudentDeployPolicy(student.deploy()).eval()
+    try:
+        error = round_trip_error(eager, artifact, [eager.example_inputs(2)])
+        why = f"their outputs differ by {error:.3g} on the same inputs"
+    except (RuntimeError, ValueError) as failure:  # another GRU size or input layout
+        error, why = math.inf, f"its inputs do not fit the artifact's ({str(failure).splitlines()[0][:120]})"
+    if not error <= tolerance:
+        meta = artifact.metadata
+        source = f"{meta.get('checkpoint', '?')} (actor {meta.get('actor', '?')}, iteration {meta.get('iteration', '?')})"
+        raise ConfigError(f"checkpoint={checkpoint} is not the policy artifact={artifact.path} was exported from "
+                          f"({why}); its metadata names {source}: pass that checkpoint, or none")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (the module docstring); returns the exit status."""
     from parkour_torchrl.deploy.export import load_artifact
@@ -648,6 +687,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if artifact.kind != "student":
             raise ConfigError(f"artifact={files['artifact']} is a {artifact.kind} artifact; sim2sim runs a student "
                               "(a robot has none of the teacher's privileged inputs)")
+        out = _writable_out(files["out"]) if files["out"] else None  # before the run, not after it
         student = None
         if files["checkpoint"]:
             from parkour_torchrl.modules.student import StudentModel
@@ -655,6 +695,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not Path(files["checkpoint"]).is_file():
                 raise ConfigError(f"checkpoint={files['checkpoint']}: no such file")
             student = StudentModel.from_checkpoint(files["checkpoint"])
+            check_artifact_source(artifact, student, files["checkpoint"])  # else the pairing compares two policies
         hidden = int(artifact.metadata["inputs"][3]["shape"][-1])
         columns: dict[str, dict[str, Any]] = {}
         starts = None
@@ -668,9 +709,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(report_table(columns))
     if student is not None:
         print("\n" + paired_summary(columns["in-env (eager)"], columns[f"sim2sim ({artifact.format})"]))
-    if files["out"]:
-        out = Path(files["out"])
-        out.parent.mkdir(parents=True, exist_ok=True)
+    if out is not None:
         out.write_text(json.dumps({"artifact": str(artifact.path), "config": dataclasses.asdict(config),
                                    "results": columns}, indent=2))
         print(f"\nwrote {out}")

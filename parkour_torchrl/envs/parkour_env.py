@@ -829,7 +829,8 @@ class ParkourEnv(EnvBase):
             self.depth_camera.generator.manual_seed(seed + 2)
         if self._global_step == 0:
             # Not stepped yet: the initial levels, drawn at construction from the constructor's
-            # seed (the OS's for seed=None), are drawn again from this one, so that
-            # everything that follows repeats as after ParkourEnv(seed=seed) on the same terrain.
-            rows, cols = self.curriculum.initial_levels(self.num_envs, self._generator)
+            # seed (the OS's for seed=None), are drawn again from this one, as the constructor
+            # draws them (its first draw of a generator so seeded): the same levels as
+            # ParkourEnv(seed=seed), and the env's generator left as set_seed always left it.
+            rows, cols = self.curriculum.initial_levels(self.num_envs, torch.Generator().manual_seed(seed))
             self._rows, self._cols = rows.long(), cols.long()

@@ -461,12 +461,14 @@ def autocorrelation(series: torch.Tensor, max_lag: int, valid: torch.Tensor | No
 def _first_peak(acf: torch.Tensor, min_lag: int, ratio: float = 0.8) -> tuple[int | None, float]:
     # The shortest lag whose local maximum reaches `ratio` of the highest one at or beyond
     # min_lag: a periodic signal peaks at every multiple of its period, nearly as high.
+    # No peak above zero (a barely trained gate: all local maxima negative, or NaN for a
+    # constant one) is no period: the ratio rule would then pick nothing.
     peaks = [(lag, float(acf[lag])) for lag in range(max(min_lag, 1), acf.shape[0] - 1)
-             if acf[lag] >= acf[lag - 1] and acf[lag] >= acf[lag + 1]]
+             if acf[lag] >= acf[lag - 1] and acf[lag] >= acf[lag + 1] and float(acf[lag]) > 0]
     if not peaks:
         return None, float("nan")
     highest = max(value for _, value in peaks)
-    return next((lag, value) for lag, value in peaks if value >= ratio * highest)
+    return next(((lag, value) for lag, value in peaks if value >= ratio * highest), (None, float("nan")))
 
 
 def gate_periodicity(
@@ -875,7 +877,10 @@ def periodicity_markdown(periodicity: Mapping[str, Any]) -> str:
              "| expert | gate autocorrelation at the gait period | own peak lag (steps) | own peak |",
              "|---:|---:|---:|---:|"]
     for i, (a, lag, peak) in enumerate(zip(p["acf_at_gait_period"], p["peak_lag_steps"], p["peak_acf"])):
-        lines.append(f"| {i} | {a:.2f} | {'-' if lag is None else lag} | {peak:.2f} |")
+        lines.append(f"| {i} | {a:.2f} | {'-' if lag is None else lag} | {'-' if lag is None else f'{peak:.2f}'} |")
+    if all(lag is None for lag in p["peak_lag_steps"]):
+        lines += ["", "no periodic gate: no expert's gate autocorrelation peaks above zero between "
+                  "the searched periods"]
     return "\n".join(lines)
 
 

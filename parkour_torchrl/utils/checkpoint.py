@@ -3,7 +3,14 @@
 A training checkpoint is a plain dict saved with :func:`torch.save`. The writer
 goes through a temporary file in the same directory and :func:`os.replace`, so a
 crash mid-write never leaves a truncated ``last.pt`` behind (torch has no atomic
-save of its own); the next save removes what such a crash left.
+save of its own); the next save removes what such a crash left (a temporary of a
+process that is gone: another live run's is left alone). SIGINT and SIGTERM wait
+until the save is done (:func:`~parkour_torchrl.utils.signals.signals_deferred`).
+
+Every tensor of a checkpoint is stored with its CRC-32 (``"checksums"``), which
+:func:`load_checkpoint` checks: a file changed after it was written (a few bytes
+overwritten inside a tensor load without any error from torch) is refused, naming
+the first tensor that differs.
 
 The env state a checkpoint holds (curriculum, noise generators) is found through
 ``TransformedEnv`` layers down to the base env; a ``SerialEnv`` or ``ParallelEnv``
@@ -16,13 +23,17 @@ random and env state under ``"ranks"`` (:func:`rank_state`), which
 
 from __future__ import annotations
 
+import errno
 import os
 import pickle
 import random
 import re
 import secrets
+import shutil
 import zipfile
-from collections.abc import Mapping, Sequence
+import zlib
+import contextlib
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +43,8 @@ from torchrl.envs import EnvBase, ParallelEnv, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 
 from parkour_torchrl._parallel import worker_env_strings
-from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError
+from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError, CheckpointWriteError
+from parkour_torchrl.utils.signals import signals_deferred
 
 CHECKPOINT_FORMAT_VERSION: int = 1
 
@@ -47,6 +59,10 @@ def save_checkpoint(payload: Mapping[str, Any], path: str | os.PathLike) -> Path
     Returns:
         The destination path.
 
+    Raises:
+        CheckpointWriteError: (an ``OSError``) the file cannot be written, saying why (the
+            disk is full, permission denied); the previous file at ``path`` is left as it was.
+
     Examples:
         >>> import tempfile, torch
         >>> d = tempfile.mkdtemp()
@@ -55,31 +71,126 @@ def save_checkpoint(payload: Mapping[str, Any], path: str | os.PathLike) -> Path
         3
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _remove_stale_temporaries(path)
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
-    try:
-        # os.open with 0o666 lets the user's umask decide the mode, as for any other
-        # file the run writes (tempfile.mkstemp would force 0600).
-        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), "wb") as f:
-            torch.save(dict(payload), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    payload = {key: value for key, value in payload.items() if key != CHECKSUMS_KEY}
+    payload[CHECKSUMS_KEY] = tensor_checksums(payload)
+    with signals_deferred():  # an interrupt inside torch.save leaves its zip writer broken
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise _write_error(path, error) from None
+        _remove_stale_temporaries(path)
+        # the pid names the writer: the next save removes only temporaries of processes that are gone
+        tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(6)}.tmp"
+        try:
+            # os.open with 0o666 lets the user's umask decide the mode, as for any other
+            # file the run writes (tempfile.mkstemp would force 0600).
+            with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), "wb") as f:
+                torch.save(payload, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException as error:
+            full = isinstance(error, (OSError, RuntimeError)) and _disk_full(path, error)
+            if os.path.exists(tmp):
+                os.remove(tmp)
+            if full or isinstance(error, OSError):
+                raise _write_error(path, error, disk_full=full) from None
+            raise
     return path
 
 
+def _disk_full(path: Path, error: BaseException) -> bool:
+    # torch's zip writer reports a failed write as a RuntimeError without the errno; the
+    # free space, read before the temporary is removed, tells.
+    if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
+        return True
+    try:
+        return shutil.disk_usage(path.parent).free < 1 << 20
+    except OSError:
+        return False
+
+
+def _write_error(path: Path, error: BaseException, disk_full: bool = False) -> CheckpointWriteError:
+    if disk_full:
+        why = "the disk is full"
+        with contextlib.suppress(OSError):
+            why += f" ({shutil.disk_usage(path.parent).free / 2**20:.1f} MiB free on its file system)"
+    else:
+        why = getattr(error, "strerror", None) or str(error).splitlines()[0]
+    return CheckpointWriteError(f"cannot write checkpoint {path}: {why}")
+
+
 def _remove_stale_temporaries(path: Path) -> None:
-    # What a save killed between open and replace left (SIGKILL runs no cleanup).
+    # What a save killed between open and replace left (SIGKILL runs no cleanup); the
+    # temporary of another process still writing is its own.
     for stale in path.parent.glob(f".{path.name}.*.tmp"):
+        pid = stale.name[len(path.name) + 2:].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and _process_alive(int(pid)):
+            continue
         try:
             stale.unlink()
         except FileNotFoundError:
             pass
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except PermissionError:  # alive, another user's
+        return True
+    except (OSError, OverflowError):  # no such process (or not a pid: an older temporary's random name)
+        return False
+    return True
+
+
+#: The checkpoint entry that holds every other entry's tensors' CRC-32.
+CHECKSUMS_KEY = "checksums"
+
+
+def _tensors(value: Any, prefix: str = "") -> Iterator[tuple[str, torch.Tensor]]:
+    if isinstance(value, torch.Tensor):
+        yield prefix, value
+    elif isinstance(value, Mapping):
+        for key, item in value.items():
+            yield from _tensors(item, f"{prefix}/{key}" if prefix else str(key))
+    elif isinstance(value, (list, tuple)):
+        for index, item in enumerate(value):
+            yield from _tensors(item, f"{prefix}/{index}")
+
+
+def tensor_checksums(payload: Mapping[str, Any]) -> dict[str, int]:
+    """The CRC-32 of every tensor in ``payload`` (nested dicts and lists), by its path (``model/actor.0.weight``).
+
+    Examples:
+        >>> import torch
+        >>> tensor_checksums({"model": {"w": torch.zeros(2)}, "iteration": 3})
+        {'model/w': 1696784233}
+    """
+    sums = {}
+    for name, tensor in _tensors({k: v for k, v in payload.items() if k != CHECKSUMS_KEY}):
+        if tensor.layout != torch.strided or tensor.is_quantized:
+            continue
+        data = tensor.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy()
+        sums[name] = zlib.crc32(data)
+    return sums
+
+
+def verify_checksums(payload: Mapping[str, Any], path: Any = None) -> None:
+    """Raises if a tensor of ``payload`` differs from the one :func:`save_checkpoint` wrote (a file without
+    ``"checksums"``, written before they were, passes).
+
+    Raises:
+        CheckpointError: naming the first tensor whose CRC-32 differs, or that is missing.
+    """
+    saved = payload.get(CHECKSUMS_KEY)
+    if not isinstance(saved, Mapping):
+        return
+    found = tensor_checksums(payload)
+    for name, crc in saved.items():
+        if found.get(name) != crc:
+            what = "is missing" if name not in found else "fails its checksum"
+            raise CheckpointError(f"checkpoint {path} is corrupt: tensor {name} {what} (the file changed after "
+                                  "it was written); use another checkpoint of the run (checkpoints/iter_<n>.pt)")
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
@@ -91,8 +202,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
 
     Raises:
         CheckpointNotFoundError: (a ``FileNotFoundError``) naming the missing path.
-        CheckpointError: (a ``ValueError``) naming a file that is truncated, corrupt or
-            not a checkpoint dict.
+        CheckpointError: (a ``ValueError``) naming a file that is truncated, corrupt (a
+            tensor fails its checksum) or not a checkpoint dict.
 
     Examples:
         >>> load_checkpoint("/nonexistent/last.pt")
@@ -114,6 +225,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         ) from err
     if not isinstance(payload, dict):
         raise CheckpointError(f"checkpoint {path} holds a {type(payload).__name__}, not a checkpoint dict")
+    verify_checksums(payload, path)
     return payload
 
 
@@ -371,7 +483,8 @@ def weights_only(checkpoint: Mapping[str, Any]) -> dict[str, Any]:
     """The part of a training checkpoint that evaluation, distillation and export read.
 
     Keeps the model's state dict (as float32 on the CPU), its rebuild config, the run's
-    config and the iteration; drops the optimizers, random state and curriculum (about
+    config and the iteration, and a student's stored teacher (``extra``: what
+    ``recipes/evaluate.py`` compares it with); drops the optimizers, random state and curriculum (about
     two thirds of a teacher checkpoint), so a trained teacher can travel in a repository.
     Such a file loads with :func:`load_checkpoint` and serves ``recipes/evaluate.py``;
     it cannot resume training.
@@ -386,11 +499,18 @@ def weights_only(checkpoint: Mapping[str, Any]) -> dict[str, Any]:
     missing = [key for key in ("model", "model_config") if key not in checkpoint]
     if missing:
         raise CheckpointError(f"not a model checkpoint: it lacks {missing}")
-    model = {name: value.detach().to("cpu", torch.float32) if value.is_floating_point() else value.detach().cpu()
-             for name, value in checkpoint["model"].items()}
-    return {"format_version": checkpoint.get("format_version", CHECKPOINT_FORMAT_VERSION),
-            "iteration": checkpoint.get("iteration"), "model": model,
+
+    def cpu32(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {name: value.detach().to("cpu", torch.float32) if value.is_floating_point() else value.detach().cpu()
+                for name, value in state.items()}
+
+    copy = {"format_version": checkpoint.get("format_version", CHECKPOINT_FORMAT_VERSION),
+            "iteration": checkpoint.get("iteration"), "model": cpu32(checkpoint["model"]),
             "model_config": dict(checkpoint["model_config"]), "config": checkpoint.get("config"), "weights_only": True}
+    extra = checkpoint.get("extra") or {}
+    if "teacher_model" in extra:  # a student's teacher: what evaluation compares it with, and export's policy=teacher
+        copy["extra"] = {"teacher_config": dict(extra["teacher_config"]), "teacher_model": cpu32(extra["teacher_model"])}
+    return copy
 
 
 def restore_training_checkpoint(

@@ -27,6 +27,7 @@ __all__ = [
     "check_positive",
     "check_ppo_teacher_config",
     "check_student_config",
+    "check_camera_fits_depth_pipeline",
     "config_for_resume",
     "finite_number",
     "non_negative_int",
@@ -353,6 +354,35 @@ def check_student_config(cfg: Mapping[str, Any]) -> None:
     camera = _lookup(cfg, "env.depth_camera")
     if camera is not _MISSING and camera in (None, False):
         raise ConfigError(f"env.depth_camera must be true or a camera config (the student sees depth), got {camera!r}")
+    if isinstance(camera, Mapping):
+        check_camera_fits_depth_pipeline(camera)
+
+
+def check_camera_fits_depth_pipeline(camera: Mapping[str, Any], name: str = "env.depth_camera") -> None:
+    """Refuses a camera image smaller than the depth pipeline needs: its crop, then a resize that only downsamples.
+
+    Raises:
+        ConfigError: naming the camera's size and the least one that fits.
+
+    Examples:
+        >>> check_camera_fits_depth_pipeline({"height": 60, "width": 80})
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: env.depth_camera {height: 60, width: 80} is too small for the depth pipeline: it crops 16 rows and 25 columns, then downsamples to 58 x 87, so it needs height >= 74 and width >= 112
+    """
+    from parkour_torchrl.sensors.depth_camera import DepthCameraConfig
+    from parkour_torchrl.transforms.depth import DepthPipelineConfig
+
+    depth = DepthPipelineConfig()
+    left, right, top, bottom = depth.crop
+    need_h, need_w = top + bottom + depth.out_height, left + right + depth.out_width
+    height, width = camera.get("height", DepthCameraConfig.height), camera.get("width", DepthCameraConfig.width)
+    if not (isinstance(height, int) and isinstance(width, int)):
+        return  # the camera's own check names a non-integer size
+    if height < need_h or width < need_w:
+        raise ConfigError(f"{name} {{height: {height}, width: {width}}} is too small for the depth pipeline: it crops "
+                          f"{top + bottom} rows and {left + right} columns, then downsamples to {depth.out_height} x "
+                          f"{depth.out_width}, so it needs height >= {need_h} and width >= {need_w}")
 
 
 def run_dir_of_checkpoint(checkpoint: str | Path | None) -> Path | None:

@@ -11,9 +11,17 @@ same in each:
   CSV so that it continues without gaps or duplicated rows.
 * :func:`exit_on_config_error`: a :class:`~parkour_torchrl.errors.ConfigError` becomes
   one line on stderr and exit status 2; other exceptions keep their traceback.
-* the loop's bookkeeping: :func:`resume_is_complete`, :func:`save_iteration_checkpoint`,
+* before a run: :func:`claims_run_dir` (one run per folder,
+  :mod:`~parkour_torchrl.utils.run_folder`) and :func:`check_resume_checkpoint` (a resume
+  that cannot continue as configured, in one line naming the setting); after the restore,
+  :func:`apply_changed_learning_rates` (a learning rate the command line changed reaches
+  its optimizer).
+* the loop's bookkeeping: :func:`resume_is_complete`, :func:`check_finite_training` (a
+  non-finite loss or gradient stops the run before its weights are saved),
+  :func:`save_iteration_checkpoint` (never non-finite weights),
   :func:`time_budget_spent` (``algo.max_minutes``), :func:`stop_report` (the line that
-  says how to continue a stopped run) and :func:`run_recipe` (a recipe's Hydra main).
+  says what ``last.pt`` holds and how to continue a stopped run) and :func:`run_recipe`
+  (a recipe's Hydra main; SIGTERM stops it as Ctrl-C does, :mod:`~parkour_torchrl.utils.signals`).
 * under ``torchrun`` (alone, these do what one process needs): :func:`resume_on_ranks`
   (each rank's share of a checkpoint, the run folder prepared once),
   :func:`reduce_over_ranks` (the logged figures of every rank's envs) and
@@ -27,6 +35,7 @@ same in each:
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import time
@@ -34,7 +43,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.errors import CheckpointError, ConfigError, NonFiniteTrainingError, RunStoppedError
 from parkour_torchrl.utils.checkpoint import (
     checkpoint_for_rank,
     load_checkpoint,
@@ -42,7 +51,7 @@ from parkour_torchrl.utils.checkpoint import (
     rank_state,
     save_checkpoint,
 )
-from parkour_torchrl.utils.config import config_for_resume, run_dir_of_checkpoint
+from parkour_torchrl.utils.config import _MISSING, _lookup, config_for_resume, run_dir_of_checkpoint
 from parkour_torchrl.utils.distributed import (
     DistributedContext,
     DistributedError,
@@ -52,8 +61,15 @@ from parkour_torchrl.utils.distributed import (
     reduce_metrics,
 )
 from parkour_torchrl.utils.loggers import csv_scalars_dir, keep_scalars_through
+from parkour_torchrl.utils.run_folder import claim_run_dir, claimed_run_dir, release_run_dir, unique_run_dir
+from parkour_torchrl.utils.signals import interrupted_exit_status, stop_on_signals
 
 __all__ = [
+    "apply_changed_learning_rates",
+    "check_finite_training",
+    "check_resume_checkpoint",
+    "claimed_run_dir",
+    "claims_run_dir",
     "exit_on_config_error",
     "hydra_groups",
     "hydra_overrides_for_rank",
@@ -86,11 +102,16 @@ def register_resolvers() -> None:
     """Registers ``${resume_run_dir:<resume>,<default>}`` and ``${resume_output_subdir:<resume>,<time>}`` with OmegaConf.
 
     ``resume_run_dir`` is the run folder of the checkpoint being resumed (the folder
-    above its ``checkpoints/``) or ``<default>`` for a new run, so a resumed run keeps
-    writing its CSV, W&B files, plot and checkpoints where it started.
+    above its ``checkpoints/``) or, for a new run, ``<default>`` made unique
+    (:func:`~parkour_torchrl.utils.run_folder.unique_run_dir`: ``<default>_2`` when a
+    launch in the same second took it), so a resumed run keeps writing its CSV, W&B
+    files, plot and checkpoints where it started and a new one never lands in another's.
     ``resume_output_subdir`` puts Hydra's record of a resumed launch (config,
-    overrides) in ``.hydra/resume_<time>`` instead of over the original ``.hydra``.
-    Calling it again is harmless.
+    overrides) in ``.hydra/resume_<time>`` instead of over the original ``.hydra``; in a
+    Hydra job it first claims the run folder
+    (:func:`~parkour_torchrl.utils.run_folder.claim_run_dir`), before Hydra writes its
+    record there: a folder that holds another run, or that a running job holds, is
+    refused in one line (exit status 2). Calling it again is harmless.
 
     Examples:
         >>> from omegaconf import OmegaConf
@@ -103,14 +124,34 @@ def register_resolvers() -> None:
 
     def run_dir(resume: Any, default: str) -> str:
         found = run_dir_of_checkpoint(resume)
-        return str(found) if found is not None else default
+        return str(found) if found is not None else unique_run_dir(default)
 
     def output_subdir(resume: Any, time: str) -> str:
+        _claim_hydra_run_dir(resume)
         return f".hydra/resume_{time}" if resume else ".hydra"
 
     for name, fn in (("resume_run_dir", run_dir), ("resume_output_subdir", output_subdir)):
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)
+
+
+def _claim_hydra_run_dir(resume: Any) -> None:
+    # Hydra resolves hydra.output_subdir after it made the run folder and before it writes
+    # its record there: the last moment to refuse a folder without touching what it holds.
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    if not HydraConfig.initialized():
+        return
+    hydra_cfg = HydraConfig.get()
+    output_dir = OmegaConf.select(hydra_cfg, "runtime.output_dir", default=None, throw_on_missing=False)
+    if not output_dir:  # resolved before Hydra set the job's folder (e.g. --cfg hydra): nothing to claim yet
+        return
+    try:
+        claim_run_dir(output_dir, resume or None)
+    except ConfigError as error:
+        print(f"{hydra_cfg.job.name}: error: {error}", file=sys.stderr)
+        raise SystemExit(CONFIG_ERROR_EXIT) from None
 
 
 def resume_config(cfg: Any, overrides: Sequence[str], groups: Sequence[str] = ()) -> Any:
@@ -224,11 +265,175 @@ def resume_is_complete(checkpoint: Mapping[str, Any], resume: str | os.PathLike,
     return True
 
 
+#: checkpoint folder -> the iteration its last.pt holds, as this process saved it (for :func:`stop_report`);
+#: None for the folder of a run (:func:`claims_run_dir`) that saved nothing yet.
+_LAST_SAVED: dict[Path, int | None] = {}
+
+
+def _first_non_finite(state: Mapping[str, Any]) -> str | None:
+    import torch
+
+    names = [name for name, value in state.items() if isinstance(value, torch.Tensor) and value.is_floating_point()]
+    if not names:
+        return None
+    # one flag per tensor, read back once (a read per tensor would wait for the GPU each time)
+    finite = torch.stack([torch.isfinite(state[name]).all().cpu() for name in names])
+    return None if bool(finite.all()) else names[int((~finite).nonzero()[0])]
+
+
 def save_iteration_checkpoint(payload: Mapping[str, Any], checkpoint_dir: Path, iteration: int, every: int) -> None:
-    """``last.pt`` after every iteration, and ``iter_<n>.pt`` every ``every`` iterations (both atomic)."""
+    """``last.pt`` after every iteration, and ``iter_<n>.pt`` every ``every`` iterations (both atomic).
+
+    Raises:
+        NonFiniteTrainingError: the model's weights hold a NaN or an infinity; nothing is
+            written, so ``last.pt`` keeps the last finite iteration.
+    """
+    bad = _first_non_finite(payload.get("model") or {})
+    if bad is not None:
+        raise NonFiniteTrainingError(
+            f"training stopped at iteration {iteration}: weight {bad} is NaN or infinite, not saved "
+            f"({checkpoint_dir / 'last.pt'} keeps the last finite iteration)")
     save_checkpoint(payload, checkpoint_dir / "last.pt")
+    _LAST_SAVED[Path(checkpoint_dir).resolve()] = int(iteration)
     if (iteration + 1) % every == 0:
         save_checkpoint(payload, checkpoint_dir / f"iter_{iteration + 1:06d}.pt")
+
+
+def claims_run_dir(train: Callable[[Any, Any], Any]) -> Callable[[Any, Any], Any]:
+    """Decorates a recipe's ``train(cfg, run_dir)``: the run folder is claimed for the run
+    (:func:`~parkour_torchrl.utils.run_folder.claimed_run_dir`: a folder holding another run, or in
+    use, is refused; bad input leaves nothing of the launch there) and released when it ends."""
+    import functools
+
+    @functools.wraps(train)
+    def wrapper(cfg: Any, run_dir: Any) -> Any:
+        with claimed_run_dir(run_dir, cfg.get("resume")):
+            _LAST_SAVED[(Path(run_dir) / "checkpoints").resolve()] = None  # nothing saved by this run yet
+            return train(cfg, run_dir)
+
+    return wrapper
+
+
+def check_finite_training(metrics: Mapping[str, Any], iteration: int) -> None:
+    """Stops a run whose iteration trained on a non-finite loss or gradient (any ``train/*`` figure NaN or infinite).
+
+    Called on the iteration's figures before they are logged or the iteration is saved
+    (under ``torchrun``, on the figures reduced over the ranks, so that every rank stops
+    together): the weights that step produced are never written over the last good
+    checkpoint.
+
+    Raises:
+        NonFiniteTrainingError: naming the first non-finite figure.
+
+    Examples:
+        >>> check_finite_training({"train/loss_action": 0.5}, 3)
+        >>> check_finite_training({"train/loss_action": float("nan"), "train/grad_norm": float("inf")}, 3)
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.NonFiniteTrainingError: training stopped at iteration 3: train/loss_action is nan (and 1 more train/ figure non-finite); the iteration is not saved, last.pt keeps iteration 2; a NaN input or a learning rate too high (algo.lr) are the usual causes
+    """
+    bad = [key for key, value in metrics.items()
+           if key.startswith("train/") and isinstance(value, (int, float)) and not math.isfinite(value)]
+    if not bad:
+        return
+    more = f" (and {len(bad) - 1} more train/ figure{'s' if len(bad) > 2 else ''} non-finite)" if len(bad) > 1 else ""
+    kept = f"last.pt keeps iteration {iteration - 1}" if iteration > 0 else "no checkpoint was written"
+    raise NonFiniteTrainingError(
+        f"training stopped at iteration {iteration}: {bad[0]} is {metrics[bad[0]]}{more}; the iteration is not "
+        f"saved, {kept}; a NaN input or a learning rate too high (algo.lr) are the usual causes")
+
+
+def check_resume_checkpoint(checkpoint: Mapping[str, Any], resume: str | os.PathLike, cfg: Mapping[str, Any],
+                            recipe: str, kept: Sequence[str]) -> None:
+    """Refuses, in one line, a ``resume`` checkpoint that this recipe cannot continue as configured.
+
+    Before anything is built: a weights-only copy (no optimizer or random state), a
+    checkpoint of the other recipe (its ``model_config`` kind), and a setting of ``kept``
+    (dotted; a section compares leaf by leaf) that the command line changed although the
+    checkpoint's networks, noise generators or curriculum depend on it.
+
+    Args:
+        checkpoint: the loaded checkpoint.
+        resume: its path (named in the message).
+        cfg: the run's configuration (the checkpoint's, with the command line's overrides).
+        recipe: ``"ppo_teacher"`` or ``"student"``.
+        kept: the settings a resume cannot change.
+
+    Raises:
+        ConfigError: naming the setting and both values, or what the file is.
+
+    Examples:
+        >>> saved = {"config": {"student": {"hidden_size": 512}}, "model_config": {"kind": "student"}}
+        >>> check_resume_checkpoint(saved, "last.pt", {"student": {"hidden_size": 256}}, "student", ["student.hidden_size"])
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: last.pt was trained with student.hidden_size=512, not student.hidden_size=256: a resumed run keeps it (drop the override, or start a new run)
+    """
+    if checkpoint.get("weights_only"):
+        raise CheckpointError(f"resume={resume} is a weights-only copy (scripts/weights_only.py): it has no "
+                              "optimizer or random state to continue from; resume from the run's "
+                              "checkpoints/last.pt")
+    kind = (checkpoint.get("model_config") or {}).get("kind", "teacher")
+    want = "student" if recipe == "student" else "teacher"
+    if kind != want:
+        raise CheckpointError(f"resume={resume} is a {kind} checkpoint; recipes/{recipe}.py continues "
+                              f"{want} runs (resume it with recipes/{'student' if kind == 'student' else 'ppo_teacher'}.py)")
+    saved = checkpoint.get("config") or {}
+    for key in kept:
+        for leaf, new, old in _differences(_lookup(cfg, key), _lookup(saved, key), key):
+            raise ConfigError(f"{resume} was trained with {leaf}={_show(old)}, not {leaf}={_show(new)}: "
+                              "a resumed run keeps it (drop the override, or start a new run)")
+
+
+def _show(value: Any) -> str:
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def _differences(new: Any, old: Any, key: str) -> Iterator[tuple[str, Any, Any]]:
+    from omegaconf import OmegaConf
+
+    if OmegaConf.is_config(new):
+        new = OmegaConf.to_container(new, resolve=True)
+    if new is _MISSING or old is _MISSING:  # a setting the checkpoint predates (or the config lost): no claim
+        return
+    if isinstance(new, Mapping) and isinstance(old, Mapping):
+        for sub in sorted(set(new) | set(old), key=str):
+            yield from _differences(new.get(sub, _MISSING), old.get(sub, _MISSING), f"{key}.{sub}")
+    elif new != old:
+        yield key, new, old
+
+
+def apply_changed_learning_rates(optimizers: Mapping[str, Any], checkpoint: Mapping[str, Any],
+                                 cfg: Mapping[str, Any], settings: Mapping[str, str]) -> list[str]:
+    """After a resume's optimizers were restored: the learning rate a command line changed, set in its optimizer.
+
+    A restored optimizer keeps the checkpoint's learning rate (the one the adaptive KL
+    rule reached, for the teacher's), which is right unless the user asked for another:
+    a setting of ``settings`` (optimizer name -> dotted setting) whose value differs from
+    the checkpoint's saved one replaces every parameter group's rate.
+
+    Returns:
+        One line per changed rate (the recipes print them).
+
+    Examples:
+        >>> import torch
+        >>> opt = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+        >>> apply_changed_learning_rates({"dagger": opt}, {"config": {"algo": {"lr": 1e-3}}},
+        ...                              {"algo": {"lr": 1e-4}}, {"dagger": "algo.lr"})
+        ['algo.lr=0.0001 (the checkpoint was trained with 0.001): optimizer dagger steps with it from now on']
+        >>> opt.param_groups[0]["lr"]
+        0.0001
+    """
+    saved = checkpoint.get("config") or {}
+    lines = []
+    for name, key in settings.items():
+        new, old = _lookup(cfg, key), _lookup(saved, key)
+        if new is _MISSING or old is _MISSING or new is None or float(new) == float(old):
+            continue
+        for group in optimizers[name].param_groups:
+            group["lr"] = float(new)
+        lines.append(f"{key}={new} (the checkpoint was trained with {old}): optimizer {name} steps with it from now on")
+    return lines
 
 
 def resume_on_ranks(checkpoint: Mapping[str, Any], resume: str | os.PathLike, run_dir: str | os.PathLike,
@@ -298,7 +503,14 @@ def stop_report(recipe: str, stopped: str, *, completed: int, this_run: int, che
         return (f"algo.max_minutes={max_minutes} reached after iteration {completed - 1} ({this_run} this run); "
                 f"{resume}")
     if stopped == "interrupted":
-        where = f"last.pt holds iteration {completed - 1}; {resume}" if completed > 0 else \
+        # What was saved, not what was trained: an interrupt between an iteration's figures
+        # and its save leaves last.pt at the iteration before.
+        key, before = Path(checkpoint_dir).resolve(), completed - this_run - 1
+        if key in _LAST_SAVED:  # a run of claims_run_dir: this process's saves are known
+            saved = _LAST_SAVED[key] if _LAST_SAVED[key] is not None else (before if before >= 0 else None)
+        else:
+            saved = completed - 1 if completed > 0 else None
+        where = f"last.pt holds iteration {saved}; {resume}" if saved is not None else \
             "no iteration completed, no checkpoint written"
         return f"interrupted: {where} (plot: {run_dir / 'learning_curves.png'})"
     return None
@@ -335,23 +547,33 @@ def hydra_overrides_for_rank(environ: Mapping[str, str] | None = None) -> list[s
 def run_recipe(program: str, train: Callable[[Any, str], Mapping[str, Any]], cfg: Any) -> None:
     """A recipe's Hydra ``main``: resume its config, train, and exit as the recipes do.
 
-    A :class:`ConfigError` is one line and exit status 2; Ctrl-C before the first iteration
-    says nothing was written, and an interrupted run exits with status 130. Under
-    ``torchrun``, a failed collective is one line and exit status 1, so that torchrun
-    names this rank and stops the others.
+    A :class:`ConfigError` is one line and exit status 2, and what the launch made in its
+    run folder goes (:func:`~parkour_torchrl.utils.run_folder.release_run_dir`). SIGTERM
+    stops a run as Ctrl-C does (:func:`~parkour_torchrl.utils.signals.stop_on_signals`);
+    a stop before the first iteration says nothing was written, and a stopped run exits
+    with status 128 + the signal (130 for Ctrl-C, 143 for SIGTERM). A run that cannot go
+    on (:class:`~parkour_torchrl.errors.RunStoppedError`: non-finite training, a
+    checkpoint that cannot be written) is one line and exit status 1. Under ``torchrun``,
+    a failed collective is one line and exit status 1, so that torchrun names this rank
+    and stops the others.
     """
     from hydra.core.hydra_config import HydraConfig
 
     hydra_cfg = HydraConfig.get()
+    run_dir = hydra_cfg.runtime.output_dir
     try:
-        with exit_on_config_error(program):
-            cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
-            result = train(cfg, hydra_cfg.runtime.output_dir)
+        with stop_on_signals(), exit_on_config_error(program):
+            try:
+                cfg = resume_config(cfg, hydra_cfg.overrides.task, hydra_groups(hydra_cfg.runtime.choices))
+                result = train(cfg, run_dir)
+            except ConfigError:
+                release_run_dir(run_dir, discard=True)  # claimed by the resolver: nothing of this launch stays
+                raise
     except KeyboardInterrupt:  # before the first iteration began: nothing to save
         print("interrupted before training started; nothing written")
-        raise SystemExit(INTERRUPTED_EXIT) from None
-    except DistributedError as error:
+        raise SystemExit(interrupted_exit_status()) from None
+    except (DistributedError, RunStoppedError) as error:
         print(f"{program}: error: {error}", file=sys.stderr)
         raise SystemExit(DISTRIBUTED_ERROR_EXIT) from None
     if result["stopped"] == "interrupted":
-        raise SystemExit(INTERRUPTED_EXIT)
+        raise SystemExit(interrupted_exit_status())

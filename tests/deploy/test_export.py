@@ -138,3 +138,25 @@ def test_bad_paths_and_formats_are_one_line_errors(student_policy, tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not an archive")
     with pytest.raises(ConfigError, match="is not a policy artifact"):
         load_artifact(tmp_path / "junk.pt")
+
+
+# --- issue 24: one line for a file that is no artifact -------------------------------
+
+
+def test_a_truncated_artifact_or_a_training_checkpoint_is_one_line(tmp_path):
+    from parkour_torchrl.deploy import TeacherDeployPolicy
+    from parkour_torchrl.utils import make_training_checkpoint, save_checkpoint
+
+    policy = TeacherDeployPolicy(TeacherModel("mlp_small").eval())
+    artifact = export_policy(policy, "torch_export", tmp_path / "teacher.pt2")
+    data = artifact.read_bytes()
+    truncated = tmp_path / "truncated.pt2"
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ConfigError, match=r"truncated\.pt2 cannot be read as a torch_export artifact .*truncated"):
+        load_artifact(truncated)
+    net = torch.nn.Linear(2, 2)
+    net.config = {"actor_name": "mlp_small", "actor_kwargs": {}}
+    ckpt = save_checkpoint(make_training_checkpoint(iteration=0, model=net, optimizers={}), tmp_path / "last.pt")
+    with pytest.raises(ConfigError, match=r"is a training checkpoint .*export it first with `python recipes/export\.py"):
+        load_artifact(ckpt)
+    assert load_artifact(export_policy(policy, "torchscript", tmp_path / "teacher.pt")).kind == "teacher"

@@ -177,3 +177,35 @@ def test_bad_command_lines_are_one_line_errors(tmp_path, capsys):
     assert "is a teacher artifact" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="reset_joint_noise"):
         parse_options(["artifact=a.pt", "reset_joint_noise=[1, 0]"])
+
+
+def _student_checkpoint(student, path):
+    from parkour_torchrl.utils import make_training_checkpoint, save_checkpoint
+
+    return save_checkpoint(make_training_checkpoint(iteration=0, model=student, optimizers={}), path)
+
+
+def test_a_checkpoint_of_another_policy_than_the_artifacts_is_refused_before_the_run(small_student, tmp_path, capsys):
+    from parkour_torchrl.deploy.export import load_artifact
+    from parkour_torchrl.deploy.sim2sim import check_artifact_source
+
+    artifact = export_policy(StudentDeployPolicy(small_student), "torchscript", tmp_path / "student.pt")
+    torch.manual_seed(1)
+    other = _student_checkpoint(StudentModel.from_teacher(TeacherModel("mlp_small")), tmp_path / "other.pt")
+    with pytest.raises(SystemExit) as exit_info:
+        main([f"artifact={artifact}", f"checkpoint={other}", "trials=1", "seconds=0.2"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"checkpoint={other} is not the policy artifact={artifact} was exported from" in err
+    own = _student_checkpoint(small_student, tmp_path / "own.pt")
+    check_artifact_source(load_artifact(artifact), StudentModel.from_checkpoint(own), own)  # its own passes
+
+
+def test_an_out_that_cannot_be_written_is_refused_before_the_run(small_student, tmp_path, capsys):
+    artifact = export_policy(StudentDeployPolicy(small_student), "torchscript", tmp_path / "student.pt")
+    (tmp_path / "a_file").write_text("")
+    for out in (tmp_path, tmp_path / "a_file" / "report.json"):
+        with pytest.raises(SystemExit) as exit_info:
+            main([f"artifact={artifact}", "trials=1", "seconds=0.2", f"out={out}"])
+        assert exit_info.value.code == 2
+        assert capsys.readouterr().err.startswith(f"sim2sim: error: out={out}")

@@ -276,3 +276,17 @@ def test_the_plots_write_pngs(tmp_path):
     ]
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+
+def test_a_gate_without_a_positive_autocorrelation_peak_is_no_periodic_gate():
+    # A barely trained MoE (2 iterations): every local maximum of a gate's autocorrelation is negative.
+    from parkour_torchrl.eval.experts import _first_peak, periodicity_markdown
+
+    lag, value = _first_peak(torch.tensor([1.0, -0.5, -0.2, -0.4, -0.3, -0.5]), 1)
+    assert lag is None and math.isnan(value)
+    t = torch.arange(200.0)
+    feet = (torch.sin(2 * torch.pi * t / 20) > 0).float()[:, None].expand(200, 4)
+    p = gate_periodicity(torch.ones(200, 1), feet, 0.02)  # a gate that never changes
+    assert p["gait_period_steps"] == 20 and p["peak_lag_steps"] == [None]
+    assert "no periodic gate" in periodicity_markdown(p)

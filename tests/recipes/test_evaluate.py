@@ -147,3 +147,22 @@ def test_video_writes_an_mp4_of_the_first_box_trial(checkpoint, tmp_path):
 def test_flags_become_overrides():
     assert evaluate_recipe._flags_as_overrides(["--video", "trials=3", "--disable_noise"]) == [
         "video=true", "trials=3", "disable_noise=true"]
+
+
+# ------------------------------------------------------------------ issue 24: what is done is written
+def test_a_video_size_the_writer_cannot_take_is_refused_before_anything_runs():
+    with pytest.raises(ConfigError, match=r"^video_size must be \[width, height\] in pixels, two integers >= 16"):
+        evaluate_recipe.check_options(_cfg("evaluate", "checkpoint=x.pt", "video_size=[1,1]"))
+
+
+def test_each_suite_is_written_as_it_finishes_and_an_interrupt_keeps_them(checkpoint, tmp_path, monkeypatch, capsys):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt  # Ctrl-C (or SIGTERM) during the second suite
+
+    monkeypatch.setattr(evaluate_recipe, "_parkour", interrupted)
+    cfg = _cfg("evaluate", f"checkpoint={checkpoint}", "suite=[locomotion,parkour]", "seconds=0.5", "num_envs=2")
+    report = evaluate_recipe.evaluate(cfg, tmp_path)
+    saved = json.loads((tmp_path / "evaluation.json").read_text())
+    assert saved["completed"] == ["locomotion"] and saved["interrupted"] == "parkour" and report["interrupted"] == "parkour"
+    assert saved["locomotion"]["results"]["policy"]["num_envs"] == 2
+    assert "interrupted during parkour:" in capsys.readouterr().out

@@ -69,3 +69,27 @@ def test_an_unknown_option_on_the_command_line_is_a_one_line_error(tmp_path):
     assert proc.returncode == 2
     message = "export: error: unknown option 'formts'; allowed: checkpoint, policy, formats, check_steps, "
     assert proc.stderr.strip().startswith(message) and len(proc.stderr.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------ issue 24: a NaN policy or a skipped format is no success
+def test_a_policy_that_outputs_nan_fails_its_round_trip():
+    from parkour_torchrl.deploy import TeacherDeployPolicy, round_trip_error
+
+    policy = TeacherDeployPolicy(TeacherModel("mlp_small").eval())
+
+    def all_nan(*inputs):
+        return [torch.full_like(out, float("nan")) for out in policy(*inputs)]
+
+    assert torch.isnan(torch.tensor(round_trip_error(policy, all_nan, [policy.example_inputs(2)])))
+
+
+def test_a_format_that_could_not_export_fails_the_run(student_checkpoint, tmp_path, monkeypatch):
+    def no_onnx(*args, **kwargs):
+        raise ImportError("No module named 'onnx'")
+
+    monkeypatch.setattr(export_recipe, "export_policy", no_onnx)
+    monkeypatch.setattr(export_recipe, "record_inputs", lambda policy, steps, seed: [policy.example_inputs(1)] * steps)
+    cfg = compose_config("export", f"checkpoint={student_checkpoint}", "formats=[onnx]", "check_steps=2")
+    report = export_recipe.export(cfg, tmp_path)
+    assert report["artifacts"][0]["status"] == "skipped"
+    assert export_recipe.exit_status(report) == 1

@@ -256,3 +256,166 @@ def test_a_custom_model_without_a_network_is_one_line_naming_the_setting(tmp_pat
     assert out.returncode == 2
     assert out.stderr.strip() == ("ppo_teacher: error: model.network must be '<module or file.py>:<name>', "
                                   "got None")
+
+
+# ------------------------------------------------------------------ issue 24: nothing lost, nothing silently wrong
+def test_a_new_run_into_a_folder_that_holds_a_run_is_refused_and_the_run_kept(tmp_path, env_double):
+    run = tmp_path / "run"
+    recipe.train(_cfg("model=mlp_small", *TINY), run)
+    with pytest.raises(ConfigError, match=r"holds a run \(checkpoints/last\.pt\): a new run needs a folder"):
+        recipe.train(_cfg("model=moe", *TINY), run)
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["model_config"]["actor_name"] == "mlp_small"
+    assert _csv_steps(run, "mlp_small") == [0, 1] and not (run / "csv" / "ppo_teacher_moe").exists()
+
+
+def test_a_folder_another_run_is_writing_is_refused(tmp_path, env_double):
+    import fcntl
+
+    run = tmp_path / "run"
+    run.mkdir()
+    other = os.open(run / ".run.lock", os.O_RDWR | os.O_CREAT)  # another process's lock on the folder
+    fcntl.flock(other, fcntl.LOCK_EX)
+    try:
+        with pytest.raises(ConfigError, match=r"is in use by another run"):
+            recipe.train(_cfg("model=mlp_small", *TINY), run)
+    finally:
+        os.close(other)
+    assert not (run / "checkpoints").exists()
+
+
+def test_non_finite_training_stops_and_keeps_the_last_finite_checkpoint(tmp_path, env_double):
+    from parkour_torchrl.errors import NonFiniteTrainingError
+
+    real_update, calls = recipe.ppo_update, []
+
+    def update_going_nan(batch, loss, *args, **kwargs):
+        calls.append(1)
+        metrics = real_update(batch, loss, *args, **kwargs)
+        if len(calls) == 2:  # a NaN input in iteration 1: the step wrote NaN into the weights
+            with torch.no_grad():
+                for p in loss.parameters():
+                    p.fill_(float("nan"))
+            metrics["loss_total"] = float("nan")
+        return metrics
+
+    monkeypatch = pytest.MonkeyPatch()
+    monkeypatch.setattr(recipe, "ppo_update", update_going_nan)
+    try:
+        with pytest.raises(NonFiniteTrainingError, match=r"iteration 1: train/loss_total is nan.*last\.pt keeps "
+                                                         r"iteration 0"):
+            recipe.train(_cfg("model=mlp_small", *TINY[:2], "algo.max_iterations=4", "logger=csv"), tmp_path)
+    finally:
+        monkeypatch.undo()
+    ckpt = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert ckpt["iteration"] == 0 and all(torch.isfinite(v).all() for v in ckpt["model"].values())
+    assert _csv_steps(tmp_path, "mlp_small") == [0]
+    assert (tmp_path / "learning_curves.png").is_file()
+
+
+def test_a_resume_applies_a_learning_rate_the_command_line_changed(tmp_path, env_double, capsys):
+    run = tmp_path / "run"
+    recipe.train(_cfg("model=mlp_small", *TINY, "algo.lr=1e-3", "algo.adaptive_kl=false"), run)
+    _resume(run, f"resume={run / 'checkpoints' / 'last.pt'}", "algo.max_iterations=3", "algo.lr=1e-4")
+    groups = load_checkpoint(run / "checkpoints" / "last.pt")["optimizers"]["ppo"]["param_groups"]
+    assert [g["lr"] for g in groups] == [1e-4] * len(groups)
+    assert "algo.lr=0.0001 (the checkpoint was trained with 0.001)" in capsys.readouterr().out
+
+
+def test_an_interrupt_before_the_save_reports_the_iteration_last_pt_holds(tmp_path, env_double, monkeypatch, capsys):
+    real_save, calls = recipe.save_on_main_rank, []
+
+    def interrupted_as_the_save_begins(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_save(*args, **kwargs)
+
+    monkeypatch.setattr(recipe, "save_on_main_rank", interrupted_as_the_save_begins)
+    result = recipe.train(_cfg("model=mlp_small", *TINY[:2], "algo.max_iterations=5", "logger=csv"), tmp_path)
+    assert result["stopped"] == "interrupted"
+    assert load_checkpoint(tmp_path / "checkpoints" / "last.pt")["iteration"] == 0
+    assert "interrupted: last.pt holds iteration 0;" in capsys.readouterr().out
+
+
+def test_sigterm_stops_a_run_as_ctrl_c_does(tmp_path, env_double, monkeypatch):
+    import signal
+
+    from parkour_torchrl.utils.signals import interrupted_exit_status, stop_on_signals
+
+    real_update, calls = recipe.ppo_update, []
+
+    def update_then_preempted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_update(*args, **kwargs)
+
+    monkeypatch.setattr(recipe, "ppo_update", update_then_preempted)
+    with stop_on_signals():  # as run_recipe runs a recipe
+        result = recipe.train(_cfg("model=mlp_small", *TINY[:2], "algo.max_iterations=5", "logger=csv"), tmp_path)
+        assert interrupted_exit_status() == 143
+    assert result["stopped"] == "interrupted"
+    assert load_checkpoint(tmp_path / "checkpoints" / "last.pt")["iteration"] in (0, 1)
+    assert (tmp_path / "learning_curves.png").is_file() and not list((tmp_path / "checkpoints").glob(".*.tmp"))
+
+
+def test_a_resume_that_cannot_continue_is_one_line_naming_the_setting(tmp_path, env_double):
+    from parkour_torchrl.errors import CheckpointError
+    from parkour_torchrl.utils import save_checkpoint, weights_only
+
+    run = tmp_path / "run"
+    recipe.train(_cfg("model=mlp_small", *TINY), run)
+    last = run / "checkpoints" / "last.pt"
+    with pytest.raises(ConfigError, match=r"was trained with noise=True, not noise=False: a resumed run keeps it"):
+        _resume(run, f"resume={last}", "algo.max_iterations=3", "noise=false")
+    copy = save_checkpoint(weights_only(load_checkpoint(last)), tmp_path / "teacher.pt")
+    with pytest.raises(CheckpointError, match=r"is a weights-only copy \(scripts/weights_only\.py\)"):
+        _resume(tmp_path / "branch", f"resume={copy}", "algo.max_iterations=3")
+    student = load_checkpoint(last)
+    student["model_config"]["kind"] = "student"
+    student = save_checkpoint(student, tmp_path / "student" / "checkpoints" / "last.pt")
+    with pytest.raises(CheckpointError, match=r"is a student checkpoint; recipes/ppo_teacher\.py continues teacher "
+                                              r"runs \(resume it with recipes/student\.py\)"):
+        _resume(tmp_path / "branch", f"resume={student}", "algo.max_iterations=3")
+    assert _csv_steps(run, "mlp_small") == [0, 1] and not (tmp_path / "branch").exists()
+
+
+def test_the_command_line_refuses_a_run_folder_and_a_resume_before_writing_anything(tmp_path):
+    from parkour_torchrl.utils import make_training_checkpoint, save_checkpoint, weights_only
+
+    net = torch.nn.Linear(2, 2)
+    net.config = {"actor_name": "mlp_small", "actor_kwargs": {}}
+    run = tmp_path / "old_run"
+    save_checkpoint(make_training_checkpoint(iteration=0, model=net, optimizers={}), run / "checkpoints" / "last.pt")
+    (run / ".hydra").mkdir()
+    (run / ".hydra" / "config.yaml").write_text("the old run's record\n")
+    out = _run_recipe("model=mlp_small", f"hydra.run.dir={run}", cwd=tmp_path)
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert out.stderr.strip() == (f"ppo_teacher: error: {run} holds a run (checkpoints/last.pt): a new run needs a "
+                                  "folder of its own (leave hydra.run.dir at its default, or name a new folder); to "
+                                  "continue that run, resume=<its checkpoints/last.pt>")
+    assert (run / ".hydra" / "config.yaml").read_text() == "the old run's record\n"
+    copy = save_checkpoint(weights_only(load_checkpoint(run / "checkpoints" / "last.pt")), tmp_path / "teacher.pt")
+    out = _run_recipe(f"resume={copy}", cwd=tmp_path)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "is a weights-only copy" in out.stderr
+    assert not (tmp_path / "outputs").exists()  # no empty run folder left
+
+
+@pytest.mark.slow
+def test_sigterm_from_the_command_line_stops_cleanly_with_exit_status_143(tmp_path):
+    import signal
+    import time
+
+    run = tmp_path / "run"
+    env = dict(os.environ, HYDRA_FULL_ERROR="0")
+    proc = subprocess.Popen([sys.executable, str(ROOT / "recipes" / "ppo_teacher.py"), "model=mlp_small", *TINY[:2],
+                             "algo.max_iterations=500", "logger=csv", f"hydra.run.dir={run}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
+    deadline = time.time() + 240
+    while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err[-2000:]
+    assert "interrupted: last.pt holds iteration" in out and "Traceback" not in err
+    assert (run / "learning_curves.png").is_file() and not list((run / "checkpoints").glob(".*.tmp"))

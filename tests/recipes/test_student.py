@@ -191,3 +191,27 @@ def test_evaluate_a_student_checkpoint_against_its_teacher_constant_depth_and_ze
     for result in results.values():
         assert result["num_envs"] == 4 and {"forward_distance", "fall_fraction"} <= result["mean"].keys()
     assert results["student"]["per_env"]["terrain_col"] == results["teacher"]["per_env"]["terrain_col"]
+
+
+# ------------------------------------------------------------------ issue 24: a resume names the setting it cannot change
+def test_a_resume_refuses_a_changed_network_or_noise_setting_in_one_line(teacher, tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=1"), run)
+    last = run / "checkpoints" / "last.pt"
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an env was built")
+
+    monkeypatch.setattr(recipe, "ParkourEnv", refuse)
+    for override, message in (("student.hidden_size=64", "student.hidden_size=32, not student.hidden_size=64"),
+                              ("noise=false", "noise=True, not noise=False"),
+                              ("depth_mode=deploy", "depth_mode='train', not depth_mode='deploy'")):
+        with pytest.raises(ConfigError, match=f"{last} was trained with {message}: a resumed run keeps it"):
+            _resume(run, f"resume={last}", "algo.max_iterations=2", override)
+
+
+def test_a_camera_too_small_for_the_depth_pipeline_is_one_line_before_any_env(teacher, tmp_path, no_env):
+    with pytest.raises(ConfigError, match=r"^env\.depth_camera \{height: 60, width: 80\} is too small for the depth "
+                                          r"pipeline: .* needs height >= 74 and width >= 112$"):
+        recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "env.depth_camera={height: 60, width: 80}"),
+                     tmp_path)

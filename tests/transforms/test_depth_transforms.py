@@ -102,7 +102,7 @@ def test_pipeline_output_shape_and_range(mode):
 def test_deploy_mode_is_deterministic_and_skips_artifacts():
     pipeline = make_depth_pipeline("deploy")
     names = [type(t).__name__ for t in pipeline]
-    assert names == ["ClipTransform", "DepthCrop", "DepthGaussianBlur", "DepthResize", "DepthNormalize"]
+    assert names == ["DepthClip", "DepthCrop", "DepthGaussianBlur", "DepthResize", "DepthNormalize"]
     depth = _depth()
     assert torch.equal(pipeline(_td(depth.clone()))["depth"], make_depth_pipeline("deploy")(_td(depth))["depth"])
 
@@ -110,7 +110,7 @@ def test_deploy_mode_is_deterministic_and_skips_artifacts():
 def test_train_mode_has_all_seven_steps_in_paper_order():
     names = [type(t).__name__ for t in make_depth_pipeline("train")]
     assert names == [
-        "ClipTransform",
+        "DepthClip",
         "DepthContourArtifacts",
         "DepthCrop",
         "DepthRectangleArtifacts",
@@ -128,7 +128,7 @@ def test_disable_noise_leaves_only_clip_crop_resize_normalise():
         out = train(_td(depth.clone()))["depth"]
     deterministic = make_depth_pipeline("deploy", deploy_blur_sigma=0)
     assert [type(t).__name__ for t in deterministic] == [
-        "ClipTransform", "DepthCrop", "DepthResize", "DepthNormalize"
+        "DepthClip", "DepthCrop", "DepthResize", "DepthNormalize"
     ]
     assert torch.equal(out, deterministic(_td(depth))["depth"])
     assert not torch.equal(train(_td(depth.clone()))["depth"], out)
@@ -439,3 +439,22 @@ def test_pipeline_on_cuda_matches_cpu_in_deploy_mode():
     torch.testing.assert_close(gpu.cpu(), cpu, atol=1e-5, rtol=0)
     train = make_depth_pipeline("train", seed=0).to("cuda")(_td(depth.cuda()))["depth"]
     assert train.device.type == "cuda" and train.shape == (8, 1, 58, 87)
+
+
+# --- issue 24: one rule for a pixel without a measurement ---------------------------
+
+
+@pytest.mark.parametrize("mode", ["train", "deploy"])
+def test_a_nan_or_infinite_pixel_reads_as_far_as_the_deployed_pipeline_reads_it(mode):
+    depth = _depth((2,))
+    holes = depth.clone()
+    holes[0, 0, 50, 60], holes[0, 0, 70, 80], holes[1, 0, 60, 70] = float("nan"), float("-inf"), float("inf")
+    far = depth.clone()
+    far[0, 0, 50, 60] = far[0, 0, 70, 80] = far[1, 0, 60, 70] = 3.0
+    pipeline = make_depth_pipeline(mode, seed=0)
+    with disable_noise(pipeline):
+        out, expected = pipeline(_td(holes))["depth"], pipeline(_td(far))["depth"]
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out, expected, rtol=0, atol=0)
+    for frame, result in zip(holes[:, 0].numpy(), make_depth_pipeline("deploy")(_td(holes))["depth"][:, 0].numpy()):
+        np.testing.assert_allclose(result, process_depth_frame(frame), rtol=0, atol=3e-6)

@@ -160,3 +160,82 @@ def test_a_checkpoint_resumes_on_as_many_ranks_as_wrote_it():
         checkpoint_for_rank(ckpt, 0, 1)
     single = make_training_checkpoint(iteration=1, model=net, optimizers=optimizers)
     assert "ranks" not in single and checkpoint_for_rank(single, 0, 1)["rng"] is single["rng"]
+
+
+# ------------------------------------------------------------------ issue 24: nothing lost, nothing silently wrong
+def _overwrite_inside_a_tensor(path, nbytes=16):
+    """Overwrites ``nbytes`` in the middle of the first tensor record of a torch zip (stored uncompressed)."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        info = next(i for i in archive.infolist() if "/data/" in i.filename and i.file_size >= 4 * nbytes)
+    with open(path, "r+b") as f:
+        f.seek(info.header_offset + 26)
+        name_len, extra_len = (int.from_bytes(f.read(2), "little") for _ in range(2))
+        f.seek(info.header_offset + 30 + name_len + extra_len + info.file_size // 2)
+        f.write(b"\x7f" * nbytes)
+
+
+def test_a_checkpoint_with_bytes_overwritten_inside_a_tensor_is_refused(tmp_path):
+    path = save_checkpoint({"iteration": 1, "model": {"w": torch.ones(1000)}}, tmp_path / "last.pt")
+    _overwrite_inside_a_tensor(path)
+    with pytest.raises(CheckpointError, match=r"is corrupt: tensor model/w fails its checksum"):
+        load_checkpoint(path)
+
+
+def test_an_interrupt_during_a_save_waits_until_the_file_is_written(tmp_path, monkeypatch):
+    import signal
+
+    import parkour_torchrl.utils.checkpoint as checkpoint_module
+
+    real_save = torch.save
+
+    def save_interrupted(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C as the save begins
+        sum(range(10 ** 5))  # the interpreter runs a handler between bytecodes
+        real_save(*args, **kwargs)
+
+    monkeypatch.setattr(checkpoint_module.torch, "save", save_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint({"iteration": 2, "w": torch.ones(3)}, tmp_path / "last.pt")
+    assert load_checkpoint(tmp_path / "last.pt")["iteration"] == 2  # the save completed, then the interrupt
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_full_disk_is_one_line_that_says_so_and_keeps_the_previous_file(tmp_path, monkeypatch):
+    import shutil
+
+    import parkour_torchrl.utils.checkpoint as checkpoint_module
+    from parkour_torchrl.errors import CheckpointWriteError
+
+    save_checkpoint({"iteration": 1}, tmp_path / "last.pt")
+
+    def no_space(*args, **kwargs):
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . PytorchStreamWriter failed writing file "
+                           "data/0: file write failed")
+
+    monkeypatch.setattr(checkpoint_module.torch, "save", no_space)
+    monkeypatch.setattr(checkpoint_module.shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(100, 100, 0))
+    with pytest.raises(CheckpointWriteError, match=r"^cannot write checkpoint .*last\.pt: the disk is full"):
+        save_checkpoint({"iteration": 2}, tmp_path / "last.pt")
+    monkeypatch.undo()
+    assert load_checkpoint(tmp_path / "last.pt")["iteration"] == 1 and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_save_leaves_the_temporary_of_another_live_process_alone(tmp_path):
+    live = tmp_path / f".last.pt.{os.getppid()}-0123456789ab.tmp"  # another run writing here
+    dead = tmp_path / ".last.pt.4194304999-0123456789ab.tmp"  # no such process: a crash's leftover
+    for stale in (live, dead):
+        stale.write_bytes(b"partial")
+    save_checkpoint({"iteration": 0}, tmp_path / "last.pt")
+    assert live.exists() and not dead.exists()
+
+
+def test_a_students_weights_only_copy_keeps_its_teacher():
+    from parkour_torchrl.utils import weights_only
+
+    full = {"model": {"w": torch.ones(2, dtype=torch.float64)}, "model_config": {"kind": "student"},
+            "extra": {"teacher_config": {"actor_name": "moe"}, "teacher_model": {"t": torch.ones(2)}}}
+    copy = weights_only(full)
+    assert copy["extra"]["teacher_config"] == {"actor_name": "moe"}
+    assert torch.equal(copy["extra"]["teacher_model"]["t"], torch.ones(2))

@@ -119,7 +119,8 @@ def test_config_for_resume_takes_the_checkpoint_and_then_the_command_line():
     assert group.env.num_envs == 128 and "new_field" not in group
 
 
-def test_resolvers_put_a_resumed_run_in_its_folder():
+def test_resolvers_put_a_resumed_run_in_its_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a new run's folder is made where it is resolved
     register_resolvers()
     cfg = OmegaConf.create({"resume": None, "dir": "${resume_run_dir:${resume},outputs/new}",
                             "sub": "${resume_output_subdir:${resume},t0}"})

@@ -59,3 +59,43 @@ def test_a_failed_collective_is_one_line_and_exit_status_1(capsys, monkeypatch):
     assert exit_info.value.code == 1
     assert capsys.readouterr().err == ("ppo_teacher: error: rank 1 of 2: all-reduce of the gradients failed "
                                        "(Connection closed by peer)\n")
+
+
+# ------------------------------------------------------------------ issue 24: nothing lost, nothing silently wrong
+def test_non_finite_weights_are_never_saved_over_good_ones(tmp_path):
+    import pytest
+    import torch
+
+    from parkour_torchrl.errors import NonFiniteTrainingError
+
+    save_iteration_checkpoint({"iteration": 0, "model": {"w": torch.ones(2)}}, tmp_path, 0, every=50)
+    with pytest.raises(NonFiniteTrainingError, match="weight w is NaN or infinite, not saved"):
+        save_iteration_checkpoint({"iteration": 1, "model": {"w": torch.tensor([1.0, float("nan")])}}, tmp_path, 1,
+                                  every=50)
+    assert load_checkpoint(tmp_path / "last.pt")["iteration"] == 0
+
+
+def test_a_new_run_gets_a_folder_no_other_launch_has(tmp_path):
+    from omegaconf import OmegaConf
+
+    from parkour_torchrl.utils import register_resolvers
+    from parkour_torchrl.utils import run_folder
+
+    register_resolvers()
+    taken = tmp_path / "2026-12-23_21-00-00"
+    taken.mkdir()  # a launch in the same second took it
+    cfg = OmegaConf.create({"resume": None, "dir": f"${{resume_run_dir:${{resume}},{taken}}}"})
+    assert cfg.dir == f"{taken}_2"
+    run_folder._DEFAULTS.clear()  # a third launch
+    assert OmegaConf.create({"resume": None, "dir": f"${{resume_run_dir:${{resume}},{taken}}}"}).dir == f"{taken}_3"
+
+
+def test_a_folder_that_cannot_be_made_is_one_line(tmp_path):
+    import pytest
+
+    from parkour_torchrl.errors import ConfigError
+    from parkour_torchrl.utils.run_folder import claim_run_dir
+
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ConfigError, match=r"run folder .*file/run cannot be written"):
+        claim_run_dir(tmp_path / "file" / "run")

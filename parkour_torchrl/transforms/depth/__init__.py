@@ -3,7 +3,7 @@
 Metric depth of shape ``(..., H, W)`` (the env writes ``(..., 1, 120, 160)``)
 goes through, in order:
 
-1. clip to [0.15, 3.0] m (TorchRL's :class:`~torchrl.envs.ClipTransform`);
+1. clip to [0.15, 3.0] m (:class:`DepthClip`, TorchRL's ``ClipTransform`` that reads a NaN or infinite pixel as far);
 2. :class:`DepthContourArtifacts`: with probability 0.1 per image, pixels where
    the depth gradient exceeds 1.0 m/px are set to the far value;
 3. :class:`DepthCrop`: 20 px off the left, 5 right, 16 bottom, 0 top;
@@ -52,7 +52,7 @@ from parkour_torchrl.transforms.depth.config import (
     DepthPipelineConfig,
 )
 from parkour_torchrl.transforms.depth.deploy import process_depth_frame
-from parkour_torchrl.transforms.depth.pipeline import DepthPipeline, make_depth_pipeline
+from parkour_torchrl.transforms.depth.pipeline import DepthClip, DepthPipeline, make_depth_pipeline
 from parkour_torchrl.transforms.depth.resampling import gaussian_kernel_weights
 from parkour_torchrl.transforms.depth.steps import DepthCrop, DepthGaussianBlur, DepthNormalize, DepthResize
 
@@ -68,6 +68,7 @@ __all__ = [
     "CROP_LEFT",
     "CROP_RIGHT",
     "CROP_TOP",
+    "DepthClip",
     "DepthContourArtifacts",
     "DepthCrop",
     "DepthGaussianBlur",

@@ -38,7 +38,9 @@ def process_depth_frame(frame: np.ndarray, config: DepthPipelineConfig | None = 
     left, right, top, bottom = config.crop
     if top + bottom >= height or left + right >= width:
         raise ValueError(f"crop {config.crop} (left, right, top, bottom) leaves no pixel of a {height} x {width} frame")
-    depth = np.clip(frame.astype(np.float32), config.min_depth, config.max_depth)
+    # a pixel without a measurement (NaN, inf) reads as far, as in the env's pipeline (DepthClip)
+    far = config.max_depth
+    depth = np.clip(np.nan_to_num(frame.astype(np.float32), nan=far, posinf=far, neginf=far), config.min_depth, far)
     depth = np.ascontiguousarray(depth[top : height - bottom, left : width - right])
     sigma = config.resolved_deploy_blur_sigma
     if sigma > 0 and config.blur_kernel_size > 1:

@@ -18,7 +18,30 @@ from parkour_torchrl.transforms.depth.config import DepthPipelineConfig
 from parkour_torchrl.transforms.depth.steps import DepthCrop, DepthGaussianBlur, DepthNormalize, DepthResize
 from parkour_torchrl.transforms.stochastic import set_noise_seed
 
-__all__ = ["DepthPipeline", "make_depth_pipeline"]
+__all__ = ["DepthClip", "DepthPipeline", "make_depth_pipeline"]
+
+
+class DepthClip(ClipTransform):
+    """TorchRL's ``ClipTransform`` to ``[low, high]`` m that reads a pixel without a measurement as far.
+
+    A NaN or infinite pixel (a camera's miss) becomes ``high``, the rule of the
+    deployed pipeline (:class:`~parkour_torchrl.deploy.DeployDepth`) and of the env's
+    renderer; a plain clamp would pass NaN on into the student's encoder and its loss.
+
+    Examples:
+        >>> clip = DepthClip(in_keys=["depth"], low=0.15, high=3.0)
+        >>> clip._apply_transform(torch.tensor([float("nan"), float("-inf"), 0.0, 1.0])).tolist()
+        [3.0, 3.0, 0.15000000596046448, 1.0]
+    """
+
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        return super()._apply_transform(_unmeasured_as_far(obs, self.high))
+
+
+def _unmeasured_as_far(depth: torch.Tensor, far) -> torch.Tensor:
+    # torch.where with the bound as a tensor: no host read of it on an accelerator
+    far = torch.as_tensor(far, dtype=depth.dtype, device=depth.device)
+    return torch.where(torch.isfinite(depth), depth, far)
 
 
 class DepthPipeline(Compose):
@@ -28,7 +51,7 @@ class DepthPipeline(Compose):
     can still be taken out and used alone, and iterating over it runs them one
     by one), except for two patterns, on the same keys:
 
-    - ``ClipTransform``, :class:`DepthContourArtifacts`, :class:`DepthCrop`:
+    - :class:`DepthClip`, :class:`DepthContourArtifacts`, :class:`DepthCrop`:
       only the pixels the crop keeps are clipped (plus a one-pixel margin in
       the images that get contours), into a contiguous image. Exactly the
       steps' result, at about a third of their CPU time.
@@ -93,7 +116,7 @@ def _clip_contour_crop_fusable(steps: list, index: int) -> bool:
     clip, contour, crop = steps[index : index + 3]
     keys = list(clip.out_keys)
     return (
-        type(clip) is ClipTransform
+        type(clip) is DepthClip
         and type(contour) is DepthContourArtifacts
         and type(crop) is DepthCrop
         and list(contour.in_keys) == list(contour.out_keys) == list(crop.in_keys) == list(crop.out_keys) == keys
@@ -134,14 +157,14 @@ def _clip_contour_crop(
         height, width = depth.shape[-2:]
         cropped = crop._apply_transform(depth)  # a view; checks the margins
         low, high = _clip_bounds(clip, depth.device)
-        processed = cropped.clamp(low, high).contiguous()
+        processed = _unmeasured_as_far(cropped, high).clamp(low, high).contiguous()
         images = depth.reshape(-1, height, width)
         index = contour._choose_images(images.shape[0], depth.device)
         if index is not None:
             # The crop window grown by the one pixel the gradient looks at, within the image.
             top, left = max(crop.top - 1, 0), max(crop.left - 1, 0)
             bottom, right = min(height - crop.bottom + 1, height), min(width - crop.right + 1, width)
-            window = images[:, top:bottom, left:right].index_select(0, index).clamp_(low, high)
+            window = _unmeasured_as_far(images[:, top:bottom, left:right].index_select(0, index), high).clamp_(low, high)
             weights = contour._edge_weights(window)
             rows = slice(crop.top - top, crop.top - top + cropped.shape[-2])
             cols = slice(crop.left - left, crop.left - left + cropped.shape[-1])
@@ -237,7 +260,7 @@ def make_depth_pipeline(
         raise ValueError(f"out_keys must have one entry per in_key; got {in_keys} and {out_keys}")
     # The first step moves the data to out_keys; every later step works in place there.
     keys = dict(in_keys=out_keys, out_keys=out_keys)
-    steps: list = [ClipTransform(in_keys=in_keys, out_keys=out_keys, low=config.min_depth, high=config.max_depth)]
+    steps: list = [DepthClip(in_keys=in_keys, out_keys=out_keys, low=config.min_depth, high=config.max_depth)]
     if mode == "train":
         # The clip always returns a fresh tensor, so the artifact steps may write in place.
         steps.append(
