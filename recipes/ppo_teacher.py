@@ -86,6 +86,10 @@ from parkour_torchrl.utils.runs import (
 register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
 
 
+#: The setting of each optimizer's learning rate: a resume that changes one applies it.
+LEARNING_RATES = {"ppo": "algo.lr", "velocity": "algo.velocity_lr", "history": "algo.history_lr"}
+
+
 def make_optimizers(model: TeacherModel, algo: DictConfig) -> dict[str, torch.optim.Optimizer]:
     """EP's three Adams: actor-critic (its lr adapted to the KL), velocity estimator, history encoder.
 
@@ -165,7 +169,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if checkpoint is not None:
         start = restore_training_checkpoint(checkpoint, model=model, optimizers=optimizers, env=env,
                                             path=cfg.resume)
-        for line in apply_changed_learning_rates(optimizers, checkpoint, cfg, {"ppo": "algo.lr", "velocity": "algo.velocity_lr", "history": "algo.history_lr"}):
+        for line in apply_changed_learning_rates(optimizers, checkpoint, cfg, LEARNING_RATES):
             if ctx.is_main:
                 print(line)
     frames_per_batch = cfg.env.num_envs * algo.steps_per_env

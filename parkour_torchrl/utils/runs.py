@@ -124,6 +124,10 @@ def register_resolvers() -> None:
 
     def run_dir(resume: Any, default: str) -> str:
         found = run_dir_of_checkpoint(resume)
+        if found is not None and found.is_dir() and not os.access(found, os.W_OK):
+            # before Hydra opens its log there (its error would be a traceback)
+            _refuse(f"run folder {found} of resume={resume} cannot be written (no write permission); "
+                    "branch into a writable folder with hydra.run.dir=<dir>")
         return str(found) if found is not None else unique_run_dir(default)
 
     def output_subdir(resume: Any, time: str) -> str:
@@ -150,8 +154,16 @@ def _claim_hydra_run_dir(resume: Any) -> None:
     try:
         claim_run_dir(output_dir, resume or None)
     except ConfigError as error:
-        print(f"{hydra_cfg.job.name}: error: {error}", file=sys.stderr)
-        raise SystemExit(CONFIG_ERROR_EXIT) from None
+        _refuse(str(error))
+
+
+def _refuse(message: str) -> None:
+    # A resolver's refusal: one line and exit status 2 (an exception would reach Hydra, which prints its own).
+    from hydra.core.hydra_config import HydraConfig
+
+    program = HydraConfig.get().job.name if HydraConfig.initialized() else Path(sys.argv[0]).stem
+    print(f"{program}: error: {message}", file=sys.stderr)
+    raise SystemExit(CONFIG_ERROR_EXIT)
 
 
 def resume_config(cfg: Any, overrides: Sequence[str], groups: Sequence[str] = ()) -> Any:
