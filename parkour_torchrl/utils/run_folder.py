@@ -117,6 +117,28 @@ def holds_run(run_dir: str | os.PathLike) -> str | None:
     return None
 
 
+def _locked_by_another(path: Path) -> bool:
+    if fcntl is None or not path.is_file():
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # closing releases the probe's own lock
+    return False
+
+
+def _in_use(run_dir: Path) -> ConfigError:
+    return ConfigError(f"{run_dir} is in use by another run ({_lock_owner(run_dir / LOCK_FILE)}): two runs in one "
+                       "folder overwrite each other's checkpoints and CSV; wait for it to end, or pick another "
+                       "folder with hydra.run.dir=<dir>")
+
+
 def _lock_owner(path: Path) -> str:
     try:
         return f"pid {path.read_text().strip() or '?'}"
@@ -151,6 +173,8 @@ def claim_run_dir(run_dir: str | os.PathLike, resume: str | os.PathLike | None =
     run_dir = Path(run_dir).resolve()
     if run_dir in _CLAIMS:
         return
+    if _locked_by_another(run_dir / LOCK_FILE):  # before "holds a run": a run writing there is the news
+        raise _in_use(run_dir)
     origin = run_dir_of_checkpoint(resume) if resume else None
     if origin is None or origin.resolve() != run_dir:
         found = holds_run(run_dir)
@@ -172,9 +196,7 @@ def claim_run_dir(run_dir: str | os.PathLike, resume: str | os.PathLike | None =
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
-            raise ConfigError(f"{run_dir} is in use by another run ({_lock_owner(run_dir / LOCK_FILE)}): two runs "
-                              "in one folder overwrite each other's checkpoints and CSV; wait for it to end, "
-                              "or pick another folder with hydra.run.dir=<dir>") from None
+            raise _in_use(run_dir) from None
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()}\n".encode())
     _CLAIMS[run_dir] = _Claim(fd, before, fresh)
