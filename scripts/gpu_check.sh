@@ -112,6 +112,7 @@ step() {  # step NAME LIMIT_S COMMAND...: run under min(LIMIT_S, what the budget
   [ "$left" -lt "$limit" ] && limit=$left
   [ -n "$MAX_STEP_S" ] && [ "$MAX_STEP_S" -lt "$limit" ] && limit=$MAX_STEP_S
   log "$name (limit ${limit} s): $*"
+  CURRENT=$name CURRENT_START=$SECONDS CURRENT_LIMIT=$limit
   local start=$SECONDS status
   timeout -k 5 "$limit" "$@" > "$OUT/$name.log" 2>&1
   status=$?
@@ -124,6 +125,7 @@ step() {  # step NAME LIMIT_S COMMAND...: run under min(LIMIT_S, what the budget
   tail -n 3 "$OUT/$name.log" | sed "s/^/  [$name] /"
   log "$name: $outcome in ${took} s"
   printf '%s\t%s\t%s\t%s\n' "$name" "$outcome" "$took" "$limit" >> "$OUT/steps.tsv"
+  CURRENT=
   [ "$outcome" = ok ]
 }
 
@@ -167,7 +169,14 @@ finish() {
   cat "$OUT/summary.md"
 }
 trap finish EXIT
-trap 'log "stopped by a signal"; exit 143' TERM INT
+CURRENT=
+stopped() {
+  log "stopped by a signal${CURRENT:+ in $CURRENT}"
+  [ -n "$CURRENT" ] && printf '%s\tstopped by a signal\t%s\t%s\n' "$CURRENT" "$((SECONDS - CURRENT_START))" \
+    "$CURRENT_LIMIT" >> "$OUT/steps.tsv"
+  exit 143
+}
+trap stopped TERM INT
 
 log "GPU check on $DEVICE, budget ${BUDGET_S} s"
 if [ -n "${WHEELS:-}" ]; then

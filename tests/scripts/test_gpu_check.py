@@ -133,7 +133,8 @@ def test_the_trap_summarises_a_run_stopped_by_a_signal(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert (out / "summary.md").is_file() and (out / "gpu_check.tar.gz").is_file()
-    assert "stopped by a signal" in (out / "log.txt").read_text()
+    assert "stopped by a signal in env_benchmark" in (out / "log.txt").read_text()
+    assert _steps(out)["env_benchmark"] == "stopped by a signal"
     assert summary.check_limits(tmp_path / "OUT") == []
 
 
