@@ -196,19 +196,20 @@ class SparseMoE(nn.Module):
     In a TensorDict pipeline use :class:`SparseMoEModule` (configurable keys; the aux loss
     broadcast to the batch shape, where TorchRL's losses and modules expect entries).
 
-    Compilation and batching transforms (torch 2.13, CPU, tested in ``tests/modules/test_moe.py``):
+    Compilation and batching transforms (torch 2.13, CPU; ``tests/modules/test_moe_module.py``):
 
     - ``torch.compile`` (inductor, default ``fullgraph=False``) works in eval and training
-      mode; ``dynamic=True`` avoids the recompilation for each new batch size.
+      mode; a new batch size recompiles.
     - ``fullgraph=True`` fails: the dispatch reads the block sizes on the host
       (``tolist``), a data-dependent graph break by design. It stays: the sizes give one
       exact-size matmul per expert, with no padding to a capacity (the top-k FLOPs only),
-      which is what makes the layer sparse; a compile-friendly fixed-capacity dispatch
-      would run ``num_experts / top_k`` times the FLOPs, as :func:`dense_moe_reference`.
-    - ``torch.vmap`` and ``torch.func.stack_module_state`` ensembles fail (in-place
-      ``scatter_`` and the host read). For an ensemble, loop over the members or vmap
-      :func:`dense_moe_reference` through ``torch.func.functional_call``
-      (same values, dense FLOPs).
+      which is what makes the layer sparse; a dispatch without it (fixed capacity, or
+      every expert) runs up to ``num_experts / top_k`` times the FLOPs, as
+      :func:`dense_moe_reference` does.
+    - ``torch.vmap`` and ``torch.func.stack_module_state`` ensembles fail (vmap cannot
+      batch the dispatch's in-place ``scatter_``, and the block sizes are data). For an
+      ensemble, loop over the members, or vmap :func:`dense_moe_reference` (same values,
+      dense FLOPs) through ``torch.func.functional_call`` on a module that calls it.
     - TorchScript is not supported (data-dependent Python control flow and optional
       return arity).
 

@@ -10,6 +10,37 @@ any module that declares them (:mod:`parkour_torchrl.modules.auxiliary`:
 :class:`~parkour_torchrl.modules.SparseMoEModule`, :class:`~parkour_torchrl.modules.MoEActor`,
 or a module of your own), on public TorchRL and PyTorch API only: module forward hooks
 read the policy's output, an attribute flag makes the layers replay their noise.
+
+Examples:
+    Two MoE layers in a user's own TorchRL pipeline (its keys and widths; TorchRL's
+    collector, GAE and optimiser), each layer's balancing loss kept apart by name:
+
+    >>> import torch
+    >>> from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+    >>> from torchrl.collectors import Collector
+    >>> from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+    >>> from torchrl.objectives.value import GAE
+    >>> from parkour_torchrl.envs import ParkourEnv
+    >>> from parkour_torchrl.modules import SparseMoE, SparseMoEModule
+    >>> env = ParkourEnv(2, terrain={"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]},
+    ...                  num_threads=1, seed=0)
+    >>> obs = ("critic", "proprio")  # any entry: here the 48 noise-free proprio values
+    >>> actor = ProbabilisticActor(TensorDictSequential(
+    ...     SparseMoEModule(SparseMoE(48, 64, num_experts=8, top_k=2), in_keys=[obs], out_keys=["h"], prefix="moe1"),
+    ...     SparseMoEModule(SparseMoE(64, 24, num_experts=8, top_k=2), in_keys=["h"], out_keys=["param"], prefix="moe2"),
+    ...     TensorDictModule(NormalParamExtractor(), in_keys=["param"], out_keys=["loc", "scale"]),
+    ... ), in_keys=["loc", "scale"], distribution_class=TanhNormal, return_log_prob=True, spec=env.action_spec)
+    >>> critic = ValueOperator(torch.nn.Linear(48, 1), in_keys=[obs])
+    >>> loss, gae = MoEPPOLoss(actor, critic), GAE(gamma=0.99, lmbda=0.95, value_network=critic)
+    >>> optim = torch.optim.Adam(loss.parameters(), lr=3e-4)
+    >>> for data in Collector(env, actor, frames_per_batch=8, total_frames=8):
+    ...     with torch.no_grad():
+    ...         _ = gae(data)
+    ...     out = loss(data.reshape(-1))
+    ...     sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    ...     optim.step(); optim.zero_grad()
+    >>> sorted(k for k in out.keys() if k.endswith("_aux")), float(out["clip_fraction"])
+    (['loss_moe1_aux', 'loss_moe2_aux'], 0.0)
 """
 
 from __future__ import annotations

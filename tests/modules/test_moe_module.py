@@ -104,3 +104,35 @@ def test_module_argument_errors():
         SparseMoEModule(torch.nn.Linear(4, 4), in_keys=["x"], out_keys=["y"])
     with pytest.raises(ValueError, match="prefix"):
         MoEActor(make_actor("moe").net, prefix="")
+
+
+def test_ensembles_vmap_through_the_dense_reference_as_documented():
+    from torch.func import functional_call, stack_module_state
+
+    from parkour_torchrl.modules.moe import dense_moe_reference
+
+    members = [_randomise(SparseMoE(8, 6, 4, 2), seed).eval() for seed in range(3)]
+    x = torch.randn(5, 8)
+    with pytest.raises(RuntimeError, match="scatter_"):  # the sparse dispatch cannot be vmapped
+        torch.vmap(lambda xi: members[0](xi)[0])(torch.randn(5, 4, 8))
+
+    class Dense(torch.nn.Module):
+        def __init__(self, moe):
+            super().__init__()
+            self.moe = moe
+
+        def forward(self, x):
+            return dense_moe_reference(self.moe, x)[0]
+
+    params, buffers = stack_module_state(members)
+    base = Dense(SparseMoE(8, 6, 4, 2).eval())
+    stacked = {f"moe.{k}": v for k, v in {**params, **buffers}.items()}
+    out = torch.vmap(lambda p, xi: functional_call(base, p, (xi,)), in_dims=(0, None))(stacked, x)
+    torch.testing.assert_close(out, torch.stack([m(x)[0] for m in members]), atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_fullgraph_compile_fails_on_the_host_read_block_sizes_as_documented():
+    moe = _randomise(SparseMoE(8, 6, 4, 2)).eval()
+    with pytest.raises(Exception, match="data-dependent|Data-dependent|graph break|tolist"):
+        torch.compile(moe, fullgraph=True)(torch.randn(5, 8))
