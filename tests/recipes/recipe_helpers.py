@@ -7,7 +7,8 @@ from hydra import compose, initialize_config_dir
 
 ROOT = Path(__file__).parents[2]
 #: The teacher recipe's smallest run: 4 envs x 8 steps, 2 iterations.
-TINY = ["env.num_envs=4", "algo.steps_per_env=8", "algo.max_iterations=2", "seed=0", "logger=csv",
+# update_threads=1: the recorded smoke run (tests/reference_runs.py) must not depend on the machine's cores
+TINY = ["env.num_envs=4", "algo.steps_per_env=8", "update_threads=1", "algo.max_iterations=2", "seed=0", "logger=csv",
         "algo.epochs=2", "algo.num_minibatches=2"]
 
 
