@@ -21,7 +21,7 @@ torch_threads: 1      # intra-op threads of torch on CPU (the simulation has its
 
 env:
   # The small env group with the head camera. Its CNN on every step's image is the cost
-  # of a student iteration on a CPU, hence fewer envs than the teacher's 128; the paper's
+  # of a student iteration on a CPU, hence fewer envs than the teacher's 256; the paper's
   # student (EP) uses 192 camera envs: env=paper env.num_envs=192 device=cuda.
   num_envs: 16
   depth_camera: true

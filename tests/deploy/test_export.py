@@ -136,7 +136,7 @@ def test_bad_paths_and_formats_are_one_line_errors(student_policy, tmp_path):
     with pytest.raises(ConfigError, match="suffix must be one of"):
         load_artifact(tmp_path / "x.bin")
     (tmp_path / "junk.pt").write_bytes(b"not an archive")
-    with pytest.raises(ConfigError, match="is not a policy artifact"):
+    with pytest.raises(ConfigError, match="cannot be read as a torchscript artifact"):
         load_artifact(tmp_path / "junk.pt")
 
 
