@@ -307,7 +307,7 @@ class ParkourEnvConfig:
             >>> ParkourEnvConfig.from_kwargs(num_envz=4)
             Traceback (most recent call last):
             ...
-            parkour_torchrl.errors.ConfigError: ParkourEnv has no setting 'num_envz'; expected some of ['action_delay', 'backend', 'clip_reward_at_zero', 'command_resample_s', 'compile_step_math', 'curriculum', 'depth_camera', 'device', 'episode_length_s', 'goal_reach_delay_s', 'goal_reach_radius', 'max_pitch', 'max_roll', 'min_base_height', 'nconmax', 'njmax', 'num_envs', 'num_threads', 'obs_refresh_steps', 'random_initial_episode_length', 'randomization', 'reset_joint_noise', 'rewards', 'robot_mjcf', 'seed', 'spawn_xy_range', 'spawn_yaw_range', 'terminations', 'terrain', 'torch_threads']
+            parkour_torchrl.errors.ConfigError: ParkourEnv has no setting 'num_envz'; expected some of ['action_delay', 'backend', 'clip_reward_at_zero', 'command_resample_s', 'compile_step_math', 'curriculum', 'depth_camera', 'device', 'episode_length_s', 'goal_reach_delay_s', 'goal_reach_radius', 'max_pitch', 'max_roll', 'min_base_height', 'nconmax', 'njmax', 'num_envs', 'num_threads', 'obs_refresh_steps', 'random_initial_episode_length', 'randomization', 'reset_joint_noise', 'rewards', 'robot_mjcf', 'seed', 'spawn_xy_range', 'spawn_yaw_range', 'termination_penalty', 'terminations', 'terrain', 'torch_threads']
         """
         known = {f.name for f in dataclasses.fields(cls) if f.init}
         for name in changes:

@@ -280,13 +280,13 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
         stack.enter_context(_eval_mode(policy))
         stack.enter_context(torch.no_grad())
         stack.enter_context(set_exploration_type(ExplorationType.DETERMINISTIC))
-        if levels == "spread":
-            spread_levels(base)
         # The first reset after construction may start each env at a random step of its
         # episode (ParkourEnv's random_initial_episode_length, rsl_rl's init_at_random_ep_len):
         # this one takes it, so the evaluated episode, from the seeded reset, starts at step 0.
         env.reset()
         env.set_seed(seed)
+        if levels == "spread":  # after set_seed, which draws an unstepped env's initial levels again
+            spread_levels(base)
         if noise:
             set_noise_seed(env, seed)
         td = env.reset()

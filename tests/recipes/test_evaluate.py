@@ -114,7 +114,7 @@ def test_the_parkour_and_box_suites_report_per_tile_and_per_trial_and_draw_their
     report = evaluate_recipe.evaluate(cfg, tmp_path)
     assert "locomotion" not in report and not (tmp_path / "locomotion.json").exists()
     parkour = report["parkour"]["results"]
-    assert set(parkour) == {"policy", "zero actions"}
+    assert set(parkour) == {"policy", "policy, flat scandots", "zero actions"}
     tiles = [(t["terrain_type"], t["row"]) for t in parkour["policy"]["by_tile"]]
     # the tiny teacher's training grid (small.yaml): 4 rows x 6 types, one env on each tile
     assert len(tiles) == 24 and len(set(tiles)) == 24 and report["parkour"]["env"]["num_envs"] == 24

@@ -99,12 +99,15 @@ def test_unknown_group_choice_lists_the_options(group, bad):
         _cfg(f"{group}={bad}")
 
 
-def test_defaults_are_eps_hyperparameters_and_paper_scale_is_one_choice_away():
+def test_defaults_are_the_cpu_preset_and_eps_hyperparameters_come_with_paper_scale():
     cfg = _cfg()
     assert cfg.model.name == "moe" and cfg.env.name == "small" and cfg.logger.kind == "wandb"
     assert cfg.logger.mode == "offline"
-    a = cfg.algo
+    small = cfg.algo
+    assert (small.epochs, small.lr, small.adaptive_kl, small.init_action_std) == (2, 3e-4, False, 0.5)
+    a = _cfg("env=paper").algo  # EP's LeggedRobotCfgPPO
     assert (a.steps_per_env, a.epochs, a.num_minibatches, a.lr, a.target_kl) == (24, 5, 4, 2e-4, 0.01)
+    assert (a.adaptive_kl, a.init_action_std) == (True, 1.0)
     assert (a.clip_epsilon, a.entropy_coeff, a.critic_coeff, a.gamma, a.lmbda, a.max_grad_norm) == (
         0.2, 0.01, 1.0, 0.99, 0.95, 1.0)
     assert (a.roa_max_coeff, a.roa_start, a.roa_ramp, a.history_update_every) == (0.1, 2000, 3000, 20)
