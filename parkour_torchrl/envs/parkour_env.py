@@ -228,6 +228,7 @@ class ParkourEnv(EnvBase):
         self.curriculum = Curriculum(self.terrain.num_rows, self.terrain.num_cols,
                                      episode_length_s=float(cfg.episode_length_s), **(cfg.curriculum or {}))
         rows, cols = self.curriculum.initial_levels(num_envs, self._generator)
+        self._levels_from_constructor = True  # set_seed may draw them again; loaded levels it keeps
         self._rows, self._cols = rows.long(), cols.long()
 
         # --- per-env buffers (the simulator's precision and device) ---------------------
@@ -416,6 +417,7 @@ class ParkourEnv(EnvBase):
         if rows.max() >= self.terrain.num_rows or cols.max() >= self.terrain.num_cols:
             raise ConfigError("curriculum state levels lie outside this env's terrain grid")
         self._rows, self._cols = rows.clone(), cols.clone()
+        self._levels_from_constructor = False
         self.num_diverged = int(state.get("num_diverged", self.num_diverged))
         self._place(torch.arange(self.num_envs), update_levels=False)
         self._obs_buf = self._observe_placed(torch.arange(self.num_envs, device=self._sim_device))
@@ -870,8 +872,8 @@ class ParkourEnv(EnvBase):
         self._step_generator.manual_seed(seed + 1)
         if self.depth_camera is not None:
             self.depth_camera.generator.manual_seed(seed + 2)
-        if self._global_step == 0:
-            # Not stepped yet: the initial levels, drawn at construction from the constructor's
+        if self._global_step == 0 and self._levels_from_constructor:
+            # Not stepped yet, levels not loaded: the initial levels, drawn at construction from the constructor's
             # seed (the OS's for seed=None), are drawn again from this one, as the constructor
             # draws them (its first draw of a generator so seeded): the same levels as
             # ParkourEnv(seed=seed), and the env's generator left as set_seed always left it.

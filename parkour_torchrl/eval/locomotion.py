@@ -285,7 +285,7 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
         # this one takes it, so the evaluated episode, from the seeded reset, starts at step 0.
         env.reset()
         env.set_seed(seed)
-        if levels == "spread":  # after set_seed, which draws an unstepped env's initial levels again
+        if levels == "spread":
             spread_levels(base)
         if noise:
             set_noise_seed(env, seed)

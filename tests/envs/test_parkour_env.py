@@ -515,3 +515,12 @@ def test_set_seed_makes_unseeded_envs_repeat():
     a, b = run(), run()
     assert torch.equal(a["heading"], b["heading"])
     assert (a == b).all()
+
+
+def test_set_seed_keeps_levels_loaded_before_the_first_step():
+    env = _env(6, terrain={"num_rows": 3, "num_cols": 2}, curriculum={"max_init_level": 0})
+    state = env.curriculum_state_dict()
+    state["rows"] = torch.tensor([0, 1, 2, 0, 1, 2])
+    env.load_curriculum_state_dict(state)
+    env.set_seed(3)  # unstepped, but these levels were loaded, not drawn by the constructor
+    assert env.terrain_levels.tolist() == [0, 1, 2, 0, 1, 2]
