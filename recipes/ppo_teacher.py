@@ -43,6 +43,7 @@ from parkour_torchrl.objectives import (
     AdaptiveKLLearningRate,
     HistoryEncoderLoss,
     TeacherPPOLoss,
+    annealed_lr,
     history_encoder_update,
     ppo_update,
 )
@@ -197,6 +198,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             collect_s = time.perf_counter() - t_collect
             t_train = time.perf_counter()
             loss.set_iteration(it)
+            if algo.get("final_lr") is not None:
+                for group in optimizer.param_groups:
+                    group["lr"] = annealed_lr(algo.lr, algo.final_lr, it, algo.max_iterations)
             with intra_op_threads(update_threads):  # the simulation is idle while the update runs
                 with torch.no_grad():
                     gae(batch)

@@ -6,6 +6,7 @@ steps_per_env: 24     # policy steps per env per iteration
 epochs: 5
 num_minibatches: 4
 lr: 2.0e-4
+final_lr: null        # a number: the lr falls on a line from lr to it over max_iterations (CleanRL's anneal_lr); EP adapts it to the KL instead
 adaptive_kl: true
 target_kl: 0.01
 min_lr: 1.0e-5

@@ -22,7 +22,7 @@ from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
 from parkour_torchrl.objectives.dagger import DAggerLoss, dagger_update
 from parkour_torchrl.objectives.moe_ppo import MoEPPOLoss
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
-from parkour_torchrl.objectives.update import history_encoder_update, normalize_advantage, ppo_update
+from parkour_torchrl.objectives.update import annealed_lr, history_encoder_update, normalize_advantage, ppo_update
 from parkour_torchrl.objectives.roa import (
     HISTORY_UPDATE_EVERY,
     ROA_MAX_COEFF,
@@ -35,6 +35,7 @@ from parkour_torchrl.objectives.roa import (
 __all__ = [
     "AdaptiveKLLearningRate",
     "DAggerLoss",
+    "annealed_lr",
     "dagger_update",
     "HISTORY_UPDATE_EVERY",
     "HistoryEncoderLoss",

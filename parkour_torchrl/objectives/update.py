@@ -281,3 +281,27 @@ def history_encoder_update(
         gradient_step(loss, [optimizer], max_grad_norm, distributed=distributed)
         stats.append({"loss_history": loss.detach()})
     return mean_metrics(stats)
+
+
+def annealed_lr(lr: float, final_lr: float, iteration: int, total_iterations: int) -> float:
+    """The learning rate of ``iteration`` on a line from ``lr`` (iteration 0) to ``final_lr`` (the last).
+
+    CleanRL's and TorchRL's sota PPO ``anneal_lr``, with a floor: a function of the
+    iteration alone, so a resumed run continues the line with no scheduler state to save.
+
+    Args:
+        lr: the learning rate of the first iteration.
+        final_lr: the learning rate of iteration ``total_iterations - 1``.
+        iteration: the iteration about to update (0-based).
+        total_iterations: the run's ``algo.max_iterations``.
+
+    Examples:
+        >>> [round(annealed_lr(3e-4, 3e-5, it, 4), 8) for it in (0, 3, 10)]
+        [0.0003, 3e-05, 3e-05]
+        >>> round(annealed_lr(3e-4, 0.0, 1, 3), 6)
+        0.00015
+    """
+    if total_iterations < 1:
+        raise ValueError(f"total_iterations must be >= 1, got {total_iterations}")
+    frac = min(1.0, iteration / max(1, total_iterations - 1))
+    return lr + (final_lr - lr) * frac

@@ -250,6 +250,7 @@ PPO_TEACHER_SCHEMA: dict[str, Rule] = {
     "algo.epochs": positive_int,
     "algo.num_minibatches": positive_int,
     "algo.lr": positive_number,
+    "algo.final_lr": optional(non_negative_number),
     "algo.adaptive_kl": boolean,
     "algo.target_kl": positive_number,
     "algo.min_lr": positive_number,
@@ -303,6 +304,10 @@ def check_ppo_teacher_config(cfg: Mapping[str, Any]) -> None:
     min_lr, max_lr = _lookup(cfg, "algo.min_lr"), _lookup(cfg, "algo.max_lr")
     if _MISSING not in (min_lr, max_lr) and min_lr > max_lr:
         raise ConfigError(f"algo.min_lr must be <= algo.max_lr = {max_lr}, got {min_lr}")
+    final_lr, adaptive = _lookup(cfg, "algo.final_lr"), _lookup(cfg, "algo.adaptive_kl")
+    if final_lr not in (_MISSING, None) and adaptive is True:
+        raise ConfigError(f"algo.final_lr anneals a fixed lr: it needs algo.adaptive_kl=false, got final_lr {final_lr}"
+                          " with adaptive_kl true")
     experts, top_k = _lookup(cfg, "model.num_experts"), _lookup(cfg, "model.top_k")
     if _MISSING not in (experts, top_k) and top_k > experts:
         raise ConfigError(f"model.top_k must be <= model.num_experts = {experts}, got {top_k}")

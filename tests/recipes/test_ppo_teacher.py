@@ -81,7 +81,7 @@ def test_resume_into_another_model_names_both(tmp_path, env_double):
     ("env.num_envs=0", "env.num_envs"), ("model.top_k=0", "model.top_k"), ("algo.max_iterations=0", "algo.max_iterations"),
     ("algo.gamma=2.0", "algo.gamma"), ("algo.clip_epsilon=-0.2", "algo.clip_epsilon"), ("noise=maybe", "noise"),
     ("algo.num_minibatches=1000", "algo.num_minibatches"), ("algo.lmbda=0", "algo.lmbda"),
-    ("algo.adaptive_kl=1", "algo.adaptive_kl"), ("device=gpu", "device"),
+    ("algo.adaptive_kl=1", "algo.adaptive_kl"), ("device=gpu", "device"), ("algo.final_lr=-1", "algo.final_lr"),
 ])
 def test_nonsense_values_fail_before_anything_is_built(tmp_path, monkeypatch, override, field):
     def no_build(*args, **kwargs):
@@ -118,6 +118,11 @@ def _resume(run_dir, *overrides):
     """What ``main`` does: the checkpoint's config, with the command line's overrides on top."""
     cfg = resume_config(_cfg(*overrides), list(overrides), ["model", "env", "logger"])
     return recipe.train(cfg, run_dir), cfg
+
+
+def _csv_rows(run_dir, model, name):
+    text = (run_dir / "csv" / f"ppo_teacher_{model}" / "scalars" / f"{name}.csv").read_text()
+    return [(int(a), float(b)) for a, b in (line.split(",")[:2] for line in text.splitlines())]
 
 
 def _csv_steps(run_dir, model="moe"):
@@ -322,6 +327,25 @@ def test_a_resume_applies_a_learning_rate_the_command_line_changed(tmp_path, env
     groups = load_checkpoint(run / "checkpoints" / "last.pt")["optimizers"]["ppo"]["param_groups"]
     assert [g["lr"] for g in groups] == [1e-4] * len(groups)
     assert "algo.lr=0.0001 (the checkpoint was trained with 0.001)" in capsys.readouterr().out
+
+
+def test_final_lr_anneals_the_lr_on_a_line_and_a_resume_continues_it(tmp_path, env_double):
+    run = tmp_path / "run"
+    anneal = ("algo.lr=1e-3", "algo.final_lr=1e-4", "algo.adaptive_kl=false")
+    recipe.train(_cfg("model=mlp_small", *TINY, *anneal, "algo.max_iterations=4"), run)
+    lrs = [row[1] for row in _csv_rows(run, "mlp_small", "train/lr")]
+    assert lrs == pytest.approx([1e-3, 7e-4, 4e-4, 1e-4])
+    # the line is a function of the iteration and max_iterations alone: a run resumed
+    # with a longer budget follows the longer run's line from where it stopped
+    run_b = tmp_path / "b"
+    recipe.train(_cfg("model=mlp_small", *TINY, *anneal), run_b)
+    _resume(run_b, f"resume={run_b / 'checkpoints' / 'last.pt'}", *anneal, "algo.max_iterations=4")
+    assert [row[1] for row in _csv_rows(run_b, "mlp_small", "train/lr")][2:] == pytest.approx(lrs[2:])
+
+
+def test_final_lr_with_the_adaptive_kl_lr_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match=r"^algo\.final_lr anneals a fixed lr.*got final_lr 1e-05"):
+        recipe.train(_cfg("model=moe", *TINY[:1], "algo.adaptive_kl=true", "algo.final_lr=1e-5"), tmp_path)
 
 
 def test_an_interrupt_before_the_save_reports_the_iteration_last_pt_holds(tmp_path, env_double, monkeypatch, capsys):
