@@ -3,9 +3,9 @@
 The teacher's actor reads a 591-wide input of which only the 52 columns of the
 scandots and physics latents come from trained encoders; the rest are observations.
 Autograd's ``Linear`` backward still multiplies the output gradient by the whole weight
-to get a gradient for all 591 columns, and the concatenation then drops 539 of them:
-measured on the teacher's PPO update (CPU, 2026-12-17), that one product was about 10%
-of the update. :class:`InputColumnsGradLinear` computes the input gradient of the named
+to get a gradient for all 591 columns, and the concatenation then drops 539 of them
+(about 10% of the teacher's PPO update on a CPU: ``docs/performance.md``).
+:class:`InputColumnsGradLinear` computes the input gradient of the named
 columns only (zeros elsewhere), and the weight and bias gradients as ``Linear`` does.
 """
 

@@ -2,66 +2,16 @@
 
 All tiles share one world frame: tile ``(r, c)`` covers ``x`` in
 ``[r L, (r + 1) L]`` and ``y`` in ``[c W, (c + 1) W]``, so that spawn points,
-goals and the height map agree. A simulation, however, carries only its own
-tile and the ground around it: every static geom costs every substep (measured
-below), so each tile is emitted as the same fixed-size pool of ``P`` boxes, which
-a simulation's model fields are rewritten with when it moves to another tile
-(:meth:`TerrainGrid.write_tile_fields`).
+goals and the height map agree. A simulation carries only its own tile and the
+world within ``cfg.ring_width`` of it (its *ring*: the neighbours' boxes and EP's
+flat border), as the same fixed-size pool of ``P`` boxes, each in its own static
+body, which :meth:`TerrainGrid.write_tile_fields` rewrites when the simulation moves
+to another tile. Rough tiles (``cfg.uses_hfield``) are one MuJoCo height field per
+tile instead, switched per simulation by ``geom_dataid``; :meth:`TerrainGrid.height_at`
+interpolates on the triangles MuJoCo collides with.
 
-A pool holds the tile's own boxes, then its *ring*: every other box of the world
-that comes within ``cfg.ring_width`` of the tile (its neighbours' ground, pits and
-obstacles, whole) and, past the grid's sides, slabs of the flat border that
-surrounds EP's terrain. In EP (``legged_gym/utils/terrain.py``, ``Terrain``) the
-whole grid is one height field, so a robot near its tile's side scans and steps
-onto the neighbouring tile; with the ring, what the height map (and so the
-scandots) shows within ``ring_width`` of a tile is what that tile's simulation
-holds. Reading the simulation's own geometry instead (the safety floor beside every
-tile) would be as true and cost nothing, but would put a 3 m cliff at every tile
-side that EP does not have. The ring's cost: a quarter more CPU time per substep
-(below), and ``python -m parkour_torchrl.envs.benchmark --num-envs 256`` ran at 0.83
-of the env steps/s and 1.17 of the CPU time without it (2026-12-15 07:37 UTC,
-paired medians of 5 runs under other tenants' load).
-
-Each pool box sits in its own static (jointless) body with an explicit inertial
-frame at the world origin. Two facts make a per-simulation copy of a tile valid:
-a body with one geom always has a one-node bounding-volume hierarchy (so its
-topology never changes between tiles), and MuJoCo stores that node in the body's
-*inertial* frame, which the explicit inertial pins to the world frame (with
-inertia from the geoms it would follow the geom, and a copied ``bvh_aabb`` would
-be wrong for the body's old ``body_ipos``). The compiler also marks an unrotated
-geom as sharing its body's orientation (``geom_sameframe``), after which
-kinematics ignores ``geom_quat``; that flag is therefore copied with the rest.
-One body holding the whole pool would need the bounding-volume tree recomputed for
-each tile's geometry, and measured slower anyway (20.5 against 17.1 us per
-simulation substep, 2026-12-15, the setting below).
-
-Rough tiles (``cfg.roughness``, EP's u[0.02, 0.06] m) are height fields instead
-(``cfg.uses_hfield``): EP's noise has a 7.5 cm scale, which boxes could only follow
-with thousands of them per tile. The model holds one MuJoCo height field per tile, each
-the tile's part of the height map and its ring (vertices at the cell centres), and one
-height-field geom; a simulation moves to a tile by pointing that geom at the tile's
-field. ``mujoco.batch`` shares height-field data between simulations, but which field a
-geom shows (``geom_dataid``) and its bounds can be set per simulation, as the box pools'
-fields are. The look-ups follow: :meth:`TerrainGrid.height_at` interpolates on the
-triangles MuJoCo collides with. Measured as below (2026-12-15 09:05 UTC, three runs on
-a gap and a flat tile, the machine otherwise idle), CPU time per simulation substep:
-the smooth pool 16.5-17.3 us; the tile and its ring as one smooth height field
-23.5-25.0 us; with EP's roughness (the tile's own draw, 0.039 m on the gap tile,
-0.023 m on the flat one) 23.3-27.2 us, and with every tile at EP's largest 0.06 m
-26.2-27.3 us: rough ground costs ~1.5x the smooth boxes' physics, against 20x for the
-box patches it replaces. Writing ``geom_dataid`` per simulation costs the box pools
-nothing measurable (17.6 against 17.3 us).
-
-Measured (``python -m parkour_torchrl.terrain.benchmark``, 2026-12-15 07:14 UTC: 64
-Go2 simulations of ``mujoco.batch`` standing on a gap tile, 2 threads of a 2-core
-machine shared with other jobs, medians of 5 interleaved runs; CPU time per
-simulation substep, which contention disturbs less than wall time): the tile's
-pool of 35 boxes (its own 9 and its ring) 16.7 us, its own 9 boxes alone 13.1 us;
-the same tile as one height field 19.6 us; every box of the default 10 x 10 grid in
-each simulation 26.5 us; the pool with roughness (704 boxes, 0.04 m in 0.5 m patches, a
-mode since replaced by the height fields) 333 us. Scandot ray
-casts (64 x 132 rays) take 5.8 ms on the pool and 27 ms on the whole grid; the
-torch height-map look-up the env uses instead takes 0.04 ms.
+Why the pool, the ring and one body per box, and what each costs per substep:
+``docs/design.md`` (terrain) and ``docs/performance.md`` (terrain).
 """
 
 from __future__ import annotations
