@@ -46,7 +46,7 @@ reset_joint_noise: [0.0, 0.9]        # EP _reset_dofs: default + u[0, 0.9] rad, 
 random_initial_episode_length: true  # rsl_rl init_at_random_ep_len: time-outs not in lockstep
 command_resample_s: 6.0              # EP commands.resampling_time
 obs_refresh_steps: 5
-goal_reach_radius: 0.2
+goal_reach_radius: 0.4   # EP 0.2: a robot that passes a goal 0.2-0.4 m off turns back to it, and those U-turns were most falls on flat tiles (docs/cpu_training.md, round 5)
 goal_reach_delay_s: 0.1
 max_roll: 1.5
 max_pitch: 1.5
