@@ -220,13 +220,13 @@ fi
 # --- 2. benchmarks ------------------------------------------------------------------
 PAPER_GRID=(--rows "$GRID_ROWS" --cols "$GRID_COLS" --roughness 0.02 0.06 --steps "$BENCH_STEPS" --repeats "$BENCH_REPEATS")
 # shellcheck disable=SC2086
-step env_benchmark 100 "$PY" -m parkour_torchrl.envs.benchmark --backend mujoco_warp --device "$DEVICE" \
+step env_benchmark 100 "$PY" -m parkour_torchrl.benchmarks.envs --backend mujoco_warp --device "$DEVICE" \
   --num-envs $ENV_SIZES "${PAPER_GRID[@]}" --json "$OUT/env_benchmark.json"
 COMPILED_SIZE=$(echo "$ENV_SIZES" | tr ' ' '\n' | grep -x 4096 || echo "$ENV_SIZES" | awk '{print $1}')
-step env_benchmark_compiled 60 "$PY" -m parkour_torchrl.envs.benchmark --backend mujoco_warp --device "$DEVICE" \
+step env_benchmark_compiled 60 "$PY" -m parkour_torchrl.benchmarks.envs --backend mujoco_warp --device "$DEVICE" \
   --num-envs "$COMPILED_SIZE" --compile-step-math "${PAPER_GRID[@]}" --json "$OUT/env_benchmark_compiled.json"
 step inference 30 "$PY" recipes/benchmark_inference.py --device "$DEVICE" --repeats "$INFERENCE_REPEATS"
-step camera_benchmark 45 "$PY" -m parkour_torchrl.sensors.benchmark --backend mujoco_warp --device "$DEVICE" \
+step camera_benchmark 45 "$PY" -m parkour_torchrl.benchmarks.sensors --backend mujoco_warp --device "$DEVICE" \
   --num-envs "$CAMERA_ENVS" --repeats "$BENCH_REPEATS" --rows "$GRID_ROWS" --cols "$GRID_COLS" \
   --json "$OUT/camera_benchmark.json"
 

@@ -66,7 +66,7 @@ def _rollout(env, steps: int, seed: int) -> dict:
 
 def part_paper_grid(device: str, num_envs: int, steps: int, rows: int = 10, cols: int = 40) -> dict:
     from parkour_torchrl.envs import ParkourEnv
-    from parkour_torchrl.envs.backends import make_backend
+    from parkour_torchrl.sim.backends import make_backend
     from parkour_torchrl.envs.parkour_env import PER_ENV_FIELDS, compose_model
     from parkour_torchrl.terrain import TerrainConfig, TerrainGrid
 

@@ -13,7 +13,7 @@ What is timed, each repeat on a fresh copy of that batch with the same networks:
 * ``ours iteration`` (``--iteration``): the recipe's whole training step, that is GAE,
   ``ppo_update``, the ROA history update (every ``history_update_every`` iterations, so
   its time divided by that) and ``rollout_metrics``: what the recipe times as
-  ``train_s``; the collection is not in it (``python -m parkour_torchrl.envs.benchmark``
+  ``train_s``; the collection is not in it (``python -m parkour_torchrl.benchmarks.envs``
   times that);
 * ``rsl_rl update`` and, with ``--iteration``, ``rsl_rl iteration`` (its
   ``compute_returns`` then ``update``): ``rsl_rl.algorithms.PPO.update`` (rsl-rl-lib) on a ``RolloutStorage``

@@ -17,7 +17,7 @@ terrain:
   # EP's roughness (terrain.py, Terrain.add_roughness): every tile, obstacles included, gets noise of
   # +-h, h ~ u[0.02, 0.06] m, at a 7.5 cm scale. Each tile and its ring is then one MuJoCo height field
   # (~113 MB for the 400, shared by all simulations), at ~1.5x the physics of the smooth box pools:
-  # 23-27 against 16.5-17 us CPU per simulation substep (python -m parkour_torchrl.terrain.benchmark,
+  # 23-27 against 16.5-17 us CPU per simulation substep (python -m parkour_torchrl.benchmarks.terrain,
   # 2026-12-15 09:05 UTC; parkour_torchrl/terrain/grid.py).
   roughness: [0.02, 0.06]
 randomization:

@@ -47,11 +47,11 @@ import torch
 from parkour_torchrl.deploy.depth import DeployDepth, DepthFrameSchedule
 from parkour_torchrl.deploy.observations import DeployObservations
 from parkour_torchrl.envs import terminations as term_fns
-from parkour_torchrl.envs.state import yaw_to_quat
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
 from parkour_torchrl.sensors.depth_camera import DepthCameraConfig, mount_rotation
+from parkour_torchrl.sim.ops import yaw_to_quat
 from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 
 __all__ = [

@@ -12,16 +12,18 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import Any, Mapping
 
 import torch
 
 from parkour_torchrl.envs import terminations as term_fns
-from parkour_torchrl.envs.backends import BACKENDS, SimBackend
 from parkour_torchrl.envs.randomization import Randomization
-from parkour_torchrl.envs.rewards import RewardTerm, context_inputs, resolve_reward_terms
+from parkour_torchrl.envs.rewards import RewardTerm, resolve_reward_terms
+from parkour_torchrl.envs.terms import context_inputs
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
+from parkour_torchrl.sensors.depth_camera import DepthCameraConfig
+from parkour_torchrl.sim.backends import BACKENDS, SimBackend
 from parkour_torchrl.terrain import TerrainGrid
 from parkour_torchrl.utils.config import (
     boolean,
@@ -34,9 +36,6 @@ from parkour_torchrl.utils.config import (
     require,
     resolve_device,
 )
-
-if TYPE_CHECKING:
-    from parkour_torchrl.sensors.depth_camera import DepthCameraConfig
 
 CURRICULUM_KEYS: tuple[str, ...] = ("max_init_level", "promote_distance_ratio", "demote_distance_ratio")
 
@@ -175,7 +174,7 @@ class ParkourEnvConfig:
             frame is held between captures. At a reset the new episode's first frame
             is captured at once and shown (EP fills its buffer with it).
         backend: the simulator: a name of
-            :data:`~parkour_torchrl.envs.backends.BACKENDS` (``"mujoco_batch"``: MuJoCo C
+            :data:`~parkour_torchrl.sim.backends.BACKENDS` (``"mujoco_batch"``: MuJoCo C
             on CPU threads, float64; ``"mujoco_warp"``: mujoco-warp on ``device``,
             float32), or a :class:`SimBackend` built over
             :func:`~parkour_torchrl.envs.parkour_env.compose_model` of this ``terrain``
@@ -184,7 +183,7 @@ class ParkourEnvConfig:
         nconmax: ``mujoco_warp``'s contacts per world, on average over the worlds (one
             array holds them all); ``None``: the backend's default, sized for a fallen
             robot on the terrain pool
-            (:data:`~parkour_torchrl.envs.backends.mujoco_warp.DEFAULT_NCONMAX`, 64, or
+            (:data:`~parkour_torchrl.sim.backends.mujoco_warp.DEFAULT_NCONMAX`, 64, or
             mujoco-warp's larger default for height-field models). An overflow drops
             contacts in every world and raises an error naming this setting.
             ``mujoco_batch`` grows its own buffers and ignores it.
@@ -256,8 +255,6 @@ class ParkourEnvConfig:
             require(name, getattr(self, name), rule)
         if not isinstance(self.backend, SimBackend) and self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS} or a SimBackend instance, got {self.backend!r}")
-        from parkour_torchrl.sensors.depth_camera import DepthCameraConfig  # the sensors import envs
-
         try:
             randomization = Randomization.from_dict(self.randomization)
             camera = DepthCameraConfig.from_value(self.depth_camera)

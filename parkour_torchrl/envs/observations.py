@@ -14,8 +14,9 @@ from typing import Callable
 import torch
 
 from parkour_torchrl import layout
-from parkour_torchrl.envs.state import RobotState, squared_norm, wrap_to_pi
+from parkour_torchrl.envs.state import RobotState
 from parkour_torchrl.robots import go2
+from parkour_torchrl.sim.ops import squared_norm, wrap_to_pi
 
 
 def foot_contact(foot_force: torch.Tensor, last_contact: torch.Tensor,

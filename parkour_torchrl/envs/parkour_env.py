@@ -2,7 +2,7 @@
 
 One Go2 per environment, each on its own terrain tile (a simulation carries only its
 tile's pool of boxes, rewritten when the curriculum moves it), all stepped together by
-a :class:`~parkour_torchrl.envs.backends.base.SimBackend` (``mujoco.batch``: C threads,
+a :class:`~parkour_torchrl.sim.backends.base.SimBackend` (``mujoco.batch``: C threads,
 GIL released). The env composes separate parts, each in its own module:
 
 * robot model: :mod:`parkour_torchrl.robots.go2_model` (PD law as MuJoCo actuators);
@@ -35,19 +35,22 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from parkour_torchrl import layout
-from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.envs import observations as obs_fns
-from parkour_torchrl.envs.backends import SimBackend, make_backend
 from parkour_torchrl.envs.config import ParkourEnvConfig
 from parkour_torchrl.envs.goals import GoalTracker
 from parkour_torchrl.envs.packed_obs import PackedLayout, TileResetCache, merge_partial_reset
 from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
-from parkour_torchrl.envs.rewards import RewardTerm, context_inputs
-from parkour_torchrl.envs.state import StateReader, index_as_slice, yaw_to_quat
+from parkour_torchrl.envs.rewards import RewardTerm
+from parkour_torchrl.envs.state import StateReader
 from parkour_torchrl.envs.step_math import StepMath
 from parkour_torchrl.envs.terminations import TerminationTerm
+from parkour_torchrl.envs.terms import context_inputs
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, go2_spec
+from parkour_torchrl.sensors.depth_camera import DepthCamera
+from parkour_torchrl.sim.backends import SimBackend, make_backend
+from parkour_torchrl.sim.ops import index_as_slice, yaw_to_quat
 from parkour_torchrl.terrain import NUM_GOALS, TILE_FIELDS, Curriculum, TerrainConfig, TerrainGrid
 
 #: The MjModel fields every simulation holds its own copy of: its tile's pool geometry
@@ -88,7 +91,7 @@ def compose_model(terrain: TerrainGrid, robot_mjcf: str | None = None) -> mujoco
     Build a backend over it to pass one to ``ParkourEnv(backend=...)`` yourself.
 
     Examples:
-        >>> from parkour_torchrl.envs.backends import make_backend
+        >>> from parkour_torchrl.sim.backends import make_backend
         >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6), seed=0)
         >>> sim = make_backend("mujoco_batch", compose_model(grid), 4, per_env_fields=PER_ENV_FIELDS, num_threads=1)
         >>> env = ParkourEnv(4, terrain=grid, backend=sim, seed=0)
@@ -189,8 +192,6 @@ class ParkourEnv(EnvBase):
         self._command_resample_steps = (None if cfg.command_resample_s is None
                                         else max(1, int(round(cfg.command_resample_s / self.dt))))
         self.obs_refresh_steps = cfg.obs_refresh_steps
-        self.max_roll, self.max_pitch = float(cfg.max_roll), float(cfg.max_pitch)
-        self.min_base_height = float(cfg.min_base_height)
         self.spawn_xy_range, self.spawn_yaw_range = float(cfg.spawn_xy_range), float(cfg.spawn_yaw_range)
         device = cfg.device
 
@@ -212,8 +213,6 @@ class ParkourEnv(EnvBase):
         self._reader = StateReader(self.indices, self._sim_device)
         self._sim_tiles = torch.full((num_envs, 2), -1, dtype=torch.long)  # (row, col) each sim holds
         self._randomizer = RandomizationWriter(self.sim, self.indices)
-        from parkour_torchrl.sensors.depth_camera import DepthCamera  # the sensors import envs
-
         # its own generator: drawing camera poses leaves every other draw as without it
         self.depth_camera: DepthCamera | None = None if cfg.depth_camera is None else DepthCamera(
             self.sim, cfg.depth_camera, generator=torch.Generator().manual_seed(self.initial_seed + 2))

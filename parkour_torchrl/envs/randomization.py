@@ -14,10 +14,10 @@ from dataclasses import asdict, dataclass, fields
 import torch
 
 from parkour_torchrl import layout
-from parkour_torchrl.envs.backends.base import SimBackend
-from parkour_torchrl.envs.state import index_as_slice
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices
+from parkour_torchrl.sim.backends.base import SimBackend
+from parkour_torchrl.sim.ops import index_as_slice
 from parkour_torchrl.utils.config import non_negative_number, optional, positive_number, require
 
 

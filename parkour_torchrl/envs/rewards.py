@@ -18,74 +18,21 @@ every step; the term reads the value as ``ctx.input(name)``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import torch
 
-from parkour_torchrl.envs.state import RobotState, index_as_slice, squared_norm, wrap_to_pi
+from parkour_torchrl.envs.state import RobotState
+from parkour_torchrl.envs.terms import ContextInput, Term, TermContext
+
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
+from parkour_torchrl.sim.ops import index_as_slice, squared_norm, wrap_to_pi
 from parkour_torchrl.utils.config import finite_number, require
 
-if TYPE_CHECKING:
-    from parkour_torchrl.envs.parkour_env import ParkourEnv
-
-#: What a term's ``inputs`` map a name to: computed by the env from itself and the state
-#: read after the physics, every step, before the terms run.
-ContextInput = Callable[["ParkourEnv", RobotState], torch.Tensor]
-
-
-def _check_inputs(owner: str, inputs: Any) -> dict[str, ContextInput]:
-    if not isinstance(inputs, Mapping) or not all(isinstance(k, str) and callable(v) for k, v in inputs.items()):
-        raise ConfigError(f"{owner}.inputs must be a dict of name -> function (env, state) -> tensor, got {inputs!r}")
-    return dict(inputs)
-
-
-def context_inputs(*term_sets: Mapping[str, Any]) -> dict[str, ContextInput]:
-    """The union of the ``inputs`` that the terms of ``term_sets`` declare, one function per name.
-
-    Raises:
-        ConfigError: when two terms declare different functions under one name.
-
-    Examples:
-        >>> height = lambda env, state: state.base_pos[:, 2]
-        >>> term = RewardTerm(lambda ctx: ctx.input("height"), 1.0, inputs={"height": height})
-        >>> list(context_inputs({"tall": term}))
-        ['height']
-    """
-    out: dict[str, ContextInput] = {}
-    for terms in term_sets:
-        for term_name, term in terms.items():
-            for name, fn in term.inputs.items():
-                if out.setdefault(name, fn) is not fn:
-                    raise ConfigError(f"term {term_name!r} declares input {name!r} with another function than an "
-                                      f"earlier term: one function per input name")
-    return out
-
-
-class DeclaredInputs:
-    """A term context's ``input(name)``: the values of the inputs its env's terms declared, held in ``extras``."""
-
-    extras: Mapping[str, torch.Tensor]
-
-    def input(self, name: str) -> torch.Tensor:
-        """The value of the declared input ``name`` (see the ``inputs`` of :class:`RewardTerm` and ``TerminationTerm``).
-
-        Raises:
-            KeyError: naming the input, when no term of the env declared it.
-        """
-        try:
-            return self.extras[name]
-        except KeyError:
-            raise KeyError(f"context input {name!r} is not computed: declare it in the term's inputs "
-                           f"(RewardTerm/TerminationTerm(..., inputs={{{name!r}: fn}})); "
-                           f"computed: {sorted(self.extras)}") from None
-
-
 @dataclass
-class RewardContext(DeclaredInputs):
+class RewardContext(TermContext):
     """What the reward terms read, batched over ``n`` environments.
 
     Attributes:
@@ -126,7 +73,7 @@ class RewardContext(DeclaredInputs):
 
 
 @dataclass(frozen=True)
-class RewardTerm:
+class RewardTerm(Term):
     """One reward term: ``weight * func(ctx, **params)``, scaled by the policy dt.
 
     Args:
@@ -153,17 +100,8 @@ class RewardTerm:
     inputs: Mapping[str, ContextInput] = field(default_factory=dict)
 
     def __post_init__(self):
-        if not callable(self.func):
-            raise ConfigError(f"RewardTerm.func must be a function of a RewardContext, got {self.func!r}")
+        self._check_term("RewardContext")
         object.__setattr__(self, "weight", float(require("RewardTerm.weight", self.weight, finite_number)))
-        if not isinstance(self.params, Mapping):
-            raise ConfigError(f"RewardTerm.params must be a dict of keyword arguments, got {self.params!r}")
-        object.__setattr__(self, "params", dict(self.params))
-        object.__setattr__(self, "inputs", _check_inputs("RewardTerm", self.inputs))
-
-    def __call__(self, ctx: RewardContext) -> torch.Tensor:
-        """The unscaled value of the term, (n,)."""
-        return self.func(ctx, **self.params)
 
     def with_weight(self, weight: float) -> "RewardTerm":
         """The same term with another weight."""
@@ -330,39 +268,28 @@ def resolve_reward_terms(overrides: Mapping[str, "float | RewardTerm | None"] | 
     return terms
 
 
-def validate_reward_scales(scales: Mapping[str, float]) -> dict[str, float]:
-    """Check that every key names a built-in term and every value is a finite number.
+def reward_coefficients(terms: Sequence[RewardTerm], dt: float, dtype: torch.dtype = torch.float64,
+                        device: torch.device | str | None = None) -> torch.Tensor:
+    """(num_terms,) weight * dt per term of ``terms``, in order.
 
-    Raises:
-        ValueError: naming the unknown term or the bad coefficient.
+    What :func:`reward_matrix` multiplies the term values by; built once by a caller
+    that keeps it (a compiled step takes it as an input, not as a cached constant).
+
+    Examples:
+        >>> reward_coefficients([PAPER_REWARD_TERMS["tracking_goal_vel"]], 0.02)
+        tensor([0.0300], dtype=torch.float64)
     """
-    out = {}
-    for name, value in scales.items():
-        if name not in REWARD_TERMS:
-            raise ConfigError(f"rewards: unknown term {name!r}; expected some of {sorted(REWARD_TERMS)}")
-        out[name] = float(require(f"rewards.{name}", value, finite_number))
-    return out
+    return torch.tensor([term.weight * dt for term in terms], dtype=dtype, device=device)
 
 
-def _as_terms(scales: Mapping[str, "float | RewardTerm"]) -> dict[str, RewardTerm]:
-    """Name -> term, a number standing for that built-in term with that weight."""
-    return {name: value if isinstance(value, RewardTerm) else RewardTerm(REWARD_TERMS[name], float(value))
-            for name, value in scales.items()}
+def reward_matrix(ctx: RewardContext, terms: Sequence[RewardTerm], coefficients: torch.Tensor,
+                  clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """Total reward and the scaled terms (n, num_terms), given :func:`reward_coefficients` of ``terms``.
 
-
-def compute_rewards(ctx: RewardContext, scales: Mapping[str, "float | RewardTerm"],
-                    clip_at_zero: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Total reward and the scaled per-term values.
-
-    Args:
-        ctx: the reward context.
-        scales: per term name, a :class:`RewardTerm` or the weight of the built-in term
-            of that name; terms not listed are not computed.
-        clip_at_zero: clip the total from below at 0 (EP).
-
-    Returns:
-        ``(total, terms)``: (n,) and a dict of (n,) tensors, term = weight * dt * value
-        (views of one (n, num_terms) tensor, in ``scales`` order).
+    Each scaled term is weight * dt * value, so that they add up to the total before
+    the clip at 0 (EP's ``only_positive_rewards``). Free of data-dependent control flow:
+    the terms computed depend only on ``terms``, so ``torch.compile`` traces it into one
+    graph (see :mod:`parkour_torchrl.envs.step_math`).
 
     Examples:
         >>> import torch
@@ -375,56 +302,18 @@ def compute_rewards(ctx: RewardContext, scales: Mapping[str, "float | RewardTerm
         ...     0.02, torch.zeros(12), torch.ones(n, dtype=torch.bool), torch.full((n,), 0.5),
         ...     torch.tensor([[5.0, 0, 0]] * n), torch.zeros(n), torch.zeros(n, 4, dtype=torch.bool),
         ...     torch.zeros(n, 4, dtype=torch.bool), torch.zeros(n, dtype=torch.long))
-        >>> total, terms = compute_rewards(ctx, {"tracking_goal_vel": 1.5})
-        >>> round(float(terms["tracking_goal_vel"][0]), 4)
+        >>> terms = [PAPER_REWARD_TERMS["tracking_goal_vel"]]
+        >>> total, scaled = reward_matrix(ctx, terms, reward_coefficients(terms, 0.02))
+        >>> round(float(scaled[0, 0]), 4)
         0.03
-    """
-    total, scaled = compute_reward_matrix(ctx, scales, clip_at_zero)
-    return total, {name: scaled[:, k] for k, name in enumerate(scales)}
-
-
-@functools.lru_cache(maxsize=16)
-def _coefficients(weights: tuple[float, ...], dt: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    """weight * dt per term, built once per configuration (and per dtype and device)."""
-    return torch.tensor([weight * dt for weight in weights], dtype=dtype, device=device)
-
-
-def reward_coefficients(scales: Mapping[str, "float | RewardTerm"], dt: float, dtype: torch.dtype = torch.float64,
-                        device: torch.device | str | None = None) -> torch.Tensor:
-    """(num_terms,) weight * dt per term of ``scales`` (terms or weights), in ``scales`` order.
-
-    What :func:`reward_matrix` multiplies the term values by; built once by a caller
-    that keeps it (a compiled step takes it as an input, not as a cached constant).
-    """
-    return torch.tensor([term.weight * dt for term in _as_terms(scales).values()], dtype=dtype, device=device)
-
-
-def reward_matrix(ctx: RewardContext, terms: Sequence["RewardTerm | str"], coefficients: torch.Tensor,
-                  clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """Total reward and the scaled terms (n, num_terms), given :func:`reward_coefficients`.
-
-    ``terms`` are :class:`RewardTerm` s or names of built-in terms. Free of data-dependent
-    control flow: the terms computed depend only on ``terms``, so ``torch.compile``
-    traces it into one graph (see :mod:`parkour_torchrl.envs.step_math`).
     """
     base = ctx.state.base_pos
     if not terms:
         return base.new_zeros(base.shape[0]), base.new_zeros(base.shape[0], 0)
-    values = torch.stack([term(ctx) if isinstance(term, RewardTerm) else REWARD_TERMS[term](ctx) for term in terms],
-                         dim=-1).to(base.dtype)
+    values = torch.stack([term(ctx) for term in terms], dim=-1).to(base.dtype)
     # one op scales every term, one sums them
     scaled = values * coefficients
     total = scaled.sum(-1)
     if clip_at_zero:
         total = total.clamp_min(0.0)
     return total, scaled
-
-
-def compute_reward_matrix(ctx: RewardContext, scales: Mapping[str, "float | RewardTerm"],
-                          clip_at_zero: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """As :func:`compute_rewards`, with the scaled terms as one (n, num_terms) tensor in ``scales`` order."""
-    terms = _as_terms(scales)
-    base = ctx.state.base_pos
-    coefficients = _coefficients(tuple(t.weight for t in terms.values()), float(ctx.dt), base.dtype,
-                                 base.device) if terms else None
-    return reward_matrix(ctx, tuple(terms.values()), coefficients, clip_at_zero)

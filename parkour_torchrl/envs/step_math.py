@@ -30,8 +30,9 @@ import torch
 from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs import terminations as term_fns
 from parkour_torchrl.envs.goals import GoalTracker, advance_goals, goal_at
-from parkour_torchrl.envs.rewards import RewardContext, RewardTerm, _as_terms, reward_coefficients, reward_matrix
+from parkour_torchrl.envs.rewards import RewardContext, RewardTerm, reward_coefficients, reward_matrix
 from parkour_torchrl.envs.state import RobotState
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils.config import boolean, positive_number, require
 
 
@@ -40,7 +41,7 @@ class StepMathConfig:
     """The constants of the step math (Python numbers: compiled into the graph).
 
     Attributes:
-        reward_names: the reward terms computed, in the env's ``reward_scales`` order.
+        reward_names: the reward terms computed, in the env's ``reward_terms`` order.
         reward_terms: the :class:`~parkour_torchrl.envs.rewards.RewardTerm` of each name.
         clip_reward_at_zero: clip the total reward at 0 from below.
         dt: the policy step (s).
@@ -206,8 +207,7 @@ class StepMath:
     """:func:`post_physics_math` bound to one env's constants, eager or ``torch.compile``-d.
 
     Args:
-        reward_terms: the reward terms by name (:class:`~parkour_torchrl.envs.rewards.RewardTerm`,
-            or the weight of the built-in term of that name).
+        reward_terms: the reward terms by name (:class:`~parkour_torchrl.envs.rewards.RewardTerm` s).
         clip_reward_at_zero: clip the total reward at 0 from below.
         dt: the policy step (s).
         termination_terms: the termination terms by name (``None``: EP's,
@@ -221,23 +221,26 @@ class StepMath:
 
     Examples:
         >>> import torch
-        >>> from parkour_torchrl.envs.rewards import PAPER_REWARD_SCALES
-        >>> math_ = StepMath(PAPER_REWARD_SCALES, True, 0.02)
+        >>> from parkour_torchrl.envs.rewards import PAPER_REWARD_TERMS
+        >>> math_ = StepMath(PAPER_REWARD_TERMS, True, 0.02)
         >>> math_.compiled, math_.config.reward_names[:2]
         (False, ('tracking_goal_vel', 'tracking_yaw'))
     """
 
-    def __init__(self, reward_terms: Mapping[str, "RewardTerm | float"], clip_reward_at_zero: bool, dt: float, *,
+    def __init__(self, reward_terms: Mapping[str, RewardTerm], clip_reward_at_zero: bool, dt: float, *,
                  termination_terms: Mapping[str, term_fns.TerminationTerm] | None = None, compile: bool = False,
                  dtype: torch.dtype = torch.float64, device: torch.device | str | None = None, **constants):
         require("compile", compile, boolean)
         require("dt", dt, positive_number)
-        terms = _as_terms(reward_terms)
+        terms = dict(reward_terms)
+        for name, term in terms.items():
+            if not isinstance(term, RewardTerm):  # a weight alone is a config's shorthand, resolved before the env
+                raise ConfigError(f"reward_terms[{name!r}] must be a RewardTerm, got {term!r}")
         endings = term_fns.EP_TERMINATION_TERMS if termination_terms is None else termination_terms
         self.config = StepMathConfig(reward_names=tuple(terms), reward_terms=tuple(terms.values()),
                                      clip_reward_at_zero=clip_reward_at_zero, dt=float(dt),
                                      termination_terms=tuple(endings.values()), **constants)
-        self.reward_coefficients = reward_coefficients(terms, float(dt), dtype, device)
+        self.reward_coefficients = reward_coefficients(tuple(terms.values()), float(dt), dtype, device)
         self.compiled = compile
         if compile:
             # fullgraph: a graph break would silently fall back to eager per op; dynamic=False:

@@ -17,8 +17,8 @@ from typing import Any, Callable, Mapping
 
 import torch
 
-from parkour_torchrl.envs.rewards import ContextInput, DeclaredInputs, _check_inputs
 from parkour_torchrl.envs.state import RobotState
+from parkour_torchrl.envs.terms import ContextInput, Term, TermContext
 from parkour_torchrl.errors import ConfigError
 
 MAX_ROLL: float = 1.5
@@ -27,7 +27,7 @@ MIN_BASE_HEIGHT: float = -0.25  # m, relative to the tile's ground origin
 
 
 @dataclass
-class TerminationContext(DeclaredInputs):
+class TerminationContext(TermContext):
     """What the termination terms read, batched over ``n`` environments.
 
     Attributes:
@@ -48,7 +48,7 @@ class TerminationContext(DeclaredInputs):
 
 
 @dataclass(frozen=True)
-class TerminationTerm:
+class TerminationTerm(Term):
     """One way an episode ends: ``func(ctx, **params)``, (n,) bool.
 
     Args:
@@ -72,18 +72,9 @@ class TerminationTerm:
     inputs: Mapping[str, ContextInput] = field(default_factory=dict)
 
     def __post_init__(self):
-        if not callable(self.func):
-            raise ConfigError(f"TerminationTerm.func must be a function of a TerminationContext, got {self.func!r}")
-        if not isinstance(self.params, Mapping):
-            raise ConfigError(f"TerminationTerm.params must be a dict of keyword arguments, got {self.params!r}")
+        self._check_term("TerminationContext")
         if not isinstance(self.time_out, bool):
             raise ConfigError(f"TerminationTerm.time_out must be a bool, got {self.time_out!r}")
-        object.__setattr__(self, "params", dict(self.params))
-        object.__setattr__(self, "inputs", _check_inputs("TerminationTerm", self.inputs))
-
-    def __call__(self, ctx: TerminationContext) -> torch.Tensor:
-        """(n,) bool, the envs this term ends."""
-        return self.func(ctx, **self.params)
 
     def with_params(self, **params: Any) -> "TerminationTerm":
         """The same term with ``params`` updated."""

@@ -57,7 +57,7 @@ DEFAULT_FRICTION: float = 1.0
 # lying on base and legs included) steps 4.5-5.6% slower than with condim 1 off the feet
 # (medians of 21-41 interleaved pairs, box or Unitree inertias alike; same-model control
 # 0.4-0.5%); 256 Go2s standing on their feet cost the same (31 pairs, median 1.00); the
-# whole env benchmark process (python -m parkour_torchrl.envs.benchmark) used 0.9% more
+# whole env benchmark process (python -m parkour_torchrl.benchmarks.envs) used 0.9% more
 # CPU time at its default sizes (5 paired runs, 0.99-1.03) and 2.4% at 256 envs (8 runs,
 # 1.02-1.05).
 ROBOT_CONDIM: int = 3

@@ -2,7 +2,7 @@
 
 The camera is backend-independent: its ray directions, the per-episode pose
 randomisation and the image assembly are torch code here; the only call into the
-simulator is :meth:`~parkour_torchrl.envs.backends.SimBackend.cast_rays`, which every
+simulator is :meth:`~parkour_torchrl.sim.backends.SimBackend.cast_rays`, which every
 backend implements (``mujoco.batch``'s ``Batch.ray`` on CPU threads, mujoco-warp's
 ``rays`` kernel on CUDA or CPU). This is mjlab's ``RayCastSensor`` with a pinhole
 pattern, not a rasteriser: a depth camera reports one distance per pixel, which is
@@ -40,14 +40,14 @@ import mujoco
 import torch
 
 from parkour_torchrl import layout
-from parkour_torchrl.envs.backends.base import SimBackend
-from parkour_torchrl.envs.state import quat_to_matrix
 from parkour_torchrl.robots import go2
+from parkour_torchrl.sim.backends.base import SimBackend
+from parkour_torchrl.sim.ops import quat_to_matrix
 from parkour_torchrl.transforms.depth import MAX_DEPTH_M
 
 __all__ = ["DepthCamera", "DepthCameraConfig", "MAX_RAYS_PER_CAST", "pinhole_directions", "mount_rotation"]
 
-#: Rays cast in one call of :meth:`~parkour_torchrl.envs.backends.SimBackend.cast_rays`
+#: Rays cast in one call of :meth:`~parkour_torchrl.sim.backends.SimBackend.cast_rays`
 #: (all envs x a block of image rows): a capture of every env's whole image at once
 #: allocated about 7 GB at 6,144 envs (points, directions, distances, geom ids and
 #: normals of 118 M rays); in blocks of 4 M rays those take about 0.2 GB, and a capture
@@ -228,7 +228,7 @@ class DepthCamera:
         horizontal_fov: (n,) horizontal fields of view (rad).
 
     Examples:
-        >>> from parkour_torchrl.envs.backends import make_backend
+        >>> from parkour_torchrl.sim.backends import make_backend
         >>> from parkour_torchrl.robots.go2_model import build_go2_model
         >>> sim = make_backend("mujoco_batch", build_go2_model(), 2, num_threads=1)
         >>> sim.qpos[:, 2] = 0.42  # the robot above the ground plane, level

@@ -50,7 +50,7 @@ Public API::
         def footprint(self, grid: TerrainConfig) -> Footprint: ...
     TerrainConfig(types=("my_type", "flat"), weights=(1, 1), type_configs={"my_type": {"height": [0.1, 0.4]}})
 
-``python -m parkour_torchrl.terrain.benchmark`` measures what the terrain costs a
+``python -m parkour_torchrl.benchmarks.terrain`` measures what the terrain costs a
 simulation; ``examples/render_terrain.py`` draws the grid.
 """
 

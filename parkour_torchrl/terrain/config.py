@@ -83,7 +83,7 @@ class TerrainConfig:
     each simulation then holds its tile and its ring as one MuJoCo height field
     instead of a pool of boxes (``geometry``), at ~1.5x the smooth boxes' CPU time per
     simulation substep (23-27 against 16.5-17.3 us, 2026-12-15,
-    ``python -m parkour_torchrl.terrain.benchmark``).
+    ``python -m parkour_torchrl.benchmarks.terrain``).
 
     **Geometry.** ``"boxes"``: each tile is a pool of boxes, walls vertical at cell
     boundaries; smooth only. ``"hfield"``: each tile (with its ring) is one height

@@ -18,7 +18,7 @@ scandots) shows within ``ring_width`` of a tile is what that tile's simulation
 holds. Reading the simulation's own geometry instead (the safety floor beside every
 tile) would be as true and cost nothing, but would put a 3 m cliff at every tile
 side that EP does not have. The ring's cost: a quarter more CPU time per substep
-(below), and ``python -m parkour_torchrl.envs.benchmark --num-envs 256`` ran at 0.83
+(below), and ``python -m parkour_torchrl.benchmarks.envs --num-envs 256`` ran at 0.83
 of the env steps/s and 1.17 of the CPU time without it (2026-12-15 07:37 UTC,
 paired medians of 5 runs under other tenants' load).
 
@@ -52,7 +52,7 @@ the smooth pool 16.5-17.3 us; the tile and its ring as one smooth height field
 box patches it replaces. Writing ``geom_dataid`` per simulation costs the box pools
 nothing measurable (17.6 against 17.3 us).
 
-Measured (``python -m parkour_torchrl.terrain.benchmark``, 2026-12-15 07:14 UTC: 64
+Measured (``python -m parkour_torchrl.benchmarks.terrain``, 2026-12-15 07:14 UTC: 64
 Go2 simulations of ``mujoco.batch`` standing on a gap tile, 2 threads of a 2-core
 machine shared with other jobs, medians of 5 interleaved runs; CPU time per
 simulation substep, which contention disturbs less than wall time): the tile's
@@ -703,7 +703,7 @@ class TerrainGrid:
         return np.asarray(geom_ids, np.int64), np.asarray(bvh_rows, np.int64)
 
     def write_tile_fields(self, sim, sim_ids, rows, cols) -> None:
-        """Move simulations ``sim_ids`` of a :class:`~parkour_torchrl.envs.backends.SimBackend` to tiles ``(rows, cols)``.
+        """Move simulations ``sim_ids`` of a :class:`~parkour_torchrl.sim.backends.SimBackend` to tiles ``(rows, cols)``.
 
         Writes the per-simulation ``geom_pos``, ``geom_quat``, ``geom_size``,
         ``geom_aabb``, ``geom_rbound``, ``geom_sameframe``, ``geom_dataid`` (with
@@ -718,7 +718,7 @@ class TerrainGrid:
 
         Examples:
             >>> import mujoco
-            >>> from parkour_torchrl.envs.backends import make_backend
+            >>> from parkour_torchrl.sim.backends import make_backend
             >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6))
             >>> spec = mujoco.MjSpec()
             >>> _ = grid.add_to_spec(spec)

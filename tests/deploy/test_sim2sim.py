@@ -20,11 +20,11 @@ from parkour_torchrl.deploy.sim2sim import (
     run_trial,
 )
 from parkour_torchrl.envs import ParkourEnv
-from parkour_torchrl.envs.state import yaw_to_quat
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.student import StudentModel, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.robots import go2
+from parkour_torchrl.sim.ops import yaw_to_quat
 from parkour_torchrl.terrain import make_box_course
 
 NOMINAL = {"friction": (1.0, 1.0), "com_offset": (0.0, 0.0), "added_mass": (0.0, 0.0), "kp_strength": (1.0, 1.0),

@@ -1,7 +1,8 @@
 import pytest
 import torch
 
-from parkour_torchrl.envs.state import RobotState, yaw_to_quat
+from parkour_torchrl.envs.state import RobotState
+from parkour_torchrl.sim.ops import yaw_to_quat
 
 
 def _state(n=4, *, base_pos=None, yaw=None, quat=None, lin_vel_world=None, ang_vel=None, joint_pos=None,

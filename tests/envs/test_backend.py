@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
 from parkour_torchrl.envs.randomization import Randomization, RandomizationWriter, sample_randomization
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices, build_go2_model, go2_spec
+from parkour_torchrl.sim.backends.mujoco_batch import MujocoBatchBackend
 
 
 def subtree_masses(sim, body):

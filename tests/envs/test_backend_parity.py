@@ -24,10 +24,10 @@ import torch
 pytest.importorskip("mujoco_warp")
 
 from parkour_torchrl.envs import ParkourEnv  # noqa: E402
-from parkour_torchrl.envs.backends import make_backend  # noqa: E402
 from parkour_torchrl.envs.parkour_env import PER_ENV_FIELDS, compose_model  # noqa: E402
 from parkour_torchrl.errors import ConfigError  # noqa: E402
 from parkour_torchrl.robots import go2  # noqa: E402
+from parkour_torchrl.sim.backends import make_backend  # noqa: E402
 from parkour_torchrl.terrain import TerrainConfig, TerrainGrid  # noqa: E402
 
 TOLERANCE = 1e-3

@@ -53,7 +53,7 @@ def _random_step(n: int, seed: int, dtype: torch.dtype = torch.float64):
 
 
 def _step_math(compile: bool = False, dtype: torch.dtype = torch.float64) -> StepMath:
-    return StepMath(R.PAPER_REWARD_SCALES, True, DT, compile=compile, dtype=dtype, max_episode_steps=MAX_STEPS,
+    return StepMath(R.PAPER_REWARD_TERMS, True, DT, compile=compile, dtype=dtype, max_episode_steps=MAX_STEPS,
                     reach_radius=0.2, reach_delay_steps=2)
 
 
@@ -69,7 +69,8 @@ def _separate_calls(state, tracker, inputs):
         default_joint_pos=inputs["default_joint_pos"], is_flat=inputs["is_flat"], command_vel=inputs["command_vel"],
         goal_pos=goal, target_yaw=yaws[0], contact_filtered=filtered, feet_on_edge=inputs["feet_on_edge"],
         terrain_level=inputs["terrain_level"])
-    reward, terms = R.compute_reward_matrix(ctx, R.PAPER_REWARD_SCALES, True)
+    paper = tuple(R.PAPER_REWARD_TERMS.values())
+    reward, terms = R.reward_matrix(ctx, paper, R.reward_coefficients(paper, DT), True)
     ending = T.TerminationContext(state, inputs["spawn"], inputs["episode_step"], MAX_STEPS, finished)
     failed = T.roll_exceeded(ending) | T.pitch_exceeded(ending) | T.fell_below_terrain(ending)
     timed_out = T.time_out(ending) | finished
@@ -122,7 +123,7 @@ def test_step_math_follows_the_input_dtype():
 
 def test_bad_compile_flag_is_rejected():
     with pytest.raises(ValueError, match="compile"):
-        StepMath(R.PAPER_REWARD_SCALES, True, DT, compile="yes")
+        StepMath(R.PAPER_REWARD_TERMS, True, DT, compile="yes")
 
 
 @needs_inductor
@@ -157,8 +158,8 @@ def test_compiled_reward_terms_match_eager_on_a_small_graph(make_state):
         default_joint_pos=inputs["default_joint_pos"], is_flat=inputs["is_flat"], command_vel=inputs["command_vel"],
         goal_pos=state.base_pos + 1.0, target_yaw=state.yaw + 0.5, contact_filtered=inputs["last_contact"],
         feet_on_edge=inputs["feet_on_edge"], terrain_level=inputs["terrain_level"])
-    names = ("tracking_goal_vel", "collision", "feet_stumble", "feet_edge")
-    coefficients = R.reward_coefficients({k: R.PAPER_REWARD_SCALES[k] for k in names}, DT)
+    names = tuple(R.PAPER_REWARD_TERMS[k] for k in ("tracking_goal_vel", "collision", "feet_stumble", "feet_edge"))
+    coefficients = R.reward_coefficients(names, DT)
     fn = torch.compile(R.reward_matrix, fullgraph=True, dynamic=False)
     total, terms = fn(ctx, names, coefficients, True)
     ref_total, ref_terms = R.reward_matrix(ctx, names, coefficients, True)

@@ -72,3 +72,10 @@ def test_dropping_a_default_termination_changes_the_env():
     env.sim.qpos[0, 3:7] = torch.tensor([0.0, 1.0, 0.0, 0.0], dtype=torch.float64)  # upside down
     out = env.step(TensorDict({"action": torch.zeros(2, 12)}, batch_size=[2]))["next"]
     assert not out["done"].any()  # the default env terminates it (test_parkour_env)
+
+
+def test_the_env_keeps_its_termination_limits_in_its_terms_only():
+    env = ParkourEnv(2, terrain={"num_rows": 1, "num_cols": 2}, num_threads=1, seed=0, max_roll=1.0)
+    assert env.termination_terms["roll_exceeded"].params == {"limit": 1.0}
+    # no second copy on the env that a reader could take for the one the terms apply
+    assert [name for name in ("max_roll", "max_pitch", "min_base_height") if hasattr(env, name)] == []

@@ -99,26 +99,35 @@ def test_contact_terms_count_bodies_and_feet(make_state):
     assert R.feet_edge(ctx).tolist() == [0.0, 1.0, 1.0, 0.0]
 
 
-def test_compute_rewards_scales_by_coefficient_and_dt_and_clips_total_at_zero(make_state):
+def _rewards(ctx, terms, clip_at_zero=True):
+    total, scaled = R.reward_matrix(ctx, tuple(terms.values()), R.reward_coefficients(tuple(terms.values()), DT),
+                                    clip_at_zero)
+    return total, {name: scaled[:, k] for k, name in enumerate(terms)}
+
+
+def test_reward_matrix_scales_by_weight_and_dt_and_clips_total_at_zero(make_state):
     state = make_state(lin_vel_world=torch.tensor([[0.5, 0, 0]] * N, dtype=torch.float64), joint_pos=_default_pose())
     body_force = torch.zeros(N, 9, 3, dtype=torch.float64)
     body_force[0, 0, 2] = 10.0
     state.collision_force = body_force
-    scales = {"tracking_goal_vel": 1.5, "collision": -10.0}
-    total, terms = R.compute_rewards(_ctx(state), scales)
-    assert terms["tracking_goal_vel"][1].item() == pytest.approx(1.5 * DT, rel=1e-4)
-    assert terms["collision"][0].item() == pytest.approx(-10.0 * DT)
+    terms = {name: R.PAPER_REWARD_TERMS[name] for name in ("tracking_goal_vel", "collision")}
+    total, scaled = _rewards(_ctx(state), terms)
+    assert scaled["tracking_goal_vel"][1].item() == pytest.approx(1.5 * DT, rel=1e-4)
+    assert scaled["collision"][0].item() == pytest.approx(-10.0 * DT)
     assert total[0].item() == 0.0  # 0.03 - 0.2 < 0, clipped
     assert total[1].item() == pytest.approx(1.5 * DT, rel=1e-4)
-    unclipped, _ = R.compute_rewards(_ctx(state), scales, clip_at_zero=False)
+    unclipped, _ = _rewards(_ctx(state), terms, clip_at_zero=False)
     assert unclipped[0].item() == pytest.approx((1.5 - 10.0) * DT, rel=1e-3)
 
 
-def test_bad_reward_config_names_the_field():
-    with pytest.raises(ValueError, match="tracking_goal_speed"):
-        R.validate_reward_scales({"tracking_goal_speed": 1.0})
-    with pytest.raises(ValueError, match="rewards.torques"):
-        R.validate_reward_scales({"torques": "lots"})
+def test_the_weights_only_reward_path_is_gone():
+    # one way in: RewardTerm (a config's bare weight is resolved by resolve_reward_terms)
+    for name in ("compute_rewards", "compute_reward_matrix", "validate_reward_scales", "_as_terms"):
+        assert not hasattr(R, name), name
+    from parkour_torchrl.envs.step_math import StepMath
+
+    with pytest.raises(ConfigError, match=r"^reward_terms\['torques'\] must be a RewardTerm, got -1e-05$"):
+        StepMath({"torques": -1e-5}, True, DT)
 
 
 def test_paper_reward_terms_are_the_table_iii_functions_and_weights():
@@ -130,7 +139,8 @@ def test_paper_reward_terms_are_the_table_iii_functions_and_weights():
 def test_a_term_of_your_own_with_params_sums_with_the_built_in_ones(make_state):
     state = make_state(lin_vel_world=torch.tensor([[0.5, 0, 0]] * N, dtype=torch.float64), joint_pos=_default_pose())
     height = R.RewardTerm(lambda ctx, target: (ctx.state.base_pos[:, 2] - target).square(), -2.0, params={"target": 0.3})
-    total, terms = R.compute_rewards(_ctx(state), {"tracking_goal_vel": 1.5, "height": height}, clip_at_zero=False)
+    total, terms = _rewards(_ctx(state), {"tracking_goal_vel": R.PAPER_REWARD_TERMS["tracking_goal_vel"],
+                                          "height": height}, clip_at_zero=False)
     torch.testing.assert_close(terms["height"], torch.full((N,), -2.0 * DT * 0.09, dtype=torch.float64))
     torch.testing.assert_close(total, terms["tracking_goal_vel"] + terms["height"])
     with pytest.raises(ValueError, match="RewardTerm.weight must be a finite number"):

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from parkour_torchrl.envs.state import squared_norm
+from parkour_torchrl.sim.ops import squared_norm
 
 
 @pytest.mark.parametrize("width", [2, 3])
@@ -22,7 +22,7 @@ def test_quat_to_matrix_copies_its_constants_once_per_device_and_dtype():
     # state of mujoco_warp converts the float64 constants on the CPU the same way
     from torch.overrides import TorchFunctionMode
 
-    from parkour_torchrl.envs.state import quat_to_matrix
+    from parkour_torchrl.sim.ops import quat_to_matrix
 
     class CountCopies(TorchFunctionMode):
         copies = 0

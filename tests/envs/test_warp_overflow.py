@@ -20,8 +20,8 @@ import torch
 pytest.importorskip("mujoco_warp")
 
 from parkour_torchrl.envs import ParkourEnv  # noqa: E402
-from parkour_torchrl.envs.backends import make_backend  # noqa: E402
-from parkour_torchrl.envs.backends.mujoco_warp import (  # noqa: E402
+from parkour_torchrl.sim.backends import make_backend  # noqa: E402
+from parkour_torchrl.sim.backends.mujoco_warp import (  # noqa: E402
     DEFAULT_NCONMAX,
     DEFAULT_NJMAX,
     ContactOverflowError,
@@ -143,7 +143,7 @@ def test_a_failed_capture_falls_back_to_eager_with_one_logged_line(caplog):
         calls.append("eager set_const")
 
     runner = GraphRunner(True, capture=capture_but_set_const, replay=calls.append)
-    with caplog.at_level(logging.WARNING, logger="parkour_torchrl.envs.backends.mujoco_warp"):
+    with caplog.at_level(logging.WARNING, logger="parkour_torchrl.sim.backends.mujoco_warp"):
         for _ in range(4):
             runner("set_const", set_const)
             runner("step", lambda: calls.append("eager step"))

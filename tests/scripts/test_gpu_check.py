@@ -50,7 +50,7 @@ case "$1" in
     fi ;;
   -m)
     case "$2" in
-      parkour_torchrl.envs.benchmark) [ "${FAKE_HANG:-}" = 1 ] && sleep 120; echo "[]" > "${@: -1}" ;;
+      parkour_torchrl.benchmarks.envs) [ "${FAKE_HANG:-}" = 1 ] && sleep 120; echo "[]" > "${@: -1}" ;;
       *) echo "stand-in $*" ;;
     esac ;;
   recipes/ppo_teacher.py)

@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from parkour_torchrl.envs import ParkourEnv
-from parkour_torchrl.envs.backends import make_backend
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import build_go2_model, go2_spec
-from parkour_torchrl.envs.state import quat_to_matrix
 from parkour_torchrl.sensors import DepthCamera, DepthCameraConfig, pinhole_directions
+from parkour_torchrl.sim.backends import make_backend
+from parkour_torchrl.sim.ops import quat_to_matrix
 
 BASE_HEIGHT = 0.42
 FIXED = DepthCameraConfig(randomize=False)

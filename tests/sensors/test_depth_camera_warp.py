@@ -69,7 +69,7 @@ def test_warp_images_match_mujoco_batch_at_reset_and_after_steps(env_pair):
 
 def test_casts_in_chunks_of_rays_give_the_same_images(env_pair, monkeypatch):
     # at 6,144 worlds one mjw.rays launch over a whole image took ~5 GB of inputs and outputs
-    from parkour_torchrl.envs.backends import mujoco_warp
+    from parkour_torchrl.sim.backends import mujoco_warp
 
     _, warp = env_pair
     warp.reset()

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import torch
 
+from parkour_torchrl.sim.backends.mujoco_batch import MujocoBatchBackend
 from parkour_torchrl.terrain import TerrainGrid
-from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
 from parkour_torchrl.terrain import TILE_FIELDS
 
 # Bilinear look-ups between 5 cm cell centres blend the two sides of an edge within half

@@ -6,8 +6,8 @@ import pytest
 import torch
 from tests.terrain.terrain_helpers import compile_tile, ray_heights
 
+from parkour_torchrl.sim.backends.mujoco_batch import MujocoBatchBackend
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid
-from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
 
 BALL_RADIUS = 0.1
 ROUGH = (0.02, 0.06)  # EP: terrain.height

@@ -9,8 +9,8 @@ import torch
 from tests.terrain.terrain_helpers import compile_tile, map_errors, simulation_models
 
 from parkour_torchrl.layout import SCANDOTS_X, SCANDOTS_Y
+from parkour_torchrl.sim.backends.mujoco_batch import MujocoBatchBackend
 from parkour_torchrl.terrain import TILE_FIELDS, TerrainConfig, TerrainGrid
-from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
 
 BALL_RADIUS = 0.1
 

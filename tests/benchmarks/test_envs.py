@@ -1,4 +1,4 @@
-from parkour_torchrl.envs import benchmark
+from parkour_torchrl.benchmarks import envs as benchmark
 
 
 def test_benchmark_reports_env_and_physics_rates(capsys):
@@ -53,14 +53,10 @@ def test_the_physics_clock_waits_for_the_device_before_it_reads(monkeypatch):
 
 
 def test_the_benchmarks_make_their_tensors_on_the_env_device():
-    import os
-
-    import parkour_torchrl.envs as envs_package
-    import parkour_torchrl.sensors as sensors_package
-    from parkour_torchrl.sensors import benchmark as camera_benchmark
+    from parkour_torchrl.benchmarks import sensors as camera_benchmark
     from tests.device_mixing import foreign_default_device
 
-    files = [os.path.join(os.path.dirname(p.__file__), "benchmark.py") for p in (envs_package, sensors_package)]
+    files = [benchmark.__file__, camera_benchmark.__file__]
     with foreign_default_device(*files) as check:
         benchmark.main(["--num-envs", "2", "--steps", "1", "--repeats", "1", "--threads", "1", "--rows", "1",
                         "--cols", "2"])

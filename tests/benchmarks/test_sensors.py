@@ -1,4 +1,4 @@
-from parkour_torchrl.sensors import benchmark
+from parkour_torchrl.benchmarks import sensors as benchmark
 
 
 def test_benchmark_reports_camera_and_bound_rates(capsys):

@@ -11,10 +11,10 @@ so it does not depend on how closely the bare run's states match the env's).
 
 Run::
 
-    python -m parkour_torchrl.envs.benchmark                 # 64, 256, 1024 envs
-    python -m parkour_torchrl.envs.benchmark --num-envs 256 --steps 50 --repeats 9
-    python -m parkour_torchrl.envs.benchmark --num-envs 256 --roughness 0.02 0.06   # paper.yaml's ground
-    python -m parkour_torchrl.envs.benchmark --backend mujoco_warp --device cuda --num-envs 1024 4096 8192
+    python -m parkour_torchrl.benchmarks.envs                 # 64, 256, 1024 envs
+    python -m parkour_torchrl.benchmarks.envs --num-envs 256 --steps 50 --repeats 9
+    python -m parkour_torchrl.benchmarks.envs --num-envs 256 --roughness 0.02 0.06   # paper.yaml's ground
+    python -m parkour_torchrl.benchmarks.envs --backend mujoco_warp --device cuda --num-envs 1024 4096 8192
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ from typing import Any, Callable
 import torch
 from tensordict import TensorDictBase
 
-from parkour_torchrl.envs.backends import BACKENDS, make_backend
 from parkour_torchrl.envs.parkour_env import PER_ENV_FIELDS, ParkourEnv
 from parkour_torchrl.robots import go2
+from parkour_torchrl.sim.backends import BACKENDS, make_backend
 
 
 def synchronize(device: torch.device) -> None:

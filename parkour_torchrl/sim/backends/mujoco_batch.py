@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from mujoco import batch as mjbatch
 
-from parkour_torchrl.envs.backends.base import SimBackend
+from parkour_torchrl.sim.backends.base import SimBackend
 
 
 def _as_tensor(array: np.ndarray) -> torch.Tensor:
@@ -41,7 +41,7 @@ class MujocoBatchBackend(SimBackend):
     Examples:
         >>> import torch
         >>> from parkour_torchrl.robots.go2_model import build_go2_model
-        >>> from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
+        >>> from parkour_torchrl.sim.backends.mujoco_batch import MujocoBatchBackend
         >>> sim = MujocoBatchBackend(build_go2_model(), num_envs=4, num_threads=1)
         >>> sim.forward(torch.arange(4))
         >>> diverged = sim.step(4)

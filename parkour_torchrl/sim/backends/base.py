@@ -39,7 +39,7 @@ class SimBackend(abc.ABC):
     Subclasses set ``model``, ``num_envs`` and the state tensors in ``__init__``.
     """
 
-    #: The name :func:`parkour_torchrl.envs.backends.make_backend` knows it by.
+    #: The name :func:`parkour_torchrl.sim.backends.make_backend` knows it by.
     name: str = ""
 
     model: mujoco.MjModel

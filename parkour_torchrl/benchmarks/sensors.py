@@ -18,9 +18,9 @@ and off, under a uniform random policy.
 
 Run::
 
-    python -m parkour_torchrl.sensors.benchmark                      # 64 and 192 envs, mujoco_batch
-    python -m parkour_torchrl.sensors.benchmark --backend mujoco_warp --device cuda
-    python -m parkour_torchrl.sensors.benchmark --num-envs 192 --repeats 9 --threads 2
+    python -m parkour_torchrl.benchmarks.sensors                      # 64 and 192 envs, mujoco_batch
+    python -m parkour_torchrl.benchmarks.sensors --backend mujoco_warp --device cuda
+    python -m parkour_torchrl.benchmarks.sensors --num-envs 192 --repeats 9 --threads 2
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ import statistics
 
 import torch
 
-from parkour_torchrl.envs.backends import BACKENDS
-from parkour_torchrl.envs.benchmark import bare_backend, time_env, timed
+from parkour_torchrl.benchmarks.envs import bare_backend, time_env, timed
 from parkour_torchrl.envs.parkour_env import ParkourEnv
 from parkour_torchrl.sensors.depth_camera import DepthCamera
+from parkour_torchrl.sim.backends import BACKENDS
 
 
 def _env_rates(args: argparse.Namespace, n: int, off: ParkourEnv) -> tuple[float, float]:

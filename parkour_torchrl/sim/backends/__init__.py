@@ -15,8 +15,8 @@ from typing import Any, Sequence
 import mujoco
 import torch
 
-from parkour_torchrl.envs.backends.base import SimBackend
-from parkour_torchrl.envs.backends.mujoco_batch import MujocoBatchBackend
+from parkour_torchrl.sim.backends.base import SimBackend
+from parkour_torchrl.sim.backends.mujoco_batch import MujocoBatchBackend
 
 #: The names :func:`make_backend` accepts.
 BACKENDS: tuple[str, ...] = ("mujoco_batch", "mujoco_warp")
@@ -59,7 +59,7 @@ def make_backend(
                              "use backend='mujoco_warp' for CUDA")
         return MujocoBatchBackend(model, num_envs, per_env_fields=per_env_fields, num_threads=num_threads, **options)
     if name == "mujoco_warp":
-        from parkour_torchrl.envs.backends.mujoco_warp import MujocoWarpBackend
+        from parkour_torchrl.sim.backends.mujoco_warp import MujocoWarpBackend
 
         return MujocoWarpBackend(model, num_envs, per_env_fields=per_env_fields, device=device, **options)
     raise ValueError(f"backend must be one of {BACKENDS} or a SimBackend instance, got {name!r}")
@@ -68,7 +68,7 @@ def make_backend(
 def __getattr__(name: str):
     # mujoco-warp is an optional dependency: import its backend only when asked for
     if name == "MujocoWarpBackend":
-        from parkour_torchrl.envs.backends.mujoco_warp import MujocoWarpBackend
+        from parkour_torchrl.sim.backends.mujoco_warp import MujocoWarpBackend
 
         return MujocoWarpBackend
     raise AttributeError(name)

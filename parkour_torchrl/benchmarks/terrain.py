@@ -7,7 +7,7 @@ simulation substeps per second and CPU time per substep (medians of
 132 scandot ray casts per simulation against the same geometry, next to the
 torch height-map look-up that replaces them::
 
-    python -m parkour_torchrl.terrain.benchmark [--nsim 64] [--nthread 2]
+    python -m parkour_torchrl.benchmarks.terrain [--nsim 64] [--nthread 2]
 
 Terrains: ``pool`` (the tile's P boxes, what the env uses when smooth: its own and
 its ring of neighbours), ``pool, no ring`` (its own boxes only, ``ring_width=0``),

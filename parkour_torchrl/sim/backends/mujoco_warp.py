@@ -63,8 +63,8 @@ import mujoco
 import numpy as np
 import torch
 
-from parkour_torchrl.envs.backends.base import SimBackend
-from parkour_torchrl.envs.state import quat_multiply, quat_rotate, quat_to_matrix
+from parkour_torchrl.sim.backends.base import SimBackend
+from parkour_torchrl.sim.ops import quat_multiply, quat_rotate, quat_to_matrix
 
 #: Constants ``mj_setConst`` derives from body masses and COMs (warp ``set_const``):
 #: per-environment masses need per-environment copies of these too, or every world
@@ -230,7 +230,7 @@ class MujocoWarpBackend(SimBackend):
     Examples:
         >>> import torch
         >>> from parkour_torchrl.robots.go2_model import build_go2_model
-        >>> from parkour_torchrl.envs.backends.mujoco_warp import MujocoWarpBackend
+        >>> from parkour_torchrl.sim.backends.mujoco_warp import MujocoWarpBackend
         >>> sim = MujocoWarpBackend(build_go2_model(), num_envs=2, device="cpu")  # doctest: +SKIP
         >>> sim.qpos.shape, sim.dtype  # doctest: +SKIP
         (torch.Size([2, 19]), torch.float32)
