@@ -37,6 +37,7 @@ from parkour_torchrl.terrain import (
     TerrainGrid,
     TerrainType,
     TileBuilder,
+    TileGeometry,
     TileLayout,
     lerp,
     ramp_param,
@@ -68,7 +69,7 @@ class DescentTerrain(TerrainType):
 
     def generate(self, tile: TileBuilder) -> TileLayout:
         top = lerp(self.height, tile.difficulty)
-        bottom = -tile.cfg.ground_thickness
+        bottom = -tile.geometry.ground_thickness
         tile.slab(0, tile.platform, 0, tile.ny, top, bottom)  # the plateau, where the robot spawns
         goals = [tile.start_goal()]
         levels = []
@@ -86,10 +87,10 @@ class DescentTerrain(TerrainType):
                   (x + 3 * spacing, tile.mid)]
         return tile.finish(goals, {"height": top, "levels": levels})
 
-    def footprint(self, grid: TerrainConfig) -> Footprint:
+    def footprint(self, geometry: TileGeometry) -> Footprint:
         # the terraces span the tile's width; the goals stray from its centre line by the lateral offset
-        length = grid.platform_length + (NUM_DROPS - 1) * self.tread[1] + 3 * GROUND_GOAL_SPACING
-        return Footprint(length=length, half_width=grid.lateral_offset, length_param="tread")
+        length = geometry.platform_length + (NUM_DROPS - 1) * self.tread[1] + 3 * GROUND_GOAL_SPACING
+        return Footprint(length=length, half_width=geometry.lateral_offset, length_param="tread")
 
 
 # A dict of TerrainConfig fields, as ParkourEnv(terrain=...) and a yaml `terrain:` block take it.

@@ -33,7 +33,7 @@ Public API::
 
     from parkour_torchrl.terrain import (
         TerrainConfig, TerrainGrid, TileLayout, Curriculum, make_box_course, TERRAIN_TYPES,
-        TerrainType, Footprint, TileBuilder, register_terrain_type, ramp_param, range_param,
+        TerrainType, Footprint, TileBuilder, TileGeometry, register_terrain_type, ramp_param, range_param,
     )
     grid = TerrainGrid(TerrainConfig(), seed=0)
     spec = go2_spec(); grid.add_to_spec(spec)           # the env's model: robot + pool
@@ -47,14 +47,15 @@ Public API::
     class MyTerrain(TerrainType):
         height: Ramp = ramp_param((0.1, 0.3))
         def generate(self, tile: TileBuilder) -> TileLayout: ...
-        def footprint(self, grid: TerrainConfig) -> Footprint: ...
+        def footprint(self, geometry: TileGeometry) -> Footprint: ...
     TerrainConfig(types=("my_type", "flat"), weights=(1, 1), type_configs={"my_type": {"height": [0.1, 0.4]}})
 
 ``python -m parkour_torchrl.benchmarks.terrain`` measures what the terrain costs a
 simulation; ``examples/render_terrain.py`` draws the grid.
 """
 
-from parkour_torchrl.terrain.builtin_types import (
+# first: importing the built-in types registers them, before any config names one
+from parkour_torchrl.terrain.builtin_types import (  # isort: skip
     BoxTerrain,
     FlatTerrain,
     GapTerrain,
@@ -62,17 +63,15 @@ from parkour_torchrl.terrain.builtin_types import (
     PadsTerrain,
     StepTerrain,
 )
-from parkour_torchrl.terrain.config import GEOMETRIES, NUM_GOALS, TERRAIN_TYPES, TerrainConfig
+from parkour_torchrl.terrain.config import GEOMETRIES, TERRAIN_TYPES, TerrainConfig
 from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 from parkour_torchrl.terrain.curriculum import Curriculum
+from parkour_torchrl.terrain.generate import make_tile, roughness_field
+from parkour_torchrl.terrain.geometry import NUM_GOALS, NUM_OBSTACLES, Ramp, Range, TileGeometry, lerp
 from parkour_torchrl.terrain.grid import TILE_FIELDS, TerrainGrid
 from parkour_torchrl.terrain.terrain_type import (
-    NUM_OBSTACLES,
     Footprint,
-    Ramp,
-    Range,
     TerrainType,
-    lerp,
     positive_param,
     ramp_param,
     range_param,
@@ -80,7 +79,7 @@ from parkour_torchrl.terrain.terrain_type import (
     registered_terrain_types,
     terrain_type_class,
 )
-from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout, make_tile, roughness_field
+from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout
 
 __all__ = [
     "TERRAIN_TYPES",
@@ -92,6 +91,7 @@ __all__ = [
     "TerrainGrid",
     "TileLayout",
     "TileBuilder",
+    "TileGeometry",
     "make_tile",
     "roughness_field",
     "Curriculum",

@@ -5,33 +5,25 @@ its parameters, its generator, its worst-case footprint. Defaults follow Extreme
 (Cheng et al. 2024, "EP", ``legged_gym/utils/terrain.py``, ``Terrain.make_terrain`` and
 the ``parkour_*`` functions it calls), except for the ``box`` type, which EP does not
 have. Every type lays its course along +x from the start platform, one goal per
-obstacle; ``legacy_names`` keeps each parameter's older flat
-:class:`~parkour_torchrl.terrain.TerrainConfig` keyword (``box_height``) working.
+obstacle. The package registers them when it is imported (``parkour_torchrl.terrain``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.terrain.geometry import NUM_OBSTACLES, Ramp, Range, TileGeometry, lerp
 from parkour_torchrl.terrain.terrain_type import (
-    NUM_OBSTACLES,
     Footprint,
-    Ramp,
-    Range,
     TerrainType,
-    lerp,
     positive_param,
     ramp_param,
     range_param,
     register_terrain_type,
 )
-
-if TYPE_CHECKING:
-    from parkour_torchrl.terrain.config import TerrainConfig
-    from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout
+from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout
 
 
 @register_terrain_type("box")
@@ -59,14 +51,12 @@ class BoxTerrain(TerrainType):
     width: Range = range_param((1.0, 1.6))
     spacing: Range = range_param((0.8, 1.2))
 
-    legacy_names = {"box_height": "height", "box_length": "length", "box_width": "width", "box_spacing": "spacing"}
-
     def height_at(self, difficulty: float) -> float:
         """Box height (m) at ``difficulty``."""
         return lerp(self.height, difficulty)
 
     def generate(self, tile: TileBuilder) -> TileLayout:
-        thickness = tile.cfg.ground_thickness
+        thickness = tile.geometry.ground_thickness
         tile.ground(0, tile.nx, 0, tile.ny, -thickness)
         height = self.height_at(tile.difficulty)
         goals, extents = [tile.start_goal()], []
@@ -83,9 +73,9 @@ class BoxTerrain(TerrainType):
         goals.append((x + tile.uniform_cells(self.spacing), tile.mid))
         return tile.finish(goals, {"height": height, "extents": extents})
 
-    def footprint(self, grid: TerrainConfig) -> Footprint:
-        return Footprint(length=grid.platform_length + NUM_OBSTACLES * (self.length[1] + self.spacing[1]),
-                         half_width=self.width[1] / 2 + grid.lateral_offset, length_param="length")
+    def footprint(self, geometry: TileGeometry) -> Footprint:
+        return Footprint(length=geometry.platform_length + NUM_OBSTACLES * (self.length[1] + self.spacing[1]),
+                         half_width=self.width[1] / 2 + geometry.lateral_offset, length_param="length")
 
 
 @register_terrain_type("step")
@@ -103,10 +93,8 @@ class StepTerrain(TerrainType):
     length: Range = range_param((0.3, 1.5))
     half_width: Range = range_param((0.5, 1.0))
 
-    legacy_names = {"step_height": "height", "step_length": "length", "step_half_width": "half_width"}
-
     def generate(self, tile: TileBuilder) -> TileLayout:
-        thickness = tile.cfg.ground_thickness
+        thickness = tile.geometry.ground_thickness
         tile.ground(0, tile.nx, 0, tile.ny, -thickness)
         rise = lerp(self.height, tile.difficulty)
         tread = (self.length[0] + rise, self.length[1] + rise)
@@ -128,9 +116,9 @@ class StepTerrain(TerrainType):
         goals.append((x + tile.uniform_cells(tread), tile.mid))
         return tile.finish(goals, {"rise": rise, "levels": levels})
 
-    def footprint(self, grid: TerrainConfig) -> Footprint:
-        return Footprint(length=grid.platform_length + NUM_OBSTACLES * (self.length[1] + max(self.height)),
-                         half_width=self.half_width[1] + grid.lateral_offset, length_param="length")
+    def footprint(self, geometry: TileGeometry) -> Footprint:
+        return Footprint(length=geometry.platform_length + NUM_OBSTACLES * (self.length[1] + max(self.height)),
+                         half_width=self.half_width[1] + geometry.lateral_offset, length_param="length")
 
 
 @register_terrain_type("gap")
@@ -150,11 +138,8 @@ class GapTerrain(TerrainType):
     segment_length: Range = range_param((0.8, 1.5))
     half_width: Range = range_param((0.6, 1.2))
 
-    legacy_names = {"gap_width": "width", "gap_depth": "depth", "gap_segment_length": "segment_length",
-                    "gap_half_width": "half_width"}
-
     def generate(self, tile: TileBuilder) -> TileLayout:
-        thickness = tile.cfg.ground_thickness
+        thickness = tile.geometry.ground_thickness
         depth = tile.uniform(self.depth)
         gap = max(1, tile.cells(lerp(self.width, tile.difficulty)))
         half_width = tile.uniform_cells(self.half_width)
@@ -175,10 +160,10 @@ class GapTerrain(TerrainType):
         goals.append((start + tile.uniform_cells(self.segment_length), tile.mid))
         return tile.finish(goals, {"gap_width": gap * tile.hs, "depth": depth, "gaps": gaps})
 
-    def footprint(self, grid: TerrainConfig) -> Footprint:
+    def footprint(self, geometry: TileGeometry) -> Footprint:
         widest = max(self.width)
-        return Footprint(length=grid.platform_length + NUM_OBSTACLES * (self.segment_length[1] + widest) + widest / 2,
-                         half_width=self.half_width[1] + grid.lateral_offset, length_param="segment_length")
+        return Footprint(length=geometry.platform_length + NUM_OBSTACLES * (self.segment_length[1] + widest) + widest / 2,
+                         half_width=self.half_width[1] + geometry.lateral_offset, length_param="segment_length")
 
     def max_depth(self) -> float:
         return self.depth[1]
@@ -203,11 +188,8 @@ class HurdleTerrain(TerrainType):
     spacing: Range = range_param((1.2, 2.2))
     half_width: Range = range_param((0.4, 0.8))
 
-    legacy_names = {"hurdle_height_low": "height_low", "hurdle_height_high": "height_high",
-                    "hurdle_thickness": "thickness", "hurdle_spacing": "spacing", "hurdle_half_width": "half_width"}
-
     def generate(self, tile: TileBuilder) -> TileLayout:
-        ground_thickness = tile.cfg.ground_thickness
+        ground_thickness = tile.geometry.ground_thickness
         tile.ground(0, tile.nx, 0, tile.ny, -ground_thickness)
         half_width = tile.uniform_cells(self.half_width)
         thickness = max(1, tile.cells(lerp(self.thickness, tile.difficulty)))
@@ -227,9 +209,9 @@ class HurdleTerrain(TerrainType):
         goals.append((x + tile.uniform_cells(self.spacing), tile.mid))
         return tile.finish(goals, {"heights": heights, "thickness": thickness * tile.hs})
 
-    def footprint(self, grid: TerrainConfig) -> Footprint:
-        return Footprint(length=grid.platform_length + NUM_OBSTACLES * self.spacing[1] + max(self.thickness),
-                         half_width=self.half_width[1] + grid.lateral_offset, length_param="spacing")
+    def footprint(self, geometry: TileGeometry) -> Footprint:
+        return Footprint(length=geometry.platform_length + NUM_OBSTACLES * self.spacing[1] + max(self.thickness),
+                         half_width=self.half_width[1] + geometry.lateral_offset, length_param="spacing")
 
 
 @register_terrain_type("pads")
@@ -270,14 +252,9 @@ class PadsTerrain(TerrainType):
     incline: Ramp = ramp_param((0.0, 0.25))
     pit_depth: Range = range_param((0.2, 1.0))
 
-    legacy_names = {"pad_length_low": "length_low", "pad_length_high": "length_high", "pad_width": "width",
-                    "pad_thickness": "thickness", "pad_gap_low": "gap_low", "pad_gap_high": "gap_high",
-                    "pad_lateral_low": "lateral_low", "pad_lateral_high": "lateral_high",
-                    "pad_incline": "incline", "pit_depth": "pit_depth"}
-
     def generate(self, tile: TileBuilder) -> TileLayout:
         depth = tile.uniform(self.pit_depth)
-        tile.slab(0, tile.nx, 0, tile.ny, -depth, -depth - tile.cfg.ground_thickness)  # pit floor
+        tile.slab(0, tile.nx, 0, tile.ny, -depth, -depth - tile.geometry.ground_thickness)  # pit floor
         tile.ground(0, tile.platform, 0, tile.ny, -depth)
         length = tile.uniform_cells(tile.ramp_range(self.length_low, self.length_high))
         gap_range = tile.ramp_range(self.gap_low, self.gap_high)
@@ -300,25 +277,25 @@ class PadsTerrain(TerrainType):
         goals.append((final + tile.uniform_cells((1.0, 2.0)), tile.mid))
         return tile.finish(goals, {"length": length * tile.hs, "incline": incline, "depth": depth, "pads": pads})
 
-    def footprint(self, grid: TerrainConfig) -> Footprint:
+    def footprint(self, geometry: TileGeometry) -> Footprint:
         longest = max(self.length_high)
         # the pads' own alternating offset replaces the grid's lateral offset
-        return Footprint(length=grid.platform_length + NUM_OBSTACLES * (longest + max(self.gap_high)) + longest,
+        return Footprint(length=geometry.platform_length + NUM_OBSTACLES * (longest + max(self.gap_high)) + longest,
                          half_width=max(self.lateral_high) + self.width / 2, length_param="length_high")
 
     def max_depth(self) -> float:
         return self.pit_depth[1]
 
-    def check(self, grid: TerrainConfig) -> None:
+    def check(self, geometry: TileGeometry) -> None:
         steepest = math.atan2(max(self.incline), self.width / 2)
         overhang = self.thickness * math.sin(steepest)
-        if overhang >= grid.horizontal_scale / 2:
+        if overhang >= geometry.horizontal_scale / 2:
             raise ConfigError(
                 f"{self._label('thickness')} ({self.thickness}): at the steepest pad tilt"
                 f" ({math.degrees(steepest):.1f} deg) the slab's side leans {overhang:.4f} m out past"
                 f" the pad's edge, over the pit; it must stay under half a cell"
-                f" (horizontal_scale / 2 = {grid.horizontal_scale / 2}), e.g. thickness <"
-                f" {grid.horizontal_scale / 2 / max(math.sin(steepest), 1e-12):.4f}"
+                f" (horizontal_scale / 2 = {geometry.horizontal_scale / 2}), e.g. thickness <"
+                f" {geometry.horizontal_scale / 2 / max(math.sin(steepest), 1e-12):.4f}"
             )
 
 
@@ -333,10 +310,8 @@ class FlatTerrain(TerrainType):
 
     spacing: Range = range_param((1.5, 2.4))
 
-    legacy_names = {"flat_spacing": "spacing"}
-
     def generate(self, tile: TileBuilder) -> TileLayout:
-        tile.ground(0, tile.nx, 0, tile.ny, -tile.cfg.ground_thickness)
+        tile.ground(0, tile.nx, 0, tile.ny, -tile.geometry.ground_thickness)
         goals = [tile.start_goal()]
         x = tile.platform
         for _ in range(NUM_OBSTACLES):
@@ -346,9 +321,9 @@ class FlatTerrain(TerrainType):
         goals.append((x + tile.uniform_cells(self.spacing), tile.mid))
         return tile.finish(goals, {}, is_flat=True)
 
-    def footprint(self, grid: TerrainConfig) -> Footprint:
-        return Footprint(length=grid.platform_length + NUM_OBSTACLES * self.spacing[1],
-                         half_width=0.0 + grid.lateral_offset, length_param="spacing")
+    def footprint(self, geometry: TileGeometry) -> Footprint:
+        return Footprint(length=geometry.platform_length + NUM_OBSTACLES * self.spacing[1],
+                         half_width=0.0 + geometry.lateral_offset, length_param="spacing")
 
 
 BUILTIN_TERRAIN_TYPES: tuple[type[TerrainType], ...] = (

@@ -13,28 +13,18 @@ user's own is defined the same way in the user's own file.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
 from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.terrain.builtin_types import BUILTIN_TERRAIN_TYPES
-from parkour_torchrl.terrain.terrain_type import (
-    NUM_GOALS,
-    NUM_OBSTACLES,
-    Footprint,
-    Ramp,
-    Range,
-    TerrainType,
-    legacy_parameter_names,
-    lerp,
-    terrain_type_class,
-)
+from parkour_torchrl.terrain.geometry import Range, TileGeometry
+from parkour_torchrl.terrain.terrain_type import Footprint, TerrainType, terrain_type_class
 
-TERRAIN_TYPES: tuple[str, ...] = tuple(cls.name for cls in BUILTIN_TERRAIN_TYPES)
-"""The built-in terrain types, the default grid's columns. Every type a grid can hold,
-the user's own included, is in the registry
+TERRAIN_TYPES: tuple[str, ...] = ("box", "step", "gap", "hurdle", "pads", "flat")
+"""The built-in terrain types (:mod:`parkour_torchrl.terrain.builtin_types`, registered when
+the package is imported), the default grid's columns. Every type a grid can hold, the
+user's own included, is in the registry
 (:func:`~parkour_torchrl.terrain.terrain_type.registered_terrain_types`)."""
 #: EP's shares of the columns for :data:`TERRAIN_TYPES` (box, step, gap, hurdle, pads, flat).
 DEFAULT_WEIGHTS: tuple[float, ...] = (0.1, 0.1, 0.2, 0.2, 0.2, 0.2)
@@ -67,10 +57,8 @@ class TerrainConfig:
     so that one type appears under two names with two configs
     (``{"tall_box": {"type": "box", "height": [0.4, 0.6]}}``, ``types=("box",
     "tall_box")``). After construction ``type_configs`` holds the config of every type
-    in ``types``. The built-in types' parameters are also taken by their older flat
-    names (``box_height=(0.1, 0.3)``, ``pit_depth=...``: each type's
-    ``legacy_names``), which override ``type_configs``, and read back the same way
-    (``cfg.box_height``).
+    in ``types``. A type sees of the grid only its :attr:`tile_geometry` (a
+    :class:`~parkour_torchrl.terrain.geometry.TileGeometry`).
 
     **Roughness** is EP's (``legged_gym/utils/terrain.py``, ``Terrain.add_roughness``,
     which calls Isaac Gym's ``terrain_utils.random_uniform_terrain`` on every parkour
@@ -144,11 +132,11 @@ class TerrainConfig:
         >>> cfg = TerrainConfig(num_rows=4, num_cols=6)
         >>> cfg.column_types()
         ('box', 'step', 'gap', 'hurdle', 'pads', 'flat')
-        >>> cfg.type_configs["box"].height, round(cfg.box_height_at(5 / 9), 3)
+        >>> cfg.type_configs["box"].height, round(cfg.type_configs["box"].height_at(5 / 9), 3)
         ((0.12, 0.48), 0.32)
         >>> low = TerrainConfig(types=("box", "flat"), weights=(1, 1), type_configs={"box": {"height": [0.1, 0.2]}})
-        >>> low.type_configs["box"].height == low.box_height == (0.1, 0.2)
-        True
+        >>> low.type_configs["box"].height
+        (0.1, 0.2)
     """
 
     num_rows: int = 10
@@ -254,7 +242,7 @@ class TerrainConfig:
                 f" pit and the ground slabs ({-deepest} m)"
             )
         for terrain_type in self.types:
-            self.type_configs[terrain_type].check(self)
+            self.type_configs[terrain_type].check(self.tile_geometry)
         self._check_fits()
 
     def _resolve_type_configs(self) -> dict[str, TerrainType]:
@@ -273,7 +261,7 @@ class TerrainConfig:
         usable = self.tile_length - self.final_margin
         for terrain_type in self.types:
             config = self.type_configs[terrain_type]
-            footprint = config.footprint(self)
+            footprint = config.footprint(self.tile_geometry)
             if not isinstance(footprint, Footprint):
                 raise TypeError(f"terrain type {terrain_type!r}: footprint must return a Footprint,"
                                 f" got {type(footprint).__name__}")
@@ -299,13 +287,6 @@ class TerrainConfig:
         config = self.type_configs.get(name)
         return config if config is not None else terrain_type_class(name)()
 
-    def __getattr__(self, name: str) -> Any:
-        # only reached when normal look-up fails: the built-in types' older flat names (cfg.box_height)
-        entry = legacy_parameter_names().get(name) if not name.startswith("_") else None
-        if entry is None:
-            raise AttributeError(f"'TerrainConfig' object has no attribute {name!r}")
-        return getattr(self.type_config(entry[0]), entry[1])
-
     @classmethod
     def paper(cls, **overrides) -> "TerrainConfig":
         """EP's grid: 10 difficulty rows by 40 columns (``legged_robot_config.py``, ``terrain``).
@@ -315,6 +296,12 @@ class TerrainConfig:
             40
         """
         return cls(**{"num_rows": 10, "num_cols": 40, **overrides})
+
+    @property
+    def tile_geometry(self) -> TileGeometry:
+        """What a terrain type sees of this grid: one tile's :class:`~parkour_torchrl.terrain.geometry.TileGeometry`."""
+        return TileGeometry(self.tile_length, self.tile_width, self.horizontal_scale, self.platform_length,
+                            self.spawn_x, self.final_margin, self.ground_thickness, self.lateral_offset)
 
     @property
     def rough(self) -> bool:
@@ -334,10 +321,6 @@ class TerrainConfig:
     def difficulty(self, row: int) -> float:
         """Difficulty of ``row``: ``row / (num_rows - 1)`` (0 for a single row)."""
         return row / (self.num_rows - 1) if self.num_rows > 1 else 0.0
-
-    def box_height_at(self, difficulty: float) -> float:
-        """Height (m) of the boxes of a ``box`` tile at ``difficulty`` (:meth:`BoxTerrain.height_at`)."""
-        return self.type_config("box").height_at(difficulty)
 
     def column_types(self) -> tuple[str, ...]:
         """Terrain type of every column, by EP's cumulative-proportion rule."""
@@ -383,45 +366,4 @@ def _type_config(name: str, given: Any) -> TerrainType:
     raise ConfigError(f"{where} must be a TerrainType config or a dict of its parameters, got {type(given).__name__}")
 
 
-def _with_legacy_parameters(init):
-    """``TerrainConfig.__init__`` that also takes the built-in types' flat parameter names (``box_height``).
-
-    They are folded into ``type_configs`` before the dataclass's own ``__init__`` runs,
-    over any config given there, so ``TerrainConfig(...)``, ``dataclasses.replace`` and
-    :meth:`TerrainConfig.replace` take them alike.
-    """
-
-    @functools.wraps(init)  # keeps the dataclass's signature and doc for inspect and help()
-    def __init__(self, *args, **kwargs):
-        index = legacy_parameter_names()
-        flat = {key: kwargs.pop(key) for key in list(kwargs) if key in index}
-        if flat:
-            configs = kwargs.get("type_configs")
-            configs = {} if configs is None else configs
-            if not isinstance(configs, Mapping):
-                raise ConfigError(f"TerrainConfig.type_configs must be a mapping, got {type(configs).__name__}")
-            configs = dict(configs)
-            changes: dict[str, dict[str, Any]] = {}
-            for key, value in flat.items():
-                name, param = index[key]
-                changes.setdefault(name, {})[param] = value
-            for name, params in changes.items():
-                current = configs.get(name)
-                if isinstance(current, TerrainType):
-                    try:
-                        configs[name] = dataclasses.replace(current, **params)
-                    except TypeError as error:
-                        raise ConfigError(f"TerrainConfig: {sorted(flat)} do not apply to"
-                                          f" type_configs[{name!r}]: {error}") from None
-                elif current is None or isinstance(current, Mapping):
-                    configs[name] = {**(current or {}), **params}
-                # anything else is refused with its name by __post_init__
-            kwargs["type_configs"] = configs
-        init(self, *args, **kwargs)
-
-    return __init__
-
-
-TerrainConfig.__init__ = _with_legacy_parameters(TerrainConfig.__init__)
-
-__all__ = ["TERRAIN_TYPES", "GEOMETRIES", "NUM_GOALS", "NUM_OBSTACLES", "TerrainConfig", "lerp", "Ramp", "Range"]
+__all__ = ["DEFAULT_WEIGHTS", "GEOMETRIES", "TERRAIN_TYPES", "TerrainConfig"]

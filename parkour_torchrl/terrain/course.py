@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from parkour_torchrl.terrain.config import NUM_GOALS, TerrainConfig
+from parkour_torchrl.terrain.config import TerrainConfig
+from parkour_torchrl.terrain.geometry import NUM_GOALS
 from parkour_torchrl.terrain.grid import TerrainGrid
 from parkour_torchrl.terrain.tiles import TileLayout
 
@@ -70,7 +71,7 @@ def make_box_course(
     cfg = TerrainConfig(
         num_rows=1, num_cols=1, types=("flat",), weights=(1.0,), tile_length=course_length,
         tile_width=course_width, horizontal_scale=horizontal_scale, platform_length=1.5,
-        spawn_x=1.0, final_margin=0.5, flat_spacing=(0.1, 0.1),
+        spawn_x=1.0, final_margin=0.5, type_configs={"flat": {"spacing": (0.1, 0.1)}},
     )
     ground_thickness = cfg.ground_thickness
     mid = course_width / 2

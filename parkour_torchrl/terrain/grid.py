@@ -74,8 +74,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from parkour_torchrl.terrain.config import NUM_GOALS, TerrainConfig
-from parkour_torchrl.terrain.tiles import TileLayout, make_tile, roughness_field
+from parkour_torchrl.terrain.config import TerrainConfig
+from parkour_torchrl.terrain.generate import make_tile, roughness_field
+from parkour_torchrl.terrain.geometry import NUM_GOALS
+from parkour_torchrl.terrain.tiles import TileLayout
 
 POOL_GEOM_PREFIX = "terrain_"
 POOL_BODY_PREFIX = "terrain_body_"
@@ -162,7 +164,8 @@ class TerrainGrid:
             seed: seeds the roughness (if ``cfg`` has any), as in :class:`TerrainGrid`.
 
         Examples:
-            >>> cfg = TerrainConfig(tile_length=6.0, types=("flat",), weights=(1,), flat_spacing=(0.5, 0.5))
+            >>> cfg = TerrainConfig(tile_length=6.0, types=("flat",), weights=(1,),
+            ...                     type_configs={"flat": {"spacing": (0.5, 0.5)}})
             >>> grid = TerrainGrid.from_layouts(cfg, [[TileLayout.flat_ground(6.0, 4.0)]])
             >>> grid.pool_size  # its ground slab, and on each of its four sides EP's flat border
             5

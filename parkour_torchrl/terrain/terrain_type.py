@@ -25,33 +25,13 @@ import dataclasses
 import math
 import sys
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, TypeVar
+from typing import Any, Callable, ClassVar, TypeVar
 
 from parkour_torchrl.errors import ConfigError
-
-if TYPE_CHECKING:  # type hints only: the tile and grid modules import this one
-    from parkour_torchrl.terrain.config import TerrainConfig
-    from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout
-
-NUM_GOALS: int = 8
-"""Goals per tile: the start, one per obstacle (6), the final goal."""
-NUM_OBSTACLES: int = NUM_GOALS - 2
-"""Obstacles (and so goals between the start and the final one) per tile."""
-
-Ramp = tuple[float, float]
-Range = tuple[float, float]
+from parkour_torchrl.terrain.geometry import Ramp, Range, TileGeometry
+from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout
 
 _PARAM_KIND = "terrain_param"  # dataclass field metadata key: how a parameter is checked
-
-
-def lerp(ramp: Ramp, difficulty: float) -> float:
-    """Value of ``ramp`` at ``difficulty`` (linear between its two ends).
-
-    Examples:
-        >>> lerp((0.12, 0.48), 0.5)
-        0.3
-    """
-    return ramp[0] + (ramp[1] - ramp[0]) * difficulty
 
 
 def ramp_param(default: Ramp, *, signed: bool = False) -> Any:
@@ -129,9 +109,10 @@ class TerrainType(abc.ABC):
     - :meth:`generate`: one tile of the type at the builder's difficulty, drawn from the
       builder's random generator (a grid gives every tile its own stream, seeded with
       ``(seed, row, col)``);
-    - :meth:`footprint`: how far its course can reach at worst on a grid;
+    - :meth:`footprint`: how far its course can reach at worst on a tile of a given
+      :class:`~parkour_torchrl.terrain.geometry.TileGeometry`;
     - optionally :meth:`max_depth` (its deepest surface below ``z = 0``, which the grid's
-      safety floor must lie under) and :meth:`check` (any other test against the grid).
+      safety floor must lie under) and :meth:`check` (any other test against the tile).
 
     ``@register_terrain_type(name)`` (outermost, above ``@dataclass``) names it: a
     :class:`~parkour_torchrl.terrain.TerrainConfig` then lists it in ``types`` and takes
@@ -140,32 +121,28 @@ class TerrainType(abc.ABC):
 
     Attributes:
         name: the registered name (set by :func:`register_terrain_type`).
-        legacy_names: flat :class:`~parkour_torchrl.terrain.TerrainConfig` keywords of the
-            built-in types' parameters (``box_height`` for ``box``'s ``height``), kept so
-            that older configs still work; a new type needs none.
 
     Examples:
         >>> from dataclasses import dataclass
-        >>> from parkour_torchrl.terrain import TerrainConfig, TerrainGrid
+        >>> from parkour_torchrl.terrain import TerrainConfig, TerrainGrid, lerp
         >>> @register_terrain_type("doc_ledge")
         ... @dataclass
         ... class Ledge(TerrainType):
         ...     height: Ramp = ramp_param((0.05, 0.2))
         ...     def generate(self, tile):
         ...         top = lerp(self.height, tile.difficulty)
-        ...         tile.ground(0, tile.nx, 0, tile.ny, -tile.cfg.ground_thickness)
+        ...         tile.ground(0, tile.nx, 0, tile.ny, -tile.geometry.ground_thickness)
         ...         tile.slab(tile.platform, tile.nx, 0, tile.ny, top, 0.0)  # one ledge past the platform
         ...         goals = [tile.start_goal()] + [(tile.platform + 20 * (k + 1), tile.mid) for k in range(7)]
         ...         return tile.finish(goals, {"height": top})
-        ...     def footprint(self, grid):
-        ...         return Footprint(length=grid.tile_length - grid.final_margin, half_width=0.0)
+        ...     def footprint(self, geometry):
+        ...         return Footprint(length=geometry.tile_length - geometry.final_margin, half_width=0.0)
         >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=1, types=("doc_ledge",), weights=(1,)))
         >>> round(float(grid.height_map.max()), 3), grid.col_types
         (0.2, ('doc_ledge',))
     """
 
     name: ClassVar[str] = ""
-    legacy_names: ClassVar[Mapping[str, str]] = {}
 
     def __post_init__(self) -> None:
         for spec in dataclasses.fields(self):
@@ -174,10 +151,8 @@ class TerrainType(abc.ABC):
                 setattr(self, spec.name, self._checked(spec.name, kind, getattr(self, spec.name)))
 
     def _label(self, param: str) -> str:
-        """``box.height (TerrainConfig.box_height)``: the parameter as a message names it."""
-        label = f"{self.name or type(self).__name__}.{param}"
-        flat = next((k for k, v in self.legacy_names.items() if v == param), None)
-        return f"{label} (TerrainConfig.{flat})" if flat else label
+        """``box.height``: the parameter as a message names it."""
+        return f"{self.name or type(self).__name__}.{param}"
 
     def _checked(self, param: str, kind: str, value: Any) -> Any:
         label = self._label(param)
@@ -208,15 +183,15 @@ class TerrainType(abc.ABC):
         """
 
     @abc.abstractmethod
-    def footprint(self, grid: TerrainConfig) -> Footprint:
-        """The worst-case :class:`Footprint` of this type's course on ``grid``'s tiles."""
+    def footprint(self, geometry: TileGeometry) -> Footprint:
+        """The worst-case :class:`Footprint` of this type's course on a tile of ``geometry``."""
 
     def max_depth(self) -> float:
         """How deep (m) below ``z = 0`` this type's surfaces can lie at worst (a pit); 0 by default."""
         return 0.0
 
-    def check(self, grid: TerrainConfig) -> None:
-        """Raise :class:`~parkour_torchrl.errors.ConfigError` if this type cannot be built on ``grid``.
+    def check(self, geometry: TileGeometry) -> None:
+        """Raise :class:`~parkour_torchrl.errors.ConfigError` if this type cannot be built on a tile of ``geometry``.
 
         :class:`~parkour_torchrl.terrain.TerrainConfig` already checks the
         :meth:`footprint` and :meth:`max_depth`; override for anything else.
@@ -246,10 +221,10 @@ def register_terrain_type(name: str, cls: type[TerrainType] | None = None) -> Ca
         ... @dataclass
         ... class Bare(TerrainType):
         ...     def generate(self, tile):
-        ...         tile.ground(0, tile.nx, 0, tile.ny, -tile.cfg.ground_thickness)
+        ...         tile.ground(0, tile.nx, 0, tile.ny, -tile.geometry.ground_thickness)
         ...         return tile.finish([tile.start_goal()] + [(tile.platform + 10 * k, tile.mid) for k in range(1, 8)])
-        ...     def footprint(self, grid):
-        ...         return Footprint(length=grid.platform_length + 3.5, half_width=0.0)
+        ...     def footprint(self, geometry):
+        ...         return Footprint(length=geometry.platform_length + 3.5, half_width=0.0)
         >>> terrain_type_class("doc_bare") is Bare, Bare.name
         (True, 'doc_bare')
     """
@@ -324,19 +299,9 @@ def registered_terrain_types() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
-def legacy_parameter_names() -> dict[str, tuple[str, str]]:
-    """``{flat TerrainConfig keyword: (type name, parameter)}`` of every registered type's :attr:`~TerrainType.legacy_names`."""
-    return {flat: (name, param) for name, cls in _REGISTRY.items() for flat, param in cls.legacy_names.items()}
-
-
 __all__ = [
-    "NUM_GOALS",
-    "NUM_OBSTACLES",
     "Footprint",
-    "Ramp",
-    "Range",
     "TerrainType",
-    "lerp",
     "positive_param",
     "ramp_param",
     "range_param",

@@ -14,15 +14,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.terrain.terrain_type import NUM_GOALS, lerp
-
-if TYPE_CHECKING:  # the config module imports the built-in types, which import this one
-    from parkour_torchrl.terrain.config import TerrainConfig
+from parkour_torchrl.terrain.geometry import NUM_GOALS, TileGeometry, lerp
 
 
 @dataclass
@@ -166,8 +161,8 @@ class TileBuilder:
     is exact away from edges, as EP's height-field terrain is.
 
     Args:
-        cfg: the grid's :class:`~parkour_torchrl.terrain.TerrainConfig` (tile size, cell
-            size, start platform, lateral offset, ground thickness, goal margin).
+        geometry: the tile's :class:`~parkour_torchrl.terrain.geometry.TileGeometry` (tile
+            size, cell size, start platform, lateral offset, ground thickness, goal margin).
         rng: the tile's random generator; draw only from it.
         difficulty: the tile's difficulty in [0, 1].
         terrain_type: the type's name in the grid (the layout's ``terrain_type``).
@@ -179,7 +174,7 @@ class TileBuilder:
     Examples:
         >>> import numpy as np
         >>> from parkour_torchrl.terrain import TerrainConfig
-        >>> tile = TileBuilder(TerrainConfig(), np.random.default_rng(0), 0.5, "sketch")
+        >>> tile = TileBuilder(TerrainConfig().tile_geometry, np.random.default_rng(0), 0.5, "sketch")
         >>> tile.ground(0, tile.nx, 0, tile.ny, -0.5)
         >>> tile.slab(60, 80, tile.mid - 10, tile.mid + 10, 0.3, -0.5)  # a 1 m box, 0.3 m high
         >>> layout = tile.finish([tile.start_goal()] + [(70 + 20 * k, tile.mid) for k in range(7)])
@@ -187,16 +182,16 @@ class TileBuilder:
         (2, 0.3)
     """
 
-    def __init__(self, cfg: TerrainConfig, rng: np.random.Generator, difficulty: float, terrain_type: str = ""):
-        self.cfg = cfg
+    def __init__(self, geometry: TileGeometry, rng: np.random.Generator, difficulty: float, terrain_type: str = ""):
+        self.geometry = geometry
         self.rng = rng
         self.difficulty = difficulty
         self.terrain_type = terrain_type
-        self.hs = cfg.horizontal_scale
-        self.nx = int(round(cfg.tile_length / self.hs))
-        self.ny = int(round(cfg.tile_width / self.hs))
+        self.hs = geometry.horizontal_scale
+        self.nx = int(round(geometry.tile_length / self.hs))
+        self.ny = int(round(geometry.tile_width / self.hs))
         self.mid = self.ny // 2
-        self.platform = int(round(cfg.platform_length / self.hs))
+        self.platform = int(round(geometry.platform_length / self.hs))
         self.centers: list[list[float]] = []
         self.halves: list[list[float]] = []
         self.rolls: list[float] = []
@@ -221,7 +216,7 @@ class TileBuilder:
 
     def lateral(self) -> int:
         """An offset (cells) from the centre line, ``u[-lateral_offset, lateral_offset]``."""
-        return self.cells(self.uniform((-self.cfg.lateral_offset, self.cfg.lateral_offset)))
+        return self.cells(self.uniform((-self.geometry.lateral_offset, self.geometry.lateral_offset)))
 
     # geometry ---------------------------------------------------------------
     def slab(self, x0: int, x1: int, y0: int, y1: int, top: float, bottom: float) -> None:
@@ -264,14 +259,14 @@ class TileBuilder:
         ``(spawn_x, centre line)``. ``params`` records the figures drawn; ``is_flat`` marks a
         flat "walking" tile (its reward class).
         """
-        cfg, hs = self.cfg, self.hs
+        geometry, hs = self.geometry, self.hs
         goals = np.asarray(goals_cells, np.float64) * hs
-        last = cfg.tile_length - cfg.final_margin
+        last = geometry.tile_length - geometry.final_margin
         goals[:, 0] = np.minimum(goals[:, 0], last)
         return TileLayout(
-            self.terrain_type, cfg.tile_length, cfg.tile_width,
+            self.terrain_type, geometry.tile_length, geometry.tile_width,
             centers=self.centers, half_sizes=self.halves, rolls=self.rolls, goals_xy=goals,
-            spawn_xy=[cfg.spawn_x, self.mid * hs], is_flat=is_flat, params={} if params is None else params,
+            spawn_xy=[geometry.spawn_x, self.mid * hs], is_flat=is_flat, params={} if params is None else params,
         )
 
     def start_goal(self) -> tuple[float, float]:
@@ -279,75 +274,4 @@ class TileBuilder:
         return (self.platform - self.cells(0.5), self.mid)
 
 
-def roughness_field(cfg: TerrainConfig, rng: np.random.Generator) -> tuple[float, np.ndarray]:
-    """EP's roughness of one tile: its drawn height and the noise at the tile's cells.
-
-    As EP's ``Terrain.add_roughness`` with Isaac Gym's ``terrain_utils.random_uniform_terrain``
-    (``legged_gym/utils/terrain.py``): a height ``h ~ u[cfg.roughness]``; on a grid of
-    ``floor(size / roughness_scale)`` samples per axis spread over the tile, values uniform
-    over the multiples of ``roughness_step`` in ``[-h, h]`` (``h`` rounded down to a
-    multiple, as EP's integer units are); linear interpolation to the
-    ``tile_length / horizontal_scale`` x ``tile_width / horizontal_scale`` cells (both grids
-    spanning the tile from its first to its last sample); rounded to ``roughness_step``.
-
-    Returns:
-        ``(h, noise)``: the drawn height (m) and the (nx, ny) noise (m), x along the
-        course, every value a multiple of ``roughness_step`` within ``[-h, h]``.
-
-    Examples:
-        >>> import numpy as np
-        >>> from parkour_torchrl.terrain import TerrainConfig
-        >>> cfg = TerrainConfig(roughness=(0.02, 0.06))
-        >>> h, noise = roughness_field(cfg, np.random.default_rng(0))
-        >>> noise.shape, bool(np.abs(noise).max() <= h), 0.02 <= h <= 0.06
-        ((360, 80), True, True)
-    """
-    step = cfg.roughness_step
-    height = float(rng.uniform(cfg.roughness[0], cfg.roughness[1]))
-    levels = int(math.floor(height / step + 1e-9))
-    nx = int(round(cfg.tile_length / cfg.horizontal_scale))
-    ny = int(round(cfg.tile_width / cfg.horizontal_scale))
-    mx = max(2, int(cfg.tile_length / cfg.roughness_scale + 1e-9))
-    my = max(2, int(cfg.tile_width / cfg.roughness_scale + 1e-9))
-    coarse = rng.integers(-levels, levels + 1, (mx, my)).astype(np.float64)
-    fine = _resample(_resample(coarse, nx, axis=0), ny, axis=1)
-    return height, np.rint(fine) * step
-
-
-def _resample(values: np.ndarray, n: int, axis: int) -> np.ndarray:
-    """Linear interpolation of ``values`` along ``axis`` from its samples to ``n`` points.
-
-    Both sets of points are evenly spread from the first to the last, as ``np.linspace``
-    over the same span (EP's ``interp2d`` of the downsampled grid).
-    """
-    m = values.shape[axis]
-    position = np.linspace(0.0, m - 1.0, n)
-    low = np.minimum(np.floor(position).astype(np.int64), m - 2)
-    weight = position - low
-    values = np.moveaxis(values, axis, 0)
-    shape = (n,) + (1,) * (values.ndim - 1)
-    out = values[low] * (1 - weight).reshape(shape) + values[low + 1] * weight.reshape(shape)
-    return np.moveaxis(out, 0, axis)
-
-
-def make_tile(cfg: TerrainConfig, terrain_type: str, difficulty: float,
-              rng: np.random.Generator) -> TileLayout:
-    """Generate one tile of ``terrain_type`` (a type of ``cfg``, or any registered one) at ``difficulty`` in [0, 1].
-
-    Examples:
-        >>> import numpy as np
-        >>> from parkour_torchrl.terrain import TerrainConfig
-        >>> tile = make_tile(TerrainConfig(), "box", 5 / 9, np.random.default_rng(0))
-        >>> round(float(tile.tops().max()), 3)
-        0.32
-    """
-    if not 0.0 <= difficulty <= 1.0:
-        raise ConfigError(f"difficulty must be in [0, 1], got {difficulty}")
-    layout = cfg.type_config(terrain_type).generate(TileBuilder(cfg, rng, difficulty, terrain_type))
-    if not isinstance(layout, TileLayout):
-        raise TypeError(f"terrain type {terrain_type!r}: generate must return a TileLayout, got {type(layout).__name__}")
-    layout.terrain_type = terrain_type  # the grid's name for it, whatever the generator wrote
-    return layout
-
-
-__all__ = ["TileBuilder", "TileLayout", "make_tile", "roughness_field"]
+__all__ = ["TileBuilder", "TileLayout"]

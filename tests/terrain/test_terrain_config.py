@@ -23,7 +23,7 @@ def test_columns_follow_weights():
 
 def test_paper_box_height_is_row_five_of_ten():
     cfg = TerrainConfig()
-    heights = [round(cfg.box_height_at(cfg.difficulty(r)), 6) for r in range(cfg.num_rows)]
+    heights = [round(cfg.type_config("box").height_at(cfg.difficulty(r)), 6) for r in range(cfg.num_rows)]
     assert heights.index(0.32) == 5
     assert heights[-1] >= 0.45
     assert heights == sorted(heights)
@@ -54,19 +54,19 @@ def test_paper_box_height_is_row_five_of_ten():
         ({"roughness_scale": 0.0}, "roughness_scale"),
         ({"roughness_scale": 0.03}, "roughness_scale"),  # finer than the 5 cm cells
         ({"roughness_step": -0.005}, "roughness_step"),
-        ({"box_height": (-0.1, 0.4)}, "box_height"),
-        ({"box_length": (1.2, 0.8)}, "box_length"),
-        ({"gap_depth": (0.2,)}, "gap_depth"),
-        ({"pad_width": -1.0}, "pad_width"),
-        ({"hurdle_spacing": (3.0, 4.0)}, "hurdle_spacing"),
+        ({"type_configs": {"box": {"height": (-0.1, 0.4)}}}, "box.height"),
+        ({"type_configs": {"box": {"length": (1.2, 0.8)}}}, "box.length"),
+        ({"type_configs": {"gap": {"depth": (0.2,)}}}, "gap.depth"),
+        ({"type_configs": {"pads": {"width": -1.0}}}, "pads.width"),
+        ({"type_configs": {"hurdle": {"spacing": (3.0, 4.0)}}}, "hurdle.spacing"),
         ({"tile_width": 1.0}, "tile_width"),
         ({"spawn_x": 3.0}, "spawn_x"),
         ({"edge_dilation": -1}, "edge_dilation"),
         ({"safety_floor_z": -0.5}, "safety_floor_z"),
         ({"ring_width": -1.0}, "ring_width"),
         # a 10 cm pad tilted 26.6 deg leans 4.5 cm out over the pit, past half a cell
-        ({"pad_thickness": 0.1}, "pad_thickness"),
-        ({"pad_incline": (0.0, 0.5)}, "pad_thickness"),
+        ({"type_configs": {"pads": {"thickness": 0.1}}}, "pads.thickness"),
+        ({"type_configs": {"pads": {"incline": (0.0, 0.5)}}}, "pads.thickness"),
     ],
 )
 def test_bad_configuration_names_the_field(changes, field):

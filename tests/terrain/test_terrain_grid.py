@@ -116,9 +116,10 @@ def test_edge_mask_next_to_edges_and_not_on_open_ground(grid):
 
 
 def test_edge_threshold_is_respected():
-    cfg = TerrainConfig(num_rows=2, num_cols=1, types=("box",), weights=(1.0,), box_height=(0.05, 0.05))
+    cfg = TerrainConfig(num_rows=2, num_cols=1, types=("box",), weights=(1.0,),
+                        type_configs={"box": {"height": (0.05, 0.05)}})
     assert not TerrainGrid(cfg).edge_mask.any()  # 5 cm boxes are below EP's 7.5 cm
-    assert TerrainGrid(cfg.replace(box_height=(0.1, 0.1))).edge_mask.any()
+    assert TerrainGrid(cfg.replace(type_configs={"box": {"height": (0.1, 0.1)}})).edge_mask.any()
 
 
 def test_lookups_accept_any_leading_shape(grid):

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from parkour_torchrl.terrain import TerrainConfig, TerrainGrid
-from parkour_torchrl.terrain.config import lerp
+from parkour_torchrl.terrain.geometry import lerp
 
 NUM_SEEDS = 3  # columns of the same type, drawn independently
 
@@ -53,7 +53,7 @@ def _tile_heights(grid, row, col):
 @pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
 def test_box_heights(row, difficulty):
     grid = _grid("box")
-    expected = lerp(grid.cfg.box_height, difficulty)
+    expected = lerp(grid.cfg.type_config("box").height, difficulty)
     for col in range(NUM_SEEDS):
         goals = _local_goals(grid, row, col)
         np.testing.assert_allclose(goals[1:-1, 2], expected, atol=1e-5)
@@ -68,7 +68,7 @@ def test_box_heights(row, difficulty):
 @pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
 def test_step_rises(row, difficulty):
     grid = _grid("step")
-    rise = lerp(grid.cfg.step_height, difficulty)
+    rise = lerp(grid.cfg.type_config("step").height, difficulty)
     for col in range(NUM_SEEDS):
         goals = _local_goals(grid, row, col)
         # three rises up, a level tread, three down (EP)
@@ -80,13 +80,13 @@ def test_step_rises(row, difficulty):
 @pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
 def test_gap_widths_and_depth(row, difficulty):
     grid = _grid("gap")
-    width = lerp(grid.cfg.gap_width, difficulty)
+    width = lerp(grid.cfg.type_config("gap").width, difficulty)
     hs = grid.horizontal_scale
     for col in range(NUM_SEEDS):
         goals = _local_goals(grid, row, col)
         np.testing.assert_allclose(goals[:, 2], 0.0, atol=1e-5)
         depth = -_tile_heights(grid, row, col).min()
-        assert grid.cfg.gap_depth[0] <= depth <= grid.cfg.gap_depth[1]
+        assert grid.cfg.type_config("gap").depth[0] <= depth <= grid.cfg.type_config("gap").depth[1]
         # between consecutive walkway goals lies exactly one gap of the advertised width
         for k in range(1, 6):
             y = (goals[k, 1] + goals[k + 1, 1]) / 2  # inside both walkways
@@ -100,9 +100,9 @@ def test_gap_widths_and_depth(row, difficulty):
 @pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
 def test_hurdle_heights(row, difficulty):
     grid = _grid("hurdle")
-    cfg = grid.cfg
-    low, high = lerp(cfg.hurdle_height_low, difficulty), lerp(cfg.hurdle_height_high, difficulty)
-    thickness = lerp(cfg.hurdle_thickness, difficulty)
+    hurdle = grid.cfg.type_config("hurdle")
+    low, high = lerp(hurdle.height_low, difficulty), lerp(hurdle.height_high, difficulty)
+    thickness = lerp(hurdle.thickness, difficulty)
     hs = grid.horizontal_scale
     for col in range(NUM_SEEDS):
         goals = _local_goals(grid, row, col)
@@ -120,15 +120,15 @@ def test_hurdle_heights(row, difficulty):
 @pytest.mark.parametrize("row, difficulty", [(0, 0.0), (1, 1.0)])
 def test_pad_lengths_and_tilt(row, difficulty):
     grid = _grid("pads")
-    cfg = grid.cfg
-    incline = lerp(cfg.pad_incline, difficulty)
-    length_range = (lerp(cfg.pad_length_low, difficulty), lerp(cfg.pad_length_high, difficulty))
+    cfg, pads = grid.cfg, grid.cfg.type_config("pads")
+    incline = lerp(pads.incline, difficulty)
+    length_range = (lerp(pads.length_low, difficulty), lerp(pads.length_high, difficulty))
     hs = grid.horizontal_scale
     for col in range(NUM_SEEDS):
         goals = _local_goals(grid, row, col)
         mid = cfg.tile_width / 2
         depth = -_tile_heights(grid, row, col).min()
-        assert cfg.pit_depth[0] <= depth <= cfg.pit_depth[1]
+        assert pads.pit_depth[0] <= depth <= pads.pit_depth[1]
         sides = []
         for k in range(1, 7):
             gx, gy, gz = goals[k]
@@ -139,7 +139,7 @@ def test_pad_lengths_and_tilt(row, difficulty):
             pts = torch.tensor([[row * cfg.tile_length + gx, col * cfg.tile_width + gy + side * dy]
                                 for dy in (-0.3, 0.3)])
             lo, hi = grid.height_at(pts).numpy()
-            slope = incline / (cfg.pad_width / 2)
+            slope = incline / (pads.width / 2)
             assert hi == pytest.approx(slope * 0.3, abs=2e-3)
             assert lo == pytest.approx(-slope * 0.3, abs=2e-3)
             # along x on the pad's outer half, out of reach of its neighbours, over the pit

@@ -38,7 +38,7 @@ class Pillars(TerrainType):
     size: float = 0.6  # not declared with a *_param helper: the type's own to check
 
     def generate(self, tile):
-        bottom = -tile.cfg.ground_thickness
+        bottom = -tile.geometry.ground_thickness
         tile.ground(0, tile.nx, 0, tile.ny, bottom)
         top, side = lerp(self.height, tile.difficulty), tile.cells(self.size)
         goals, x = [tile.start_goal()], tile.platform
@@ -51,9 +51,9 @@ class Pillars(TerrainType):
         goals.append((x + tile.cells(1.0), tile.mid))
         return tile.finish(goals, {"height": top})
 
-    def footprint(self, grid):
-        return Footprint(length=grid.platform_length + 6 * (1.4 + self.size) + 1.0,
-                         half_width=self.size / 2 + grid.lateral_offset, length_param="size")
+    def footprint(self, geometry):
+        return Footprint(length=geometry.platform_length + 6 * (1.4 + self.size) + 1.0,
+                         half_width=self.size / 2 + geometry.lateral_offset, length_param="size")
 
 
 def _pillar_grid(**changes) -> TerrainGrid:
@@ -107,17 +107,26 @@ def test_type_configs_spellings_agree():
     as_instance = TerrainConfig(types=("box", "flat"), weights=(1, 1),
                                 type_configs={"box": BoxTerrain(height=(0.1, 0.2))})
     as_dict = TerrainConfig(types=("box", "flat"), weights=(1, 1), type_configs={"box": {"height": [0.1, 0.2]}})
-    as_flat_name = TerrainConfig(types=("box", "flat"), weights=(1, 1), box_height=(0.1, 0.2))
-    assert as_instance == as_dict == as_flat_name
-    assert as_dict.type_configs["box"].height == as_dict.box_height == (0.1, 0.2)  # read back by the flat name too
+    assert as_instance == as_dict
     assert list(as_dict.type_configs) == ["box", "flat"]  # every type of the grid, defaults where not given
-    # a flat name overrides type_configs, and replace() takes it like the constructor
-    assert TerrainConfig(type_configs={"gap": {"depth": [0.3, 0.5]}}, gap_depth=(0.4, 0.6)).gap_depth == (0.4, 0.6)
-    changed = as_dict.replace(box_height=(0.2, 0.3), num_rows=2)
+    changed = as_dict.replace(type_configs={"box": {"height": (0.2, 0.3)}}, num_rows=2)
     assert changed.type_configs["box"].height == (0.2, 0.3) and changed.num_rows == 2
     assert as_dict.type_configs["box"].height == (0.1, 0.2)
     # a type outside the grid's types keeps its defaults for reading
-    assert TerrainConfig(types=("gap",), weights=(1,)).box_height == (0.12, 0.48)
+    assert TerrainConfig(types=("gap",), weights=(1,)).type_config("box").height == (0.12, 0.48)
+
+
+def test_a_type_parameter_is_set_in_type_configs_only():
+    # the built-in types' former flat names (box_height=...) are not TerrainConfig settings
+    with pytest.raises(TypeError, match="box_height"):
+        TerrainConfig(box_height=(0.1, 0.2))
+    with pytest.raises(AttributeError, match="box_height"):
+        TerrainConfig().box_height
+    assert not hasattr(TerrainConfig, "box_height_at")
+    with pytest.raises(ConfigError, match="^terrain: .*'gap_width'$"):
+        from parkour_torchrl.envs import ParkourEnv
+
+        ParkourEnv(2, terrain={"gap_width": (0.2, 0.5)}, num_threads=1)
 
 
 def test_one_type_under_two_names_with_two_configs():
@@ -131,19 +140,12 @@ def test_one_type_under_two_names_with_two_configs():
     assert grid.layouts[1][1].terrain_type == "tall_box"
 
 
-def test_generated_terrain_does_not_depend_on_the_spelling():
-    flat_names = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6, gap_width=(0.2, 0.5), pit_depth=(0.3, 0.4)), seed=3)
-    nested = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6, type_configs={
-        "gap": GapTerrain(width=(0.2, 0.5)), "pads": {"pit_depth": (0.3, 0.4)}}), seed=3)
-    assert torch.equal(flat_names.height_map, nested.height_map) and torch.equal(flat_names.goals, nested.goals)
-
-
 @pytest.mark.parametrize(
     "changes, message",
     [
         ({"types": ("box", "lava"), "weights": (1, 1)}, r"TerrainConfig.types: terrain type 'lava' is unknown"),
         ({"type_configs": {"box": {"heigth": [0.1, 0.2]}}}, r"type_configs\['box'\].*heigth"),
-        ({"type_configs": {"box": {"height": [0.3, -0.1]}}}, r"box.height \(TerrainConfig.box_height\)"),
+        ({"type_configs": {"box": {"height": [0.3, -0.1]}}}, r"^box.height must not be negative"),
         ({"type_configs": {"box": 0.3}}, r"type_configs\['box'\] must be a TerrainType"),
         ({"type_configs": {"x": {"type": "lava"}}}, r"'lava' is unknown"),
         ({"type_configs": [("box", {})]}, r"type_configs must map"),
@@ -163,7 +165,7 @@ def test_registration_is_checked():
         def generate(self, tile):
             raise NotImplementedError
 
-        def footprint(self, grid):
+        def footprint(self, geometry):
             raise NotImplementedError
 
     with pytest.raises(ConfigError, match="must be a dataclass"):
@@ -189,8 +191,8 @@ def test_registration_is_checked():
 def test_a_type_whose_boxes_overrun_its_footprint_is_refused_by_the_grid():
     @dataclass
     class Overrun(Pillars):
-        def footprint(self, grid):  # claims to fit
-            return Footprint(length=grid.platform_length, half_width=0.0)
+        def footprint(self, geometry):  # claims to fit
+            return Footprint(length=geometry.platform_length, half_width=0.0)
 
         def generate(self, tile):
             layout = super().generate(tile)
@@ -206,9 +208,9 @@ def test_type_configs_are_dataclasses_with_checked_parameters():
     box = BoxTerrain(height=[0.1, 0.2])  # a yaml list
     assert box.height == (0.1, 0.2)
     assert dataclasses.replace(box, spacing=(1.0, 1.0)).spacing == (1.0, 1.0)
-    with pytest.raises(ConfigError, match=r"box.spacing \(TerrainConfig.box_spacing\) must be \(low, high\)"):
+    with pytest.raises(ConfigError, match=r"^box.spacing must be \(low, high\)"):
         BoxTerrain(spacing=(1.2, 0.8))
-    with pytest.raises(ConfigError, match=r"pads.width \(TerrainConfig.pad_width\) must be a positive number"):
+    with pytest.raises(ConfigError, match=r"^pads.width must be a positive number"):
         terrain_type_class("pads")(width=0.0)
     with pytest.raises(ConfigError, match=r"test_pillars.height must not be negative"):
         Pillars(height=(-0.1, 0.2))
