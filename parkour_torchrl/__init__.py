@@ -1,7 +1,24 @@
 """parkour_torchrl: TorchRL components for vision-based quadruped parkour with sparse MoE actors.
 
-The subpackages hold the pieces (``envs``, ``transforms``, ``modules``, ``objectives``,
-...). The extension points are also named here, imported on first use so that
+The subpackages hold the pieces, in layers: a module imports its own subpackage and
+those of lower layers only, never one beside or above it (``tests/test_import_graph.py``
+checks every import statement, function-level and type-hint ones included). Top to bottom:
+
+1. ``benchmarks`` / ``deploy``: the throughput mains; the exported policy and the sim-to-sim trial;
+2. ``eval`` / ``objectives``: rollouts, benchmarks and statistics of trained policies; the PPO
+   and DAgger losses;
+3. ``envs`` / ``modules``: ``ParkourEnv`` with its reward and termination terms; the teacher
+   and student models, actors and encoders;
+4. ``utils``: settings checks, checkpoints, run folders, loggers;
+5. ``sensors``: the head depth camera, rays cast through the simulator;
+6. ``terrain`` / ``transforms``: the procedural grid and curriculum; the observation
+   noise and depth-image transforms;
+7. ``sim``: the simulator backends (``SimBackend``) and the quaternion and index math of their state;
+8. ``layout``: the names and widths of every observation key;
+9. ``robots``: the Go2's constants and MuJoCo model;
+10. ``errors`` / ``_attributes`` / ``_parallel``: the package's exceptions and two small helpers.
+
+The extension points are also named here, imported on first use so that
 ``import parkour_torchrl`` stays light:
 
 - :class:`~parkour_torchrl.modules.TeacherModel` / :class:`~parkour_torchrl.modules.StudentModel`:

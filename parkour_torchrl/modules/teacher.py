@@ -44,6 +44,15 @@ from torchrl.modules import IndependentNormal, ValueOperator
 
 from parkour_torchrl import layout
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.modules.actors import ACTOR_NAMES, make_actor
+from parkour_torchrl.modules.auxiliary import NetworkActor
+from parkour_torchrl.modules.encoders import (
+    HistoryEncoder,
+    PhysicsEncoder,
+    ScandotsEncoder,
+    VelocityEstimator,
+    make_critic_net,
+)
 
 # Keys written by the teacher's transforms and modules (the env's own keys are in
 # parkour_torchrl.layout).
@@ -215,9 +224,6 @@ def make_teacher_policy(
         >>> td["action"].shape
         torch.Size([4, 12])
     """
-    from parkour_torchrl.modules import ACTOR_NAMES, PhysicsEncoder, ScandotsEncoder, make_actor
-    from parkour_torchrl.modules.auxiliary import NetworkActor
-
     if not init_action_std > 0:
         raise ConfigError(f"init_action_std must be > 0, got {init_action_std}")
     scandots_encoder = TensorDictModule(
@@ -274,8 +280,6 @@ def make_teacher_critic(hidden: Sequence[int] | None = None) -> TensorDictSequen
         >>> critic(example_teacher_observation(batch_size=3))["state_value"].shape
         torch.Size([3, 1])
     """
-    from parkour_torchrl.modules import make_critic_net
-
     kwargs = {} if hidden is None else {"hidden": tuple(hidden)}
     return TensorDictSequential(
         TensorDictModule(Concat(), in_keys=[k for k, _ in CRITIC_OBS_LAYOUT], out_keys=[CRITIC_INPUT_KEY]),
@@ -291,8 +295,6 @@ def make_history_encoder() -> TensorDictModule:
         >>> enc(example_teacher_observation(batch_size=2))["history_latent"].shape
         torch.Size([2, 20])
     """
-    from parkour_torchrl.modules import HistoryEncoder
-
     return TensorDictModule(HistoryEncoder(), in_keys=[PROPRIO_HISTORY_KEY], out_keys=[HISTORY_LATENT_KEY])
 
 
@@ -307,8 +309,6 @@ def make_velocity_estimator() -> TensorDictModule:
         >>> est(example_teacher_observation(batch_size=2))["velocity_estimate"].shape
         torch.Size([2, 3])
     """
-    from parkour_torchrl.modules import VelocityEstimator
-
     return TensorDictModule(VelocityEstimator(), in_keys=[ACTOR_PROPRIO_KEY], out_keys=[VELOCITY_ESTIMATE_KEY])
 
 
