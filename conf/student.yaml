@@ -38,7 +38,7 @@ algo:
   max_grad_norm: 1.0    # EP clips the depth actor's and encoder's gradient norm
   action_coeff: 1.0
   yaw_coeff: 1.0
-  moe_aux_coeff: 1.0    # the MoE layer's importance loss is already weighted by model importance_weight (0.1)
+  aux_coeff: 1.0        # the MoE layer's importance loss is already weighted by model importance_weight (0.1)
   loss_function: l2     # l2 (mean squared error), l1 or smooth_l1; EP uses the per-step Euclidean norm
 
 distributed:

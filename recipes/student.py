@@ -158,7 +158,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     )
     labeler = make_teacher_labeler(teacher, physics=cfg.teacher_physics)
     loss = DAggerLoss(student.policy, labeler, action_coeff=algo.action_coeff, yaw_coeff=algo.yaw_coeff,
-                      moe_aux_coeff=algo.moe_aux_coeff, loss_function=algo.loss_function)
+                      aux_coeff=algo.aux_coeff, loss_function=algo.loss_function)
     # fused: one kernel for all parameters (see recipes/ppo_teacher.py, make_optimizers)
     optimizers = {"dagger": torch.optim.Adam(student.trainable_parameters(), lr=algo.lr, fused=True)}
 

@@ -95,8 +95,6 @@ class DAggerLoss(LossModule):
         yaw_coeff: weight of the yaw term.
         aux_coeff: weight of the student's auxiliary losses (the MoE's load-balancing
             term for the zoo).
-        moe_aux_coeff: the former name of ``aux_coeff``, kept for existing callers
-            (give one of the two).
         loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"``.
 
     Examples:
@@ -149,15 +147,9 @@ class DAggerLoss(LossModule):
         *,
         action_coeff: float = 1.0,
         yaw_coeff: float = 1.0,
-        aux_coeff: float | None = None,
-        moe_aux_coeff: float | None = None,
+        aux_coeff: float = 1.0,
         loss_function: str = "l2",
     ) -> None:
-        if aux_coeff is not None and moe_aux_coeff is not None:
-            raise ValueError(
-                f"give aux_coeff or its former name moe_aux_coeff, not both ({aux_coeff}, {moe_aux_coeff})"
-            )
-        aux_coeff = next((c for c in (aux_coeff, moe_aux_coeff) if c is not None), 1.0)
         for name, value in (("action_coeff", action_coeff), ("yaw_coeff", yaw_coeff), ("aux_coeff", aux_coeff)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0, got {value}")
@@ -187,11 +179,6 @@ class DAggerLoss(LossModule):
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
-
-    @property
-    def moe_aux_coeff(self) -> float:
-        """The former name of :attr:`aux_coeff`."""
-        return self.aux_coeff
 
     @property
     def loss_keys(self) -> list[str]:

@@ -330,7 +330,7 @@ STUDENT_SCHEMA: dict[str, Rule] = {
     "algo.max_grad_norm": optional(positive_number),
     "algo.action_coeff": non_negative_number,
     "algo.yaw_coeff": non_negative_number,
-    "algo.moe_aux_coeff": non_negative_number,
+    "algo.aux_coeff": non_negative_number,
     "algo.loss_function": one_of("l2", "l1", "smooth_l1"),
     "checkpoint.every": positive_int,
     "logger.kind": one_of("csv", "wandb", "tensorboard"),

@@ -156,16 +156,13 @@ def test_eps_labels_read_the_teachers_history_encoder_instead_of_priv_phys():
         make_teacher_labeler(teacher, physics="oracle")
 
 
-def test_aux_coeff_weights_the_students_aux_losses_under_either_name():
+def test_aux_coeff_weights_the_students_aux_losses():
     teacher, student = _models("moe")
     teacher.eval(), student.eval()  # no routing noise: the two passes route alike
     td = _segment()
     one = DAggerLoss(student.policy, teacher.policy)(td.clone())["loss_moe_aux"]
     half = DAggerLoss(student.policy, teacher.policy, aux_coeff=0.5)(td.clone())["loss_moe_aux"]
-    former = DAggerLoss(student.policy, teacher.policy, moe_aux_coeff=0.5)
-    assert former.aux_coeff == former.moe_aux_coeff == 0.5
     assert float(one.detach()) > 0
     torch.testing.assert_close(half, 0.5 * one)
-    torch.testing.assert_close(former(td.clone())["loss_moe_aux"], half)
-    with pytest.raises(ValueError, match="not both"):
-        DAggerLoss(student.policy, teacher.policy, aux_coeff=0.5, moe_aux_coeff=0.5)
+    with pytest.raises(TypeError, match="moe_aux_coeff"):  # the former name is gone
+        DAggerLoss(student.policy, teacher.policy, moe_aux_coeff=0.5)
