@@ -3,7 +3,8 @@
 The term keeps the base at a target height above the ground *under it* (the Table III
 terms only see the base's own height and velocity). The ground height under the base is
 not in the :class:`~parkour_torchrl.envs.RewardContext`, so the term declares it as an
-input: a function ``(env, state) -> (n,)`` that the env evaluates after the physics of
+input: a function ``(env, state) -> (n,)`` (``env`` seen as an
+:class:`~parkour_torchrl.envs.EnvView`) that the env evaluates after the physics of
 every step and hands to the term as ``ctx.input("ground_under_base")``. The term is a
 plain function of the context, so it is tested on hand-built tensors, without an env
 (``tests/examples/test_custom_reward_term.py``).
@@ -17,11 +18,11 @@ from __future__ import annotations
 
 import torch
 
-from parkour_torchrl.envs import ParkourEnv, RewardContext, RewardTerm
+from parkour_torchrl.envs import EnvView, ParkourEnv, RewardContext, RewardTerm
 from parkour_torchrl.envs.state import RobotState
 
 
-def ground_under_base(env: ParkourEnv, state: RobotState) -> torch.Tensor:
+def ground_under_base(env: EnvView, state: RobotState) -> torch.Tensor:
     """(n,) terrain height at the base's xy: the env's batched height look-up (not part of the context)."""
     return env.terrain.height_at(state.base_pos[:, :2].float()).to(state.base_pos.dtype)
 

@@ -17,7 +17,6 @@
 from parkour_torchrl.deploy.export import (
     ARTIFACT_SUFFIXES,
     EXPORT_FORMATS,
-    DeployArtifact,
     artifact_metadata,
     deploy_policy_from_checkpoint,
     export_policy,
@@ -27,17 +26,14 @@ from parkour_torchrl.deploy.export import (
 from parkour_torchrl.deploy.policy import (
     StudentDeployPolicy,
     TeacherDeployPolicy,
-    TopKExperts,
     torque_limited_targets,
 )
 
 __all__ = [
     "ARTIFACT_SUFFIXES",
     "EXPORT_FORMATS",
-    "DeployArtifact",
     "StudentDeployPolicy",
     "TeacherDeployPolicy",
-    "TopKExperts",
     "artifact_metadata",
     "deploy_policy_from_checkpoint",
     "export_policy",

@@ -1,28 +1,21 @@
 """Evaluation helpers: learning-curve plots, the random and standing baselines, the locomotion evaluation,
 the parkour evaluation per terrain type x row, the box benchmark, a chase-camera video and the MoE expert analysis."""
 
-from parkour_torchrl.eval.baseline import gaussian_random_policy, random_policy_metrics, zero_action_policy
+from parkour_torchrl.eval.baseline import random_policy_metrics, zero_action_policy
 from parkour_torchrl.eval.box_benchmark import (
-    BoxTrialResult,
     box_env_kwargs,
     box_table,
     box_trial_outcome,
     plot_box,
     run_box_benchmark,
     success_interval,
-    summarize_box,
 )
 from parkour_torchrl.eval.curves import (
-    COMPARISON_METRICS,
-    plot_learning_curves,
     plot_run_comparison,
     plot_run_curves,
     read_scalars,
 )
 from parkour_torchrl.eval.experts import (
-    ATTRIBUTION_TARGETS,
-    GateRecorder,
-    actor_input_components,
     attribution_by_component,
     attribution_markdown,
     autocorrelation,
@@ -39,36 +32,25 @@ from parkour_torchrl.eval.experts import (
 )
 from parkour_torchrl.eval.locomotion import (
     LEVELS,
-    LOCOMOTION_METRICS,
     EvalStep,
     evaluate_locomotion,
     locomotion_table,
     parkour_base_env,
     spread_levels,
-    summarize_locomotion,
     training_env_kwargs,
 )
 from parkour_torchrl.eval.terrain_eval import (
-    PARKOUR_METRICS,
     evaluate_parkour,
     parkour_env_kwargs,
     parkour_table,
     plot_parkour,
-    summarize_by_tile,
 )
 from parkour_torchrl.eval.video import ChaseVideo
 
 __all__ = [
-    "ATTRIBUTION_TARGETS",
-    "BoxTrialResult",
-    "COMPARISON_METRICS",
     "ChaseVideo",
     "EvalStep",
-    "GateRecorder",
     "LEVELS",
-    "LOCOMOTION_METRICS",
-    "PARKOUR_METRICS",
-    "actor_input_components",
     "attribution_by_component",
     "attribution_markdown",
     "autocorrelation",
@@ -80,7 +62,6 @@ __all__ = [
     "find_sparse_moe",
     "gate_attribution",
     "gate_periodicity",
-    "gaussian_random_policy",
     "locomotion_table",
     "parkour_base_env",
     "parkour_env_kwargs",
@@ -89,7 +70,6 @@ __all__ = [
     "plot_attribution",
     "plot_box",
     "plot_gate_series",
-    "plot_learning_curves",
     "plot_parkour",
     "plot_run_comparison",
     "plot_run_curves",
@@ -100,9 +80,6 @@ __all__ = [
     "run_box_benchmark",
     "spread_levels",
     "success_interval",
-    "summarize_box",
-    "summarize_by_tile",
-    "summarize_locomotion",
     "training_env_kwargs",
     "utilisation_markdown",
     "utilisation_report",

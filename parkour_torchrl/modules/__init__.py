@@ -37,8 +37,6 @@ from parkour_torchrl.modules.auxiliary import (
     total_aux_loss,
 )
 from parkour_torchrl.modules.encoders import (
-    DEPTH_YAW_SCALE,
-    DepthBackbone,
     DepthEncoder,
     HistoryEncoder,
     PhysicsEncoder,
@@ -46,15 +44,13 @@ from parkour_torchrl.modules.encoders import (
     VelocityEstimator,
     make_critic_net,
 )
-from parkour_torchrl.modules.moe import SparseMoE, SparseMoEModule, cv_squared
+from parkour_torchrl.modules.moe import SparseMoE, SparseMoEModule
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.modules.student import StudentModel
 
 __all__ = [
     "ACTOR_NAMES",
     "AuxiliaryLosses",
-    "DEPTH_YAW_SCALE",
-    "DepthBackbone",
     "DepthEncoder",
     "HistoryEncoder",
     "MLP_HIDDEN",
@@ -74,7 +70,6 @@ __all__ = [
     "aux_loss_keys",
     "aux_loss_terms",
     "count_parameters",
-    "cv_squared",
     "make_actor",
     "make_actor_net",
     "make_critic_net",

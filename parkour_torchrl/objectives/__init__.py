@@ -24,7 +24,6 @@ from parkour_torchrl.objectives.moe_ppo import MoEPPOLoss
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
 from parkour_torchrl.objectives.update import history_encoder_update, normalize_advantage, ppo_update
 from parkour_torchrl.objectives.roa import (
-    HISTORY_UPDATE_EVERY,
     ROA_MAX_COEFF,
     ROA_RAMP_ITERATIONS,
     ROA_START_ITERATION,
@@ -36,7 +35,6 @@ __all__ = [
     "AdaptiveKLLearningRate",
     "DAggerLoss",
     "dagger_update",
-    "HISTORY_UPDATE_EVERY",
     "HistoryEncoderLoss",
     "MoEPPOLoss",
     "ROA_MAX_COEFF",

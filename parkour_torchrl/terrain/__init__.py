@@ -63,7 +63,7 @@ from parkour_torchrl.terrain.builtin_types import (  # isort: skip
     PadsTerrain,
     StepTerrain,
 )
-from parkour_torchrl.terrain.config import GEOMETRIES, TERRAIN_TYPES, TerrainConfig
+from parkour_torchrl.terrain.config import TERRAIN_TYPES, TerrainConfig
 from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 from parkour_torchrl.terrain.curriculum import Curriculum
 from parkour_torchrl.terrain.generate import make_tile, roughness_field
@@ -83,7 +83,6 @@ from parkour_torchrl.terrain.tiles import TileBuilder, TileLayout
 
 __all__ = [
     "TERRAIN_TYPES",
-    "GEOMETRIES",
     "NUM_GOALS",
     "NUM_OBSTACLES",
     "TILE_FIELDS",

@@ -3,7 +3,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
-from parkour_torchrl.eval import gaussian_random_policy, random_policy_metrics
+from parkour_torchrl.eval import random_policy_metrics
+from parkour_torchrl.eval.baseline import gaussian_random_policy
 
 
 def test_gaussian_policy_has_the_requested_std():

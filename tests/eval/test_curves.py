@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from parkour_torchrl.eval import plot_learning_curves, read_scalars
+from parkour_torchrl.eval import read_scalars
+from parkour_torchrl.eval.curves import plot_learning_curves
 
 
 def _write(d, name, rows):

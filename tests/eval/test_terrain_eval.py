@@ -12,9 +12,9 @@ from parkour_torchrl.eval import (
     parkour_env_kwargs,
     parkour_table,
     plot_parkour,
-    summarize_by_tile,
     zero_action_policy,
 )
+from parkour_torchrl.eval.terrain_eval import summarize_by_tile
 from parkour_torchrl.modules.teacher import teacher_env_transforms
 
 GRID = {"num_rows": 2, "num_cols": 6}

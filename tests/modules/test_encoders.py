@@ -5,7 +5,6 @@ from torchrl.modules import set_recurrent_mode
 
 from parkour_torchrl.layout import PRIV_PHYS_DIM, PROPRIO_DIM, SCANDOTS_DIM
 from parkour_torchrl.modules import (
-    DepthBackbone,
     DepthEncoder,
     HistoryEncoder,
     PhysicsEncoder,
@@ -13,6 +12,7 @@ from parkour_torchrl.modules import (
     VelocityEstimator,
     make_critic_net,
 )
+from parkour_torchrl.modules.encoders import DepthBackbone
 
 
 def _linear_widths(module):

@@ -3,7 +3,8 @@ import math
 import pytest
 import torch
 
-from parkour_torchrl.modules import SparseMoE, cv_squared
+from parkour_torchrl.modules import SparseMoE
+from parkour_torchrl.modules.moe import cv_squared
 from parkour_torchrl.modules.moe import dense_moe_reference
 
 

@@ -12,7 +12,8 @@ import torch
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import build_go2_model, go2_spec
-from parkour_torchrl.sensors import DepthCamera, DepthCameraConfig, pinhole_directions
+from parkour_torchrl.sensors import DepthCamera, DepthCameraConfig
+from parkour_torchrl.sensors.depth_camera import pinhole_directions
 from parkour_torchrl.sim.backends import make_backend
 from parkour_torchrl.sim.ops import quat_to_matrix
 
