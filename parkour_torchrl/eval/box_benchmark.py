@@ -48,6 +48,7 @@ from torch import Tensor
 from torchrl.envs import EnvBase
 
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.eval.figures import save_figure
 from parkour_torchrl.robots import go2
 from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 
@@ -454,9 +455,4 @@ def plot_box(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> Path
         ax.set_ylabel("% of trials")
     height = next(iter(results.values()))["box_height"]
     fig.suptitle(f"box benchmark, {height:.2f} m box, {summaries[0]['trials']} trials")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

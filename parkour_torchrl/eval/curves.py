@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from parkour_torchrl.eval.figures import save_figure
+
 #: ``(metric or prefix/, panel title, y label)``; a pair ``(metric, title)`` takes the title as its y label.
 DEFAULT_PANELS: tuple[tuple[str, str, str], ...] = (
     ("episode/return", "mean episode return", "return"),
@@ -66,17 +68,12 @@ def _panel_grid(plt, n: int, legend_room: bool = False):
     return plt.subplots(rows, cols, figsize=((7.5 if legend_room else 6) * cols, 3.5 * rows), squeeze=False)
 
 
-def _save_figure(plt, fig, axes, n_used: int, out_path: str | os.PathLike, title: str | None) -> Path:
+def _save_figure(fig, axes, n_used: int, out_path: str | os.PathLike, title: str | None) -> Path:
     for ax in list(axes.flat)[n_used:]:
         ax.axis("off")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=110, bbox_inches="tight")  # keeps a legend outside its axes
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, bbox_inches="tight")  # "tight" keeps a legend outside its axes
 
 
 def read_scalars(scalars_dir: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -157,7 +154,7 @@ def plot_learning_curves(
     import matplotlib.pyplot as plt
 
     fig, axes = _draw_learning_curves(plt, read_scalars(scalars_dir), panels)
-    return _save_figure(plt, fig, axes, len(panels), out_path, title)
+    return _save_figure(fig, axes, len(panels), out_path, title)
 
 
 def _draw_learning_curves(plt, scalars: Mapping[str, np.ndarray], panels: Sequence[Sequence[str]]):
@@ -242,4 +239,4 @@ def plot_run_comparison(
             ax.legend(fontsize=7)
         else:
             ax.text(0.5, 0.5, f"no data for {key!r}", ha="center", va="center", transform=ax.transAxes)
-    return _save_figure(plt, fig, axes, len(metrics), out_path, title)
+    return _save_figure(fig, axes, len(metrics), out_path, title)

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -57,8 +57,9 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from parkour_torchrl import layout
-from parkour_torchrl._attributes import set_attribute
+from parkour_torchrl._attributes import eval_mode, set_attribute
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.eval.figures import save_figure
 from parkour_torchrl.modules.input_grad import InputColumnsGradLinear
 from parkour_torchrl.modules.moe import SparseMoE
 from parkour_torchrl.utils.metrics import expert_utilisation
@@ -270,31 +271,6 @@ def actor_input_components() -> dict[str, slice]:
     return {name: layout.actor_input_slice(name) for name, _ in layout.ACTOR_INPUT_LAYOUT}
 
 
-@contextlib.contextmanager
-def _full_input_gradient(module: nn.Module) -> Iterator[None]:
-    # The teacher's actor computes its input gradient only for the encoder latents
-    # (modules/input_grad.py): the attribution needs it for every column.
-    layers = [m for m in module.modules() if isinstance(m, InputColumnsGradLinear)]
-    saved = [m.grad_columns for m in layers]
-    try:
-        for m in layers:
-            m.grad_columns = slice(0, m.in_features)
-        yield
-    finally:
-        for m, columns in zip(layers, saved):
-            m.grad_columns = columns
-
-
-@contextlib.contextmanager
-def _eval(module: nn.Module) -> Iterator[None]:
-    was = module.training
-    module.eval()
-    try:
-        yield
-    finally:
-        module.train(was)
-
-
 def gate_attribution(
     module: nn.Module,
     inputs: torch.Tensor,
@@ -363,8 +339,11 @@ def gate_attribution(
 
     params = list(module.parameters())
     with contextlib.ExitStack() as stack:
-        stack.enter_context(_eval(module))
-        stack.enter_context(_full_input_gradient(module))
+        stack.enter_context(eval_mode(module))
+        # the teacher's actor computes its input gradient only for the encoder latents
+        # (modules/input_grad.py): the attribution needs it for every column
+        layers = [m for m in module.modules() if isinstance(m, InputColumnsGradLinear)]
+        stack.enter_context(set_attribute(layers, "grad_columns", slice(None)))
         stack.enter_context(torch.enable_grad())
         stack.enter_context(set_attribute(params, "requires_grad", False))  # gradients of x only
         handle = moe.register_forward_hook(hook)
@@ -610,9 +589,8 @@ def record_rollout(
     with contextlib.ExitStack() as stack:
         stack.enter_context(set_attribute([base], "curriculum_enabled", False))
         stack.enter_context(contextlib.nullcontext() if noise else disable_noise(env))
-        if isinstance(policy, nn.Module):
-            stack.enter_context(_eval(policy))
-        stack.enter_context(_eval(module))
+        stack.enter_context(eval_mode(policy))
+        stack.enter_context(eval_mode(module))
         stack.enter_context(torch.no_grad())
         stack.enter_context(set_exploration_type(ExplorationType.DETERMINISTIC))
         stack.enter_context(recorder)
@@ -699,12 +677,7 @@ def plot_utilisation(utilisation: Mapping[str, Any], path: str | Path, *, title:
     ax.set_ylabel("share of routed tokens (%)")
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def plot_gate_series(
@@ -773,12 +746,7 @@ def plot_gate_series(
         axes[0].text(time, len(legs) - 0.45, f" {label}", color="red", fontsize=7, va="bottom")
     axes[-1].set_xlabel("time (s)")
     fig.text(0.005, 0.4, "gate of expert", rotation=90, fontsize=9)
-    fig.tight_layout(h_pad=0.1)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120, h_pad=0.1)
 
 
 def plot_attribution(
@@ -822,12 +790,7 @@ def plot_attribution(
         ax.set_title(f"{target}: mean |d {target} / d input|, row-normalised", fontsize=9)
         fig.colorbar(image, ax=ax, fraction=0.04)
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 # ------------------------------------------------------------------ summary

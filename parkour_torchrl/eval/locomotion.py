@@ -32,16 +32,16 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+from parkour_torchrl._attributes import eval_mode, set_attribute
 from parkour_torchrl.errors import ConfigError
 
 __all__ = [
@@ -142,32 +142,6 @@ def spread_levels(env: Any) -> None:
     state = base.curriculum_state_dict()
     state["rows"] = rows
     base.load_curriculum_state_dict(state)
-
-
-@contextlib.contextmanager
-def _curriculum_frozen(base: Any) -> Iterator[None]:
-    # A reset of an env that has walked asks the curriculum for a new row; evaluation
-    # must leave every env where it was placed (and the curriculum's counters as they were).
-    enabled = base.curriculum_enabled
-    base.curriculum_enabled = False
-    try:
-        yield
-    finally:
-        base.curriculum_enabled = enabled
-
-
-@contextlib.contextmanager
-def _eval_mode(policy: Any) -> Iterator[None]:
-    # eval(): the MoE's routing noise is drawn only in training mode (modules/moe.py, SparseMoE).
-    if not isinstance(policy, nn.Module):
-        yield
-        return
-    was_training = policy.training
-    policy.eval()
-    try:
-        yield
-    finally:
-        policy.train(was_training)
 
 
 def evaluate_locomotion(
@@ -275,9 +249,12 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
     diverged_before = base.num_diverged
     saved_levels = base.curriculum_state_dict() if levels == "spread" else None
     with contextlib.ExitStack() as stack:
-        stack.enter_context(_curriculum_frozen(base))
+        # a reset of an env that has walked asks the curriculum for a new row; evaluation
+        # leaves every env where it was placed (and the curriculum's counters as they were)
+        stack.enter_context(set_attribute([base], "curriculum_enabled", False))
         stack.enter_context(contextlib.nullcontext() if noise else disable_noise(env))
-        stack.enter_context(_eval_mode(policy))
+        # eval(): the MoE's routing noise is drawn only in training mode (modules/moe.py, SparseMoE)
+        stack.enter_context(eval_mode(policy))
         stack.enter_context(torch.no_grad())
         stack.enter_context(set_exploration_type(ExplorationType.DETERMINISTIC))
         # The first reset after construction may start each env at a random step of its

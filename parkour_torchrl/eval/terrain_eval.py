@@ -20,6 +20,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.eval.figures import save_figure
 
 __all__ = ["OBSTACLE_TYPES", "PARKOUR_METRICS", "evaluate_parkour", "obstacle_table", "parkour_env_kwargs",
            "parkour_table", "plot_parkour", "summarize_by_tile", "summarize_obstacles"]
@@ -251,12 +252,7 @@ def plot_parkour(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
     import matplotlib.pyplot as plt
 
     fig = _parkour_figure(plt, results)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _parkour_figure(plt, results: Mapping[str, Mapping[str, Any]]):
