@@ -11,7 +11,7 @@ is the depth latent.
 The paper's analysis of its MoE actor (Sec. IV, Fig. 4), on the checkpoint's own
 training env (its saved ``config.env``) and on the 32 cm box course
 (:func:`~parkour_torchrl.terrain.make_box_course`), with deterministic actions
-(:func:`parkour_torchrl.eval.experts.record_rollout`):
+(:func:`parkour_torchrl.eval.expert_rollout.record_rollout`):
 
 * ``utilisation.png``: each expert's share of the routed tokens, overall and per
   terrain type, on a rollout of ``seconds`` in every env of the training env;
@@ -45,18 +45,20 @@ from torchrl.envs import TransformedEnv
 
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.eval.experts import (
-    attribution_by_component,
+from parkour_torchrl.eval.expert_reports import (
     attribution_markdown,
-    find_sparse_moe,
-    gate_attribution,
-    gate_periodicity,
     periodicity_markdown,
     plot_attribution,
     plot_gate_series,
     plot_utilisation,
-    record_rollout,
     utilisation_markdown,
+)
+from parkour_torchrl.eval.expert_rollout import record_rollout
+from parkour_torchrl.eval.experts import (
+    attribution_by_component,
+    find_sparse_moe,
+    gate_attribution,
+    gate_periodicity,
     utilisation_report,
 )
 from parkour_torchrl.eval.box_benchmark import FACE_MARGIN, box_trial_outcome

@@ -15,19 +15,21 @@ from parkour_torchrl.eval.curves import (
     plot_run_curves,
     read_scalars,
 )
-from parkour_torchrl.eval.experts import (
-    attribution_by_component,
+from parkour_torchrl.eval.expert_reports import (
     attribution_markdown,
-    autocorrelation,
-    find_sparse_moe,
-    gate_attribution,
-    gate_periodicity,
     periodicity_markdown,
     plot_attribution,
     plot_gate_series,
     plot_utilisation,
-    record_rollout,
     utilisation_markdown,
+)
+from parkour_torchrl.eval.expert_rollout import record_rollout
+from parkour_torchrl.eval.experts import (
+    attribution_by_component,
+    autocorrelation,
+    find_sparse_moe,
+    gate_attribution,
+    gate_periodicity,
     utilisation_report,
 )
 from parkour_torchrl.eval.locomotion import (

@@ -9,6 +9,8 @@ from torchrl.envs import TransformedEnv
 from parkour_torchrl import layout
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.eval.expert_reports import plot_attribution, plot_gate_series, plot_utilisation
+from parkour_torchrl.eval.expert_rollout import record_rollout
 from parkour_torchrl.eval.experts import (
     GateRecorder,
     attribution_by_component,
@@ -16,10 +18,6 @@ from parkour_torchrl.eval.experts import (
     find_sparse_moe,
     gate_attribution,
     gate_periodicity,
-    plot_attribution,
-    plot_gate_series,
-    plot_utilisation,
-    record_rollout,
     utilisation_report,
 )
 from parkour_torchrl.modules import SparseMoE, make_actor_net
@@ -281,7 +279,8 @@ def test_the_plots_write_pngs(tmp_path):
 
 def test_a_gate_without_a_positive_autocorrelation_peak_is_no_periodic_gate():
     # A barely trained MoE (2 iterations): every local maximum of a gate's autocorrelation is negative.
-    from parkour_torchrl.eval.experts import _first_peak, periodicity_markdown
+    from parkour_torchrl.eval.expert_reports import periodicity_markdown
+    from parkour_torchrl.eval.experts import _first_peak
 
     lag, value = _first_peak(torch.tensor([1.0, -0.5, -0.2, -0.4, -0.3, -0.5]), 1)
     assert lag is None and math.isnan(value)
