@@ -24,8 +24,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from parkour_torchrl.terrain.config import NUM_GOALS, TerrainConfig
-from parkour_torchrl.terrain.tiles import TileLayout, make_tile, roughness_field
+from parkour_torchrl.terrain.config import TerrainConfig
+from parkour_torchrl.terrain.generate import make_tile, roughness_field
+from parkour_torchrl.terrain.geometry import NUM_GOALS
+from parkour_torchrl.terrain.tiles import TileLayout
 
 POOL_GEOM_PREFIX = "terrain_"
 POOL_BODY_PREFIX = "terrain_body_"
@@ -112,7 +114,8 @@ class TerrainGrid:
             seed: seeds the roughness (if ``cfg`` has any), as in :class:`TerrainGrid`.
 
         Examples:
-            >>> cfg = TerrainConfig(tile_length=6.0, types=("flat",), weights=(1,), flat_spacing=(0.5, 0.5))
+            >>> cfg = TerrainConfig(tile_length=6.0, types=("flat",), weights=(1,),
+            ...                     type_configs={"flat": {"spacing": (0.5, 0.5)}})
             >>> grid = TerrainGrid.from_layouts(cfg, [[TileLayout.flat_ground(6.0, 4.0)]])
             >>> grid.pool_size  # its ground slab, and on each of its four sides EP's flat border
             5
@@ -653,7 +656,7 @@ class TerrainGrid:
         return np.asarray(geom_ids, np.int64), np.asarray(bvh_rows, np.int64)
 
     def write_tile_fields(self, sim, sim_ids, rows, cols) -> None:
-        """Move simulations ``sim_ids`` of a :class:`~parkour_torchrl.envs.backends.SimBackend` to tiles ``(rows, cols)``.
+        """Move simulations ``sim_ids`` of a :class:`~parkour_torchrl.sim.backends.SimBackend` to tiles ``(rows, cols)``.
 
         Writes the per-simulation ``geom_pos``, ``geom_quat``, ``geom_size``,
         ``geom_aabb``, ``geom_rbound``, ``geom_sameframe``, ``geom_dataid`` (with
@@ -668,7 +671,7 @@ class TerrainGrid:
 
         Examples:
             >>> import mujoco
-            >>> from parkour_torchrl.envs.backends import make_backend
+            >>> from parkour_torchrl.sim.backends import make_backend
             >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6))
             >>> spec = mujoco.MjSpec()
             >>> _ = grid.add_to_spec(spec)
