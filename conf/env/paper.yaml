@@ -32,4 +32,5 @@ rewards:                 # paper Table III, where small.yaml departs from it
   dof_acc: -2.5e-7
   action_rate: -0.1
 termination_penalty: 0.0
+goal_reach_radius: 0.2    # EP next_goal_threshold
 backend: mujoco_warp   # mujoco-warp: on device=cuda the paper's 6144 envs (on the CPU it runs, slowly)

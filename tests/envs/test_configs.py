@@ -32,7 +32,7 @@ def test_paper_yaml_is_small_with_its_differences_and_equals_the_paper_preset():
     small, paper = _env_group("small"), _env_group("paper")
     differ = {key for key in paper if paper[key] != small[key]}
     assert differ == {"name", "num_envs", "terrain", "randomization", "curriculum", "episode_length_s", "backend",
-                      "rewards", "termination_penalty"}
+                      "rewards", "termination_penalty", "goal_reach_radius"}
     assert {k for k in paper["terrain"] if paper["terrain"][k] != small["terrain"][k]} == {
         "num_rows", "num_cols", "types", "weights", "roughness"}
     del paper["name"]
