@@ -18,6 +18,7 @@ resume: null          # a student checkpoint to continue from: its config (and i
 noise: true           # paper Table II noise and contact flips on the proprio the student reads
 depth_mode: train     # the depth pipeline's mode: train (EP's noisy depth for DAgger) or deploy
 torch_threads: 1      # intra-op threads of torch on CPU (the simulation has its own); null: torch's default
+update_threads: null  # intra-op threads during the DAgger update on CPU, while the simulation is idle (conf/ppo_teacher.yaml uses 2); null: torch_threads. 2 ran the update 2.3-3.5x slower than 1 beside two training runs on 2 cores (2026-12-24)
 
 env:
   # The small env group with the head camera. Its CNN on every step's image is the cost
@@ -34,6 +35,7 @@ algo:
   max_iterations: 60
   max_minutes: null     # wall-clock budget: stop after the iteration that passes it (checkpoint and plot as for a finished run)
   steps_per_env: 24     # policy steps per env per iteration: the segment the GRU is unrolled over
+  teacher_act_iterations: 10  # the teacher's action steps the envs for the first this many iterations (EP learn_vision: num_pretrain_iter, 0 in its committed runner): the robots stay on course and the headings within the yaw head's reach while the student is new
   lr: 1.0e-3            # EP's depth actor Adam
   max_grad_norm: 1.0    # EP clips the depth actor's and encoder's gradient norm
   action_coeff: 1.0
@@ -48,7 +50,7 @@ distributed:
   verify_every: 10      # log dist/parameter_spread (max |param - rank 0's|, 0 when in sync) every this many iterations; null never
 
 checkpoint:
-  every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
+  every: 10             # last.pt (resumable, ~4x the weights: Adam's state) and the weights-only student.pt every this many iterations and at the run's end; iter_<n>.pt too
 
 hydra:
   run:

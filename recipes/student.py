@@ -12,13 +12,24 @@ proprio), the frozen teacher labels the same states deterministically from its
 privileged observations, and each iteration takes one Adam step (lr 1e-3) on action
 MSE + yaw MSE (+ the MoE load-balancing loss) over the iteration's segment, the GRU
 unrolled over it from the state the collector carried over, restarting at episode
-starts.
+starts. For its first ``algo.teacher_act_iterations`` iterations the teacher's action
+steps the envs (the student still runs and is trained on the same states): EP's
+``learn_vision`` steps ``actions_teacher`` while ``it < num_pretrain_iter``, so that
+early on the robots stay on course and the headings within the yaw head's reach.
 
-The run directory receives ``checkpoints/last.pt`` (every iteration, with the teacher's
-weights, so that a resumed run needs no teacher file) and ``checkpoints/iter_<n>.pt``,
-the CSV scalars, the W&B offline run and ``learning_curves.png``. Resume, Ctrl-C and bad
-input behave as in ``recipes/ppo_teacher.py``; a missing, corrupt or non-teacher
-teacher checkpoint is refused, naming it, before any env is built.
+Each iteration logs the yaw head's error on its segment before the update that uses
+it (frames no gradient step has seen: held out for the weights that predicted them),
+``yaw_heldout/student_mse``, beside that of predicting zero, ``yaw_heldout/zero_mse``.
+
+The run directory receives ``checkpoints/last.pt``, the resumable checkpoint (optimizer
+and random state, and the teacher's weights, so that a resumed run needs no teacher
+file), and beside it ``checkpoints/student.pt``, the weights-only student (what
+``recipes/evaluate.py`` and ``recipes/export.py`` read, about a quarter of the size),
+both every ``checkpoint.every`` iterations and at the run's end, plus
+``checkpoints/iter_<n>.pt`` at that cadence; the CSV scalars, the W&B offline run and
+``learning_curves.png``. Resume and bad input behave as in ``recipes/ppo_teacher.py``;
+Ctrl-C keeps the last checkpoint written. A missing, corrupt or non-teacher teacher
+checkpoint is refused, naming it, before any env is built.
 
 Under ``torchrun`` each rank steps its own ``env.num_envs`` camera envs (per rank)
 from its own seed, the DAgger gradient is averaged over the ranks before its clip,
@@ -44,6 +55,7 @@ from parkour_torchrl.errors import CheckpointError, ConfigError
 from parkour_torchrl.eval import plot_run_curves
 from parkour_torchrl.eval.curves import STUDENT_PANELS
 from parkour_torchrl.modules.student import (
+    DAggerPolicy,
     StudentModel,
     load_teacher_checkpoint,
     make_teacher_labeler,
@@ -59,6 +71,7 @@ from parkour_torchrl.utils import (
     log_metrics,
     make_loggers,
     REFERENCE_TEACHER,
+    make_training_checkpoint,
     newest_teacher_checkpoint,
     register_resolvers,
     resolve_device,
@@ -66,8 +79,10 @@ from parkour_torchrl.utils import (
     restore_training_checkpoint,
     rollout_metrics,
     run_recipe,
+    save_checkpoint,
     stop_report,
     time_budget_spent,
+    weights_only,
 )
 from parkour_torchrl.utils.distributed import (
     DEFAULT_TIMEOUT_S,
@@ -79,6 +94,7 @@ from parkour_torchrl.utils.distributed import (
     rank_seed,
 )
 from parkour_torchrl.utils.imports import import_modules
+from parkour_torchrl.utils.threads import intra_op_threads
 from parkour_torchrl.utils.runs import (
     apply_changed_learning_rates,
     check_finite_training,
@@ -103,6 +119,31 @@ def teacher_of_student_checkpoint(checkpoint: dict[str, Any], path: str | Path) 
     return teacher
 
 
+def heldout_yaw_metrics(batch: Any) -> dict[str, float]:
+    """The yaw head's MSE to the heading on a segment collected before any update used it, and predicting zero's.
+
+    The estimates are those the student wrote while it collected the segment (the GRU
+    stepping as it acts), with the weights the segment is then trained on: the frames
+    are held out for them.
+    """
+    from parkour_torchrl import layout
+    from parkour_torchrl.modules.student import YAW_ESTIMATE_KEY
+
+    heading = batch.get(layout.HEADING_KEY).float()
+    estimate = batch.get(YAW_ESTIMATE_KEY).float()
+    return {"yaw_heldout/student_mse": float((estimate - heading).pow(2).mean()),
+            "yaw_heldout/zero_mse": float(heading.pow(2).mean())}
+
+
+def save_student_checkpoints(ctx: Any, env: Any, iteration: int, ckpt_dir: Path, every: int, **checkpoint: Any) -> None:
+    """``last.pt`` (resumable; ``iter_<n>.pt`` too on the cadence) and beside it the weights-only ``student.pt``."""
+    save_on_main_rank(ctx, env, iteration, ckpt_dir, every, **checkpoint)
+    if ctx.is_main:
+        light = make_training_checkpoint(iteration=iteration, model=checkpoint["model"], optimizers={},
+                                         config=checkpoint.get("config"), extra=checkpoint.get("extra"))
+        save_checkpoint(weights_only(light), ckpt_dir / "student.pt")
+
+
 @claims_run_dir  # one run per folder: another run's folder, or one in use, is refused
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the DAgger student described by ``cfg``; returns the per-iteration metrics and how the run ended."""
@@ -114,6 +155,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
+    # the update's CNN and GRU matmuls are the iteration while the simulation is idle (as recipes/ppo_teacher.py)
+    update_threads = cfg.get("update_threads") if device.type == "cpu" else None
     torch.manual_seed(cfg.seed)
     algo = cfg.algo
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
@@ -157,6 +200,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         student_env_transforms(student, noise=cfg.noise, depth_mode=cfg.depth_mode, depth_seed=seed),
     )
     labeler = make_teacher_labeler(teacher, physics=cfg.teacher_physics)
+    teacher_act_iterations = algo.get("teacher_act_iterations") or 0
+    acting = DAggerPolicy(student.policy, labeler)  # the student acts unless told (below)
     loss = DAggerLoss(student.policy, labeler, action_coeff=algo.action_coeff, yaw_coeff=algo.yaw_coeff,
                       moe_aux_coeff=algo.moe_aux_coeff, loss_function=algo.loss_function)
     # fused: one kernel for all parameters (see recipes/ppo_teacher.py, make_optimizers)
@@ -181,8 +226,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     stopped = "done"
     # The collector keeps the env's last tensordict between batches, the GRU state in
     # it: each segment starts from the state the previous one ended with (detached).
+    acting.teacher_acts = start < teacher_act_iterations
     collector = Collector(
-        env, student.policy, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * remaining,
+        env, acting, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * remaining,
         device=device, auto_register_policy_transforms=False,
     )
     if checkpoint is not None:  # after the collector's env reset (see restore_random_state)
@@ -193,10 +239,14 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         for it, batch in zip(bar, collector):
             collect_s = time.perf_counter() - t_collect
             t_train = time.perf_counter()
-            metrics = {f"train/{k}": v for k, v in dagger_update(
-                batch, loss, optimizers["dagger"], max_grad_norm=algo.max_grad_norm,
-                distributed=ctx.enabled).items()}
+            heldout = heldout_yaw_metrics(batch)  # before the update trains on these frames
+            with intra_op_threads(update_threads):  # the simulation is idle while the update runs
+                metrics = {f"train/{k}": v for k, v in dagger_update(
+                    batch, loss, optimizers["dagger"], max_grad_norm=algo.max_grad_norm,
+                    distributed=ctx.enabled).items()}
             train_s = time.perf_counter() - t_train
+            metrics["train/teacher_acts"] = float(acting.teacher_acts)
+            metrics.update(heldout)
             metrics.update(rollout_metrics(batch))
             metrics.update(curriculum_metrics(env))
             metrics["time/collect_steps_per_s"] = frames_per_batch / collect_s
@@ -210,14 +260,18 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             bar.set_postfix(action=f"{metrics['train/loss_action']:.4f}", yaw=f"{metrics['train/loss_yaw']:.4f}",
                             steps_s=f"{metrics['time/steps_per_s']:.0f}")
 
-            save_on_main_rank(ctx, env, it, ckpt_dir, cfg.checkpoint.every, model=student, optimizers=optimizers,
-                              config=plain_cfg, extra=teacher_extra)
-            if main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes"))):  # one clock for all ranks
+            out_of_time = main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes")))  # one clock for all ranks
+            if (it + 1) % cfg.checkpoint.every == 0 or it + 1 == algo.max_iterations or out_of_time:
+                save_student_checkpoints(ctx, env, it, ckpt_dir, cfg.checkpoint.every, model=student,
+                                         optimizers=optimizers, config=plain_cfg, extra=teacher_extra)
+            if out_of_time:
                 stopped = "time_limit"
                 break
+            acting.teacher_acts = it + 1 < teacher_act_iterations  # the next iteration's collection
             t_collect = time.perf_counter()
     except KeyboardInterrupt:
-        # The iteration in progress is dropped: last.pt holds the last completed one.
+        # The iteration in progress is dropped: last.pt holds the last one written (the
+        # checkpoint.every cadence); the weights may be mid-step, so nothing is saved now.
         stopped = "interrupted"
     finally:
         bar.close()

@@ -22,6 +22,7 @@ STUDENT_PANELS: tuple[tuple[str, str, str], ...] = (
     ("train/loss_yaw", "yaw MSE to the heading", "MSE"),
     ("train/yaw_error_where_used", "yaw MSE where the estimate is used", "MSE"),
     ("train/yaw_ok_fraction", "share of steps on the estimated yaw", "fraction of steps"),
+    ("yaw_heldout/", "held-out yaw MSE: the student's head vs predicting zero", "MSE"),
     ("episode/return", "mean episode return (student acting)", "return"),
 )
 

@@ -20,11 +20,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
+from torchrl.data import Unbounded
 from torchrl.envs import TensorDictPrimer
 from torchrl.modules import MLP, GRUModule
+from torchrl.modules.tensordict_module.rnn import recurrent_mode
 
 from parkour_torchrl.layout import (
     DEPTH_KEY,
@@ -47,6 +50,7 @@ __all__ = [
     "make_critic_net",
     "DepthBackbone",
     "DepthEncoder",
+    "HeldFrameBackbone",
     "DEPTH_YAW_SCALE",
 ]
 
@@ -283,13 +287,115 @@ class DepthBackbone(nn.Module):
         )
 
     def forward(self, depth: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        return self.combine_code(self.encode_image(depth), proprio)
+
+    def encode_image(self, depth: torch.Tensor) -> torch.Tensor:
+        """The CNN alone: ``(..., 1, 58, 87)`` images to their ``(..., 32)`` codes (the costly part)."""
         image_shape = (1, *DEPTH_PROCESSED_HW)
         if tuple(depth.shape[-3:]) != image_shape:
             raise ValueError(f"DepthBackbone: expected depth (..., {image_shape}), got {tuple(depth.shape)}")
-        _check_width(proprio, self.proprio_features, "DepthBackbone proprio")
         lead = depth.shape[:-3]
-        code = self.image(depth.reshape(-1, *image_shape)).reshape(*lead, -1)
+        return self.image(depth.reshape(-1, 1, *DEPTH_PROCESSED_HW)).reshape(*lead, PERCEPTION_LATENT_DIM)
+
+    def combine_code(self, code: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        """An image code with the step's proprio: the GRU input."""
+        _check_width(proprio, self.proprio_features, "DepthBackbone proprio")
         return self.combine(torch.cat([code, proprio], dim=-1))
+
+
+class HeldFrameBackbone(TensorDictModuleBase):
+    """:class:`DepthBackbone` whose CNN runs only on the steps that bring a new camera frame.
+
+    Why: the camera captures every ``update_interval`` (5) policy steps and the env holds
+    the frame in between, so four steps in five would run the CNN (most of a student
+    step's cost) on a frame it has already seen. EP runs its depth encoder only on the
+    steps whose ``infos["depth"]`` is new (``on_policy_runner.py``, ``learn_vision``);
+    here the image code of the last new frame is held, and the proprio MLP after it
+    (and the GRU) still step on every policy step.
+
+    Reads ``depth_key``, ``proprio_key``, ``fresh_key`` (``(..., 1)`` bool: the frame is
+    new; :class:`~parkour_torchrl.modules.student.NewFrameTracker` writes it),
+    ``"is_init"`` (an episode's first frame is always new) and ``code_key``, the held
+    code ``(..., 32)`` (zeros at reset, from the encoder's primer); writes ``out_key``
+    (the GRU input) and ``("next", code_key)``, the code this step used.
+
+    Under :func:`~torchrl.modules.set_recurrent_mode` an ``(envs, time)`` segment runs the
+    CNN once per new frame (with gradients) and carries each code forward to the steps
+    that hold it; the steps before a segment's first new frame hold the code stored at its
+    first step (detached, as the GRU state is at a segment's start). Without a
+    ``fresh_key`` or a held code in the input, every step's image is encoded (the
+    :class:`DepthBackbone` on every step).
+
+    Attributes:
+        module: the :class:`DepthBackbone` (its ``forward`` is the every-step path deployment traces).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> backbone = HeldFrameBackbone(DepthBackbone())
+        >>> td = TensorDict({"depth": torch.rand(3, 1, 58, 87), ("actor", "proprio"): torch.zeros(3, 48),
+        ...                  "depth_fresh": torch.tensor([[True], [False], [False]]),
+        ...                  "is_init": torch.zeros(3, 1, dtype=torch.bool), "depth_code": torch.ones(3, 32)}, [3])
+        >>> code = backbone(td)["next", "depth_code"]
+        >>> bool((code[1:] == 1).all()), bool((code[0] == 1).all())  # held, new
+        (True, False)
+    """
+
+    def __init__(
+        self,
+        backbone: DepthBackbone,
+        *,
+        depth_key: NestedKey = DEPTH_KEY,
+        proprio_key: NestedKey = ("actor", "proprio"),
+        fresh_key: NestedKey = "depth_fresh",
+        code_key: NestedKey = "depth_code",
+        out_key: NestedKey = ("_depth_encoder", "gru_input"),
+    ) -> None:
+        super().__init__()
+        self.module = backbone
+        self.depth_key, self.proprio_key, self.fresh_key, self.code_key = depth_key, proprio_key, fresh_key, code_key
+        self.out_key = out_key
+        self.in_keys = [depth_key, proprio_key, fresh_key, "is_init", code_key]
+        self.out_keys = [out_key, ("next", code_key)]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        backbone = self.module
+        depth, proprio = tensordict.get(self.depth_key), tensordict.get(self.proprio_key)
+        fresh, held = tensordict.get(self.fresh_key, None), tensordict.get(self.code_key, None)
+        if fresh is None or held is None:
+            code = backbone.encode_image(depth)
+        else:
+            fresh = fresh.reshape(held.shape[:-1])
+            is_init = tensordict.get("is_init", None)
+            if is_init is not None:
+                fresh = fresh | is_init.reshape(fresh.shape)
+            if recurrent_mode() and tensordict.ndim >= 2:
+                code = self._segment_codes(depth, fresh, held)
+            else:
+                code = held.clone()
+                if bool(fresh.any()):
+                    code[fresh] = backbone.encode_image(depth[fresh]).to(code.dtype)
+        tensordict.set(self.out_key, backbone.combine_code(code, proprio))
+        tensordict.set(("next", self.code_key), code)
+        return tensordict
+
+    def _segment_codes(self, depth: torch.Tensor, fresh: torch.Tensor, held: torch.Tensor) -> torch.Tensor:
+        # (..., T): slot 0 is the code held at the segment's start, slot t + 1 step t's new code;
+        # each step reads the slot of the last new frame at or before it (a running max of the
+        # new steps' slots), so gradients reach each new frame's CNN pass from every step holding it
+        *lead, steps, width = held.shape
+        rows = held.reshape(-1, steps, width)
+        flat_fresh = fresh.reshape(-1, steps)
+        new = torch.zeros(rows.shape[0] * steps, width, dtype=held.dtype, device=held.device)
+        index = flat_fresh.reshape(-1).nonzero().squeeze(-1)
+        if index.numel():
+            images = depth.reshape(-1, *depth.shape[-3:])[index]
+            new = new.index_put((index,), self.module.encode_image(images).to(held.dtype))
+        table = torch.cat([rows[:, :1].detach(), new.reshape(-1, steps, width)], dim=1)
+        slots = torch.arange(1, steps + 1, device=held.device).expand_as(flat_fresh)
+        slot = torch.where(flat_fresh, slots, torch.zeros_like(slots)).cummax(dim=1).values
+        code = table.gather(1, slot[..., None].expand(-1, -1, width))
+        return code.reshape(*lead, steps, width)
 
 
 class _LatentYawHead(nn.Module):
@@ -331,6 +437,10 @@ class DepthEncoder(TensorDictSequential):
         recurrent_state_key: key of the GRU state.
         hidden_size: GRU hidden size (512).
         proprio_features: width of the proprio input.
+        fresh_key: where the env says a step's frame is new (``(..., 1)`` bool); given
+            with ``code_key``, the CNN runs on new frames only and the code of the last one
+            is held in between (:class:`HeldFrameBackbone`); ``None``: the CNN on every step.
+        code_key: the held image code's state key (with ``fresh_key``; in the primer).
 
     Examples:
         >>> import torch
@@ -355,14 +465,23 @@ class DepthEncoder(TensorDictSequential):
         recurrent_state_key: NestedKey = "depth_gru_state",
         hidden_size: int = 512,
         proprio_features: int = PROPRIO_DIM,
+        fresh_key: NestedKey | None = None,
+        code_key: NestedKey | None = None,
     ) -> None:
+        if (fresh_key is None) != (code_key is None):
+            raise ValueError(f"give both fresh_key and code_key or neither, got {fresh_key!r} and {code_key!r}")
         gru_input_key = ("_depth_encoder", "gru_input")
         gru_output_key = ("_depth_encoder", "gru_output")
-        backbone = TensorDictModule(
-            DepthBackbone(proprio_features=proprio_features),
-            in_keys=[depth_key, proprio_key],
-            out_keys=[gru_input_key],
-        )
+        if fresh_key is None:
+            backbone = TensorDictModule(
+                DepthBackbone(proprio_features=proprio_features),
+                in_keys=[depth_key, proprio_key],
+                out_keys=[gru_input_key],
+            )
+        else:
+            backbone = HeldFrameBackbone(DepthBackbone(proprio_features=proprio_features), depth_key=depth_key,
+                                         proprio_key=proprio_key, fresh_key=fresh_key, code_key=code_key,
+                                         out_key=gru_input_key)
         gru = GRUModule(
             input_size=PERCEPTION_LATENT_DIM,
             hidden_size=hidden_size,
@@ -370,9 +489,18 @@ class DepthEncoder(TensorDictSequential):
             out_keys=[gru_output_key, ("next", recurrent_state_key)],
         )
         head = TensorDictModule(_LatentYawHead(hidden_size), in_keys=[gru_output_key], out_keys=[latent_key, yaw_key])
-        super().__init__(backbone, gru, head, selected_out_keys=[latent_key, yaw_key, ("next", recurrent_state_key)])
+        selected = [latent_key, yaw_key, ("next", recurrent_state_key)]
+        if code_key is not None:
+            selected.append(("next", code_key))
+        super().__init__(backbone, gru, head, selected_out_keys=selected)
         self.gru_module = gru
+        self.code_key = code_key
 
     def make_tensordict_primer(self) -> TensorDictPrimer:
-        """The :class:`~torchrl.envs.TensorDictPrimer` that adds the zero GRU state at reset."""
-        return self.gru_module.make_tensordict_primer()
+        """The :class:`~torchrl.envs.TensorDictPrimer` that adds the zero GRU state (and held image code) at reset."""
+        primer = self.gru_module.make_tensordict_primer()
+        if self.code_key is None:
+            return primer
+        specs = dict(primer.primers.items(include_nested=True, leaves_only=True))
+        specs[self.code_key] = Unbounded(shape=(PERCEPTION_LATENT_DIM,))
+        return TensorDictPrimer(specs, expand_specs=True)

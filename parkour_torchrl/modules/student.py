@@ -21,10 +21,13 @@ The GRU's state travels in the tensordict (TorchRL's
 does both, with the train-mode depth pipeline), and run a loss over ``(envs, time)``
 segments under :func:`torchrl.modules.set_recurrent_mode` (the DAgger loss does).
 
-One difference from EP: EP steps its depth encoder only on the policy steps that bring
-a new frame (every 5th, ``if infos["depth"] != None``) and holds the latent and yaw in
-between; here the GRU steps on every policy step, on the frame the env holds (TorchRL's
-``GRUModule`` has no conditional step), so it sees each capture five times.
+As EP, which steps its depth encoder only on the policy steps that bring a new frame
+(every 5th, ``if infos["depth"] != None``), the CNN encodes each capture once: the
+env transforms flag the steps whose frame is new (:class:`NewFrameTracker`) and the
+image code of the last new frame is held in between
+(:class:`~parkour_torchrl.modules.encoders.HeldFrameBackbone`). One difference: EP also
+holds the latent and yaw in between; here the GRU steps on every policy step (TorchRL's
+``GRUModule`` has no conditional step), on the held code and the step's proprio.
 """
 
 from __future__ import annotations
@@ -36,10 +39,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.envs import Compose, InitTracker, TensorDictPrimer
+from torchrl.data import Categorical, Composite
+from torchrl.envs import Compose, InitTracker, TensorDictPrimer, Transform
 
 from parkour_torchrl import layout
 from parkour_torchrl.errors import CheckpointError, ConfigError
@@ -55,9 +60,13 @@ from parkour_torchrl.modules.teacher import (
 )
 
 __all__ = [
+    "DEPTH_CODE_KEY",
+    "DEPTH_FRESH_KEY",
     "DEPTH_GRU_STATE_KEY",
     "DEPTH_LATENT_KEY",
+    "DAggerPolicy",
     "EstimatedHeading",
+    "NewFrameTracker",
     "STUDENT_ACTION_KEY",
     "STUDENT_ACTOR_INPUT_KEY",
     "STUDENT_HEADING_KEY",
@@ -79,6 +88,8 @@ YAW_REPLACE_THRESHOLD: float = 0.6
 DEPTH_LATENT_KEY: NestedKey = "depth_latent"
 YAW_ESTIMATE_KEY: NestedKey = "yaw_estimate"
 DEPTH_GRU_STATE_KEY: NestedKey = "depth_gru_state"
+DEPTH_FRESH_KEY: NestedKey = "depth_fresh"
+DEPTH_CODE_KEY: NestedKey = "depth_code"
 STUDENT_HEADING_KEY: NestedKey = ("student", "heading")
 YAW_OK_KEY: NestedKey = ("student", "yaw_ok")
 STUDENT_PHYS_LATENT_KEY: NestedKey = ("student", "phys_latent")
@@ -129,6 +140,72 @@ class EstimatedHeading(nn.Module):
         ok = oracle[..., :1].abs() < self.threshold
         # detached: EP trains the yaw head by the yaw loss only, not through the actor
         return torch.where(ok, estimate.detach(), oracle), ok
+
+
+class NewFrameTracker(Transform):
+    """Flags the steps whose camera frame is new: ``fresh_key`` ``(..., 1)`` bool, before the depth pipeline.
+
+    The env holds a capture over ``update_interval`` policy steps and hands out the same
+    frame on each; a frame is new where the raw image differs from the one the env
+    handed out the step before, or after a reset. Place it before the depth pipeline
+    (which overwrites the raw image and, in train mode, redraws its noise every step).
+    :class:`~parkour_torchrl.modules.encoders.HeldFrameBackbone` runs the CNN on those
+    steps only.
+
+    Args:
+        in_key: the raw depth image.
+        fresh_key: where the flag is written.
+
+    Examples:
+        >>> from parkour_torchrl.envs import ParkourEnv
+        >>> from torchrl.envs import TransformedEnv
+        >>> flat = {"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
+        >>> env = TransformedEnv(ParkourEnv(1, terrain=flat, depth_camera=True, seed=0), NewFrameTracker())
+        >>> fresh = env.rollout(11)["depth_fresh"].reshape(-1)
+        >>> fresh.nonzero().squeeze(-1).tolist()  # the reset's frame; a capture every 5 steps, handed out one late
+        [0, 10]
+        >>> env.close()
+    """
+
+    def __init__(self, in_key: NestedKey = layout.DEPTH_KEY, fresh_key: NestedKey = DEPTH_FRESH_KEY) -> None:
+        super().__init__(in_keys=[in_key], out_keys=[fresh_key])
+        self._last: torch.Tensor | None = None
+
+    def _fresh(self, depth: torch.Tensor, reset: torch.Tensor | None) -> torch.Tensor:
+        lead = depth.shape[:-3]
+        if self._last is None or self._last.shape != depth.shape:
+            fresh = torch.ones(*lead, dtype=torch.bool, device=depth.device)
+        else:
+            fresh = (depth != self._last).flatten(len(lead)).any(-1)
+        if reset is not None:
+            reset = reset.reshape(lead).to(depth.device)
+            fresh = fresh | reset
+            self._last = depth.clone() if self._last is None or self._last.shape != depth.shape else \
+                torch.where(reset.reshape(*lead, 1, 1, 1), depth, self._last)
+        else:
+            self._last = depth.clone()
+        return fresh.unsqueeze(-1)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set(self.out_keys[0], self._fresh(next_tensordict.get(self.in_keys[0]), None))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        depth = tensordict_reset.get(self.in_keys[0])
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            reset = torch.ones(depth.shape[:-3], dtype=torch.bool, device=depth.device)
+        tensordict_reset.set(self.out_keys[0], self._fresh(depth, reset))
+        return tensordict_reset
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict  # reached only through _step and _reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        image = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Categorical(2, dtype=torch.bool, device=image.device,
+                                                         shape=(*image.shape[:-3], 1))
+        return observation_spec
 
 
 class _PadToRobotLatent(nn.Module):
@@ -200,8 +277,10 @@ class StudentModel(nn.Module):
 
     Reads ``"depth"`` (processed, ``(..., 1, 58, 87)``), ``("actor", "proprio")``,
     ``("actor", "proprio_history")``, ``"heading"`` (the oracle: only where
-    ``|delta_yaw| >= yaw_threshold``), ``"is_init"`` and ``"depth_gru_state"``; writes
-    ``"depth_latent"``, ``"yaw_estimate"``, ``("next", "depth_gru_state")``, the
+    ``|delta_yaw| >= yaw_threshold``), ``"is_init"``, ``"depth_gru_state"`` and, where the
+    env transforms give them, ``"depth_fresh"`` and the held image code ``"depth_code"``
+    (without them the CNN runs on every step); writes ``"depth_latent"``,
+    ``"yaw_estimate"``, ``("next", "depth_gru_state")``, ``("next", "depth_code")``, the
     ``("student", ...)`` entries and ``"action"``.
 
     A teacher whose actor is a network (``TeacherModel(my_net)``) gives a student with a
@@ -240,6 +319,7 @@ class StudentModel(nn.Module):
         self.depth_encoder = DepthEncoder(
             proprio_key=ACTOR_PROPRIO_KEY, latent_key=DEPTH_LATENT_KEY, yaw_key=YAW_ESTIMATE_KEY,
             recurrent_state_key=DEPTH_GRU_STATE_KEY, hidden_size=hidden_size,
+            fresh_key=DEPTH_FRESH_KEY, code_key=DEPTH_CODE_KEY,
         )
         self.history_encoder = TensorDictModule(
             copy.deepcopy(teacher.history_encoder.module), in_keys=[PROPRIO_HISTORY_KEY],
@@ -378,6 +458,50 @@ def make_teacher_labeler(teacher: TeacherModel, physics: str = "privileged") -> 
     return TensorDictSequential(scandots, physics_module, actor_input, teacher.actor)
 
 
+class DAggerPolicy(TensorDictModuleBase):
+    """The policy a DAgger collection runs: the student, whose action the teacher's replaces while ``teacher_acts``.
+
+    The student runs on every step either way (its GRU state, held image code and yaw
+    estimate carry on, and the update trains it on the same states); with
+    ``teacher_acts`` the teacher's deterministic action (``labeler``'s ``"loc"``) is the
+    ``"action"`` the env takes; ``"student_action"`` holds the student's either way. EP's ``learn_vision`` steps ``actions_teacher`` while
+    ``it < num_pretrain_iter`` (0 in its committed runner) and the student's after.
+
+    Args:
+        student: the student policy (:attr:`StudentModel.policy`), writing ``"action"``.
+        labeler: :func:`make_teacher_labeler`'s module, writing ``"loc"``.
+        teacher_acts: whether the teacher's action steps the env (switch it between batches).
+
+    Examples:
+        >>> import torch
+        >>> from parkour_torchrl.modules.teacher import TeacherModel, example_teacher_observation
+        >>> teacher = TeacherModel("mlp_small")
+        >>> policy = DAggerPolicy(StudentModel(teacher).policy, make_teacher_labeler(teacher), teacher_acts=True)
+        >>> td = example_teacher_observation(2)
+        >>> td["depth"], td["is_init"] = torch.zeros(2, 1, 58, 87), torch.ones(2, 1, dtype=torch.bool)
+        >>> td = policy(td)
+        >>> torch.equal(td["action"], make_teacher_labeler(teacher)(td.clone())["loc"]), td["student_action"].shape
+        (True, torch.Size([2, 12]))
+    """
+
+    def __init__(self, student: TensorDictModuleBase, labeler: TensorDictModuleBase, *, teacher_acts: bool = False):
+        super().__init__()
+        self.student, self.labeler = student, labeler
+        self.teacher_acts = bool(teacher_acts)
+        self.in_keys = list(dict.fromkeys([*student.in_keys, *labeler.in_keys]))
+        self.out_keys = list(dict.fromkeys([*student.out_keys, "student_action"]))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = self.student(tensordict)
+        # written either way: a collector's batches keep one set of keys
+        tensordict.set("student_action", tensordict.get(STUDENT_ACTION_KEY))
+        if self.teacher_acts:
+            with torch.no_grad():
+                labels = self.labeler(tensordict.select(*self.labeler.in_keys, strict=True)).get("loc")
+            tensordict.set(STUDENT_ACTION_KEY, labels)
+        return tensordict
+
+
 class _ConstantImage(nn.Module):
     def __init__(self, value: float) -> None:
         super().__init__()
@@ -436,7 +560,8 @@ def student_env_transforms(
 
     In order: the teacher's proprio transforms (:func:`teacher_env_transforms`: the
     paper's noise and contact flips with ``noise``, the noisy proprio vector and its
-    history, episode return and length), the depth pipeline
+    history, episode return and length), :class:`NewFrameTracker` (which steps bring a
+    new frame, for the student's CNN), the depth pipeline
     (:func:`~parkour_torchrl.transforms.make_depth_pipeline`, ``"train"``: EP's noisy
     depth for DAgger; ``"deploy"``: the robot's), torchrl's
     :class:`~torchrl.envs.InitTracker` (``"is_init"``, where the GRU state restarts)
@@ -451,6 +576,7 @@ def student_env_transforms(
     from parkour_torchrl.transforms import make_depth_pipeline
 
     transforms = teacher_env_transforms(noise=noise)
-    for transform in (make_depth_pipeline(depth_mode, seed=depth_seed), InitTracker(), student.make_tensordict_primer()):
+    for transform in (NewFrameTracker(), make_depth_pipeline(depth_mode, seed=depth_seed), InitTracker(),
+                      student.make_tensordict_primer()):
         transforms.append(transform)
     return transforms

@@ -173,3 +173,77 @@ def test_on_the_camera_env_the_collector_carries_the_gru_state_and_a_replay_give
     with torch.no_grad(), set_recurrent_mode(True):
         replayed = student.policy(second.exclude("action", "next").clone())
     assert torch.allclose(replayed["action"], second["action"], atol=1e-5)
+
+
+# ------------------------------------------------------------------ issue 23: the CNN encodes each new frame once
+def _held_frame_segment(student, envs, steps, new_at, held_same_image):
+    """Steps ``student.policy`` one step at a time over frames new at ``new_at`` (env -> steps), else held."""
+    from parkour_torchrl.modules.student import DEPTH_CODE_KEY, DEPTH_FRESH_KEY
+
+    td = _obs(envs)
+    td[DEPTH_GRU_STATE_KEY] = torch.zeros(envs, 1, 16)
+    td[DEPTH_CODE_KEY] = torch.zeros(envs, layout.PERCEPTION_LATENT_DIM)
+    image = torch.rand(envs, 1, *layout.DEPTH_PROCESSED_HW) - 0.5
+    frames = []
+    for t in range(steps):
+        obs = _obs(envs)
+        fresh = torch.tensor([[t in new_at[e]] for e in range(envs)])
+        image = torch.where(fresh[:, :, None, None], torch.rand_like(image) - 0.5, image)
+        # a held frame's image: the same capture, or (train-mode noise) redrawn every step
+        obs["depth"] = image.clone() if held_same_image else torch.where(
+            fresh[:, :, None, None], image, torch.rand_like(image) - 0.5)
+        obs["is_init"] = torch.zeros(envs, 1, dtype=torch.bool) if t else torch.ones(envs, 1, dtype=torch.bool)
+        obs[DEPTH_FRESH_KEY] = fresh
+        obs[DEPTH_GRU_STATE_KEY], obs[DEPTH_CODE_KEY] = td[DEPTH_GRU_STATE_KEY], td[DEPTH_CODE_KEY]
+        out = student.policy(obs)
+        frames.append(out.clone())
+        td = step_mdp(out, keep_other=False, exclude_action=False)
+    return torch.stack(frames, dim=1)
+
+
+def test_the_cnn_encodes_each_new_frame_once_and_a_segment_replay_holds_the_same_codes():
+    """Collection and the recurrent replay run the CNN on the new frames only; both hold the same codes, which
+    equal the CNN on every step where a held frame is the same image."""
+    from parkour_torchrl.modules.encoders import DepthEncoder, HeldFrameBackbone
+
+    torch.manual_seed(0)
+    student = StudentModel(TeacherModel("mlp_small"), hidden_size=16).eval()
+    backbone = student.depth_encoder[0]
+    assert isinstance(backbone, HeldFrameBackbone)
+    images = []
+    backbone.module.image.register_forward_pre_hook(lambda module, args: images.append(args[0].shape[0]))
+    new_at = {0: {0, 5}, 1: {0, 3, 8}}
+    with torch.no_grad():
+        stepped = _held_frame_segment(student, 2, 10, new_at, held_same_image=False)
+        assert sum(images) == 5  # not 20
+        images.clear()
+        with set_recurrent_mode(True):
+            replayed = student.policy(stepped.exclude("action", "next", DEPTH_LATENT_KEY).clone())
+        assert sum(images) == 5
+        assert torch.allclose(replayed["action"], stepped["action"], atol=1e-6)
+        assert torch.allclose(replayed[YAW_ESTIMATE_KEY], stepped[YAW_ESTIMATE_KEY], atol=1e-6)
+        same = _held_frame_segment(student, 2, 10, new_at, held_same_image=True)
+        every_step = DepthEncoder(proprio_key=ACTOR_PROPRIO_KEY, latent_key=DEPTH_LATENT_KEY, yaw_key=YAW_ESTIMATE_KEY,
+                                  recurrent_state_key=DEPTH_GRU_STATE_KEY, hidden_size=16)
+        every_step.load_state_dict(student.depth_encoder.state_dict())
+        with set_recurrent_mode(True):
+            plain = every_step(same.select("depth", ACTOR_PROPRIO_KEY, "is_init", DEPTH_GRU_STATE_KEY).clone())
+    assert torch.allclose(plain[YAW_ESTIMATE_KEY], same[YAW_ESTIMATE_KEY], atol=1e-6)
+    assert torch.allclose(plain[DEPTH_LATENT_KEY], same[DEPTH_LATENT_KEY], atol=1e-6)
+
+
+def test_a_segment_replay_trains_each_new_frames_cnn_pass_through_every_step_that_holds_it():
+    from parkour_torchrl.modules.student import DEPTH_CODE_KEY
+
+    torch.manual_seed(0)
+    student = StudentModel(TeacherModel("mlp_small"), hidden_size=16)
+    with torch.no_grad():
+        stepped = _held_frame_segment(student, 2, 6, {0: {0, 4}, 1: {0}}, held_same_image=False)
+    segment = stepped.exclude("action", "next", DEPTH_LATENT_KEY).clone()
+    segment[DEPTH_CODE_KEY] = segment[DEPTH_CODE_KEY].requires_grad_(True)
+    with set_recurrent_mode(True):
+        out = student.policy(segment)
+    out[YAW_ESTIMATE_KEY][:, 1:4].sum().backward()  # steps that hold frame 0's code only
+    grad = student.depth_encoder[0].module.image[0].weight.grad
+    assert grad is not None and grad.abs().sum() > 0
+    assert segment[DEPTH_CODE_KEY].grad is None or segment[DEPTH_CODE_KEY].grad.abs().sum() == 0  # detached start

@@ -168,7 +168,8 @@ def test_ctrl_c_stops_cleanly_and_max_minutes_stops_after_its_iteration(teacher,
 
     monkeypatch.setattr(recipe, "dagger_update", update_then_interrupt)
     monkeypatch.setattr(recipe, "close_loggers", lambda loggers: closed.append(loggers))
-    result = recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=5"), tmp_path / "a")
+    result = recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=5", "checkpoint.every=1"),
+                          tmp_path / "a")
     assert result["stopped"] == "interrupted" and len(result["history"]) == 1 and closed
     assert load_checkpoint(tmp_path / "a" / "checkpoints" / "last.pt")["iteration"] == 0
     assert (tmp_path / "a" / "learning_curves.png").is_file()
@@ -215,3 +216,67 @@ def test_a_camera_too_small_for_the_depth_pipeline_is_one_line_before_any_env(te
                                           r"pipeline: .* needs height >= 74 and width >= 112$"):
         recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "env.depth_camera={height: 60, width: 80}"),
                      tmp_path)
+
+
+# ------------------------------------------------------------------ issue 23: DAgger at the camera's speed, checkpoints, heading
+def test_the_update_runs_on_update_threads(teacher, tmp_path, monkeypatch):
+    real_update, seen = recipe.dagger_update, []
+
+    def record(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return real_update(*args, **kwargs)
+
+    monkeypatch.setattr(recipe, "dagger_update", record)
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=1", "torch_threads=1",
+                      "update_threads=2"), tmp_path)
+    assert seen == [2] and torch.get_num_threads() == 1  # the collection's count put back
+
+
+def test_the_resumable_checkpoint_is_written_on_the_cadence_with_a_weights_only_student_beside_it(teacher, tmp_path,
+                                                                                                  monkeypatch):
+    real_save, saved = recipe.save_on_main_rank, []
+
+    def record(ctx, env, iteration, *args, **kwargs):
+        saved.append(iteration)
+        return real_save(ctx, env, iteration, *args, **kwargs)
+
+    monkeypatch.setattr(recipe, "save_on_main_rank", record)
+    run = tmp_path / "run"
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=3", "checkpoint.every=2"), run)
+    assert saved == [1, 2]  # the cadence and the run's end, not every iteration
+    ckpts = run / "checkpoints"
+    assert sorted(p.name for p in ckpts.glob("*.pt")) == ["iter_000002.pt", "last.pt", "student.pt"]
+    heavy, light = load_checkpoint(ckpts / "last.pt"), load_checkpoint(ckpts / "student.pt")
+    assert heavy["iteration"] == light["iteration"] == 2 and light["weights_only"] and "optimizers" not in light
+    assert (ckpts / "student.pt").stat().st_size < 0.5 * (ckpts / "last.pt").stat().st_size
+    student = StudentModel.from_checkpoint(ckpts / "student.pt")
+    for key, value in student.state_dict().items():
+        assert torch.equal(value, heavy["model"][key]), key
+    resumed = _resume(run, f"resume={ckpts / 'last.pt'}", "algo.max_iterations=4")
+    assert resumed["start_iteration"] == 3 and len(resumed["history"]) == 1
+    assert load_checkpoint(ckpts / "student.pt")["iteration"] == 3
+
+
+def test_the_teacher_acts_first_and_the_heldout_yaw_error_is_logged_beside_predicting_zero(teacher, tmp_path,
+                                                                                          monkeypatch):
+    from parkour_torchrl.modules.student import YAW_ESTIMATE_KEY
+
+    real_update, batches = recipe.dagger_update, []
+
+    def record(batch, loss, *args, **kwargs):
+        batches.append((batch["action"].clone(), loss.label(batch.clone()).clone(), batch[YAW_ESTIMATE_KEY].clone(),
+                        batch["heading"].clone()))
+        return real_update(batch, loss, *args, **kwargs)
+
+    monkeypatch.setattr(recipe, "dagger_update", record)
+    result = recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=3",
+                               "algo.teacher_act_iterations=2"), tmp_path)
+    history = result["history"]
+    assert [row["train/teacher_acts"] for row in history] == [1.0, 1.0, 0.0]
+    for (action, label, _, _), teacher_acted in zip(batches, (True, True, False)):
+        assert torch.allclose(action, label, atol=1e-6) == teacher_acted
+    for row, (_, _, yaw, heading) in zip(history, batches):
+        assert row["yaw_heldout/student_mse"] == pytest.approx(float((yaw - heading).pow(2).mean()), rel=1e-5)
+        assert row["yaw_heldout/zero_mse"] == pytest.approx(float(heading.pow(2).mean()), rel=1e-5)
+    scalars = tmp_path / "csv" / "student" / "scalars" / "yaw_heldout"
+    assert {p.stem for p in scalars.glob("*.csv")} == {"student_mse", "zero_mse"}
