@@ -23,7 +23,7 @@ STUDENT_PANELS: tuple[tuple[str, str, str], ...] = (
     ("train/yaw_error_where_used", "yaw MSE where the estimate is used", "MSE"),
     ("train/yaw_ok_fraction", "share of steps on the estimated yaw", "fraction of steps"),
     ("yaw_heldout/", "held-out yaw MSE: the student's head vs predicting zero", "MSE"),
-    ("episode/return", "mean episode return (student acting)", "return"),
+    ("episode/return", "mean episode return (the acting policy: the teacher for algo.teacher_act_iterations)", "return"),
 )
 
 COMPARISON_METRICS: tuple[tuple[str, str, str], ...] = (
