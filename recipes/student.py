@@ -23,8 +23,8 @@ it (frames no gradient step has seen: held out for the weights that predicted th
 
 The run directory receives ``checkpoints/last.pt``, the resumable checkpoint (optimizer
 and random state, and the teacher's weights, so that a resumed run needs no teacher
-file), and beside it ``checkpoints/student.pt``, the weights-only student (what
-``recipes/evaluate.py`` and ``recipes/export.py`` read, about a quarter of the size),
+file), and beside it ``checkpoints/student.pt``, the weights-only student (the
+deployable part, :func:`~parkour_torchrl.utils.weights_only`: 49 of 133 MB at the defaults),
 both every ``checkpoint.every`` iterations and at the run's end, plus
 ``checkpoints/iter_<n>.pt`` at that cadence; the CSV scalars, the W&B offline run and
 ``learning_curves.png``. Resume and bad input behave as in ``recipes/ppo_teacher.py``;
