@@ -3,6 +3,10 @@
 # Utilisation per expert on the checkpoint's own training env (its saved config.env), the
 # gates along a box trial with the feet's contact phases, and the gradient of each
 # expert's gate with respect to each component of the 591-wide actor input.
+defaults:
+  - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
+  - _self_
+
 checkpoint: null          # required: a checkpoint of recipes/ppo_teacher.py model=moe, or of its student
 seconds: 10.0             # rollout on the training env (s), one episode per env, deterministic actions
 num_envs: null            # null: the training env's env.num_envs
@@ -18,6 +22,9 @@ device: cpu
 torch_threads: 1          # intra-op threads of torch on CPU; null: torch's default
 
 hydra:
+  callbacks:
+    sweep_report:  # after a multirun (-m), names the jobs that failed and exits with their status (2: bad input)
+      _target_: parkour_torchrl.utils.hydra_app.SweepReport
   run:
     dir: outputs/analyze_experts/${now:%Y-%m-%d_%H-%M-%S}
   job:

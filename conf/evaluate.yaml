@@ -3,6 +3,10 @@
 #   python recipes/evaluate.py checkpoint=<path> suite=[box] box_height=0.1 --video
 # The envs are the checkpoint's own training env (its saved config.env); these settings
 # override only what is listed here.
+defaults:
+  - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
+  - _self_
+
 checkpoint: null      # required: a checkpoint written by recipes/ppo_teacher.py or recipes/student.py
 suite: [locomotion, parkour, box]   # any of them, run in this order
 seed: 0               # the envs' seed (randomisation, commands, pushes, noise): the same for policy and baseline
@@ -27,6 +31,9 @@ device: cpu
 torch_threads: 1      # intra-op threads of torch on CPU; null: torch's default
 
 hydra:
+  callbacks:
+    sweep_report:  # after a multirun (-m), names the jobs that failed and exits with their status (2: bad input)
+      _target_: parkour_torchrl.utils.hydra_app.SweepReport
   run:
     dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
   job:

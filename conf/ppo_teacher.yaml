@@ -6,6 +6,7 @@ defaults:
   - env: small
   - algo: ${env}      # the env's own PPO settings: algo/small.yaml (the CPU preset) or algo/paper.yaml (EP's); algo=<name> picks another
   - logger: wandb
+  - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
   - _self_
 
 imports: []          # your modules or .py files, imported first: e.g. a terrain type registered by name (examples/custom_terrain_type.py)
@@ -27,6 +28,9 @@ checkpoint:
   every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
 
 hydra:
+  callbacks:
+    sweep_report:  # after a multirun (-m), names the jobs that failed and exits with their status (2: bad input)
+      _target_: parkour_torchrl.utils.hydra_app.SweepReport
   run:
     # A resumed run continues in its checkpoint's run folder (resolver registered by the recipe).
     dir: ${resume_run_dir:${resume},outputs/ppo_teacher/${model.name}/${now:%Y-%m-%d_%H-%M-%S}}

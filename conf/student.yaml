@@ -6,6 +6,7 @@
 defaults:
   - env: small
   - logger: wandb
+  - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
   - _self_
 
 imports: []          # your modules or .py files, imported first: e.g. a terrain type registered by name (examples/custom_terrain_type.py)
@@ -51,6 +52,9 @@ checkpoint:
   every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
 
 hydra:
+  callbacks:
+    sweep_report:  # after a multirun (-m), names the jobs that failed and exits with their status (2: bad input)
+      _target_: parkour_torchrl.utils.hydra_app.SweepReport
   run:
     dir: ${resume_run_dir:${resume},outputs/student/${now:%Y-%m-%d_%H-%M-%S}}
   output_subdir: ${resume_output_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S}}

@@ -64,6 +64,7 @@ from parkour_torchrl.eval.locomotion import LEVELS, spread_levels, training_env_
 from parkour_torchrl.modules.student import StudentModel, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
 from parkour_torchrl.terrain import NUM_GOALS, make_box_course
+from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
 from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
 
@@ -277,7 +278,11 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return report
 
 
+register_recipe_help(__doc__, SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+
+
 @hydra.main(config_path="../conf", config_name="analyze_experts", version_base="1.3")
+@sweep_job  # under -m, bad input fails its own job and the sweep goes on
 def main(cfg: DictConfig) -> None:
     with exit_on_config_error(PROGRAM):
         analyze(cfg, HydraConfig.get().runtime.output_dir)
@@ -285,5 +290,5 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     with exit_on_config_error(PROGRAM):  # before Hydra, whose message for an unknown key takes five lines
-        check_options(sys.argv[1:], [k for k in OmegaConf.load(CONFIG) if k != "hydra"])
+        check_options(sys.argv[1:], [k for k in OmegaConf.load(CONFIG) if k not in ("hydra", "defaults")])
     main()

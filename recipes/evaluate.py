@@ -73,6 +73,7 @@ from parkour_torchrl.eval.terrain_eval import obstacle_table
 from parkour_torchrl.eval.video import ChaseVideo
 from parkour_torchrl.modules.student import StudentModel, constant_depth_policy, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, flat_scandots_policy, teacher_env_transforms
+from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
 from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
 from parkour_torchrl.utils.signals import interrupted_exit_status, stop_on_signals
@@ -279,7 +280,7 @@ def _flags_as_overrides(argv: list[str]) -> list[str]:
 
 def _check_override_keys(argv: list[str]) -> None:
     """An override of a key ``conf/evaluate.yaml`` lacks gets one line here, not Hydra's multi-line error."""
-    known = set(OmegaConf.load(Path(__file__).parents[1] / "conf" / "evaluate.yaml").keys())
+    known = set(OmegaConf.load(Path(__file__).parents[1] / "conf" / "evaluate.yaml").keys()) - {"defaults"}
     for arg in argv:
         if arg.startswith("-") or "=" not in arg:
             if arg.startswith("--") and arg not in FLAGS and not arg.startswith(("--config", "--multirun", "--help",
@@ -293,7 +294,11 @@ def _check_override_keys(argv: list[str]) -> None:
             raise ConfigError(f"unknown option {key!r}; the options are {', '.join(OPTIONS)}")
 
 
+register_recipe_help(__doc__, SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+
+
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
+@sweep_job  # under -m, bad input fails its own job and the sweep goes on
 def main(cfg: DictConfig) -> None:
     try:
         with stop_on_signals(), exit_on_config_error("evaluate"):  # SIGTERM stops it as Ctrl-C does

@@ -43,6 +43,7 @@ from parkour_torchrl.deploy import (
     round_trip_error,
 )
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import exit_on_config_error, validate_config
 from parkour_torchrl.utils.config import non_negative_int, one_of, optional, positive_int, positive_number
 
@@ -166,7 +167,7 @@ def check_options(argv: list[str]) -> None:
     Raises:
         ConfigError: naming the key and the allowed ones.
     """
-    allowed = [key for key in OmegaConf.load(CONFIG_DIR / "export.yaml") if key != "hydra"]
+    allowed = [key for key in OmegaConf.load(CONFIG_DIR / "export.yaml") if key not in ("hydra", "defaults")]
     for argument in argv:
         if argument.startswith("-") or "=" not in argument:
             continue
@@ -175,7 +176,11 @@ def check_options(argv: list[str]) -> None:
             raise ConfigError(f"unknown option {key!r}; allowed: {', '.join(allowed)}")
 
 
+register_recipe_help(__doc__, SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+
+
 @hydra.main(config_path="../conf", config_name="export", version_base="1.3")
+@sweep_job  # under -m, bad input fails its own job and the sweep goes on
 def main(cfg: DictConfig) -> None:
     with exit_on_config_error("export"):
         report = export(cfg, HydraConfig.get().runtime.output_dir)

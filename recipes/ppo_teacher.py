@@ -46,6 +46,8 @@ from parkour_torchrl.objectives import (
     history_encoder_update,
     ppo_update,
 )
+from parkour_torchrl.utils.config import PPO_TEACHER_SCHEMA
+from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import (
     check_ppo_teacher_config,
     close_loggers,
@@ -252,7 +254,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped}
 
 
+register_recipe_help(__doc__, PPO_TEACHER_SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+
+
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")
+@sweep_job  # under -m, bad input fails its own job and the sweep goes on
 def main(cfg: DictConfig) -> None:
     run_recipe("ppo_teacher", train, cfg)
 

@@ -24,12 +24,18 @@ from torchrl.envs import TransformedEnv
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.eval.baseline import random_policy_metrics
 from parkour_torchrl.modules.teacher import teacher_env_transforms
+from parkour_torchrl.utils.config import PPO_TEACHER_SCHEMA
+from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import exit_on_config_error, register_resolvers
 
 register_resolvers()  # the teacher's config names its run folder through them
 
 
+register_recipe_help(__doc__, PPO_TEACHER_SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+
+
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")
+@sweep_job  # under -m, bad input fails its own job and the sweep goes on
 def main(cfg: DictConfig) -> None:
     with exit_on_config_error("random_baseline"):
         _run(cfg)

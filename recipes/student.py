@@ -51,6 +51,8 @@ from parkour_torchrl.modules.student import (
 )
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.objectives import DAggerLoss, dagger_update
+from parkour_torchrl.utils.config import STUDENT_SCHEMA
+from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import (
     check_student_config,
     close_loggers,
@@ -237,7 +239,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             "teacher": cfg.teacher}
 
 
+register_recipe_help(__doc__, STUDENT_SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+
+
 @hydra.main(config_path="../conf", config_name="student", version_base="1.3")
+@sweep_job  # under -m, bad input fails its own job and the sweep goes on
 def main(cfg: DictConfig) -> None:
     run_recipe("student", train, cfg)
 

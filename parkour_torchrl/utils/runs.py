@@ -10,7 +10,9 @@ same in each:
 * :func:`prepare_run_dir`: refuses to overwrite newer checkpoints, trims or copies the
   CSV so that it continues without gaps or duplicated rows.
 * :func:`exit_on_config_error`: a :class:`~parkour_torchrl.errors.ConfigError` becomes
-  one line on stderr and exit status 2; other exceptions keep their traceback.
+  one line on stderr and exit status 2; other exceptions keep their traceback. In a
+  Hydra multirun the recipes' ``main`` (:func:`~parkour_torchrl.utils.hydra_app.sweep_job`)
+  makes that the end of the job, not of the sweep.
 * before a run: :func:`claims_run_dir` (one run per folder,
   :mod:`~parkour_torchrl.utils.run_folder`) and :func:`check_resume_checkpoint` (a resume
   that cannot continue as configured, in one line naming the setting); after the restore,
@@ -60,6 +62,7 @@ from parkour_torchrl.utils.distributed import (
     parameter_spread,
     reduce_metrics,
 )
+from parkour_torchrl.utils.hydra_app import report_error
 from parkour_torchrl.utils.loggers import csv_scalars_dir, keep_scalars_through
 from parkour_torchrl.utils.run_folder import claim_run_dir, claimed_run_dir, release_run_dir, unique_run_dir
 from parkour_torchrl.utils.signals import interrupted_exit_status, stop_on_signals
@@ -163,7 +166,7 @@ def _refuse(message: str) -> None:
     from hydra.core.hydra_config import HydraConfig
 
     program = HydraConfig.get().job.name if HydraConfig.initialized() else Path(sys.argv[0]).stem
-    print(f"{program}: error: {message}", file=sys.stderr)
+    report_error(program, message)
     raise SystemExit(CONFIG_ERROR_EXIT)
 
 
@@ -277,7 +280,7 @@ def exit_on_config_error(program: str) -> Iterator[None]:
     try:
         yield
     except ConfigError as error:
-        print(f"{program}: error: {error}", file=sys.stderr)
+        report_error(program, str(error))  # under a multirun, also the failed job's line (hydra_app.sweep_job)
         raise SystemExit(CONFIG_ERROR_EXIT) from None
 
 
@@ -599,7 +602,7 @@ def run_recipe(program: str, train: Callable[[Any, str], Mapping[str, Any]], cfg
         print("interrupted before training started; nothing written")
         raise SystemExit(interrupted_exit_status()) from None
     except (DistributedError, RunStoppedError) as error:
-        print(f"{program}: error: {error}", file=sys.stderr)
+        report_error(program, str(error))
         raise SystemExit(DISTRIBUTED_ERROR_EXIT) from None
     if result["stopped"] == "interrupted":
         raise SystemExit(interrupted_exit_status())
