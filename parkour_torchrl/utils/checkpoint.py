@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torchrl.checkpoint import GlobalRNGState
 from torchrl.envs import EnvBase, ParallelEnv, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 
@@ -229,31 +230,43 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     return payload
 
 
+#: The keys of :func:`rng_state` before it was TorchRL's ``GlobalRNGState``: checkpoints written then still resume.
+_LEGACY_RNG_KEYS = {"torch": "torch_cpu", "cuda": "torch_cuda"}
+#: Accelerator generators a checkpoint may hold, and whether this machine has the device.
+_ACCELERATOR_RNG = {
+    "torch_cuda": lambda: torch.cuda.is_available(),
+    "torch_xpu": lambda: getattr(torch, "xpu", None) is not None and torch.xpu.is_available(),
+    "torch_mps": lambda: getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available(),
+}
+
+
 def rng_state() -> dict[str, Any]:
-    """The state of python's, numpy's and torch's global generators (CPU and CUDA).
+    """The state of python's, numpy's and torch's global generators: TorchRL's :class:`~torchrl.checkpoint.GlobalRNGState`.
+
+    Its keys are ``python``, ``numpy``, ``torch_cpu`` and, once the device is in use,
+    ``torch_cuda`` (or ``torch_xpu``, ``torch_mps``).
 
     Examples:
         >>> s = rng_state(); a = torch.rand(1)
         >>> set_rng_state(s); bool(torch.rand(1) == a)
         True
+        >>> sorted(s)[:3]
+        ['numpy', 'python', 'torch_cpu']
     """
-    state = {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-    }
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
+    return GlobalRNGState().state_dict()
 
 
 def set_rng_state(state: Mapping[str, Any]) -> None:
-    """Restores the generators saved by :func:`rng_state`."""
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"].cpu())
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
+    """Restores the generators saved by :func:`rng_state` (or by its earlier, own format: ``torch``, ``cuda``).
+
+    Through :class:`~torchrl.checkpoint.GlobalRNGState`, except that the state of an
+    accelerator this machine lacks is left out rather than refused: TorchRL raises
+    ``RuntimeError`` for a CUDA state without CUDA (``tests/utils/test_checkpoint.py``
+    checks it), and a run trained on a GPU resumes on a CPU as it did before.
+    """
+    state = {_LEGACY_RNG_KEYS.get(key, key): value for key, value in state.items()}
+    state = {key: value for key, value in state.items() if key not in _ACCELERATOR_RNG or _ACCELERATOR_RNG[key]()}
+    GlobalRNGState().load_state_dict(state)
 
 
 def check_model_matches(checkpoint_config: Mapping[str, Any], model_config: Mapping[str, Any], *, path: Any = None) -> None:

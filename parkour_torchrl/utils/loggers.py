@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from torchrl.record.loggers import CSVLogger, Logger
+from torchrl.record.loggers import Logger, get_logger
 
 LOGGER_KINDS: tuple[str, ...] = ("csv", "wandb", "tensorboard")
 WANDB_MODES: tuple[str, ...] = ("offline", "online", "disabled")
@@ -22,7 +22,10 @@ def make_loggers(
     wandb_project: str | None = "parkour_torchrl",
     config: Mapping[str, Any] | None = None,
 ) -> list[Logger]:
-    """torchrl loggers writing into ``run_dir``: a :class:`CSVLogger` and a ``WandbLogger`` or ``TensorboardLogger``.
+    """torchrl loggers writing into ``run_dir``: a ``CSVLogger`` and a ``WandbLogger`` or ``TensorboardLogger``.
+
+    Each is built by TorchRL's :func:`~torchrl.record.loggers.get_logger`; this adds
+    the CSV log beside the others, W&B's offline default and the checked settings.
 
     The CSV is written in every case (``run_dir/csv/<exp_name>/scalars/<name>.csv``,
     one ``step,value`` line per call), so that curves can be plotted without W&B.
@@ -55,27 +58,16 @@ def make_loggers(
     if wandb_mode not in WANDB_MODES:
         raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {wandb_mode!r}")
     run_dir = Path(run_dir)
-    loggers: list[Logger] = [CSVLogger(exp_name=exp_name, log_dir=str(run_dir / "csv"))]
+    # TorchRL's factory builds each (its CSV logger writes logged videos as MP4, not as tensor dumps)
+    loggers: list[Logger] = [get_logger("csv", str(run_dir / "csv"), exp_name)]
     if kind == "wandb":
-        from torchrl.record.loggers.wandb import WandbLogger
-
         # Set before wandb is initialised so that offline never touches the network.
         os.environ["WANDB_MODE"] = wandb_mode
         os.environ.setdefault("WANDB_SILENT", "true")
         (run_dir / "wandb").mkdir(parents=True, exist_ok=True)
-        loggers.append(
-            WandbLogger(
-                exp_name=exp_name,
-                offline=wandb_mode != "online",
-                save_dir=str(run_dir),
-                project=wandb_project,
-                log_env_packages=False,
-                mode=wandb_mode,
-            )
-        )
+        loggers.append(get_logger("wandb", str(run_dir), exp_name, wandb_kwargs={
+            "offline": wandb_mode != "online", "project": wandb_project, "log_env_packages": False, "mode": wandb_mode}))
     elif kind == "tensorboard":
-        from torchrl.record.loggers import get_logger
-
         try:
             import tensorboard  # noqa: F401  (torch's SummaryWriter needs it)
         except ImportError:

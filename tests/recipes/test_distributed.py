@@ -38,7 +38,7 @@ def test_two_ranks_stay_identical_and_resume(tmp_path):
     assert _csv(run, "ppo_teacher_mlp_small", "time/env_steps") == [(0, 32.0), (1, 64.0), (2, 96.0)]
     ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
     assert ckpt["iteration"] == 2 and len(ckpt["ranks"]) == 2
-    assert not torch.equal(ckpt["ranks"][0]["rng"]["torch"], ckpt["ranks"][1]["rng"]["torch"])  # own streams
+    assert not torch.equal(ckpt["ranks"][0]["rng"]["torch_cpu"], ckpt["ranks"][1]["rng"]["torch_cpu"])  # own streams
     assert [p.name for p in (tmp_path / "outputs").iterdir()] == ["run"]  # rank 1 made no run folder
 
     resumed = _torchrun("ppo_teacher", f"resume={run}/checkpoints/last.pt", "algo.max_iterations=4", cwd=tmp_path)

@@ -96,6 +96,37 @@ def test_check_model_matches_accepts_equal_configs():
     check_model_matches(cfg, dict(cfg))
 
 
+def test_rng_state_is_torchrls_global_rng_state_and_older_checkpoints_restore():
+    import random
+
+    import numpy as np
+    from torchrl.checkpoint import GlobalRNGState
+
+    state = rng_state()
+    assert set(GlobalRNGState().state_dict()) == set(state) >= {"python", "numpy", "torch_cpu"}
+    a = torch.rand(2)
+    GlobalRNGState().load_state_dict(state)  # the same format both ways
+    assert torch.equal(torch.rand(2), a)
+    # a checkpoint written before (the library's own keys) resumes the same streams
+    legacy = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    a = (torch.rand(2), np.random.rand(), random.random())
+    set_rng_state(legacy)
+    b = (torch.rand(2), np.random.rand(), random.random())
+    assert torch.equal(a[0], b[0]) and a[1:] == b[1:]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="the machine has CUDA: its state restores")
+def test_a_gpu_runs_random_state_resumes_on_a_cpu():
+    from torchrl.checkpoint import GlobalRNGState
+
+    state = {**rng_state(), "torch_cuda": [torch.zeros(16, dtype=torch.uint8)]}
+    with pytest.raises(RuntimeError, match="CUDA is unavailable"):  # why set_rng_state filters it out
+        GlobalRNGState().load_state_dict(state)
+    a = torch.rand(2)
+    set_rng_state(state)
+    assert torch.equal(torch.rand(2), a)
+
+
 def test_rng_state_round_trip():
     import random
 
@@ -155,7 +186,7 @@ def test_a_checkpoint_resumes_on_as_many_ranks_as_wrote_it():
         states.append(rank_state())
     ckpt = make_training_checkpoint(iteration=1, model=net, optimizers=optimizers, ranks=states)
     for rank in (0, 1):
-        assert torch.equal(checkpoint_for_rank(ckpt, rank, 2)["rng"]["torch"], states[rank]["rng"]["torch"])
+        assert torch.equal(checkpoint_for_rank(ckpt, rank, 2)["rng"]["torch_cpu"], states[rank]["rng"]["torch_cpu"])
     with pytest.raises(CheckpointError, match="written by 2 ranks but this job has 1 process"):
         checkpoint_for_rank(ckpt, 0, 1)
     single = make_training_checkpoint(iteration=1, model=net, optimizers=optimizers)

@@ -71,3 +71,23 @@ def test_both_recipes_accept_logger_tensorboard():
     assert cfg.logger.kind == "tensorboard"  # the group exists (conf/logger/tensorboard.yaml)
     for schema in (PPO_TEACHER_SCHEMA, STUDENT_SCHEMA):
         assert schema["logger.kind"](cfg.logger.kind) is None
+
+
+def test_every_logger_comes_from_torchrls_get_logger(tmp_path, monkeypatch):
+    import torchrl.record.loggers as torchrl_loggers
+
+    from parkour_torchrl.utils import loggers as module
+
+    built = []
+
+    def recording(kind, *args, **kwargs):
+        built.append(kind)
+        return torchrl_loggers.get_logger(kind, *args, **kwargs)
+
+    monkeypatch.setattr(module, "get_logger", recording)
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    close_loggers(make_loggers("wandb", tmp_path / "w", exp_name="run", wandb_mode="disabled"))
+    close_loggers(make_loggers("csv", tmp_path / "c", exp_name="run"))
+    assert built == ["csv", "wandb", "csv"]
+    # get_logger's CSV logger writes a logged video as an MP4 (CSVLogger's own default: a .pt tensor dump)
+    assert make_loggers("csv", tmp_path / "v", exp_name="run")[0].video_format == "mp4"
