@@ -19,6 +19,28 @@ base stores one curriculum per worker.
 A checkpoint of a ``torchrun`` job (written by rank 0) also holds every rank's own
 random and env state under ``"ranks"`` (:func:`rank_state`), which
 :func:`checkpoint_for_rank` hands back to the same rank on resume.
+
+The global random state is TorchRL's :class:`~torchrl.checkpoint.GlobalRNGState`
+(:func:`rng_state`). TorchRL 0.15's ``Checkpoint``, ``CheckpointRotation`` and
+``RunCheckpointer`` are not used for the file itself, for what each was checked to do
+(``tests/utils/test_torchrl_run_utilities.py``):
+
+* ``Checkpoint.save`` publishes a directory with two renames (the old checkpoint to a
+  backup, the new one in place) and removes the backup in a ``finally``: a Ctrl-C
+  between them (a ``KeyboardInterrupt`` is not the ``Exception`` its rollback catches)
+  left neither checkpoint. :func:`save_checkpoint` is one ``os.replace`` of a file, with
+  the signals deferred.
+* it calls ``fsync`` on nothing (0 calls counted); :func:`save_checkpoint` syncs the
+  file before the rename.
+* a tensor payload with a flipped byte loaded without error; these checkpoints hold a
+  CRC-32 per tensor and refuse it.
+* its format (a folder with a manifest) is not ``torch.save``'s: every existing
+  ``last.pt``, ``iter_<n>.pt`` and ``pretrained/teacher_moe_cpu.pt`` is "no checkpoint"
+  to ``resolve_checkpoint_path``. ``CheckpointRotation`` keeps the ``keep_last`` newest
+  and deletes the rest, where a run keeps every ``iter_<n>.pt``; ``RunCheckpointer.restore``
+  sets the random state at once, where a resumed run sets it after the collector's
+  first reset, which draws from it (:func:`restore_training_checkpoint`), for the exact
+  resume ``tests/recipes/test_ppo_teacher.py`` pins.
 """
 
 from __future__ import annotations

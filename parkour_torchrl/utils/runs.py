@@ -179,6 +179,12 @@ def resume_config(cfg: Any, overrides: Sequence[str], groups: Sequence[str] = ()
     See :func:`~parkour_torchrl.utils.config.config_for_resume`. A checkpoint without a
     saved configuration (written outside a recipe) leaves ``cfg`` as it is.
 
+    Not TorchRL's ``torchrl.checkpoint.resume_config``: it reads only TorchRL's own
+    checkpoint folders (a recipe's ``last.pt`` is "an invalid manifest" to it), and it
+    applies a group choice such as ``model=mlp_small`` as a plain key, replacing the
+    saved ``model`` section by the string ``"mlp_small"``, where this composes the
+    option's config (both checked in ``tests/utils/test_torchrl_run_utilities.py``).
+
     Raises:
         CheckpointError: the checkpoint is missing or unreadable (naming it).
     """

@@ -12,6 +12,14 @@
   ``RuntimeError`` (``unexpected pos``), with a traceback, instead of the interrupt.
 
 Both act in the main thread only (Python delivers signals there); elsewhere they do nothing.
+
+TorchRL 0.15's :class:`~torchrl.checkpoint.StopOnSignal` is not used: its first signal
+sets a flag the loop must poll (an iteration of minutes runs on after a preemption's
+SIGTERM, whose grace period is often 30 s), and its second signal raises
+``KeyboardInterrupt`` wherever the run is, so the SIGTERM ``torchrun`` sends after a
+Ctrl-C cuts the wind-down (checkpoint, loggers, plot) short; shown in
+``tests/utils/test_torchrl_run_utilities.py``. It has no counterpart of
+:func:`signals_deferred`.
 """
 
 from __future__ import annotations
