@@ -14,10 +14,10 @@
 Both act in the main thread only (Python delivers signals there); elsewhere they do nothing.
 
 TorchRL 0.15's :class:`~torchrl.checkpoint.StopOnSignal` is not used: its first signal
-sets a flag the loop must poll (an iteration of minutes runs on after a preemption's
-SIGTERM, whose grace period is often 30 s), and its second signal raises
-``KeyboardInterrupt`` wherever the run is, so the SIGTERM ``torchrun`` sends after a
-Ctrl-C cuts the wind-down (checkpoint, loggers, plot) short; shown in
+sets a flag for the loop to poll at an iteration's end (the recipes stop at once, and
+drop the iteration in progress, which ``last.pt`` never held), and its second signal
+raises ``KeyboardInterrupt`` wherever the run is, so the SIGTERM ``torchrun`` sends
+after a Ctrl-C cuts the wind-down (checkpoint, loggers, plot) short; shown in
 ``tests/utils/test_torchrl_run_utilities.py``. It has no counterpart of
 :func:`signals_deferred`.
 """
