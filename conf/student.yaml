@@ -6,6 +6,7 @@
 defaults:
   - env: small
   - logger: wandb
+  - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
   - _self_
 
 imports: []          # your modules or .py files, imported first: e.g. a terrain type registered by name (examples/custom_terrain_type.py)
@@ -53,6 +54,9 @@ checkpoint:
   every: 10             # last.pt (resumable, ~4x the weights: Adam's state) and the weights-only student.pt every this many iterations and at the run's end; iter_<n>.pt too
 
 hydra:
+  callbacks:
+    sweep_report:  # after a multirun (-m), names the jobs that failed and exits with their status (2: bad input)
+      _target_: parkour_torchrl.utils.hydra_app.SweepReport
   run:
     dir: ${resume_run_dir:${resume},outputs/student/${now:%Y-%m-%d_%H-%M-%S}}
   output_subdir: ${resume_output_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S}}

@@ -19,6 +19,28 @@ base stores one curriculum per worker.
 A checkpoint of a ``torchrun`` job (written by rank 0) also holds every rank's own
 random and env state under ``"ranks"`` (:func:`rank_state`), which
 :func:`checkpoint_for_rank` hands back to the same rank on resume.
+
+The global random state is TorchRL's :class:`~torchrl.checkpoint.GlobalRNGState`
+(:func:`rng_state`). TorchRL 0.15's ``Checkpoint``, ``CheckpointRotation`` and
+``RunCheckpointer`` are not used for the file itself, for what each was checked to do
+(``tests/utils/test_torchrl_run_utilities.py``):
+
+* ``Checkpoint.save`` publishes a directory with two renames (the old checkpoint to a
+  backup, the new one in place) and removes the backup in a ``finally``: a Ctrl-C
+  between them (a ``KeyboardInterrupt`` is not the ``Exception`` its rollback catches)
+  left neither checkpoint. :func:`save_checkpoint` is one ``os.replace`` of a file, with
+  the signals deferred.
+* it calls ``fsync`` on nothing (0 calls counted); :func:`save_checkpoint` syncs the
+  file before the rename.
+* a tensor payload with a flipped byte loaded without error; these checkpoints hold a
+  CRC-32 per tensor and refuse it.
+* its format (a folder with a manifest) is not ``torch.save``'s: every existing
+  ``last.pt``, ``iter_<n>.pt`` and ``pretrained/teacher_moe_cpu.pt`` is "no checkpoint"
+  to ``resolve_checkpoint_path``. ``CheckpointRotation`` keeps the ``keep_last`` newest
+  and deletes the rest, where a run keeps every ``iter_<n>.pt``; ``RunCheckpointer.restore``
+  sets the random state at once, where a resumed run sets it after the collector's
+  first reset, which draws from it (:func:`restore_training_checkpoint`), for the exact
+  resume ``tests/recipes/test_ppo_teacher.py`` pins.
 """
 
 from __future__ import annotations
@@ -39,6 +61,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torchrl.checkpoint import GlobalRNGState
 from torchrl.envs import EnvBase, ParallelEnv, TransformedEnv
 from torchrl.envs.batched_envs import BatchedEnvBase
 
@@ -229,31 +252,43 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     return payload
 
 
+#: The keys of :func:`rng_state` before it was TorchRL's ``GlobalRNGState``: checkpoints written then still resume.
+_LEGACY_RNG_KEYS = {"torch": "torch_cpu", "cuda": "torch_cuda"}
+#: Accelerator generators a checkpoint may hold, and whether this machine has the device.
+_ACCELERATOR_RNG = {
+    "torch_cuda": lambda: torch.cuda.is_available(),
+    "torch_xpu": lambda: getattr(torch, "xpu", None) is not None and torch.xpu.is_available(),
+    "torch_mps": lambda: getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available(),
+}
+
+
 def rng_state() -> dict[str, Any]:
-    """The state of python's, numpy's and torch's global generators (CPU and CUDA).
+    """The state of python's, numpy's and torch's global generators: TorchRL's :class:`~torchrl.checkpoint.GlobalRNGState`.
+
+    Its keys are ``python``, ``numpy``, ``torch_cpu`` and, once the device is in use,
+    ``torch_cuda`` (or ``torch_xpu``, ``torch_mps``).
 
     Examples:
         >>> s = rng_state(); a = torch.rand(1)
         >>> set_rng_state(s); bool(torch.rand(1) == a)
         True
+        >>> sorted(s)[:3]
+        ['numpy', 'python', 'torch_cpu']
     """
-    state = {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-    }
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
+    return GlobalRNGState().state_dict()
 
 
 def set_rng_state(state: Mapping[str, Any]) -> None:
-    """Restores the generators saved by :func:`rng_state`."""
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"].cpu())
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
+    """Restores the generators saved by :func:`rng_state` (or by its earlier, own format: ``torch``, ``cuda``).
+
+    Through :class:`~torchrl.checkpoint.GlobalRNGState`, except that the state of an
+    accelerator this machine lacks is left out rather than refused: TorchRL raises
+    ``RuntimeError`` for a CUDA state without CUDA (``tests/utils/test_checkpoint.py``
+    checks it), and a run trained on a GPU resumes on a CPU as it did before.
+    """
+    state = {_LEGACY_RNG_KEYS.get(key, key): value for key, value in state.items()}
+    state = {key: value for key, value in state.items() if key not in _ACCELERATOR_RNG or _ACCELERATOR_RNG[key]()}
+    GlobalRNGState().load_state_dict(state)
 
 
 def check_model_matches(checkpoint_config: Mapping[str, Any], model_config: Mapping[str, Any], *, path: Any = None) -> None:
