@@ -26,7 +26,7 @@ rewards:               # paper Table III coefficients except these; override per
   action_rate: -0.025       # EP -0.1
 terminations: {}       # EP's episode ends (parkour_torchrl/envs/terminations.py); null drops one: +env.terminations.time_out=null
 clip_reward_at_zero: true
-termination_penalty: -2.0  # EP 0: with the reward clipped at 0 a fall cost nothing (docs/cpu_training.md: -1 fell 25-60% over 3 seeds, -2 9% on seed 0, -5 stands still)
+termination_penalty: -3.0  # EP 0: with the reward clipped at 0 a fall cost nothing; over 4 seeds with the 0.4 m goal radius -3 fell in 17% of the episodes against -2's 26% (docs/cpu_training.md, rounds 3-6; -5 stood still)
 randomization:
   friction: [0.6, 2.0]
   com_offset: [-0.05, 0.05]   # narrower than the paper's +-0.2 m for the short run
