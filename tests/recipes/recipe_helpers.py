@@ -12,6 +12,19 @@ TINY = ["env.num_envs=4", "algo.steps_per_env=8", "update_threads=1", "algo.max_
         "algo.epochs=2", "algo.num_minibatches=2"]
 
 
+def interrupted_on_call(func, n: int = 2):
+    """``func`` that raises ``KeyboardInterrupt`` (a Ctrl-C) as its ``n``-th call begins."""
+    calls = []
+
+    def wrapper(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+        return func(*args, **kwargs)
+
+    return wrapper
+
+
 def _load(path: Path, module_name: str):
     spec = importlib.util.spec_from_file_location(module_name, path)
     module = importlib.util.module_from_spec(spec)

@@ -11,7 +11,7 @@ from hydra.errors import HydraException
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils import load_checkpoint, resume_config
 from tests.objectives.parkour_env_double import ParkourEnvDouble
-from tests.recipes.recipe_helpers import ROOT, TINY, compose_config, load_recipe
+from tests.recipes.recipe_helpers import ROOT, TINY, compose_config, interrupted_on_call, load_recipe
 
 recipe = load_recipe("ppo_teacher")
 
@@ -168,16 +168,8 @@ def test_resuming_an_older_checkpoint_in_place_is_refused_and_a_branch_copies_th
 
 
 def test_ctrl_c_stops_cleanly_with_checkpoint_loggers_and_plot(tmp_path, env_double, monkeypatch):
-    real_update, calls = recipe.ppo_update, []
-
-    def update_then_interrupt(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real_update(*args, **kwargs)
-
     closed = []
-    monkeypatch.setattr(recipe, "ppo_update", update_then_interrupt)
+    monkeypatch.setattr(recipe, "ppo_update", interrupted_on_call(recipe.ppo_update))
     monkeypatch.setattr(recipe, "close_loggers", lambda loggers: closed.append(loggers))
     result = recipe.train(_cfg("model=moe", *TINY[:2], "algo.max_iterations=5", "logger=csv"), tmp_path)
     assert result["stopped"] == "interrupted" and len(result["history"]) == 1
@@ -349,15 +341,7 @@ def test_final_lr_with_the_adaptive_kl_lr_is_refused(tmp_path):
 
 
 def test_an_interrupt_before_the_save_reports_the_iteration_last_pt_holds(tmp_path, env_double, monkeypatch, capsys):
-    real_save, calls = recipe.save_on_main_rank, []
-
-    def interrupted_as_the_save_begins(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real_save(*args, **kwargs)
-
-    monkeypatch.setattr(recipe, "save_on_main_rank", interrupted_as_the_save_begins)
+    monkeypatch.setattr(recipe, "save_on_main_rank", interrupted_on_call(recipe.save_on_main_rank))
     result = recipe.train(_cfg("model=mlp_small", *TINY[:2], "algo.max_iterations=5", "logger=csv"), tmp_path)
     assert result["stopped"] == "interrupted"
     assert load_checkpoint(tmp_path / "checkpoints" / "last.pt")["iteration"] == 0

@@ -12,7 +12,7 @@ import torch
 from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError, ConfigError
 from parkour_torchrl.modules.student import StudentModel
 from parkour_torchrl.utils import load_checkpoint, newest_teacher_checkpoint, resume_config
-from tests.recipes.recipe_helpers import ROOT, compose_config, load_recipe, train_tiny_teacher
+from tests.recipes.recipe_helpers import ROOT, compose_config, interrupted_on_call, load_recipe, train_tiny_teacher
 
 TINY = ["env.num_envs=4", "algo.steps_per_env=6", "student.hidden_size=32", "seed=0", "logger=csv"]
 
@@ -158,15 +158,8 @@ def test_bad_teacher_from_the_command_line_is_one_line_and_exit_status_2(tmp_pat
 
 
 def test_ctrl_c_stops_cleanly_and_max_minutes_stops_after_its_iteration(teacher, tmp_path, monkeypatch, capsys):
-    real_update, calls, closed = recipe.dagger_update, [], []
-
-    def update_then_interrupt(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return real_update(*args, **kwargs)
-
-    monkeypatch.setattr(recipe, "dagger_update", update_then_interrupt)
+    real_update, closed = recipe.dagger_update, []
+    monkeypatch.setattr(recipe, "dagger_update", interrupted_on_call(real_update))
     monkeypatch.setattr(recipe, "close_loggers", lambda loggers: closed.append(loggers))
     result = recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=5", "checkpoint.every=1"),
                           tmp_path / "a")
