@@ -48,6 +48,7 @@ command_resample_s: 6.0              # EP commands.resampling_time
 obs_refresh_steps: 5
 goal_reach_radius: 0.4   # EP 0.2: a robot that passes a goal 0.2-0.4 m off turns back to it, and those U-turns were most falls on flat tiles (docs/cpu_training.md, round 5)
 goal_reach_delay_s: 0.1
+feet_edge_min_difficulty: 0.4444444444444444  # EP: its terrain_levels > 3 of 10 rows (rows 2-3 here)
 max_roll: 1.5
 max_pitch: 1.5
 min_base_height: -0.25

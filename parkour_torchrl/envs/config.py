@@ -51,6 +51,7 @@ _RULES = {
     "obs_refresh_steps": positive_int,
     "goal_reach_radius": positive_number,
     "goal_reach_delay_s": non_negative_number,
+    "feet_edge_min_difficulty": non_negative_number,
     "max_roll": positive_number,
     "max_pitch": positive_number,
     "min_base_height": finite_number,
@@ -148,6 +149,10 @@ class ParkourEnvConfig:
         obs_refresh_steps: heading and scandots are refreshed every this many steps (EP: 5).
         goal_reach_radius: a goal is reached within this xy distance (m).
         goal_reach_delay_s: the next goal activates after the goal has been reached this long.
+        feet_edge_min_difficulty: the ``feet_edge`` penalty applies on the rows of at least
+            this difficulty (row / (num_rows - 1)). EP's ``_reward_feet_edge`` gates it by
+            ``terrain_levels > 3`` on its 10-row grid, i.e. difficulty >= 4/9, the default;
+            a row index would never fire on a grid of four rows or fewer.
         max_roll, max_pitch: terminate beyond these angles (rad).
         min_base_height: terminate when the base is this far below the tile origin (m, negative).
         spawn_xy_range: spawn points are jittered by u[-r, r] in x and y (m).
@@ -233,6 +238,7 @@ class ParkourEnvConfig:
     obs_refresh_steps: int = 5
     goal_reach_radius: float = 0.2
     goal_reach_delay_s: float = 0.1
+    feet_edge_min_difficulty: float = 4 / 9
     max_roll: float = term_fns.MAX_ROLL
     max_pitch: float = term_fns.MAX_PITCH
     min_base_height: float = term_fns.MIN_BASE_HEIGHT
@@ -304,7 +310,7 @@ class ParkourEnvConfig:
             >>> ParkourEnvConfig.from_kwargs(num_envz=4)
             Traceback (most recent call last):
             ...
-            parkour_torchrl.errors.ConfigError: ParkourEnv has no setting 'num_envz'; expected some of ['action_delay', 'backend', 'clip_reward_at_zero', 'command_resample_s', 'compile_step_math', 'curriculum', 'depth_camera', 'device', 'episode_length_s', 'goal_reach_delay_s', 'goal_reach_radius', 'max_pitch', 'max_roll', 'min_base_height', 'nconmax', 'njmax', 'num_envs', 'num_threads', 'obs_refresh_steps', 'random_initial_episode_length', 'randomization', 'reset_joint_noise', 'rewards', 'robot_mjcf', 'seed', 'spawn_xy_range', 'spawn_yaw_range', 'termination_penalty', 'terminations', 'terrain', 'torch_threads']
+            parkour_torchrl.errors.ConfigError: ParkourEnv has no setting 'num_envz'; expected some of ['action_delay', 'backend', 'clip_reward_at_zero', 'command_resample_s', 'compile_step_math', 'curriculum', 'depth_camera', 'device', 'episode_length_s', 'feet_edge_min_difficulty', 'goal_reach_delay_s', 'goal_reach_radius', 'max_pitch', 'max_roll', 'min_base_height', 'nconmax', 'njmax', 'num_envs', 'num_threads', 'obs_refresh_steps', 'random_initial_episode_length', 'randomization', 'reset_joint_noise', 'rewards', 'robot_mjcf', 'seed', 'spawn_xy_range', 'spawn_yaw_range', 'termination_penalty', 'terminations', 'terrain', 'torch_threads']
         """
         known = {f.name for f in dataclasses.fields(cls) if f.init}
         for name in changes:

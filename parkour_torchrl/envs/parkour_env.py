@@ -40,7 +40,7 @@ from parkour_torchrl.envs.config import ParkourEnvConfig
 from parkour_torchrl.envs.goals import GoalTracker
 from parkour_torchrl.envs.packed_obs import PackedLayout, TileResetCache, merge_partial_reset
 from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
-from parkour_torchrl.envs.rewards import RewardTerm
+from parkour_torchrl.envs.rewards import RewardTerm, feet_edge_min_level
 from parkour_torchrl.envs.state import StateReader
 from parkour_torchrl.envs.step_math import StepMath
 from parkour_torchrl.envs.terminations import TerminationTerm
@@ -261,7 +261,8 @@ class ParkourEnv(EnvBase):
         self._step_math_kwargs = dict(
             termination_terms=self.termination_terms, dtype=f64, device=dev, max_episode_steps=self.max_episode_steps,
             reach_radius=cfg.goal_reach_radius, reach_delay_steps=reach_delay_steps,
-            termination_penalty=float(cfg.termination_penalty))
+            termination_penalty=float(cfg.termination_penalty),
+            feet_edge_min_level=feet_edge_min_level(cfg.feet_edge_min_difficulty, self.terrain.num_rows))
         self._step_math = self._make_step_math(cfg.compile_step_math)
         self._global_step = 0
         self._push_steps = None

@@ -18,6 +18,7 @@ every step; the term reads the value as ``ctx.input(name)``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -50,7 +51,7 @@ class RewardContext(TermContext):
         contact_filtered: (n, 4) bool filtered foot contact.
         feet_on_edge: (n, 4) bool, the foot stands on an edge cell of the terrain.
         terrain_level: (n,) long, the env's terrain row.
-        feet_edge_min_level: feet_edge applies only above this level (EP: 3).
+        feet_edge_min_level: feet_edge applies only above this row (EP: 3 of 10; :func:`feet_edge_min_level`).
         extras: the values of the terms' declared ``inputs``, by name (read with :meth:`input`).
     """
 
@@ -187,6 +188,21 @@ def feet_edge(ctx: RewardContext) -> torch.Tensor:
     """Number of feet in contact standing on an edge cell, above ``feet_edge_min_level``."""
     count = (ctx.contact_filtered & ctx.feet_on_edge).sum(-1).to(ctx.state.base_pos.dtype)
     return torch.where(ctx.terrain_level > ctx.feet_edge_min_level, count, torch.zeros_like(count))
+
+
+def feet_edge_min_level(min_difficulty: float, num_rows: int) -> int:
+    """The row index ``feet_edge`` must exceed so that it applies from ``min_difficulty`` up.
+
+    A row's difficulty is ``row / (num_rows - 1)`` (EP ``Terrain.curiculum``). EP gates the
+    term by ``terrain_levels > 3`` on 10 rows; the same difficulty on another grid is this.
+
+    Examples:
+        >>> feet_edge_min_level(4 / 9, 10), feet_edge_min_level(4 / 9, 4), feet_edge_min_level(0.0, 4)
+        (3, 1, -1)
+    """
+    if num_rows <= 1:
+        return -1 if min_difficulty <= 0.0 else 0
+    return math.ceil(min_difficulty * (num_rows - 1) - 1e-9) - 1
 
 
 def alive(ctx: RewardContext) -> torch.Tensor:

@@ -38,6 +38,8 @@ def test_the_config_is_frozen_and_checked_when_made():
         ParkourEnvConfig(num_envs=2.0)
     with pytest.raises(ConfigError, match="^min_base_height must be a finite number, got nan$"):
         ParkourEnvConfig(min_base_height=float("nan"))
+    with pytest.raises(ConfigError, match="^feet_edge_min_difficulty must be a finite number >= 0, got -0.1$"):
+        ParkourEnvConfig(feet_edge_min_difficulty=-0.1)
     with pytest.raises(ConfigError, match="no setting 'num_env'"):
         ParkourEnv(num_env=2)
     with pytest.raises(ConfigError, match="reset_joint_noise"):

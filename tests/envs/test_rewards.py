@@ -99,6 +99,14 @@ def test_contact_terms_count_bodies_and_feet(make_state):
     assert R.feet_edge(ctx).tolist() == [0.0, 1.0, 1.0, 0.0]
 
 
+def test_feet_edge_is_gated_by_difficulty_so_small_grids_can_have_it():
+    # EP's terrain_levels > 3 on 10 rows is difficulty >= 4/9; a row index never fired on 4 rows
+    fired = lambda difficulty, rows: [r for r in range(rows) if r > R.feet_edge_min_level(difficulty, rows)]
+    assert fired(4 / 9, 10) == [4, 5, 6, 7, 8, 9]
+    assert fired(4 / 9, 4) == [2, 3]
+    assert fired(0.0, 4) == [0, 1, 2, 3] and fired(1.0, 4) == [3] and fired(0.0, 1) == [0] and fired(0.5, 1) == []
+
+
 def _rewards(ctx, terms, clip_at_zero=True):
     total, scaled = R.reward_matrix(ctx, tuple(terms.values()), R.reward_coefficients(tuple(terms.values()), DT),
                                     clip_at_zero)
