@@ -31,7 +31,6 @@ value out of range, an unknown option) exits with one line on stderr and status 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -61,7 +60,7 @@ from parkour_torchrl.eval.experts import (
     gate_periodicity,
     utilisation_report,
 )
-from parkour_torchrl.eval.box_benchmark import FACE_MARGIN, box_trial_outcome
+from parkour_torchrl.eval.box_benchmark import FACE_MARGIN, TrialRecord, box_trial_outcome
 from parkour_torchrl.eval.locomotion import LEVELS, spread_levels, training_env_kwargs
 from parkour_torchrl.modules.student import StudentModel, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
@@ -187,11 +186,10 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     outcomes = []
     for e in range(cfg.box_envs):
         steps = int(trial["valid"][:, e].sum())
-        outcome = box_trial_outcome(course, trial["base_pos"][:steps, e], trial["foot_pos"][:steps, e],
-                                    trial["contacts"][:steps, e], fell=bool(trial["fell"][e]),
-                                    final_goal_reached=bool((trial["goal_index"][:steps, e] >= NUM_GOALS).any()),
-                                    dt=dt, time_limit=trial["steps"] * dt)
-        outcomes.append(dataclasses.asdict(outcome))
+        record = TrialRecord(trial["base_pos"][:steps, e], trial["foot_pos"][:steps, e], trial["contacts"][:steps, e],
+                             fell=bool(trial["fell"][e]),
+                             final_goal_reached=bool((trial["goal_index"][:steps, e] >= NUM_GOALS).any()))
+        outcomes.append(box_trial_outcome(course, record, dt=dt, time_limit=trial["steps"] * dt))
     foot_reach = trial["foot_pos"][..., 0].amax(-1).where(trial["valid"], -torch.inf).amax(0)
     chosen = int(progress.argmax())
     length = int(trial["valid"][:, chosen].sum())

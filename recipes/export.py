@@ -9,7 +9,7 @@ one artifact per format (:data:`parkour_torchrl.deploy.EXPORT_FORMATS`:
 back and run on ``check_steps`` recorded policy steps against the eager module; the
 largest absolute difference over every output must stay within ``tolerance``. A
 student's inputs are recorded from its own deployment pipeline (a plain-MuJoCo box
-run, :mod:`parkour_torchrl.deploy.sim2sim`; needs ``MUJOCO_GL=egl`` headless), a
+run, :mod:`parkour_torchrl.deploy.mujoco_trial`; needs ``MUJOCO_GL=egl`` headless), a
 teacher's from the env (its privileged inputs). Prints a table (format, status, size,
 max error) and writes ``export.json``. A format that cannot export (ONNX without its
 packages) is reported and skipped, the others still written; the exit status is 1 unless
@@ -68,7 +68,7 @@ SCHEMA = {"checkpoint": _checkpoint_path, "policy": one_of("auto", "student", "t
 def record_inputs(policy: torch.nn.Module, steps: int, seed: int) -> list[tuple[torch.Tensor, ...]]:
     """``steps`` input tuples of ``policy`` as it runs: a student in the plain-MuJoCo box run, a teacher in the env."""
     if isinstance(policy, StudentDeployPolicy):
-        from parkour_torchrl.deploy.sim2sim import DepthRenderer, Sim2SimConfig, deploy_scene, run_trial
+        from parkour_torchrl.deploy.mujoco_trial import DepthRenderer, Sim2SimConfig, deploy_scene, run_trial
         from parkour_torchrl.terrain import make_box_course
 
         config = Sim2SimConfig(trials=1, seed=seed, seconds=steps * 0.02 + 1e-9)

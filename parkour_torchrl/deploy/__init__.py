@@ -9,8 +9,9 @@
 - :mod:`.depth`: the deploy-mode depth pipeline on raw numpy frames;
 - :mod:`.observations`: the proprio vector, its history and the heading from a plain
   ``MjModel``/``MjData``;
-- :mod:`.sim2sim`: one Go2 in plain MuJoCo on the box course, depth from MuJoCo's
-  ``Renderer``, the artifact at 50 Hz, a safety stop
+- :mod:`.mujoco_trial`: one Go2 in plain MuJoCo on the box course, depth from MuJoCo's
+  ``Renderer``, the artifact at 50 Hz, a safety stop;
+- :mod:`.sim2sim`: its command line, paired with the env's trials
   (``python -m parkour_torchrl.deploy.sim2sim artifact=<path>``).
 """
 

@@ -15,7 +15,8 @@ Observation keys (batch ``[num_envs]``, float32), widths from :mod:`parkour_torc
 ``("proprio", c)`` for each proprio component, ``"heading"`` (2), ``"scandots"`` (132),
 ``"priv_phys"`` (29), ``"priv_robot"`` (9), ``("critic", "proprio")`` (48, noise-free),
 ``("reward_terms", term)`` (1 each) and ``"episode_distance"`` (1); with ``depth_camera``
-also ``"depth"`` (1, 120, 160). The env itself adds
+also ``"depth"`` (1, 120, 160); with ``diagnostics`` also ``"diagnostics"``, the simulator's
+per-step quantities that evaluation reads (:mod:`.diagnostics`). The env itself adds
 no observation noise: the noise of paper Table II is a transform on the actor's keys,
 which leaves ``("critic", "proprio")`` clean.
 """
@@ -37,6 +38,7 @@ from torchrl.envs import EnvBase
 from parkour_torchrl import layout
 from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs.config import ParkourEnvConfig
+from parkour_torchrl.envs.diagnostics import DIAGNOSTICS_KEY, diagnostics_spec, diagnostics_tensordict
 from parkour_torchrl.envs.goals import GoalTracker
 from parkour_torchrl.envs.packed_obs import PackedLayout, TileResetCache, merge_partial_reset
 from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
@@ -139,6 +141,8 @@ class ParkourEnv(EnvBase):
         **settings: any field of :class:`~parkour_torchrl.envs.config.ParkourEnvConfig`
             (``terrain``, ``rewards``, ``terminations``, ``randomization``, ``backend``,
             ``device``, ``seed``, ...; documented there), replacing the config's.
+        diagnostics: also emit the ``"diagnostics"`` entries (:mod:`.diagnostics`; the
+            :attr:`diagnostics` property switches them between steps).
 
     Raises:
         ConfigError: naming the setting, for an unknown setting or a bad value.
@@ -167,7 +171,8 @@ class ParkourEnv(EnvBase):
         ['action_rate', 'ang_vel_xy', 'collision']
     """
 
-    def __init__(self, num_envs: int | None = None, *, config: ParkourEnvConfig | None = None, **settings: Any):
+    def __init__(self, num_envs: int | None = None, *, config: ParkourEnvConfig | None = None,
+                 diagnostics: bool = False, **settings: Any):
         if num_envs is not None:
             settings["num_envs"] = num_envs
         cfg = ParkourEnvConfig.from_kwargs(config, **settings)  # every check, before anything is built
@@ -278,6 +283,8 @@ class ParkourEnv(EnvBase):
         self._done_keys = ("done", "terminated", "truncated")
 
         self._make_specs()
+        self._diagnostics = False
+        self.diagnostics = diagnostics
         self._make_obs_layout()
         self._forward_on_reset = True
         self._place(torch.arange(n), update_levels=False)
@@ -652,7 +659,10 @@ class ParkourEnv(EnvBase):
             out = self._obs_buf.clone()  # never write into tensors handed out by a previous step
             out[env_ids] = self._observe_placed(env_ids)
             self._obs_buf = out
-        return self._to_device(self._obs_tensordict(self._obs_buf))
+        out = self._obs_tensordict(self._obs_buf)
+        if self._diagnostics:
+            out.set(DIAGNOSTICS_KEY, self._reset_diagnostics())
+        return self._to_device(out)
 
     def _observe_placed(self, env_ids: torch.Tensor) -> torch.Tensor:
         """Observation rows of ``env_ids`` right after :meth:`_place`."""
@@ -831,7 +841,58 @@ class ParkourEnv(EnvBase):
         done = terminated | truncated
         out = self._obs_tensordict(buf, {"reward": reward.float()[:, None], "done": done[:, None],
                                          "terminated": terminated[:, None], "truncated": truncated[:, None]})
+        if self._diagnostics:
+            out.set(DIAGNOSTICS_KEY, diagnostics_tensordict(self.sim.qpos, state.base_pos, state.foot_pos, m.contact,
+                                                            m.contact_filtered, feet_on_edge, self._goals.goal_index))
         return self._to_device(out)
+
+    # ------------------------------------------------------------------ diagnostics (opt-in)
+    @property
+    def diagnostics(self) -> bool:
+        """Whether outputs hold the ``"diagnostics"`` entries (:mod:`.diagnostics`); settable between steps.
+
+        Setting it adds the entries to the observation spec or removes them. A
+        ``TransformedEnv`` around the env caches its specs: call its ``empty_cache()``
+        after switching (:func:`parkour_torchrl.eval.rollout.diagnostics_on` does both).
+
+        Examples:
+            >>> env = ParkourEnv(2, terrain={"num_rows": 1, "num_cols": 2}, num_threads=1, seed=0, diagnostics=True)
+            >>> env.reset()["diagnostics", "base_pos"].shape, "diagnostics" in env.observation_spec.keys()
+            (torch.Size([2, 3]), True)
+            >>> env.diagnostics = False
+            >>> "diagnostics" in env.reset().keys(), "diagnostics" in env.observation_spec.keys()
+            (False, False)
+        """
+        return self._diagnostics
+
+    @diagnostics.setter
+    def diagnostics(self, enabled: bool) -> None:
+        if not isinstance(enabled, bool):
+            raise ConfigError(f"diagnostics must be true or false, got {enabled!r}")
+        if enabled == self._diagnostics:
+            return
+        locked = self.is_spec_locked
+        if locked:
+            self.set_spec_lock_(False)
+        try:
+            if enabled:
+                self.observation_spec[DIAGNOSTICS_KEY] = diagnostics_spec(self.batch_size, self.mj_model.nq,
+                                                                          self._dtype, self.device)
+            else:
+                del self.observation_spec[DIAGNOSTICS_KEY]
+        finally:
+            if locked:
+                self.set_spec_lock_(True)
+        self.empty_cache()
+        self._diagnostics = enabled
+
+    def _reset_diagnostics(self) -> TensorDict:
+        # without a forward at reset the simulator has no foot positions or forces yet (zeros then)
+        state = self._reader.read(self.sim, derived=self._forward_on_reset)
+        contact = obs_fns.foot_contact(state.foot_force, self._last_contact.new_zeros(self.num_envs, 4))[0]
+        on_edge = self.terrain.edge_at(state.foot_pos[..., :2].float()) & self._forward_on_reset
+        return diagnostics_tensordict(self.sim.qpos, state.base_pos, state.foot_pos, contact, contact, on_edge,
+                                      self._goals.goal_index)
 
     def _make_step_math(self, compiled: bool) -> StepMath:
         return StepMath(self.reward_terms, self.clip_reward_at_zero, self.dt, compile=compiled,

@@ -1,15 +1,19 @@
-"""Evaluation helpers: learning-curve plots, the random and standing baselines, the locomotion evaluation,
-the parkour evaluation per terrain type x row, the box benchmark, a chase-camera video and the MoE expert analysis."""
+"""Evaluation helpers: one rollout loop with observers, learning-curve plots, the random and standing baselines,
+the locomotion evaluation, the parkour evaluation per terrain type x row, the box benchmark (in the env and the
+in-env side of sim-to-sim), a chase-camera video and the MoE expert analysis."""
 
 from parkour_torchrl.eval.baseline import random_policy_metrics, zero_action_policy
 from parkour_torchrl.eval.box_benchmark import (
+    TrialRecord,
     box_env_kwargs,
     box_table,
     box_trial_outcome,
     plot_box,
     run_box_benchmark,
     success_interval,
+    summarize_trials,
 )
+from parkour_torchrl.eval.box_trials import BoxTrialConfig, env_box_trials, trials_report
 from parkour_torchrl.eval.curves import (
     plot_run_comparison,
     plot_run_curves,
@@ -34,13 +38,12 @@ from parkour_torchrl.eval.experts import (
 )
 from parkour_torchrl.eval.locomotion import (
     LEVELS,
-    EvalStep,
     evaluate_locomotion,
     locomotion_table,
-    parkour_base_env,
     spread_levels,
     training_env_kwargs,
 )
+from parkour_torchrl.eval.rollout import EvalStep, diagnostics_on, evaluation_mode, parkour_base_env, rollout
 from parkour_torchrl.eval.terrain_eval import (
     evaluate_parkour,
     parkour_env_kwargs,
@@ -50,17 +53,22 @@ from parkour_torchrl.eval.terrain_eval import (
 from parkour_torchrl.eval.video import ChaseVideo
 
 __all__ = [
+    "BoxTrialConfig",
     "ChaseVideo",
     "EvalStep",
     "LEVELS",
+    "TrialRecord",
     "attribution_by_component",
     "attribution_markdown",
     "autocorrelation",
     "box_env_kwargs",
     "box_table",
     "box_trial_outcome",
+    "diagnostics_on",
+    "env_box_trials",
     "evaluate_locomotion",
     "evaluate_parkour",
+    "evaluation_mode",
     "find_sparse_moe",
     "gate_attribution",
     "gate_periodicity",
@@ -79,10 +87,13 @@ __all__ = [
     "random_policy_metrics",
     "read_scalars",
     "record_rollout",
+    "rollout",
     "run_box_benchmark",
     "spread_levels",
     "success_interval",
+    "summarize_trials",
     "training_env_kwargs",
+    "trials_report",
     "utilisation_markdown",
     "utilisation_report",
     "zero_action_policy",

@@ -1,9 +1,10 @@
 """The box benchmark: the paper's real-world test of climbing onto a 32 cm box and down its far side.
 
 The pure part, which needs no env and is what a sim-to-sim check of an exported policy
-reuses: :func:`box_trial_outcome` judges one trial from its trace (base and foot
-positions, foot contacts, one row per policy step), :func:`success_interval` puts a
-Wilson score interval on a success count.
+reuses: a :class:`TrialRecord` is one trial's trace (base and foot positions, foot
+contacts, one row per policy step) and how it ended, :func:`box_trial_outcome` judges it,
+:func:`summarize_trials` sums judged trials up, :func:`success_interval` puts a Wilson
+score interval on a success count.
 
 The batched part: :func:`box_env_kwargs` turns a training env's keyword arguments into
 ``trials`` envs on :func:`~parkour_torchrl.terrain.make_box_course` (the run's
@@ -36,8 +37,8 @@ spheres, radius :data:`~parkour_torchrl.robots.go2.FOOT_RADIUS`):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from statistics import NormalDist
 from typing import Any
@@ -57,14 +58,14 @@ __all__ = [
     "FACE_MARGIN",
     "LIFT_MARGIN",
     "TOP_MARGIN",
-    "BoxTrialResult",
+    "TrialRecord",
     "box_env_kwargs",
     "box_table",
     "box_trial_outcome",
     "plot_box",
     "run_box_benchmark",
     "success_interval",
-    "summarize_box",
+    "summarize_trials",
 ]
 
 #: A foot centre within this distance (m) of the box's footprint in x and y is at the box:
@@ -82,24 +83,40 @@ TOP_MARGIN: float = 0.02
 BOX_TIME_LIMIT_S: float = 30.0
 
 
-@dataclass(frozen=True)
-class BoxTrialResult:
-    """What one box trial did.
+@dataclass
+class TrialRecord:
+    """One box trial: its trace (one row per policy step) and how it ended.
+
+    The one record of a trial, whichever simulation ran it (the batched env, plain
+    MuJoCo): :func:`box_trial_outcome` judges it.
 
     Attributes:
-        success: on top, then down on the far side at the final goal, no fall, within the time limit.
-        fell: the trial ended by a fall (the env's termination).
-        scrambling_time: s from the first contact with the box face to all four feet on
-            top; ``None`` if never all four feet on top.
-        time: s the trial ran (policy steps x dt).
-        reached_top: all four feet on top at some step.
+        base_pos: (T, 3) world position of the base after each policy step.
+        foot_pos: (T, 4, 3) world position of each foot centre.
+        foot_contact: (T, 4) bool, each foot in contact (the filtered contact the policy observes).
+        fell: ended by a fall (the env's termination, a sim-to-sim safety stop or the base below the ground).
+        final_goal_reached: every goal passed.
+        goals_reached: how many goals were passed.
+        spawn: (3,) the spawn point on the ground, where one is known.
+        yaw_error: (T,) |estimated - true delta yaw to the current goal| (rad), for a
+            policy that estimates it (the student).
+        safety_stop: ``{"step", "time", "reason", "held_upright"}`` when a sim-to-sim
+            safety stop fired (``held_upright``: roll and pitch back within limits after the hold).
+        recorded_inputs: the policy's input tuples of the first steps (when asked).
+        policy_seconds: wall-clock time of each policy call (s), where timed.
     """
 
-    success: bool
-    fell: bool
-    scrambling_time: float | None
-    time: float
-    reached_top: bool
+    base_pos: Tensor
+    foot_pos: Tensor
+    foot_contact: Tensor
+    fell: bool = False
+    final_goal_reached: bool = False
+    goals_reached: int = 0
+    spawn: Tensor | None = None
+    yaw_error: Tensor | None = None
+    safety_stop: dict[str, Any] | None = None
+    recorded_inputs: list[tuple[Tensor, ...]] = field(default_factory=list)
+    policy_seconds: list[float] = field(default_factory=list)
 
 
 def _first(mask: Tensor) -> int | None:
@@ -107,31 +124,21 @@ def _first(mask: Tensor) -> int | None:
     return int(hits[0, 0]) if hits.numel() else None
 
 
-def box_trial_outcome(
-    course: BoxCourse,
-    base_pos: Tensor,
-    foot_pos: Tensor,
-    foot_contact: Tensor,
-    *,
-    fell: bool,
-    final_goal_reached: bool,
-    dt: float,
-    time_limit: float,
-) -> BoxTrialResult:
+def box_trial_outcome(course: BoxCourse, trial: TrialRecord, *, dt: float, time_limit: float) -> dict[str, Any]:
     """Judges one box trial from its trace (the module docstring defines every term and margin).
 
     Args:
         course: the course the trial ran on (its ``box_extent``).
-        base_pos: (T, 3) world position of the base after each policy step.
-        foot_pos: (T, 4, 3) world position of each foot centre.
-        foot_contact: (T, 4) bool, each foot in contact.
-        fell: the trial ended by a fall.
-        final_goal_reached: the trial reached the course's final goal within ``time_limit``.
+        trial: its trace and end (``fell``, ``final_goal_reached``: within ``time_limit``).
         dt: s per row of the trace (the policy step).
         time_limit: s a trial may run; the trace must not be longer.
 
     Returns:
-        A :class:`BoxTrialResult`.
+        A JSON-ready dict: ``success`` (on top, then down on the far side at the final
+        goal, no fall, within the time limit), ``fell``, ``scrambling_time`` (s from the
+        first contact with the box face to all four feet on top; ``None`` if never all
+        four on top), ``time`` (s the trial ran: policy steps x dt), ``reached_top``
+        (all four feet on top at some step).
 
     Raises:
         ValueError: shapes that do not match, an empty trace, a trace longer than ``time_limit``.
@@ -146,14 +153,15 @@ def box_trial_outcome(
         >>> feet = torch.stack([feet_at(1.0, stand), feet_at(2.3, 0.15), feet_at(3.0, top), feet_at(4.5, stand)])
         >>> base = feet.mean(1) + torch.tensor([0.0, 0.0, 0.28])
         >>> contact = torch.ones(4, 4, dtype=torch.bool)
-        >>> r = box_trial_outcome(course, base, feet, contact, fell=False, final_goal_reached=True, dt=0.5,
+        >>> r = box_trial_outcome(course, TrialRecord(base, feet, contact, final_goal_reached=True), dt=0.5,
         ...                       time_limit=10.0)
-        >>> r.success, r.reached_top, r.scrambling_time, r.time
+        >>> r["success"], r["reached_top"], r["scrambling_time"], r["time"]
         (True, True, 0.5, 2.0)
-        >>> box_trial_outcome(course, base[:2], feet[:2], contact[:2], fell=True, final_goal_reached=False,
-        ...                   dt=0.5, time_limit=10.0).reached_top
+        >>> box_trial_outcome(course, TrialRecord(base[:2], feet[:2], contact[:2], fell=True), dt=0.5,
+        ...                   time_limit=10.0)["reached_top"]
         False
     """
+    base_pos, foot_pos, foot_contact = trial.base_pos, trial.foot_pos, trial.foot_contact
     if base_pos.ndim != 2 or base_pos.shape[-1] != 3 or base_pos.shape[0] == 0:
         raise ValueError(f"base_pos must be (T, 3) with T >= 1, got {tuple(base_pos.shape)}")
     steps = base_pos.shape[0]
@@ -188,9 +196,9 @@ def box_trial_outcome(
         start = topped if first_touch is None else first_touch
         scrambling_time = (topped - start) * dt
         dismounted = bool(down_far[topped + 1 :].any())
-    success = (not fell) and topped is not None and dismounted and bool(final_goal_reached)
-    return BoxTrialResult(success=success, fell=bool(fell), scrambling_time=scrambling_time, time=duration,
-                          reached_top=topped is not None)
+    success = (not trial.fell) and topped is not None and dismounted and bool(trial.final_goal_reached)
+    return {"success": success, "fell": bool(trial.fell), "scrambling_time": scrambling_time, "time": duration,
+            "reached_top": topped is not None}
 
 
 def success_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -298,10 +306,10 @@ def run_box_benchmark(
 
     Returns:
         A JSON-ready dict: ``box_height``, ``box_extent``, ``time_limit``, ``seed``,
-        ``noise``, ``trials`` (one :class:`BoxTrialResult` as a dict each, with its
+        ``noise``, ``trials`` (one :func:`box_trial_outcome` each, with its
         ``forward_distance``, ``goals_reached``, ``past_box``: the base ended beyond the
         box's far edge, and ``around_box``: the base was beside the box, outside its y
-        span, while level with it in x) and :func:`summarize_box` of them.
+        span, while level with it in x) and :func:`summarize_trials` of them.
 
     Raises:
         ConfigError: the env's terrain is not a box course.
@@ -317,20 +325,24 @@ def run_box_benchmark(
     from parkour_torchrl.eval.locomotion import evaluate_locomotion
     from parkour_torchrl.terrain import NUM_GOALS
 
+    from parkour_torchrl.eval.rollout import parkour_base_env
+
     traces: dict[str, list[Tensor]] = {"base": [], "feet": [], "contact": []}
     course: list[BoxCourse] = []
 
     def record(step) -> None:
         if not course:
-            if not isinstance(step.env.terrain, BoxCourse):
+            terrain = parkour_base_env(step.env).terrain
+            if not isinstance(terrain, BoxCourse):
                 raise ConfigError(f"the box benchmark needs an env on make_box_course(...); its terrain is a "
-                                  f"{type(step.env.terrain).__name__}")
-            course.append(step.env.terrain)
-        # kept where the simulation runs and read back once at the end: a copy per step
-        # would wait for the GPU at every step
-        traces["base"].append(step.state.base_pos.detach().clone())
-        traces["feet"].append(step.state.foot_pos.detach().clone())
-        traces["contact"].append(step.contact.detach().clone())
+                                  f"{type(terrain).__name__}")
+            course.append(terrain)
+        # kept where the env's outputs live and read back once at the end: a copy per
+        # step would wait for the GPU at every step
+        d = step.diagnostics
+        traces["base"].append(d["base_pos"])
+        traces["feet"].append(d["foot_pos"])
+        traces["contact"].append(d["foot_contact_filtered"])
         if observer is not None:
             observer(step)
 
@@ -342,14 +354,14 @@ def run_box_benchmark(
     trials = []
     for i in range(result["num_envs"]):
         steps = max(1, round(per_env["time_survived"][i] / dt))
-        outcome = box_trial_outcome(box, base[i, :steps], feet[i, :steps], contact[i, :steps],
-                                    fell=per_env["fell"][i], final_goal_reached=per_env["goals_reached"][i] >= NUM_GOALS,
-                                    dt=dt, time_limit=result["seconds"])
-        trials.append({**asdict(outcome), "forward_distance": per_env["forward_distance"][i],
-                       "goals_reached": per_env["goals_reached"][i],
-                       **_route(box, base[i, :steps])})
+        record = TrialRecord(base[i, :steps], feet[i, :steps], contact[i, :steps], fell=per_env["fell"][i],
+                             final_goal_reached=per_env["goals_reached"][i] >= NUM_GOALS,
+                             goals_reached=per_env["goals_reached"][i])
+        trials.append({**box_trial_outcome(box, record, dt=dt, time_limit=result["seconds"]),
+                       "forward_distance": per_env["forward_distance"][i], "goals_reached": record.goals_reached,
+                       **_route(box, record.base_pos)})
     return {"box_height": box.box_height, "box_extent": list(box.box_extent), "time_limit": result["seconds"],
-            "seed": seed, "noise": noise, "dt": dt, "trials": trials, "summary": summarize_box(trials)}
+            "seed": seed, "noise": noise, "dt": dt, "trials": trials, "summary": summarize_trials(trials)}
 
 
 def _route(box: BoxCourse, base: Tensor) -> dict[str, bool]:
@@ -361,27 +373,35 @@ def _route(box: BoxCourse, base: Tensor) -> dict[str, bool]:
     return {"past_box": bool(x[-1] > x_max), "around_box": bool((level & ((y < y_min) | (y > y_max))).any())}
 
 
-def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> dict[str, Any]:
-    """Success rate with its Wilson interval, falls, the share that got on top, mean scrambling time.
+def summarize_trials(trials: Sequence[Mapping[str, Any]], confidence: float = 0.95) -> dict[str, Any]:
+    """The box benchmark's figures over judged trials: success rate with its Wilson interval, falls, on top, times.
 
-    With :func:`run_box_benchmark`'s trials also the shares that ended past the box
-    (``past_box_fraction``) and that went beside it (``around_box_fraction``), and the
-    mean forward distance.
+    The one summary of box trials, in the env (:func:`run_box_benchmark`) or in plain
+    MuJoCo (:func:`~parkour_torchrl.eval.box_trials.trials_report`). Where every trial
+    has them, also the shares that ended past the box (``past_box_fraction``) and that
+    went beside it (``around_box_fraction``), and the means of ``forward_distance``
+    and ``goals_reached``.
 
     Args:
-        trials: :class:`BoxTrialResult` dicts (``run_box_benchmark(...)["trials"]``).
+        trials: :func:`box_trial_outcome` dicts (``run_box_benchmark(...)["trials"]``).
         confidence: of the interval.
+
+    Returns:
+        ``trials``, ``successes``, ``success_rate``, ``confidence``, ``interval``,
+        ``fall_fraction``, ``reached_top_fraction``, ``scrambling_time`` (the mean over
+        the trials that got all four feet on top; ``None`` when none did), ``mean_time``,
+        and those of the optional figures the trials hold.
 
     Examples:
         >>> t = [{"success": True, "fell": False, "reached_top": True, "scrambling_time": 1.5, "time": 8.0},
         ...      {"success": False, "fell": True, "reached_top": False, "scrambling_time": None, "time": 2.0}]
-        >>> s = summarize_box(t)
+        >>> s = summarize_trials(t)
         >>> s["success_rate"], s["fall_fraction"], s["scrambling_time"], [round(v, 2) for v in s["interval"]]
         (0.5, 0.5, 1.5, [0.09, 0.91])
     """
     n = len(trials)
     if n == 0:
-        raise ValueError("summarize_box needs at least one trial")
+        raise ValueError("summarize_trials needs at least one trial")
     successes = sum(bool(t["success"]) for t in trials)
     scrambles = [t["scrambling_time"] for t in trials if t["scrambling_time"] is not None]
     out = {
@@ -393,10 +413,12 @@ def summarize_box(trials: list[Mapping[str, Any]], confidence: float = 0.95) -> 
         "scrambling_time": sum(scrambles) / len(scrambles) if scrambles else None,
         "mean_time": sum(t["time"] for t in trials) / n,
     }
-    if all("past_box" in t for t in trials):  # run_box_benchmark's trials; box_trial_outcome's lack them
-        out["past_box_fraction"] = sum(bool(t["past_box"]) for t in trials) / n
-        out["around_box_fraction"] = sum(bool(t["around_box"]) for t in trials) / n
-        out["forward_distance"] = sum(t["forward_distance"] for t in trials) / n
+    for name in ("past_box", "around_box"):  # run_box_benchmark's route figures
+        if all(name in t for t in trials):
+            out[f"{name}_fraction"] = sum(bool(t[name]) for t in trials) / n
+    for name in ("forward_distance", "goals_reached"):
+        if all(name in t for t in trials):
+            out[name] = sum(t[name] for t in trials) / n
     return out
 
 
@@ -405,7 +427,7 @@ def box_table(results: Mapping[str, Mapping[str, Any]]) -> str:
 
     Examples:
         >>> t = [{"success": False, "fell": False, "reached_top": False, "scrambling_time": None, "time": 20.0}]
-        >>> print(box_table({"zero actions": {"box_height": 0.32, "noise": True, "summary": summarize_box(t)}}))
+        >>> print(box_table({"zero actions": {"box_height": 0.32, "noise": True, "summary": summarize_trials(t)}}))
         | actions | box (m) | noise | trials | success | 95% interval | on top | falls | scrambling time (s) | past the box | beside it | forward (m) |
         |---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|
         | zero actions | 0.32 | on | 1 | 0% | 0-79% | 0% | 0% | - | - | - | - |

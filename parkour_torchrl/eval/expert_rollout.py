@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Callable
 from typing import Any
 
@@ -10,11 +9,10 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from parkour_torchrl._attributes import eval_mode, set_attribute
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.eval.experts import GateRecorder
+from parkour_torchrl.eval.rollout import EvalStep, diagnostics_on, evaluation_mode, parkour_base_env, rollout
 
 __all__ = [
     "record_rollout",
@@ -38,13 +36,14 @@ def record_rollout(
 
     ``module`` is the part of ``policy`` holding the MoE (for the teacher,
     ``model.actor.net``, whose input is the 591-wide actor input); it is hooked by a
-    :class:`GateRecorder`. The env is used as :func:`~parkour_torchrl.eval.evaluate_locomotion`
-    does: curriculum frozen, noise off unless ``noise``, modules in eval mode (no routing
-    noise), the policy's deterministic action, one episode per env from a seeded reset
-    (``seed`` None: no reseeding) and no reset after an env's first end (``valid`` marks
-    the steps before it). Foot contacts are the simulator's raw contacts of each step
-    (contact-sensor force above ``go2.FOOT_CONTACT_THRESHOLD_N``; not the filtered,
-    possibly flipped observation).
+    :class:`GateRecorder`. The env is run by :func:`~parkour_torchrl.eval.rollout.rollout`
+    as :func:`~parkour_torchrl.eval.evaluate_locomotion` runs it (:func:`~parkour_torchrl.eval.rollout.evaluation_mode`:
+    curriculum frozen, noise off unless ``noise``, modules in eval mode, the policy's
+    deterministic action), one episode per env from a seeded reset (``seed`` None: no
+    reseeding) and no reset after an env's first end (``valid`` marks the steps before
+    it), for all ``steps``. The positions and contacts are the env's ``"diagnostics"``;
+    foot contacts are the simulator's raw contacts of each step (contact-sensor force
+    above ``go2.FOOT_CONTACT_THRESHOLD_N``; not the filtered, possibly flipped observation).
 
     Args:
         env: a ParkourEnv or a ``TransformedEnv`` around one, with the policy's transforms.
@@ -77,55 +76,39 @@ def record_rollout(
         >>> rec["gates"].shape, rec["inputs"].shape, rec["contacts"].shape, rec["terrain_type"]
         (torch.Size([3, 2, 16]), torch.Size([3, 2, 591]), torch.Size([3, 2, 4]), ['box', 'hurdle'])
     """
-    from tqdm import tqdm
-
-    from parkour_torchrl.envs.observations import foot_contact
-    from parkour_torchrl.envs.state import StateReader
-    from parkour_torchrl.eval.locomotion import parkour_base_env
-    from parkour_torchrl.transforms import disable_noise, set_noise_seed
+    from parkour_torchrl.transforms import set_noise_seed
 
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"steps must be an integer >= 1, got {steps!r}")
     base = parkour_base_env(env)
-    reader = StateReader(base.indices, base.sim.qpos.device)
     n_env = base.num_envs
     contacts, positions, feet, goal_index, valid = [], [], [], [], []
+    fell = torch.zeros(n_env, dtype=torch.bool)
     recorder = GateRecorder(module, layer, keep_inputs=keep_inputs)
-    with contextlib.ExitStack() as stack:
-        stack.enter_context(set_attribute([base], "curriculum_enabled", False))
-        stack.enter_context(contextlib.nullcontext() if noise else disable_noise(env))
-        stack.enter_context(eval_mode(policy))
-        stack.enter_context(eval_mode(module))
-        stack.enter_context(torch.no_grad())
-        stack.enter_context(set_exploration_type(ExplorationType.DETERMINISTIC))
-        stack.enter_context(recorder)
+
+    def record(step: EvalStep) -> None:
+        calls = len(recorder.gates) - (step.step - 1)
+        if calls != 1:
+            raise ConfigError(f"the policy ran the hooked MoE {calls} times in a step; "
+                              "record_rollout needs exactly one call per step")
+        d = step.diagnostics
+        active = step.active.reshape(n_env).cpu()
+        valid.append(active)
+        contacts.append(d["foot_contact"].cpu())
+        positions.append(d["base_pos"].detach().cpu())
+        feet.append(d["foot_pos"].detach().cpu())
+        goal_index.append(d["goal_index"][:, 0].cpu())
+        done = step.td.get(("next", "done")).reshape(n_env).cpu()
+        fell.logical_or_(active & done & step.td.get(("next", "terminated")).reshape(n_env).cpu())
+
+    with evaluation_mode(env, policy, module, noise=noise), diagnostics_on(env), recorder:
         env.reset()  # takes a random initial episode step, if the env has one (as evaluate_locomotion)
         if seed is not None:
             env.set_seed(seed)
             if noise:
                 set_noise_seed(env, seed)
         td = env.reset()
-        ended = torch.zeros(n_env, dtype=torch.bool)
-        fell = torch.zeros(n_env, dtype=torch.bool)
-        no_contact = torch.zeros(n_env, 4, dtype=torch.bool, device=base.sim.qpos.device)
-        for _ in tqdm(range(steps), desc=desc, disable=not progress, leave=False):
-            calls = len(recorder.gates)
-            td = policy(td)
-            if len(recorder.gates) != calls + 1:
-                raise ConfigError(f"the policy ran the hooked MoE {len(recorder.gates) - calls} times in a step; "
-                                  "record_rollout needs exactly one call per step")
-            valid.append(~ended)
-            td = env.step(td)
-            state = reader.read(base.sim)
-            raw, _ = foot_contact(state.foot_force, no_contact)  # raw: this step's sensors alone
-            contacts.append(raw.cpu())
-            positions.append(state.base_pos.detach().cpu().clone())
-            feet.append(state.foot_pos.detach().cpu().clone())
-            goal_index.append(base.goal_index.detach().cpu().clone())
-            done = td.get(("next", "done")).reshape(n_env).cpu()
-            fell |= ~ended & done & td.get(("next", "terminated")).reshape(n_env).cpu()
-            ended = ended | done
-            td = step_mdp(td)
+        rollout(env, policy, td, steps, observers=[record], stop_when_done=False, progress=progress, desc=desc)
     out: dict[str, Any] = {
         "gates": torch.stack([g.reshape(n_env, -1).cpu() for g in recorder.gates]),
         "contacts": torch.stack(contacts),

@@ -30,27 +30,23 @@ Definitions, as ParkourEnv's episodes end (``envs/parkour_env.py``, ``ParkourEnv
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from parkour_torchrl._attributes import eval_mode, set_attribute
+from parkour_torchrl.envs.diagnostics import DIAGNOSTICS_KEY
 from parkour_torchrl.errors import ConfigError
+from parkour_torchrl.eval.rollout import EvalStep, diagnostics_on, evaluation_mode, parkour_base_env, rollout
 
 __all__ = [
     "LEVELS",
     "LOCOMOTION_METRICS",
-    "EvalStep",
     "evaluate_locomotion",
     "locomotion_table",
-    "parkour_base_env",
     "spread_levels",
     "summarize_locomotion",
     "training_env_kwargs",
@@ -63,56 +59,6 @@ LEVELS: tuple[str, ...] = ("initial", "spread")
 
 #: Per-env figures averaged by :func:`summarize_locomotion` (``fell`` averages to the fall fraction).
 LOCOMOTION_METRICS: tuple[str, ...] = ("forward_distance", "fell", "time_survived", "goals_reached", "edge_violations")
-
-
-@dataclass(frozen=True)
-class EvalStep:
-    """What an ``observer`` of :func:`evaluate_locomotion` is shown after every policy step.
-
-    Attributes:
-        step: the policy step, from 1.
-        td: the tensordict of the step (the policy's outputs at its root, e.g.
-            ``("moe", "gates")``; the new observation under ``"next"``).
-        env: the :class:`~parkour_torchrl.envs.ParkourEnv` (its ``sim`` holds the state after the step).
-        state: the :class:`~parkour_torchrl.envs.state.RobotState` after the step.
-        contact: (num_envs, 4) bool, each foot in contact (EP's filtered contact: now or at the step before).
-        active: (num_envs,) bool, the envs still in their first episode before this step.
-    """
-
-    step: int
-    td: TensorDictBase
-    env: Any
-    state: Any
-    contact: torch.Tensor
-    active: torch.Tensor
-
-
-def parkour_base_env(env: EnvBase) -> Any:
-    """The :class:`~parkour_torchrl.envs.ParkourEnv` inside ``env`` (through any ``TransformedEnv``).
-
-    Raises:
-        ConfigError: ``env`` holds no ParkourEnv in this process (a ``ParallelEnv``'s
-            envs live in its workers, out of reach of the simulator state read here).
-
-    Examples:
-        >>> from torchrl.envs import TransformedEnv
-        >>> from parkour_torchrl.envs import ParkourEnv
-        >>> from parkour_torchrl.modules.teacher import teacher_env_transforms
-        >>> env = TransformedEnv(ParkourEnv(num_envs=2, terrain={"num_rows": 1, "num_cols": 2}, num_threads=1, seed=0),
-        ...                      teacher_env_transforms(noise=False))
-        >>> type(parkour_base_env(env)).__name__
-        'ParkourEnv'
-    """
-    from parkour_torchrl.envs import ParkourEnv
-
-    base = env
-    while not isinstance(base, ParkourEnv) and hasattr(base, "base_env"):
-        base = base.base_env
-    if not isinstance(base, ParkourEnv):
-        raise ConfigError(
-            f"evaluation needs a ParkourEnv, or a TransformedEnv around one, in this process; got {type(env).__name__}"
-        )
-    return base
 
 
 def spread_levels(env: Any) -> None:
@@ -192,8 +138,9 @@ def evaluate_locomotion(
         noise: keep the env's stochastic transforms on (seeded with ``seed``).
         progress: show a tqdm bar over the policy steps.
         desc: the bar's label.
-        observer: called with an :class:`EvalStep` after every policy step (traces for
-            the box benchmark, video frames).
+        observer: called with an :class:`~parkour_torchrl.eval.rollout.EvalStep` after
+            every policy step (traces for the box benchmark, video frames); the env's
+            ``"diagnostics"`` are on (:func:`~parkour_torchrl.eval.rollout.diagnostics_on`).
 
     Returns:
         A JSON-ready dict: ``seconds``, ``seed``, ``levels``, ``num_envs``, ``dt``,
@@ -233,30 +180,53 @@ def evaluate_locomotion(
             env.close()
 
 
+class _Tally:
+    """The per-env figures of :func:`evaluate_locomotion`, kept as an observer of :func:`rollout`.
+
+    Every figure lives where the env's outputs do (e.g. cuda:0) and none is read back
+    per step.
+    """
+
+    def __init__(self, spawn_x: torch.Tensor, steps: int) -> None:
+        self.spawn_x, self.last_x = spawn_x, spawn_x.clone()
+        n, dev = spawn_x.shape[0], spawn_x.device
+        self.fell = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.ended = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.reached_goals = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.survived_steps = torch.full((n,), steps, dtype=torch.long, device=dev)
+        self.goals = torch.zeros(n, dtype=torch.long, device=dev)
+        self.edge_violations = torch.zeros(n, dtype=torch.long, device=dev)
+
+    def __call__(self, step: EvalStep) -> None:
+        from parkour_torchrl.terrain import NUM_GOALS
+
+        d, active, n = step.diagnostics, step.active, self.spawn_x.shape[0]
+        on_edge = d["foot_contact_filtered"] & d["feet_on_edge"]
+        self.edge_violations += torch.where(active, on_edge.sum(-1), 0)
+        x = d["base_pos"][:, 0]
+        # a diverged simulation (NaN state) keeps its last finite position
+        self.last_x = torch.where(active & torch.isfinite(x), x, self.last_x)
+        goal_index = d["goal_index"][:, 0]
+        self.goals = torch.where(active, goal_index, self.goals)
+        first_end = active & step.td.get(("next", "done")).reshape(n)
+        self.fell |= first_end & step.td.get(("next", "terminated")).reshape(n)
+        self.reached_goals |= first_end & (goal_index >= NUM_GOALS)
+        self.survived_steps = torch.where(first_end, torch.full_like(self.survived_steps, step.step),
+                                          self.survived_steps)
+        self.ended |= first_end
+
+
 def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, levels: str, noise: bool,
               progress: bool, desc: str, observer: Callable[[EvalStep], None] | None) -> dict[str, Any]:
-    from tqdm import tqdm
-
-    from parkour_torchrl.envs.observations import foot_contact
-    from parkour_torchrl.envs.state import StateReader
     from parkour_torchrl.terrain import NUM_GOALS
-    from parkour_torchrl.transforms import disable_noise, set_noise_seed
+    from parkour_torchrl.transforms import set_noise_seed
 
     base = parkour_base_env(env)
     n, dt = base.num_envs, float(base.dt)
     steps = max(1, round(seconds / dt))
-    x_index = base.indices.base_qpos  # qpos[base_qpos : base_qpos + 3] is the base's world position
     diverged_before = base.num_diverged
     saved_levels = base.curriculum_state_dict() if levels == "spread" else None
-    with contextlib.ExitStack() as stack:
-        # a reset of an env that has walked asks the curriculum for a new row; evaluation
-        # leaves every env where it was placed (and the curriculum's counters as they were)
-        stack.enter_context(set_attribute([base], "curriculum_enabled", False))
-        stack.enter_context(contextlib.nullcontext() if noise else disable_noise(env))
-        # eval(): the MoE's routing noise is drawn only in training mode (modules/moe.py, SparseMoE)
-        stack.enter_context(eval_mode(policy))
-        stack.enter_context(torch.no_grad())
-        stack.enter_context(set_exploration_type(ExplorationType.DETERMINISTIC))
+    with evaluation_mode(env, policy, noise=noise), diagnostics_on(env):
         # The first reset after construction may start each env at a random step of its
         # episode (ParkourEnv's random_initial_episode_length, rsl_rl's init_at_random_ep_len):
         # this one takes it, so the evaluated episode, from the seeded reset, starts at step 0.
@@ -267,64 +237,21 @@ def _evaluate(env: EnvBase, policy: Callable, *, seconds: float, seed: int, leve
         if noise:
             set_noise_seed(env, seed)
         td = env.reset()
-        spawn_x = base.sim.qpos[:, x_index].clone()  # the reset wrote the spawn point there
-        last_x = spawn_x.clone()
+        tally = _Tally(td.get((DIAGNOSTICS_KEY, "base_pos"))[:, 0].clone(), steps)  # the spawn points
         rows, cols = base.terrain_levels, base.terrain_cols
-        # every per-env figure lives with the simulation (its device, e.g. cuda:0): the
-        # loop mixes them with the state and the goal index, and reads none back per step
-        dev = base.sim.device
-        ended = torch.zeros(n, dtype=torch.bool, device=dev)
-        fell = torch.zeros(n, dtype=torch.bool, device=dev)
-        reached_goals = torch.zeros(n, dtype=torch.bool, device=dev)
-        survived_steps = torch.full((n,), steps, dtype=torch.long, device=dev)
-        goals = torch.zeros(n, dtype=torch.long, device=dev)
-        edge_violations = torch.zeros(n, dtype=torch.long, device=dev)
-        reader = StateReader(base.indices, dev)
-        raw_contact = torch.zeros(n, 4, dtype=torch.bool, device=dev)
-        # A hand-written loop rather than env.rollout: the base position must be read
-        # between the step and any reset, and a rollout would keep every entry (the teacher
-        # on the small config: 128 envs x 500 steps x ~2,300 floats, ~0.6 GB) for a few a step.
-        bar = tqdm(total=steps, desc=desc, dynamic_ncols=True, disable=not progress, leave=False)
-        try:
-            for step in range(1, steps + 1):
-                td = env.step(policy(td))
-                active = ~ended
-                state = reader.read(base.sim)
-                raw_contact, contact = foot_contact(state.foot_force, raw_contact)
-                on_edge = contact & base.terrain.edge_at(state.foot_pos[..., :2].float())
-                edge_violations += torch.where(active, on_edge.sum(-1).to(dev), 0)
-                if observer is not None:
-                    observer(EvalStep(step=step, td=td, env=base, state=state, contact=contact, active=active))
-                x = base.sim.qpos[:, x_index]
-                # a diverged simulation (NaN state) keeps its last finite position
-                update = active & torch.isfinite(x)
-                last_x = torch.where(update, x, last_x)
-                goals = torch.where(active, base.goal_index, goals)
-                # the env's outputs live on env.device, which may differ from the simulation's
-                done = td.get(("next", "done")).reshape(n).to(dev)
-                first_end = active & done
-                fell |= first_end & td.get(("next", "terminated")).reshape(n).to(dev)
-                reached_goals |= first_end & (base.goal_index >= NUM_GOALS)
-                survived_steps = torch.where(first_end, torch.full_like(survived_steps, step), survived_steps)
-                ended |= first_end
-                bar.update(1)
-                if bool(ended.all()):
-                    break
-                # no reset: an ended env steps on unobserved, so its first episode is its only one
-                td = step_mdp(td)
-        finally:
-            bar.close()
+        rollout(env, policy, td, steps, observers=[tally] + ([] if observer is None else [observer]),
+                progress=progress, desc=desc)
         if saved_levels is not None:
             base.load_curriculum_state_dict(saved_levels)
     end = ["fall" if f else "goals" if g else "time_out" if e else "running"
-           for f, g, e in zip(fell.tolist(), reached_goals.tolist(), ended.tolist())]
+           for f, g, e in zip(tally.fell.tolist(), tally.reached_goals.tolist(), tally.ended.tolist())]
     types = base.terrain.col_types
     per_env = {
-        "forward_distance": (last_x - spawn_x).tolist(),
-        "fell": fell.tolist(),
-        "time_survived": (survived_steps.double() * dt).tolist(),
-        "goals_reached": goals.clamp(max=NUM_GOALS).tolist(),
-        "edge_violations": edge_violations.tolist(),
+        "forward_distance": (tally.last_x - tally.spawn_x).tolist(),
+        "fell": tally.fell.tolist(),
+        "time_survived": (tally.survived_steps.double() * dt).tolist(),
+        "goals_reached": tally.goals.clamp(max=NUM_GOALS).tolist(),
+        "edge_violations": tally.edge_violations.tolist(),
         "end": end,
         "terrain_type": [types[c] for c in cols.tolist()],
         "terrain_row": rows.tolist(),

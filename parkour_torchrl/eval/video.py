@@ -107,13 +107,16 @@ class ChaseVideo:
         self._opened = True
 
     def __call__(self, step: Any) -> None:
-        """Renders ``step`` (an :class:`~parkour_torchrl.eval.locomotion.EvalStep`) if it is due."""
+        """Renders ``step`` (an :class:`~parkour_torchrl.eval.rollout.EvalStep`) if it is due."""
+        from parkour_torchrl.eval.rollout import parkour_base_env
+
         if step.step % self.every or not bool(step.active[self.env_index]):
             return  # not due, or the env's episode has ended (its trial is over)
+        env = parkour_base_env(step.env)  # the frame is a render of its simulation
         if not self._opened:
-            self._open(step.env)
+            self._open(env)
         i = self.env_index
-        frame = self.chase.frame(step.env, i)  # (height, width, 3) RGB uint8
+        frame = self.chase.frame(env, i)  # (height, width, 3) RGB uint8
         if self.panels:
             frame = np.concatenate([frame] + self._panels(step.td, i), axis=1)
         self._write(frame)

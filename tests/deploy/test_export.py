@@ -11,7 +11,7 @@ from parkour_torchrl.deploy import (
     round_trip_error,
 )
 from parkour_torchrl.deploy.export import METADATA_FILE
-from parkour_torchrl.deploy.sim2sim import DepthRenderer, Sim2SimConfig, deploy_scene, run_trial
+from parkour_torchrl.deploy.mujoco_trial import DepthRenderer, Sim2SimConfig, deploy_scene, run_trial
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.terrain import make_box_course

@@ -7,7 +7,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from parkour_torchrl.deploy.observations import DeployObservations, ProprioHistory, read_robot_state
-from parkour_torchrl.deploy.sim2sim import deploy_scene
+from parkour_torchrl.deploy.mujoco_trial import deploy_scene
 from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.modules.teacher import PROPRIO_HISTORY_KEY, teacher_env_transforms
 from parkour_torchrl.robots import go2

@@ -9,17 +9,10 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import step_mdp
 
 from parkour_torchrl.deploy import StudentDeployPolicy, export_policy
-from parkour_torchrl.deploy.sim2sim import (
-    DepthRenderer,
-    Sim2SimConfig,
-    deploy_scene,
-    env_box_trials,
-    main,
-    parse_options,
-    run_sim2sim,
-    run_trial,
-)
+from parkour_torchrl.deploy.mujoco_trial import DepthRenderer, Sim2SimConfig, deploy_scene, run_sim2sim, run_trial
+from parkour_torchrl.deploy.sim2sim import main, parse_options
 from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.eval.box_trials import env_box_trials
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.student import StudentModel, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel
@@ -148,7 +141,7 @@ def test_sim2sim_and_env_report_the_box_figures(small_student):
     for report in (sim, env):
         assert report["trials"] == 2 and len(report["per_trial"]) == 2
         assert report["success_rate"] == 0.0 and report["mean_time"] == pytest.approx(0.3)
-        assert report["success_interval"][0] == 0.0 and 0 < report["success_interval"][1] < 1
+        assert report["interval"][0] == 0.0 and 0 < report["interval"][1] < 1
 
 
 def test_command_line_runs_an_artifact_and_writes_the_report(small_student, tmp_path, capsys):

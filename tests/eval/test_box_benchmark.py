@@ -7,6 +7,7 @@ import torch
 
 from parkour_torchrl.eval.box_benchmark import (
     FACE_MARGIN,
+    TrialRecord,
     box_trial_outcome,
     success_interval,
 )
@@ -46,24 +47,29 @@ def _judge(trace, **kwargs):
     base, feet, contact = trace
     options = dict(fell=False, final_goal_reached=True, dt=DT, time_limit=20.0)
     options.update(kwargs)
-    return box_trial_outcome(COURSE, base, feet, contact, **options)
+    return _outcome(COURSE, base, feet, contact, **options)
+
+
+def _outcome(course, base, feet, contact, *, fell, final_goal_reached, dt, time_limit):
+    trial = TrialRecord(base, feet, contact, fell=fell, final_goal_reached=final_goal_reached)
+    return box_trial_outcome(course, trial, dt=dt, time_limit=time_limit)
 
 
 def test_a_climb_and_dismount_succeeds_and_times_the_scramble_from_the_face_contact():
     result = _judge(_trace(_climb(approach=10, scramble=25)))
-    assert result.success and result.reached_top and not result.fell
+    assert result["success"] and result["reached_top"] and not result["fell"]
     # first face contact at step 10, all four on top first at step 35
-    assert result.scrambling_time == pytest.approx(25 * DT)
-    assert result.time == pytest.approx(55 * DT)
+    assert result["scrambling_time"] == pytest.approx(25 * DT)
+    assert result["time"] == pytest.approx(55 * DT)
 
 
 def test_without_the_dismount_the_final_goal_or_with_a_fall_it_fails():
     climbed_only = _climb(after=0)
     result = _judge(_trace(climbed_only))
-    assert not result.success and result.reached_top and result.scrambling_time == pytest.approx(25 * DT)
-    assert not _judge(_trace(_climb()), final_goal_reached=False).success
+    assert not result["success"] and result["reached_top"] and result["scrambling_time"] == pytest.approx(25 * DT)
+    assert not _judge(_trace(_climb()), final_goal_reached=False)["success"]
     fallen = _judge(_trace(_climb()), fell=True)
-    assert not fallen.success and fallen.fell and fallen.reached_top
+    assert not fallen["success"] and fallen["fell"] and fallen["reached_top"]
 
 
 def test_feet_beyond_the_box_without_having_been_on_top_is_no_success():
@@ -71,13 +77,13 @@ def test_feet_beyond_the_box_without_having_been_on_top_is_no_success():
     frames = [_feet(1.0 + 0.1 * i, GROUND) for i in range(40)]
     frames = [f + torch.tensor([0.0, 1.5, 0.0], dtype=torch.float64) for f in frames]  # y 3.4-3.6: beside it
     result = _judge(_trace(frames))
-    assert not result.success and not result.reached_top and result.scrambling_time is None
+    assert not result["success"] and not result["reached_top"] and result["scrambling_time"] is None
 
 
 def test_three_feet_on_top_is_not_on_top():
     three_up = torch.cat([_feet(3.0, TOP)[:3], torch.tensor([[2.8, 2.1, GROUND + 0.1]], dtype=torch.float64)])
     result = _judge(_trace(_climb(after=0, on_top=0) + [three_up] * 5))
-    assert not result.reached_top and result.scrambling_time is None and not result.success
+    assert not result["reached_top"] and result["scrambling_time"] is None and not result["success"]
 
 
 def test_the_face_contact_needs_a_foot_in_contact_at_the_box_and_off_the_ground():
@@ -86,21 +92,21 @@ def test_the_face_contact_needs_a_foot_in_contact_at_the_box_and_off_the_ground(
     contact = torch.ones(45, 4, dtype=torch.bool)
     contact[10:30, :2] = False
     result = _judge(_trace(_climb(after=0), contact))
-    assert result.scrambling_time == pytest.approx((steps_to_top - 30) * DT)
+    assert result["scrambling_time"] == pytest.approx((steps_to_top - 30) * DT)
     # feet on the ground right in front of the face are not a face contact
     frames = [_feet(2.25 + FACE_MARGIN / 2, GROUND) for _ in range(10)] + [_feet(3.0, TOP)] * 5
-    assert _judge(_trace(frames)).scrambling_time == pytest.approx(0.0)
+    assert _judge(_trace(frames))["scrambling_time"] == pytest.approx(0.0)
 
 
 def test_a_trace_longer_than_the_time_limit_or_of_the_wrong_shape_is_refused():
     base, feet, contact = _trace(_climb())
     with pytest.raises(ValueError, match="longer than time_limit"):
-        box_trial_outcome(COURSE, base, feet, contact, fell=False, final_goal_reached=True, dt=DT, time_limit=0.5)
+        _outcome(COURSE, base, feet, contact, fell=False, final_goal_reached=True, dt=DT, time_limit=0.5)
     with pytest.raises(ValueError, match="foot_pos must be"):
-        box_trial_outcome(COURSE, base, feet[:, :3], contact, fell=False, final_goal_reached=True, dt=DT,
+        _outcome(COURSE, base, feet[:, :3], contact, fell=False, final_goal_reached=True, dt=DT,
                           time_limit=20.0)
     with pytest.raises(ValueError, match="foot_contact must be"):
-        box_trial_outcome(COURSE, base, feet, contact[:-1], fell=False, final_goal_reached=True, dt=DT,
+        _outcome(COURSE, base, feet, contact[:-1], fell=False, final_goal_reached=True, dt=DT,
                           time_limit=20.0)
 
 
@@ -108,11 +114,11 @@ def test_a_lower_box_is_judged_on_its_own_height():
     low = make_box_course(0.10)
     frames = [_feet(2.0, GROUND)] * 3 + [_feet(3.0, 0.10 + GROUND)] * 3 + [_feet(4.2, GROUND)] * 3
     base, feet, contact = _trace(frames)
-    result = box_trial_outcome(low, base, feet, contact, fell=False, final_goal_reached=True, dt=DT, time_limit=1.0)
-    assert result.success
+    result = _outcome(low, base, feet, contact, fell=False, final_goal_reached=True, dt=DT, time_limit=1.0)
+    assert result["success"]
     # the same trace is not on top of the 32 cm box
-    assert not box_trial_outcome(COURSE, base, feet, contact, fell=False, final_goal_reached=True, dt=DT,
-                                 time_limit=1.0).reached_top
+    assert not _outcome(COURSE, base, feet, contact, fell=False, final_goal_reached=True, dt=DT,
+                                 time_limit=1.0)["reached_top"]
 
 
 @pytest.mark.parametrize("successes, trials", [(0, 20), (3, 20), (10, 20), (20, 20), (1, 1)])
@@ -238,10 +244,10 @@ def test_the_margins_hold_for_a_simulated_go2_standing_on_the_box_and_in_front_o
         contacts.append(contact)
     base, feet, contact = torch.stack(bases, 1), torch.stack(feet, 1), torch.stack(contacts, 1)
     assert bool(contact[:, -1].all())  # standing on all four
-    on_box = box_trial_outcome(COURSE, base[0], feet[0], contact[0], fell=False, final_goal_reached=False,
+    on_box = _outcome(COURSE, base[0], feet[0], contact[0], fell=False, final_goal_reached=False,
                                dt=env.dt, time_limit=1.0)
-    at_spawn = box_trial_outcome(COURSE, base[1], feet[1], contact[1], fell=False, final_goal_reached=False,
+    at_spawn = _outcome(COURSE, base[1], feet[1], contact[1], fell=False, final_goal_reached=False,
                                  dt=env.dt, time_limit=1.0)
-    assert on_box.reached_top and not on_box.success  # on top, but never down on the far side
-    assert not at_spawn.reached_top and at_spawn.scrambling_time is None
+    assert on_box["reached_top"] and not on_box["success"]  # on top, but never down on the far side
+    assert not at_spawn["reached_top"] and at_spawn["scrambling_time"] is None
     env.close()

@@ -57,7 +57,7 @@ def test_edge_violations_count_the_feet_in_contact_on_edge_cells_while_the_episo
     contacts = []
 
     def count(step):
-        contacts.append((step.contact.sum(-1).cpu() * step.active).clone())
+        contacts.append((step.diagnostics["foot_contact_filtered"].sum(-1).cpu() * step.active).clone())
 
     make_env = _factory(num_envs=2, terrain=FLAT)
     flat = evaluate_locomotion(make_env, zero_action_policy(), seconds=0.5, observer=count)

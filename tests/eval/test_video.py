@@ -64,16 +64,10 @@ def test_the_clip_ends_with_the_filmed_envs_episode(tmp_path):
 def test_the_depth_image_is_drawn_at_the_frame_height(tmp_path):
     env = _box_env()
     env.reset()
-    base = env.base_env
-    from parkour_torchrl.envs.observations import foot_contact
-    from parkour_torchrl.envs.state import StateReader
-
-    state = StateReader(base.indices).read(base.sim)
-    contact = foot_contact(state.foot_force, torch.zeros(2, 4, dtype=torch.bool))[1]
     depth = torch.linspace(0, 1, 87).expand(2, 1, 58, 87)  # dark on the left, bright on the right
     step_td = TensorDict({"depth": depth, "moe": {"gates": torch.full((2, 16), 1 / 16)}}, [2])
     video = ChaseVideo(tmp_path / "depth.mp4", width=W, height=H)
-    video(EvalStep(step=1, td=step_td, env=base, state=state, contact=contact, active=torch.ones(2, dtype=torch.bool)))
+    video(EvalStep(step=1, td=step_td, env=env, active=torch.ones(2, dtype=torch.bool)))
     video.close()
     frames, _ = _read(tmp_path / "depth.mp4")
     depth_width = H * 87 // 58
