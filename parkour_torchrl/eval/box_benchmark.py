@@ -302,7 +302,7 @@ def run_box_benchmark(
         noise: keep the env's noise transforms on (deployment); ``False``: noise-free.
         progress: a tqdm bar over the policy steps.
         desc: the bar's label.
-        observer: also shown every :class:`~parkour_torchrl.eval.locomotion.EvalStep` (a video).
+        observer: also shown every :class:`~parkour_torchrl.eval.rollout.EvalStep` (a video).
 
     Returns:
         A JSON-ready dict: ``box_height``, ``box_extent``, ``time_limit``, ``seed``,
