@@ -146,3 +146,23 @@ def test_the_box_trials_have_one_record_and_one_summary():
 
     for gone in ("TrialRecord", "summarize_trials", "env_box_trials", "run_trial"):
         assert gone not in cli.__all__
+
+
+def make_diagnosing_env() -> ParkourEnv:  # module level: the spawned workers import it
+    return ParkourEnv(2, terrain=TINY, num_threads=1, seed=0, diagnostics=True)
+
+
+@pytest.mark.slow
+def test_the_loop_and_its_observers_run_over_a_parallel_env():
+    # the observers read keys, not the simulator: a ParallelEnv's workers hand them over like any observation
+    from torchrl.envs import ParallelEnv
+
+    env = ParallelEnv(2, make_diagnosing_env, mp_start_method="spawn")
+    try:
+        feet = []
+        steps = rollout(env, zero_action_policy(), env.reset(), 3,
+                        observers=[lambda s: feet.append(s.diagnostics["foot_pos"].clone())])
+        assert steps == 3 and torch.stack(feet).shape == (3, 2, 2, 4, 3)
+        assert torch.equal(feet[0][0], feet[0][1])  # the same seed in both workers
+    finally:
+        env.close()
