@@ -4,6 +4,7 @@
 # so there is no model group. `python recipes/student.py` is the small CPU run from the
 # newest outputs/ppo_teacher/*/*/checkpoints/last.pt; `teacher=<checkpoint>` picks one.
 defaults:
+  - base_student    # algo and student: DAggerConfig's and StudentNetConfig's defaults (parkour_torchrl/utils/recipe_config.py), described there and in --help
   - env: small
   - logger: wandb
   - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
@@ -27,22 +28,6 @@ env:
   # student (EP) uses 192 camera envs: env=paper env.num_envs=192 device=cuda.
   num_envs: 16
   depth_camera: true
-
-student:
-  hidden_size: 512      # the depth GRU's hidden size (EP depth_backbone.py, RecurrentDepthBackbone: 512)
-  yaw_threshold: 0.6    # the estimated yaw replaces the oracle heading where |delta_yaw| < this (EP: 0.6)
-
-algo:
-  max_iterations: 60
-  max_minutes: null     # wall-clock budget: stop after the iteration that passes it (checkpoint and plot as for a finished run)
-  steps_per_env: 24     # policy steps per env per iteration: the segment the GRU is unrolled over
-  teacher_act_iterations: 10  # the teacher's action steps the envs for the first this many iterations (EP learn_vision: num_pretrain_iter, 0 in its committed runner): the robots stay on course and the headings within the yaw head's reach while the student is new
-  lr: 1.0e-3            # EP's depth actor Adam
-  max_grad_norm: 1.0    # EP clips the depth actor's and encoder's gradient norm
-  action_coeff: 1.0
-  yaw_coeff: 1.0
-  aux_coeff: 1.0        # the MoE layer's importance loss is already weighted by model importance_weight (0.1)
-  loss_function: l2     # l2 (mean squared error), l1 or smooth_l1; EP uses the per-step Euclidean norm
 
 distributed:
   # Read under torchrun only (`torchrun --nproc_per_node=N recipes/student.py ...`): every rank

@@ -4,19 +4,21 @@ The subpackages hold the pieces, in layers: a module imports its own subpackage 
 those of lower layers only, never one beside or above it (``tests/test_import_graph.py``
 checks every import statement, function-level and type-hint ones included). Top to bottom:
 
-1. ``benchmarks`` / ``deploy``: the throughput mains; the exported policy and the sim-to-sim trial;
-2. ``eval`` / ``objectives``: rollouts, benchmarks and statistics of trained policies; the PPO
+1. ``configs``: the recipes' structured configs (the config dataclasses' defaults in Hydra's
+   ``ConfigStore``, which ``conf/``'s YAML builds on);
+2. ``benchmarks`` / ``deploy``: the throughput mains; the exported policy and the sim-to-sim trial;
+3. ``eval`` / ``objectives``: rollouts, benchmarks and statistics of trained policies; the PPO
    and DAgger losses;
-3. ``envs`` / ``modules``: ``ParkourEnv`` with its reward and termination terms; the teacher
+4. ``envs`` / ``modules``: ``ParkourEnv`` with its reward and termination terms; the teacher
    and student models, actors and encoders;
-4. ``utils``: settings checks, checkpoints, run folders, loggers;
-5. ``sensors``: the head depth camera, rays cast through the simulator;
-6. ``terrain`` / ``transforms``: the procedural grid and curriculum; the observation
+5. ``utils``: settings checks, checkpoints, run folders, loggers;
+6. ``sensors``: the head depth camera, rays cast through the simulator;
+7. ``terrain`` / ``transforms``: the procedural grid and curriculum; the observation
    noise and depth-image transforms;
-7. ``sim``: the simulator backends (``SimBackend``) and the quaternion and index math of their state;
-8. ``layout``: the names and widths of every observation key;
-9. ``robots``: the Go2's constants and MuJoCo model;
-10. ``errors`` / ``_attributes`` / ``_parallel``: the package's exceptions and two small helpers.
+8. ``sim``: the simulator backends (``SimBackend``) and the quaternion and index math of their state;
+9. ``layout``: the names and widths of every observation key;
+10. ``robots``: the Go2's constants and MuJoCo model;
+11. ``errors`` / ``_attributes`` / ``_parallel``: the package's exceptions and two small helpers.
 
 The extension points are also named here, imported on first use so that
 ``import parkour_torchrl`` stays light:

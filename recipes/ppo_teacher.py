@@ -47,7 +47,8 @@ from parkour_torchrl.objectives import (
     history_encoder_update,
     ppo_update,
 )
-from parkour_torchrl.utils.config import PPO_TEACHER_SCHEMA
+from parkour_torchrl.configs import TEACHER_SECTIONS, register_configs
+from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import (
     check_ppo_teacher_config,
@@ -88,6 +89,7 @@ from parkour_torchrl.utils.runs import (
 )
 
 register_resolvers()  # conf/ppo_teacher.yaml's hydra.run.dir continues a resumed run in its folder
+register_configs()  # the dataclass defaults conf/'s YAML builds on (parkour_torchrl/configs.py)
 
 
 #: The setting of each optimizer's learning rate: a resume that changes one applies it.
@@ -258,7 +260,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped}
 
 
-register_recipe_help(__doc__, PPO_TEACHER_SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+register_recipe_help(__doc__, PPO_TEACHER_SCHEMA, TEACHER_SECTIONS)  # its --help (conf/hydra/help/recipe.yaml)
 
 
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")

@@ -50,6 +50,10 @@ def load_config(overrides: list[str]):
     """``conf/student.yaml`` with ``overrides``, as Hydra composes it for the recipe."""
     from hydra import compose, initialize_config_dir
 
+    from parkour_torchrl.configs import register_configs
+
+    register_configs()  # the dataclass defaults conf/'s YAML builds on
+
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return compose(config_name="student", overrides=overrides)
 

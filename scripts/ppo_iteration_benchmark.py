@@ -82,6 +82,10 @@ def load_recipe_config(model: str, env: str, overrides: list[str]) -> Any:
     """The recipe's Hydra configuration for ``model`` and ``env`` (plus ``key=value`` overrides)."""
     from hydra import compose, initialize_config_dir
 
+    from parkour_torchrl.configs import register_configs
+
+    register_configs()  # the dataclass defaults conf/'s YAML builds on
+
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return compose(config_name="ppo_teacher", overrides=[f"model={model}", f"env={env}", *overrides])
 

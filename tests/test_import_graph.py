@@ -22,12 +22,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "parkour_torchrl"
 
 #: Subpackages (and top-level modules) of ``parkour_torchrl``, top layer first. Why this order:
+#: ``configs`` stores the config dataclasses of ``envs`` and ``utils`` for Hydra;
 #: ``benchmarks`` and ``deploy`` drive the rest; ``eval`` rolls out ``envs`` with ``modules``'
 #: policies and ``objectives`` train them; ``envs`` builds the terrain, the depth camera and the
 #: simulator and checks its settings with ``utils``; ``utils`` checks a recipe's camera against
 #: the depth pipeline (``sensors``, ``transforms``); the camera casts rays through ``sim`` and
 #: crops to ``transforms.depth``'s range; ``layout`` names the tensor keys of ``robots``' Go2.
 LAYERS: tuple[tuple[str, ...], ...] = (
+    ("configs",),
     ("benchmarks", "deploy"),
     ("eval", "objectives"),
     ("envs", "modules"),

@@ -1,6 +1,7 @@
 # The paper / Extreme Parkour setting: 6144 envs on the 10 x 40 grid (EP legged_robot_config.py: env, terrain, commands),
 # as ParkourEnvConfig.paper() (tests/envs/test_configs.py holds the two equal).
-# It is small.yaml with what differs below: every other key keeps small's value.
+# It is small.yaml with what differs below: every other key keeps small's value (or, where small.yaml
+# sets none, ParkourEnvConfig's default).
 # Every key except `name` is a ParkourEnv keyword argument:
 #   ParkourEnv(**cfg_without_name, device=..., seed=...)
 defaults:
@@ -25,7 +26,6 @@ randomization:
 curriculum:
   max_init_level: 5
 episode_length_s: 20.0
-compile_step_math: false   # torch.compile of the step math, meant for the GPU; off until scripts/gpu_check.sh has measured it there
 rewards:                 # paper Table III, where small.yaml departs from it
   tracking_goal_vel: 1.5
   ang_vel_xy: -0.05

@@ -11,6 +11,7 @@ frozen and checked when it is made, so a bad value fails with a
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -24,45 +25,23 @@ from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
 from parkour_torchrl.sensors.depth_camera import DepthCameraConfig
 from parkour_torchrl.sim.backends import BACKENDS, SimBackend
-from parkour_torchrl.terrain import TerrainGrid
+from parkour_torchrl.terrain import TerrainConfig, TerrainGrid
+from parkour_torchrl.terrain.curriculum import Curriculum
 from parkour_torchrl.utils.config import (
     boolean,
+    check_fields,
+    field_defaults,
     finite_number,
     non_negative_int,
     non_negative_number,
     optional,
     positive_int,
     positive_number,
-    require,
     resolve_device,
+    rule,
 )
 
 CURRICULUM_KEYS: tuple[str, ...] = ("max_init_level", "promote_distance_ratio", "demote_distance_ratio")
-
-# One rule per plain field: the single place each is checked (utils.config.require).
-_RULES = {
-    "num_envs": positive_int,
-    "clip_reward_at_zero": boolean,
-    "termination_penalty": finite_number,
-    "episode_length_s": positive_number,
-    "action_delay": boolean,
-    "random_initial_episode_length": boolean,
-    "command_resample_s": optional(positive_number),
-    "obs_refresh_steps": positive_int,
-    "goal_reach_radius": positive_number,
-    "goal_reach_delay_s": non_negative_number,
-    "max_roll": positive_number,
-    "max_pitch": positive_number,
-    "min_base_height": finite_number,
-    "spawn_xy_range": non_negative_number,
-    "spawn_yaw_range": non_negative_number,
-    "num_threads": non_negative_int,
-    "torch_threads": optional(positive_int),
-    "compile_step_math": boolean,
-    "seed": optional(non_negative_int),
-    "nconmax": optional(positive_int),
-    "njmax": optional(positive_int),
-}
 
 
 def _joint_noise(noise: Any) -> tuple[float, float] | None:
@@ -77,12 +56,16 @@ def _joint_noise(noise: Any) -> tuple[float, float] | None:
     return (low, high) if (low, high) != (0.0, 0.0) else None
 
 
-def _terrain(terrain: Any) -> TerrainGrid | dict | None:
-    if terrain is None or isinstance(terrain, TerrainGrid):
+def _terrain(terrain: Any) -> TerrainGrid | dict:
+    if isinstance(terrain, TerrainGrid):
         return terrain
+    if terrain is None:
+        terrain = {}
     if not isinstance(terrain, Mapping):
         raise ConfigError(f"terrain must be a TerrainGrid, a dict of TerrainConfig fields or None, got {type(terrain).__name__}")
-    # lists (YAML's) as tuples, so that equal settings compare equal however they were written
+    # TerrainConfig's defaults filled in and lists (YAML's) as tuples, so that equal settings
+    # compare equal however they were written (a config group lists every field, a call a few)
+    terrain = {**field_defaults(TerrainConfig), **terrain}
     return {key: tuple(value) if _is_sequence(value) else value for key, value in terrain.items()}
 
 
@@ -93,7 +76,7 @@ def _is_sequence(value: Any) -> bool:
 
 def _curriculum(curriculum: Any) -> dict | bool:
     if curriculum is None or curriculum is True:
-        return {}
+        curriculum = {}
     if curriculum is False:
         return False
     if not isinstance(curriculum, Mapping):
@@ -101,7 +84,9 @@ def _curriculum(curriculum: Any) -> dict | bool:
     unknown = set(curriculum) - set(CURRICULUM_KEYS)
     if unknown:
         raise ConfigError(f"curriculum: unknown keys {sorted(unknown)}; expected some of {CURRICULUM_KEYS}")
-    return dict(curriculum)
+    # Curriculum's defaults filled in, as for the terrain
+    defaults = inspect.signature(Curriculum).parameters
+    return {**{key: defaults[key].default for key in CURRICULUM_KEYS}, **curriculum}
 
 
 @dataclass(frozen=True)
@@ -216,43 +201,42 @@ class ParkourEnvConfig:
         parkour_torchrl.errors.ConfigError: max_pitch must be a finite number > 0, got 0
     """
 
-    num_envs: int = 16
+    num_envs: int = field(default=16, metadata=rule(positive_int))
     terrain: TerrainGrid | Mapping | None = None
     robot_mjcf: str | None = None
     rewards: Mapping[str, "float | RewardTerm | None"] | None = field(default_factory=dict)
     terminations: Mapping[str, "term_fns.TerminationTerm | None"] | None = field(default_factory=dict)
-    clip_reward_at_zero: bool = True
-    termination_penalty: float = 0.0
+    clip_reward_at_zero: bool = field(default=True, metadata=rule(boolean))
+    termination_penalty: float = field(default=0.0, metadata=rule(finite_number))
     randomization: Randomization | Mapping | None = None
     curriculum: Mapping | bool | None = None
-    episode_length_s: float = go2.EPISODE_LENGTH_S
-    action_delay: bool = False
+    episode_length_s: float = field(default=go2.EPISODE_LENGTH_S, metadata=rule(positive_number))
+    action_delay: bool = field(default=False, metadata=rule(boolean))
     reset_joint_noise: tuple[float, float] | None = go2.RESET_JOINT_NOISE
-    random_initial_episode_length: bool = False
-    command_resample_s: float | None = go2.COMMAND_RESAMPLE_S
-    obs_refresh_steps: int = 5
-    goal_reach_radius: float = 0.2
-    goal_reach_delay_s: float = 0.1
-    max_roll: float = term_fns.MAX_ROLL
-    max_pitch: float = term_fns.MAX_PITCH
-    min_base_height: float = term_fns.MIN_BASE_HEIGHT
-    spawn_xy_range: float = 0.0
-    spawn_yaw_range: float = 0.0
-    num_threads: int = 0
-    torch_threads: int | None = 1
-    compile_step_math: bool = False
+    random_initial_episode_length: bool = field(default=False, metadata=rule(boolean))
+    command_resample_s: float | None = field(default=go2.COMMAND_RESAMPLE_S, metadata=rule(optional(positive_number)))
+    obs_refresh_steps: int = field(default=5, metadata=rule(positive_int))
+    goal_reach_radius: float = field(default=0.2, metadata=rule(positive_number))
+    goal_reach_delay_s: float = field(default=0.1, metadata=rule(non_negative_number))
+    max_roll: float = field(default=term_fns.MAX_ROLL, metadata=rule(positive_number))
+    max_pitch: float = field(default=term_fns.MAX_PITCH, metadata=rule(positive_number))
+    min_base_height: float = field(default=term_fns.MIN_BASE_HEIGHT, metadata=rule(finite_number))
+    spawn_xy_range: float = field(default=0.0, metadata=rule(non_negative_number))
+    spawn_yaw_range: float = field(default=0.0, metadata=rule(non_negative_number))
+    num_threads: int = field(default=0, metadata=rule(non_negative_int))
+    torch_threads: int | None = field(default=1, metadata=rule(optional(positive_int)))
+    compile_step_math: bool = field(default=False, metadata=rule(boolean))
     depth_camera: "bool | DepthCameraConfig | Mapping | None" = None
     backend: str | SimBackend = "mujoco_batch"
-    nconmax: int | None = None
-    njmax: int | None = None
+    nconmax: int | None = field(default=None, metadata=rule(optional(positive_int)))
+    njmax: int | None = field(default=None, metadata=rule(optional(positive_int)))
     device: torch.device | str | None = None
-    seed: int | None = None
+    seed: int | None = field(default=None, metadata=rule(optional(non_negative_int)))
     reward_terms: dict = field(init=False, repr=False, compare=False)
     termination_terms: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        for name, rule in _RULES.items():
-            require(name, getattr(self, name), rule)
+        check_fields(self)  # each field's rule (its metadata), named as a ParkourEnv argument
         if not isinstance(self.backend, SimBackend) and self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS} or a SimBackend instance, got {self.backend!r}")
         try:

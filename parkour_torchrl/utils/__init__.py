@@ -15,15 +15,8 @@ from parkour_torchrl.utils.checkpoint import (
     weights_only,
     save_checkpoint,
 )
-from parkour_torchrl.utils.config import (
-    PPO_TEACHER_SCHEMA,
-    check_positive,
-    check_ppo_teacher_config,
-    check_student_config,
-    config_for_resume,
-    resolve_device,
-    validate_config,
-)
+from parkour_torchrl.utils.config import check_positive, config_for_resume, resolve_device, validate_config
+from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA, check_ppo_teacher_config, check_student_config
 from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, keep_scalars_through, log_metrics, make_loggers
 from parkour_torchrl.utils.runs import (
     exit_on_config_error,

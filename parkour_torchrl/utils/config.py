@@ -1,43 +1,54 @@
 """Configuration checks that run before anything expensive is built, and resume's config merge.
 
-A recipe's settings are checked against a *schema*: a mapping from dotted field
-names to rules. A rule is a small callable that returns ``None`` for a good value and
-otherwise a phrase saying what is allowed; :func:`validate_config` turns the first
-failure into a :class:`~parkour_torchrl.errors.ConfigError` naming the field, the
-allowed range and the value. Hydra checks the names of the fields (an unknown key is
-an error there); it does not check their values, hence this module.
+A setting is checked against a *rule*: a small callable that returns ``None`` for a good
+value and otherwise a phrase saying what is allowed; :func:`require` turns a refusal into
+a :class:`~parkour_torchrl.errors.ConfigError` naming the field, the allowed values and
+the value. A config section is a frozen dataclass (:class:`Section`, and
+:class:`~parkour_torchrl.envs.ParkourEnvConfig`) whose fields carry their rule
+(:func:`rule`), default and description (its docstring's ``Args:``): checked when it is
+made, stored in Hydra's ``ConfigStore`` as the recipes' defaults
+(:mod:`parkour_torchrl.configs`), and read by their ``--help``. The recipes' remaining
+top-level fields are a dotted-name schema (:func:`validate_config`).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import math
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 import torch
 
 from parkour_torchrl.errors import ConfigError
 
 __all__ = [
-    "PPO_TEACHER_SCHEMA",
-    "STUDENT_SCHEMA",
+    "MISSING",
     "Rule",
+    "Section",
     "boolean",
-    "check_positive",
-    "check_ppo_teacher_config",
-    "check_student_config",
     "check_camera_fits_depth_pipeline",
+    "check_fields",
+    "check_positive",
     "config_for_resume",
+    "field_defaults",
+    "field_docs",
+    "field_rules",
     "finite_number",
+    "lookup",
     "non_negative_int",
     "non_negative_number",
     "one_of",
     "optional",
+    "plain",
     "positive_int",
     "positive_number",
     "require",
     "resolve_device",
+    "rule",
     "run_dir_of_checkpoint",
     "text",
     "unit_interval",
@@ -45,7 +56,8 @@ __all__ = [
 ]
 
 Rule = Callable[[Any], "str | None"]
-_MISSING = object()
+#: what :func:`lookup` returns for a field a config does not have
+MISSING = object()
 
 
 def _is_number(value: Any) -> bool:
@@ -152,11 +164,12 @@ def require(name: str, value: Any, rule: Rule) -> Any:
     return value
 
 
-def _lookup(cfg: Mapping[str, Any], dotted: str) -> Any:
+def lookup(cfg: Mapping[str, Any], dotted: str) -> Any:
+    """The value at ``dotted`` (``algo.lr``) of a nested mapping, or :data:`MISSING`."""
     node: Any = cfg
     for part in dotted.split("."):
         if not isinstance(node, Mapping) or part not in node:
-            return _MISSING
+            return MISSING
         node = node[part]
     return node
 
@@ -179,8 +192,8 @@ def validate_config(cfg: Mapping[str, Any], schema: Mapping[str, Rule]) -> None:
         parkour_torchrl.errors.ConfigError: algo.gamma must be a number in (0, 1], got 2.0
     """
     for field, rule in schema.items():
-        value = _lookup(cfg, field)
-        if value is _MISSING:
+        value = lookup(cfg, field)
+        if value is MISSING:
             continue
         require(field, value, rule)
 
@@ -232,138 +245,167 @@ def resolve_device(value: Any, *, name: str = "device") -> torch.device:
     return device
 
 
-# The PPO teacher recipe's settings (conf/ppo_teacher.yaml and its groups). The env
-# group's fields beyond num_envs are checked by ParkourEnv itself, which raises
-# ConfigError naming them before any simulation is built.
-PPO_TEACHER_SCHEMA: dict[str, Rule] = {
-    "seed": non_negative_int,
-    "device": text,
-    "exp_name": text,
-    "resume": optional(text),
-    "noise": boolean,
-    "torch_threads": optional(positive_int),
-    "update_threads": optional(positive_int),
-    "env.num_envs": positive_int,
-    "algo.max_iterations": positive_int,
-    "algo.max_minutes": optional(positive_number),
-    "algo.steps_per_env": positive_int,
-    "algo.epochs": positive_int,
-    "algo.num_minibatches": positive_int,
-    "algo.lr": positive_number,
-    "algo.final_lr": optional(non_negative_number),
-    "algo.adaptive_kl": boolean,
-    "algo.target_kl": positive_number,
-    "algo.min_lr": positive_number,
-    "algo.max_lr": positive_number,
-    "algo.gamma": unit_interval,
-    "algo.lmbda": unit_interval,
-    "algo.clip_epsilon": open_unit_interval,
-    "algo.entropy_coeff": non_negative_number,
-    "algo.critic_coeff": positive_number,
-    "algo.max_grad_norm": positive_number,
-    "algo.init_action_std": positive_number,
-    "algo.roa_max_coeff": non_negative_number,
-    "algo.roa_start": non_negative_int,
-    "algo.roa_ramp": non_negative_int,
-    "algo.history_update_every": positive_int,
-    "algo.action_delay_from_iteration": optional(non_negative_int),
-    "algo.history_lr": positive_number,
-    "algo.velocity_lr": positive_number,
-    "checkpoint.every": positive_int,
-    "logger.kind": one_of("csv", "wandb", "tensorboard"),
-    "logger.mode": one_of("offline", "online", "disabled"),
-    "logger.project": optional(text),
-    "model.name": text,
-    "model.num_experts": positive_int,
-    "model.top_k": positive_int,
-    "model.importance_weight": non_negative_number,
-    "model.load_weight": non_negative_number,
-    "model.noisy_gating": boolean,
-}
+# --- settings as dataclass fields ---------------------------------------------------------
 
 
-def check_ppo_teacher_config(cfg: Mapping[str, Any]) -> None:
-    """Every check of the PPO teacher's settings that needs no env: the schema, then the cross-field ones.
+def rule(check: Rule) -> dict[str, Rule]:
+    """The metadata of a dataclass field checked by ``check``: ``field(default=1, metadata=rule(positive_int))``.
 
-    Raises:
-        ConfigError: naming the first bad field.
+    The field's rule is then its one check (:func:`check_fields`) and the allowed values
+    its ``--help`` names (:func:`field_rules`).
+    """
+    return {"rule": check}
+
+
+def field_rules(cls: type) -> dict[str, Rule]:
+    """Field name -> rule, for the fields of dataclass ``cls`` that have one (:func:`rule`).
+    """
+    return {f.name: f.metadata["rule"] for f in dataclasses.fields(cls) if "rule" in f.metadata}
+
+
+def check_fields(instance: Any, prefix: str = "") -> None:
+    """Checks every field of dataclass ``instance`` against its rule; the error names ``prefix + name``."""
+    for name, check in field_rules(type(instance)).items():
+        require(prefix + name, getattr(instance, name), check)
+
+
+def plain(value: Any) -> Any:
+    """``value`` as YAML holds it: tuples as lists, dataclasses as dicts of their init fields.
 
     Examples:
-        >>> cfg = {"env": {"num_envs": 4}, "algo": {"steps_per_env": 2, "num_minibatches": 3}}
-        >>> check_ppo_teacher_config(cfg)
-        Traceback (most recent call last):
-        ...
-        parkour_torchrl.errors.ConfigError: algo.num_minibatches must divide env.num_envs * algo.steps_per_env = 8, got 3
+        >>> plain({"range": (0.0, 0.9)})
+        {'range': [0.0, 0.9]}
     """
-    validate_config(cfg, PPO_TEACHER_SCHEMA)
-    num_envs, steps, minibatches = (_lookup(cfg, f) for f in ("env.num_envs", "algo.steps_per_env", "algo.num_minibatches"))
-    if _MISSING not in (num_envs, steps, minibatches) and (num_envs * steps) % minibatches:
-        raise ConfigError(
-            f"algo.num_minibatches must divide env.num_envs * algo.steps_per_env = {num_envs * steps}, got {minibatches}"
-        )
-    min_lr, max_lr = _lookup(cfg, "algo.min_lr"), _lookup(cfg, "algo.max_lr")
-    if _MISSING not in (min_lr, max_lr) and min_lr > max_lr:
-        raise ConfigError(f"algo.min_lr must be <= algo.max_lr = {max_lr}, got {min_lr}")
-    final_lr, adaptive = _lookup(cfg, "algo.final_lr"), _lookup(cfg, "algo.adaptive_kl")
-    if final_lr not in (_MISSING, None) and adaptive is True:
-        raise ConfigError(f"algo.final_lr anneals a fixed lr: it needs algo.adaptive_kl=false, got final_lr {final_lr}"
-                          " with adaptive_kl true")
-    experts, top_k = _lookup(cfg, "model.num_experts"), _lookup(cfg, "model.top_k")
-    if _MISSING not in (experts, top_k) and top_k > experts:
-        raise ConfigError(f"model.top_k must be <= model.num_experts = {experts}, got {top_k}")
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value) if f.init}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: plain(v) for k, v in value.items()}
+    return value
 
 
-# The depth student recipe's settings (conf/student.yaml). The model is the teacher
-# checkpoint's; the env group's fields are checked by ParkourEnv, as for the teacher.
-STUDENT_SCHEMA: dict[str, Rule] = {
-    "seed": non_negative_int,
-    "device": text,
-    "exp_name": text,
-    "teacher": optional(text),
-    "teacher_physics": one_of("privileged", "history"),
-    "resume": optional(text),
-    "noise": boolean,
-    "depth_mode": one_of("train", "deploy"),
-    "torch_threads": optional(positive_int),
-    "update_threads": optional(positive_int),
-    "env.num_envs": positive_int,
-    "student.hidden_size": positive_int,
-    "student.yaw_threshold": positive_number,
-    "algo.max_iterations": positive_int,
-    "algo.max_minutes": optional(positive_number),
-    "algo.steps_per_env": positive_int,
-    "algo.teacher_act_iterations": non_negative_int,
-    "algo.lr": positive_number,
-    "algo.max_grad_norm": optional(positive_number),
-    "algo.action_coeff": non_negative_number,
-    "algo.yaw_coeff": non_negative_number,
-    "algo.aux_coeff": non_negative_number,
-    "algo.loss_function": one_of("l2", "l1", "smooth_l1"),
-    "checkpoint.every": positive_int,
-    "logger.kind": one_of("csv", "wandb", "tensorboard"),
-    "logger.mode": one_of("offline", "online", "disabled"),
-    "logger.project": optional(text),
-}
+def field_defaults(cls: type) -> dict[str, Any]:
+    """The defaults of the init fields of dataclass ``cls`` as YAML holds them (tuples as lists).
+
+    This is what a recipe's config group is built on (:mod:`parkour_torchrl.configs` stores
+    it in Hydra's ``ConfigStore``), so that its YAML lists only what differs.
+    """
+    out = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = plain(f.default)
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = plain(f.default_factory())
+    return out
 
 
-def check_student_config(cfg: Mapping[str, Any]) -> None:
-    """Every check of the student recipe's settings that needs no env and no checkpoint.
+_ARG = re.compile(r"^(\s+)([A-Za-z_][\w]*(?:,\s*[A-Za-z_][\w]*)*):\s*(.*)$")
+_ROLE = re.compile(r":[\w:]+:`~?([^`<]+?)(?:\s*<[^>]*>)?`")
 
-    Raises:
-        ConfigError: naming the first bad field.
+
+def _unmark(text: str) -> str:
+    # reST to plain words: :class:`~a.b.C` -> C, ``x`` -> x
+    return _ROLE.sub(lambda m: m[1].rsplit(".", 1)[-1], text).replace("``", "")
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Field name -> its description in the ``Args:`` (or ``Attributes:``) of ``cls``'s Google-style docstring, as plain text.
+
+    The one place a setting is described: the class's documentation and the recipes'
+    ``--help`` (:func:`~parkour_torchrl.utils.hydra_app.recipe_help`) read it. An entry
+    may describe several fields (``max_roll, max_pitch: ...``).
+    """
+    docs: dict[str, list[str]] = {}
+    names: list[str] = []
+    indent = None
+    in_args = False
+    for line in (inspect.getdoc(cls) or "").splitlines():
+        if line.strip() in ("Args:", "Attributes:") and not docs:  # a dataclass's fields are either
+            in_args = True
+            continue
+        if not in_args:
+            continue
+        if line.strip() and not line.startswith((" ", "\t")):
+            break  # the next section (Attributes:, Examples:)
+        match = _ARG.match(line)
+        if match and (indent is None or len(match[1]) == indent):
+            indent = len(match[1])
+            names = [name.strip() for name in match[2].split(",")]
+            for name in names:
+                docs[name] = [match[3].strip()]
+        elif names and line.strip():
+            for name in names:
+                docs[name].append(line.strip())
+    return {name: _unmark(" ".join(words)).strip() for name, words in docs.items()}
+
+
+SectionT = TypeVar("SectionT", bound="Section")
+
+
+@dataclasses.dataclass(frozen=True)
+class Section:
+    """Base of a recipe config section (``algo``, ``student``, ...): a frozen dataclass checked when made.
+
+    A subclass sets :attr:`name` (the section's key in the recipe's config), gives each
+    field a default, a rule (:func:`rule`) and a line in its docstring's ``Args:``; the
+    defaults are the section's config in Hydra's ``ConfigStore``
+    (:mod:`parkour_torchrl.configs`), so its YAML lists only what differs, and the
+    rules and descriptions are its ``--help``. A bad value fails with the one line
+    :func:`require` writes, naming ``<name>.<field>``.
 
     Examples:
-        >>> check_student_config({"algo": {"lr": 0}})
+        >>> import dataclasses
+        >>> @dataclasses.dataclass(frozen=True)
+        ... class Checkpointing(Section):
+        ...     __doc__ = "Checkpoints.\\n\\n    Args:\\n        every: a checkpoint every this many ``iterations``."
+        ...     name = "checkpoint"
+        ...     every: int = dataclasses.field(default=50, metadata=rule(positive_int))
+        >>> field_defaults(Checkpointing), field_docs(Checkpointing), Checkpointing.schema()["checkpoint.every"](0)
+        ({'every': 50}, {'every': 'a checkpoint every this many iterations.'}, 'an integer >= 1')
+        >>> Checkpointing.from_config({"every": 0})
         Traceback (most recent call last):
         ...
-        parkour_torchrl.errors.ConfigError: algo.lr must be a finite number > 0, got 0
+        parkour_torchrl.errors.ConfigError: checkpoint.every must be an integer >= 1, got 0
+        >>> Checkpointing.from_config({"evrey": 5})
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: checkpoint has no setting 'evrey'; expected some of ['every']
     """
-    validate_config(cfg, STUDENT_SCHEMA)
-    camera = _lookup(cfg, "env.depth_camera")
-    if camera is not _MISSING and camera in (None, False):
-        raise ConfigError(f"env.depth_camera must be true or a camera config (the student sees depth), got {camera!r}")
-    if isinstance(camera, Mapping):
-        check_camera_fits_depth_pipeline(camera)
+
+    #: the section's key in the recipe's config: errors name ``<name>.<field>``
+    name: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        check_fields(self, f"{self.name}." if self.name else "")
+
+    @classmethod
+    def from_config(cls: type[SectionT], values: Mapping[str, Any]) -> SectionT:
+        """The section built from a (composed) mapping: absent fields keep their defaults, unknown ones fail.
+        """
+        if hasattr(values, "_metadata"):  # an OmegaConf node: its plain values, interpolations resolved
+            from omegaconf import OmegaConf
+
+            values = OmegaConf.to_container(values, resolve=True)
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"{cls.name} must be a mapping of {sorted(field_defaults(cls))}, got {values!r}")
+        known = {f.name for f in dataclasses.fields(cls) if f.init}
+        for key in values:
+            if key not in known:
+                raise ConfigError(f"{cls.name} has no setting {key!r}; expected some of {sorted(known)}")
+        return cls(**values)
+
+    @classmethod
+    def defaults(cls) -> dict[str, Any]:
+        """The fields' defaults as YAML holds them: the section's node in Hydra's ``ConfigStore``."""
+        return field_defaults(cls)
+
+    @classmethod
+    def schema(cls) -> dict[str, Rule]:
+        """The section's rules by dotted name (``algo.lr``), as :func:`validate_config` and ``--help`` take them."""
+        return {f"{cls.name}.{field}": check for field, check in field_rules(cls).items()}
 
 
 def check_camera_fits_depth_pipeline(camera: Mapping[str, Any], name: str = "env.depth_camera") -> None:

@@ -13,7 +13,8 @@
 * :func:`recipe_help` (the ``${recipe_help:}`` resolver of ``conf/hydra/help/recipe.yaml``):
   the recipe's ``--help``: what it does (its module docstring's summary and example
   commands), the config groups it composes (only those) with their options, and every
-  field with its value, the comment the YAML gives it, and the values its schema allows.
+  field with its value, the comment the YAML gives it (else its config dataclass's
+  description), and the values its rule allows.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import textwrap
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
+
+from parkour_torchrl.utils.config import field_docs, field_rules
 
 __all__ = ["FailedJob", "SweepReport", "in_multirun", "recipe_help", "register_recipe_help", "sweep_job"]
 
@@ -168,11 +171,12 @@ class SweepReport(_Callback):
 
 # --- --help ---------------------------------------------------------------------------------
 
-#: What :func:`register_recipe_help` was given: the recipe's docstring and its schema.
-_help: dict[str, Any] = {"doc": None, "schema": {}}
+#: What :func:`register_recipe_help` was given: the recipe's docstring, its schema and its sections.
+_help: dict[str, Any] = {"doc": None, "schema": {}, "sections": {}}
 
 
-def register_recipe_help(doc: str | None, schema: Mapping[str, Callable[[Any], str | None]] | None = None) -> None:
+def register_recipe_help(doc: str | None, schema: Mapping[str, Callable[[Any], str | None]] | None = None,
+                         sections: Mapping[str, type] | None = None) -> None:
     """Registers the ``${recipe_help:}`` resolver, with what this recipe's ``--help`` says.
 
     Args:
@@ -181,12 +185,28 @@ def register_recipe_help(doc: str | None, schema: Mapping[str, Callable[[Any], s
         schema: the recipe's schema (field -> rule,
             :func:`~parkour_torchrl.utils.config.validate_config`): each rule's phrase
             (``an integer >= 1``) is shown as the field's allowed values.
+        sections: dotted prefix -> the config dataclass of the fields under it
+            (``{"algo": PPOConfig, "env": ParkourEnvConfig}``,
+            :data:`~parkour_torchrl.configs.TEACHER_SECTIONS`): each field's description
+            (its docstring's ``Args:``, :func:`~parkour_torchrl.utils.config.field_docs`) and
+            rule (:func:`~parkour_torchrl.utils.config.field_rules`), where the YAML gives none.
     """
     from omegaconf import OmegaConf
 
-    _help["doc"], _help["schema"] = doc, dict(schema or {})
+    _help["doc"], _help["schema"], _help["sections"] = doc, dict(schema or {}), dict(sections or {})
     if not OmegaConf.has_resolver("recipe_help"):
         OmegaConf.register_new_resolver("recipe_help", lambda *, _root_: recipe_help(_root_))
+
+
+def _section_help(sections: Mapping[str, type]) -> tuple[dict[str, str], dict[str, Callable[[Any], str | None]]]:
+    # dotted field -> its description and its rule, from each section's dataclass
+    docs: dict[str, str] = {}
+    rules: dict[str, Callable[[Any], str | None]] = {}
+    for prefix, cls in sections.items():
+        docs.update({f"{prefix}.{name}": text for name, text in field_docs(cls).items() if text})
+        if dataclasses.is_dataclass(cls):
+            rules.update({f"{prefix}.{name}": check for name, check in field_rules(cls).items()})
+    return docs, rules
 
 
 class _Bad:  # a value that every rule refuses, so that the rule says what it allows
@@ -352,8 +372,8 @@ def recipe_help(root: Any, width: int = 110) -> str:
     Hydra's own help lists every folder of ``conf/`` as a config group and prints the
     config without its comments; this lists the groups the recipe composes (Hydra's
     ``runtime.choices``), each field with its value, its comment in the YAML files the
-    recipe composes (the recipe's own file last, as Hydra merges them), and its schema's
-    allowed values (:func:`register_recipe_help`).
+    recipe composes (the recipe's own file last, as Hydra merges them) or else its
+    description in its section's dataclass, and its allowed values (:func:`register_recipe_help`).
     """
     from omegaconf import OmegaConf
 
@@ -376,7 +396,8 @@ def recipe_help(root: Any, width: int = 110) -> str:
                     comments[key] = text
                 else:
                     comments.pop(key, None)
-    schema = _help["schema"]
+    docs, rules = _section_help(_help["sections"])
+    schema = {**rules, **_help["schema"]}
     job = {k: v for k, v in root.items() if k != "hydra"}
     try:
         values = OmegaConf.to_container(OmegaConf.create(job), resolve=True)
@@ -392,7 +413,7 @@ def recipe_help(root: Any, width: int = 110) -> str:
     lines += ["== Fields (field=value; a sweep: -m field=a,b) ==", ""]
     undescribed = []
     for name, value in _leaves(values):
-        words = comments.get(name)
+        words = comments.get(name) or docs.get(name)  # the YAML says why a value departs, the dataclass what it is
         rule = schema.get(name)
         allowed = allowed_values(rule) if rule is not None else None
         if words is None and allowed is None:

@@ -53,7 +53,7 @@ from parkour_torchrl.utils.checkpoint import (
     rank_state,
     save_checkpoint,
 )
-from parkour_torchrl.utils.config import _MISSING, _lookup, config_for_resume, run_dir_of_checkpoint
+from parkour_torchrl.utils.config import MISSING, config_for_resume, lookup, run_dir_of_checkpoint
 from parkour_torchrl.utils.distributed import (
     DistributedContext,
     DistributedError,
@@ -415,7 +415,7 @@ def check_resume_checkpoint(checkpoint: Mapping[str, Any], resume: str | os.Path
                               f"{want} runs (resume it with recipes/{'student' if kind == 'student' else 'ppo_teacher'}.py)")
     saved = checkpoint.get("config") or {}
     for key in kept:
-        for leaf, new, old in _differences(_lookup(cfg, key), _lookup(saved, key), key):
+        for leaf, new, old in _differences(lookup(cfg, key), lookup(saved, key), key):
             raise ConfigError(f"{resume} was trained with {leaf}={_show(old)}, not {leaf}={_show(new)}: "
                               "a resumed run keeps it (drop the override, or start a new run)")
 
@@ -429,11 +429,11 @@ def _differences(new: Any, old: Any, key: str) -> Iterator[tuple[str, Any, Any]]
 
     if OmegaConf.is_config(new):
         new = OmegaConf.to_container(new, resolve=True)
-    if new is _MISSING or old is _MISSING:  # a setting the checkpoint predates (or the config lost): no claim
+    if new is MISSING or old is MISSING:  # a setting the checkpoint predates (or the config lost): no claim
         return
     if isinstance(new, Mapping) and isinstance(old, Mapping):
         for sub in sorted(set(new) | set(old), key=str):
-            yield from _differences(new.get(sub, _MISSING), old.get(sub, _MISSING), f"{key}.{sub}")
+            yield from _differences(new.get(sub, MISSING), old.get(sub, MISSING), f"{key}.{sub}")
     elif new != old:
         yield key, new, old
 
@@ -462,8 +462,8 @@ def apply_changed_learning_rates(optimizers: Mapping[str, Any], checkpoint: Mapp
     saved = checkpoint.get("config") or {}
     lines = []
     for name, key in settings.items():
-        new, old = _lookup(cfg, key), _lookup(saved, key)
-        if new is _MISSING or old is _MISSING or new is None or float(new) == float(old):
+        new, old = lookup(cfg, key), lookup(saved, key)
+        if new is MISSING or old is MISSING or new is None or float(new) == float(old):
             continue
         for group in optimizers[name].param_groups:
             group["lr"] = float(new)

@@ -3,14 +3,15 @@
 import pytest
 from hydra import compose, initialize_config_dir
 
+from parkour_torchrl.configs import STUDENT_SECTIONS, TEACHER_SECTIONS
 from parkour_torchrl.utils import hydra_app
-from parkour_torchrl.utils.config import PPO_TEACHER_SCHEMA, STUDENT_SCHEMA
+from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA, STUDENT_SCHEMA
 from parkour_torchrl.utils.hydra_app import FailedJob, SweepReport, recipe_help, register_recipe_help, sweep_job
 from tests.recipes.recipe_helpers import ROOT
 
 
 def _help(config_name, schema, doc=None, *overrides):
-    register_recipe_help(doc, schema)
+    register_recipe_help(doc, schema, {"ppo_teacher": TEACHER_SECTIONS, "student": STUDENT_SECTIONS}.get(config_name))
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3", job_name=config_name):
         cfg = compose(config_name=config_name, overrides=list(overrides), return_hydra_config=True)
     return recipe_help(cfg)
@@ -45,7 +46,7 @@ def test_the_teacher_help_follows_the_chosen_groups_and_the_merge_order():
     assert _groups(text) == {"env", "model", "algo", "logger"}
     assert "model: custom, mlp_large, mlp_medium, mlp_small, mlp_xl, moe  (selected: moe)" in text
     line = _entry(text, "algo.velocity_lr")
-    assert "its own Adam" in line and "[a finite number > 0]" in line  # algo/paper.yaml, under algo/small.yaml
+    assert "its own Adam" in line and "[a finite number > 0]" in line  # PPOConfig's, under algo/small.yaml
     paper = _help("ppo_teacher", PPO_TEACHER_SCHEMA, None, "env=paper", "algo=paper")
     assert "  algo: paper, small  (selected: paper)" in paper
     # env/small.yaml's reason for its num_envs is not shown for env/paper.yaml's value

@@ -63,7 +63,7 @@ def test_both_recipes_accept_logger_tensorboard():
     from hydra import compose, initialize_config_dir
     from pathlib import Path
 
-    from parkour_torchrl.utils.config import PPO_TEACHER_SCHEMA, STUDENT_SCHEMA
+    from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA, STUDENT_SCHEMA
 
     conf = str(Path(__file__).resolve().parents[2] / "conf")
     with initialize_config_dir(config_dir=conf, version_base=None):
