@@ -66,3 +66,19 @@ def test_each_env_brings_its_own_ppo_settings_paper_eps_and_small_the_cpu_preset
     assert {k for k in paper if paper[k] != small[k]} == {"max_iterations", "epochs", "adaptive_kl", "lr",
                                                           "init_action_std"}
     assert _algo("paper", "algo=small") == small  # any env with the CPU preset's PPO
+
+
+def test_equal_settings_compare_equal_however_many_defaults_are_written():
+    # a config group lists every terrain and curriculum field, a call only a few
+    short = ParkourEnvConfig(terrain={"num_rows": 4}, curriculum={"max_init_level": 0})
+    full = ParkourEnvConfig(terrain={"num_rows": 4, "tile_length": 18.0, "roughness": (0.0, 0.0)},
+                            curriculum={"max_init_level": 0, "promote_distance_ratio": 0.8})
+    assert short == full and ParkourEnvConfig() == ParkourEnvConfig(terrain={}, curriculum=True)
+
+
+def test_every_env_field_can_be_set_from_the_command_line():
+    # the group starts from ParkourEnvConfig's defaults, so a field small.yaml does not list is there to set
+    cfg = _env_group("small", "env.nconmax=128", "env.terrain.platform_length=3.0", "env.randomization.push_vel_xy=0.3")
+    config = ParkourEnvConfig(**{k: v for k, v in cfg.items() if k != "name"})
+    assert config.nconmax == 128 and config.terrain["platform_length"] == 3.0
+    assert config.randomization.push_vel_xy == 0.3 and config.randomization.com_offset == (-0.05, 0.05)

@@ -53,6 +53,16 @@ def test_the_teacher_help_follows_the_chosen_groups_and_the_merge_order():
     assert "EP 6144" not in _entry(paper, "env.num_envs")
 
 
+def test_fields_the_yaml_leaves_to_the_dataclasses_are_described_by_them():
+    text = _help("ppo_teacher", PPO_TEACHER_SCHEMA)
+    delay = _entry(text, "env.goal_reach_delay_s")  # no YAML sets it: ParkourEnvConfig's docstring and rule
+    assert "the next goal activates after the goal has been reached this long" in delay and "[a finite number >= 0]" in delay
+    assert "EP 6144" in _entry(text, "env.num_envs")  # a YAML comment (why small departs) comes first
+    assert "sliding friction coefficient" in _entry(text, "env.randomization.friction")
+    student = _help("student", STUDENT_SCHEMA)
+    assert "the depth GRU's hidden size" in _entry(student, "student.hidden_size")
+
+
 @pytest.mark.parametrize("name", ["evaluate", "export", "analyze_experts"])
 def test_every_recipe_config_has_the_described_help(name):
     text = _help(name, {})
