@@ -4,7 +4,7 @@
 # so there is no model group. `python recipes/student.py` is the small CPU run from the
 # newest outputs/ppo_teacher/*/*/checkpoints/last.pt; `teacher=<checkpoint>` picks one.
 defaults:
-  - base_student    # algo and student: DAggerConfig's and StudentNetConfig's defaults (parkour_torchrl/utils/recipe_config.py), described there and in --help
+  - base_student    # algo, student: DAggerConfig's and StudentNetConfig's defaults (utils/recipe_config.py)
   - env: small
   - logger: wandb
   - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)

@@ -214,7 +214,8 @@ class ParkourEnvConfig:
     action_delay: bool = field(default=False, metadata=rule(boolean))
     reset_joint_noise: tuple[float, float] | None = go2.RESET_JOINT_NOISE
     random_initial_episode_length: bool = field(default=False, metadata=rule(boolean))
-    command_resample_s: float | None = field(default=go2.COMMAND_RESAMPLE_S, metadata=rule(optional(positive_number)))
+    command_resample_s: float | None = field(default=go2.COMMAND_RESAMPLE_S,
+                                             metadata=rule(optional(positive_number)))
     obs_refresh_steps: int = field(default=5, metadata=rule(positive_int))
     goal_reach_radius: float = field(default=0.2, metadata=rule(positive_number))
     goal_reach_delay_s: float = field(default=0.1, metadata=rule(non_negative_number))

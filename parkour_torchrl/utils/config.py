@@ -312,7 +312,7 @@ def _unmark(text: str) -> str:
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """Field name -> its description in the ``Args:`` (or ``Attributes:``) of ``cls``'s Google-style docstring, as plain text.
+    """Field name -> its description in the ``Args:`` (or ``Attributes:``) of ``cls``'s docstring, as plain text.
 
     The one place a setting is described: the class's documentation and the recipes'
     ``--help`` (:func:`~parkour_torchrl.utils.hydra_app.recipe_help`) read it. An entry

@@ -207,7 +207,7 @@ def _section(cfg: Mapping[str, Any], section: type[Section]) -> Section | None:
 
 
 def check_ppo_teacher_config(cfg: Mapping[str, Any]) -> None:
-    """Every check of the PPO teacher's settings that needs no env: the schema, the ``algo`` section, the cross-field ones.
+    """Every check of the PPO teacher's settings that needs no env: the schema, the ``algo`` section, across fields.
 
     Raises:
         ConfigError: naming the first bad field.
@@ -265,7 +265,8 @@ def check_student_config(cfg: Mapping[str, Any]) -> None:
         parkour_torchrl.errors.ConfigError: algo.lr must be a finite number > 0, got 0
     """
     sections = (StudentNetConfig, DAggerConfig)
-    validate_config(cfg, {k: v for k, v in STUDENT_SCHEMA.items() if not k.startswith(tuple(f"{s.name}." for s in sections))})
+    prefixes = tuple(f"{section.name}." for section in sections)
+    validate_config(cfg, {k: v for k, v in STUDENT_SCHEMA.items() if not k.startswith(prefixes)})
     for section in sections:
         _section(cfg, section)
     camera = lookup(cfg, "env.depth_camera")
