@@ -7,9 +7,11 @@ active. Once the last goal is passed the episode is truncated (see the env).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
-from parkour_torchrl.utils.config import non_negative_int, positive_int, positive_number, require
+from parkour_torchrl.utils.config import non_negative_int, positive_number, require
 
 
 def goal_at(goals: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
@@ -24,7 +26,7 @@ def goal_at(goals: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
 
 def advance_goals(base_pos: torch.Tensor, goals: torch.Tensor, goal_index: torch.Tensor, reach_timer: torch.Tensor,
                   reach_radius: float, reach_delay_steps: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """One policy step of goal switching, as a pure function (:meth:`GoalTracker.update` applies it).
+    """One policy step of goal switching, as a pure function (:meth:`GoalRule.advance` applies it).
 
     Args:
         base_pos: (n, 3) base position after the step.
@@ -48,67 +50,38 @@ def advance_goals(base_pos: torch.Tensor, goals: torch.Tensor, goal_index: torch
     return goal_index, reach_timer, switch & (goal_index >= goals.shape[1])
 
 
-class GoalTracker:
-    """Per-environment goal index and reach timer, batched.
+@dataclass(frozen=True)
+class GoalRule:
+    """When a goal counts as reached and the next one activates: the one place of the reach radius.
+
+    The per-env goal state (the tile's goals, the active index, the reach timer) is the
+    env's :class:`~parkour_torchrl.envs.episode.EpisodeState`; the rule is its constants
+    (Python numbers: the compiled step math bakes them into its graph).
 
     Args:
-        num_envs: number of environments.
-        num_goals: goals per tile (8).
         reach_radius: xy distance that counts as reaching a goal (m).
         reach_delay_steps: policy steps a goal must stay reached before switching.
 
     Examples:
         >>> import torch
-        >>> tracker = GoalTracker(1, num_goals=2, reach_radius=0.2, reach_delay_steps=2)
+        >>> rule = GoalRule(reach_radius=0.2, reach_delay_steps=2)
         >>> goals = torch.tensor([[[1.0, 0, 0], [2.0, 0, 0]]])
-        >>> tracker.reset(torch.tensor([0]), goals)
+        >>> index, timer = torch.zeros(1, dtype=torch.long), torch.zeros(1, dtype=torch.long)
         >>> on_goal = torch.tensor([[1.0, 0.05, 0.3]])
-        >>> [tracker.update(on_goal).tolist() for _ in range(3)], tracker.goal_index.tolist()
-        ([[False], [False], [False]], [1])
+        >>> for _ in range(3):
+        ...     index, timer, finished = rule.advance(on_goal, goals, index, timer)
+        >>> index.tolist(), timer.tolist(), finished.tolist()
+        ([1], [0], [False])
     """
 
-    def __init__(self, num_envs: int, num_goals: int = 8, reach_radius: float = 0.2, reach_delay_steps: int = 5,
-                 *, dtype: torch.dtype = torch.float64, device: torch.device | str | None = None):
-        require("num_goals", num_goals, positive_int)
-        require("goal_reach_radius", reach_radius, positive_number)
-        require("reach_delay_steps", reach_delay_steps, non_negative_int)
-        self.num_goals = num_goals
-        self.reach_radius = reach_radius
-        self.reach_delay_steps = reach_delay_steps
-        self.goals = torch.zeros(num_envs, num_goals, 3, dtype=dtype, device=device)
-        self.goal_index = torch.zeros(num_envs, dtype=torch.long, device=device)
-        self.reach_timer = torch.zeros(num_envs, dtype=torch.long, device=device)
+    reach_radius: float = 0.2
+    reach_delay_steps: int = 5
 
-    def reset(self, env_ids: torch.Tensor, goals: torch.Tensor) -> None:
-        """Start ``env_ids`` at their first goal, with their tile's ``goals`` (k, num_goals, 3)."""
-        self.goals[env_ids] = goals.to(self.goals)
-        self.goal_index[env_ids] = 0
-        self.reach_timer[env_ids] = 0
+    def __post_init__(self):
+        require("goal_reach_radius", self.reach_radius, positive_number)
+        require("reach_delay_steps", self.reach_delay_steps, non_negative_int)
 
-    def current(self) -> torch.Tensor:
-        """(n, 3) the active goal (the last one once all are passed)."""
-        return goal_at(self.goals, self.goal_index)
-
-    def next(self) -> torch.Tensor:
-        """(n, 3) the goal after the active one (the last one at the end)."""
-        return goal_at(self.goals, self.goal_index + 1)
-
-    def update(self, base_pos: torch.Tensor) -> torch.Tensor:
-        """Advance the goals after a policy step.
-
-        Returns:
-            (n,) bool: environments that have just passed their last goal.
-        """
-        goal_index, reach_timer, finished = advance_goals(base_pos, self.goals, self.goal_index, self.reach_timer,
-                                                          self.reach_radius, self.reach_delay_steps)
-        self.assign(goal_index, reach_timer)
-        return finished
-
-    def assign(self, goal_index: torch.Tensor, reach_timer: torch.Tensor) -> None:
-        """Take the index and timer an :func:`advance_goals` step returned (copied in place)."""
-        self.goal_index.copy_(goal_index)
-        self.reach_timer.copy_(reach_timer)
-
-    def finished(self) -> torch.Tensor:
-        """(n,) bool, every goal has been passed."""
-        return self.goal_index >= self.num_goals
+    def advance(self, base_pos: torch.Tensor, goals: torch.Tensor, goal_index: torch.Tensor,
+                reach_timer: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:func:`advance_goals` under this rule: ``(goal_index, reach_timer, finished)``."""
+        return advance_goals(base_pos, goals, goal_index, reach_timer, self.reach_radius, self.reach_delay_steps)

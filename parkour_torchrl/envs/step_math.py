@@ -22,6 +22,7 @@ the packed observation buffer).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Mapping, NamedTuple
 
@@ -29,7 +30,8 @@ import torch
 
 from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs import terminations as term_fns
-from parkour_torchrl.envs.goals import GoalTracker, advance_goals, goal_at
+from parkour_torchrl.envs.episode import EpisodeState
+from parkour_torchrl.envs.goals import GoalRule, goal_at
 from parkour_torchrl.envs.rewards import RewardContext, RewardTerm, reward_coefficients, reward_matrix
 from parkour_torchrl.envs.state import RobotState
 from parkour_torchrl.errors import ConfigError
@@ -47,8 +49,7 @@ class StepMathConfig:
         dt: the policy step (s).
         termination_terms: the :class:`~parkour_torchrl.envs.terminations.TerminationTerm` s checked.
         max_episode_steps: the time-out, in policy steps.
-        reach_radius: goal reach radius (m).
-        reach_delay_steps: steps a goal must stay reached before the next one activates.
+        goal_rule: when a goal counts as reached (:class:`~parkour_torchrl.envs.goals.GoalRule`).
         feet_edge_min_level: ``feet_edge`` applies only above this terrain level.
         termination_penalty: added to the (clipped) reward of a step that ends in a failure.
     """
@@ -59,8 +60,7 @@ class StepMathConfig:
     dt: float
     termination_terms: tuple[term_fns.TerminationTerm, ...] = tuple(term_fns.EP_TERMINATION_TERMS.values())
     max_episode_steps: int = 1000
-    reach_radius: float = 0.2
-    reach_delay_steps: int = 5
+    goal_rule: GoalRule = GoalRule()
     feet_edge_min_level: int = 3
     termination_penalty: float = 0.0
 
@@ -108,23 +108,11 @@ class StepMathOutput(NamedTuple):
 def post_physics_math(
     config: StepMathConfig,
     state: RobotState,
+    episode: EpisodeState,
     *,
     action: torch.Tensor,
-    last_action: torch.Tensor,
-    last_joint_vel: torch.Tensor,
-    last_joint_torque: torch.Tensor,
-    last_contact: torch.Tensor,
     default_joint_pos: torch.Tensor,
-    is_flat: torch.Tensor,
-    command_vel: torch.Tensor,
-    goals: torch.Tensor,
-    goal_index: torch.Tensor,
-    reach_timer: torch.Tensor,
-    terrain_level: torch.Tensor,
     feet_on_edge: torch.Tensor,
-    spawn: torch.Tensor,
-    episode_step: torch.Tensor,
-    scan_heights: torch.Tensor,
     reward_coefficients: torch.Tensor,
     extras: Mapping[str, torch.Tensor] | None = None,
 ) -> StepMathOutput:
@@ -133,42 +121,37 @@ def post_physics_math(
     Args:
         config: the constants.
         state: the state read after the step.
+        episode: the episode state before the step's math (read, not written): its
+            ``command_vel`` after any resampling this step, its ``episode_step``
+            including this step, its ``scan_heights`` this step's on a refresh step (else
+            the last refresh's). Any object with the fields of
+            :class:`~parkour_torchrl.envs.episode.EpisodeState` will do.
         action: (n, 12) this step's clipped action.
-        last_action: (n, 12) the previous step's action.
-        last_joint_vel, last_joint_torque: (n, 12) one policy step earlier.
-        last_contact: (n, 4) bool, the previous step's raw contact.
         default_joint_pos: (12,).
-        is_flat: (n,) bool flat tile.
-        command_vel: (n,) forward-velocity command (after any resampling this step).
-        goals: (n, num_goals, 3); ``goal_index``, ``reach_timer``: (n,) long, the tracker's
-            state before the step.
-        terrain_level: (n,) long terrain row.
         feet_on_edge: (n, 4) bool, ``TerrainGrid.edge_at`` of the feet's xy.
-        spawn: (n, 3) spawn point (its z is the failure height's ground).
-        episode_step: (n,) long, steps of the episode including this one.
-        scan_heights: (n, 132) ground under the scandots (this step's on a refresh step,
-            else the last refresh's).
         reward_coefficients: (num_terms,) :func:`~parkour_torchrl.envs.rewards.reward_coefficients`.
         extras: the values of the terms' declared inputs, by name (both contexts' ``extras``).
 
     Returns:
         A :class:`StepMathOutput`.
     """
-    contact, contact_filtered = obs_fns.foot_contact(state.foot_force, last_contact)
-    goal_index, reach_timer, finished = advance_goals(state.base_pos, goals, goal_index, reach_timer,
-                                                      config.reach_radius, config.reach_delay_steps)
+    ep = episode
+    contact, contact_filtered = obs_fns.foot_contact(state.foot_force, ep.last_contact)
+    goals = ep.goals
+    goal_index, reach_timer, finished = config.goal_rule.advance(state.base_pos, goals, ep.goal_index, ep.reach_timer)
     goal = goal_at(goals, goal_index)
     target_yaw, next_target_yaw = obs_fns.goal_yaws(state.base_pos, goal, goal_at(goals, goal_index + 1))
     extras = {} if extras is None else extras
+    command_vel = ep.command_vel
     ctx = RewardContext(
-        state=state, action=action, last_action=last_action, last_joint_vel=last_joint_vel,
-        last_joint_torque=last_joint_torque, dt=config.dt, default_joint_pos=default_joint_pos, is_flat=is_flat,
-        command_vel=command_vel, goal_pos=goal, target_yaw=target_yaw, contact_filtered=contact_filtered,
-        feet_on_edge=feet_on_edge, terrain_level=terrain_level, feet_edge_min_level=config.feet_edge_min_level,
-        extras=extras,
+        state=state, action=action, last_action=ep.last_action, last_joint_vel=ep.last_joint_vel,
+        last_joint_torque=ep.last_joint_torque, dt=config.dt, default_joint_pos=default_joint_pos,
+        is_flat=ep.is_flat, command_vel=command_vel, goal_pos=goal, target_yaw=target_yaw,
+        contact_filtered=contact_filtered, feet_on_edge=feet_on_edge, terrain_level=ep.terrain_level,
+        feet_edge_min_level=config.feet_edge_min_level, extras=extras,
     )
     reward, terms = reward_matrix(ctx, config.reward_terms, reward_coefficients, config.clip_reward_at_zero)
-    ending = term_fns.TerminationContext(state=state, spawn=spawn, episode_step=episode_step,
+    ending = term_fns.TerminationContext(state=state, spawn=ep.spawn, episode_step=ep.episode_step,
                                          max_episode_steps=config.max_episode_steps, goals_passed=finished,
                                          extras=extras)
     failed, timed_out = term_fns.termination_flags(ending, config.termination_terms)
@@ -180,10 +163,14 @@ def post_physics_math(
         finished=finished, target_yaw=target_yaw, next_target_yaw=next_target_yaw, reward=reward,
         reward_terms=terms, failed=failed, timed_out=timed_out, proprio=obs_fns.concat_proprio(components),
         heading=obs_fns.heading(state.yaw, target_yaw, next_target_yaw),
-        scandots=obs_fns.scandots_from_heights(state.base_pos, scan_heights),
+        scandots=obs_fns.scandots_from_heights(state.base_pos, ep.scan_heights),
         priv_robot=obs_fns.priv_robot(state),
-        episode_distance=(state.base_pos[:, :2] - spawn[:, :2]).norm(dim=-1, keepdim=True),
+        episode_distance=(state.base_pos[:, :2] - ep.spawn[:, :2]).norm(dim=-1, keepdim=True),
     )
+
+
+#: The fields of an :class:`EpisodeState` as a NamedTuple, what the compiled math is handed.
+_EpisodeFields = NamedTuple("_EpisodeFields", [(f.name, torch.Tensor) for f in dataclasses.fields(EpisodeState)])
 
 
 def _contiguous(value):
@@ -217,7 +204,7 @@ class StepMath:
             on-disk cache makes later processes faster); each further call with the same
             shapes, dtypes and devices reuses it.
         dtype, device: of the state the math will see (the reward coefficients are built there).
-        **constants: the remaining :class:`StepMathConfig` fields.
+        **constants: the remaining :class:`StepMathConfig` fields (``goal_rule``, ...).
 
     Examples:
         >>> import torch
@@ -249,21 +236,29 @@ class StepMath:
         else:
             self._fn = post_physics_math
 
-    def __call__(self, state: RobotState, goals: GoalTracker, **inputs: torch.Tensor) -> StepMathOutput:
-        """Run the step math for all envs and advance ``goals`` in place.
+    def __call__(self, state: RobotState, episode: EpisodeState, *, action: torch.Tensor,
+                 default_joint_pos: torch.Tensor, feet_on_edge: torch.Tensor,
+                 extras: Mapping[str, torch.Tensor] | None = None) -> StepMathOutput:
+        """Run the step math for all envs and carry ``episode`` forward to the next step.
+
+        The episode state comes back in place: its goal index and reach timer advanced,
+        this step's action, joint velocities, torques and raw contact as the next step's
+        ``last_*``.
 
         Args:
             state: the state read after the step.
-            goals: the env's tracker; its goal index and reach timer are updated from the output.
-            **inputs: the other keyword arguments of :func:`post_physics_math` except
-                ``goals``, ``goal_index``, ``reach_timer`` and ``reward_coefficients``
-                (``extras``: a dict of the terms' declared inputs).
+            episode: the env's :class:`~parkour_torchrl.envs.episode.EpisodeState`.
+            action, default_joint_pos, feet_on_edge, extras: as for :func:`post_physics_math`.
         """
+        view, inputs = episode, dict(action=action, default_joint_pos=default_joint_pos, feet_on_edge=feet_on_edge,
+                                     extras=extras)
         if self.compiled:
-            # inductor specialises on strides: the env's first-step buffers are fresh
-            # (contiguous) where later steps pass views of the state, which would compile twice
+            # plain tensors in a NamedTuple, which dynamo traces as it traces any tuple; inductor
+            # specialises on strides: the env's first-step buffers are fresh (contiguous) where
+            # later steps pass views of the state, which would compile twice
+            view = _EpisodeFields(*(_contiguous(getattr(episode, name)) for name in _EpisodeFields._fields))
             inputs = {name: _contiguous(value) for name, value in inputs.items()}
-        out = self._fn(self.config, state, goals=goals.goals, goal_index=goals.goal_index,
-                       reach_timer=goals.reach_timer, reward_coefficients=self.reward_coefficients, **inputs)
-        goals.assign(out.goal_index, out.reach_timer)
+        out = self._fn(self.config, state, view, reward_coefficients=self.reward_coefficients, **inputs)
+        episode.goal_index, episode.reach_timer, episode.last_contact = out.goal_index, out.reach_timer, out.contact
+        episode.last_action, episode.last_joint_vel, episode.last_joint_torque = action, state.joint_vel, state.joint_torque
         return out
