@@ -9,7 +9,8 @@ from parkour_torchrl import layout
 from parkour_torchrl.envs import observations as O
 from parkour_torchrl.envs import rewards as R
 from parkour_torchrl.envs import terminations as T
-from parkour_torchrl.envs.goals import GoalTracker
+from parkour_torchrl.envs.episode import EpisodeState
+from parkour_torchrl.envs.goals import GoalRule, goal_at
 from parkour_torchrl.envs.state import RobotState
 from parkour_torchrl.envs.step_math import StepMath, inductor_available
 from parkour_torchrl.robots import go2
@@ -45,24 +46,31 @@ def _random_step(n: int, seed: int, dtype: torch.dtype = torch.float64):
         spawn=r(n, 3, scale=0.2), episode_step=torch.randint(MAX_STEPS - 3, MAX_STEPS + 3, (n,), generator=g),
         scan_heights=r(n, layout.SCANDOTS_DIM, scale=0.5),
     )
-    tracker = GoalTracker(n, 8, 0.2, 2, dtype=dtype)
-    tracker.reset(torch.arange(n), goals)
-    tracker.goal_index.copy_(goal_index)
-    tracker.reach_timer.copy_(torch.randint(0, 4, (n,), generator=g))
-    return state, tracker, inputs
+    inputs.update(goals=goals, goal_index=goal_index, reach_timer=torch.randint(0, 4, (n,), generator=g))
+    fields = {name: inputs[name] for name in EpisodeState.__dataclass_fields__ if name in inputs}
+    episode = EpisodeState(**fields, stepped=torch.ones(n, dtype=torch.bool), priv_phys=torch.zeros(n, 29),
+                           tile_index=torch.zeros(n, dtype=torch.long), batch_size=[n])
+    return state, episode, inputs
+
+
+def _call(step_math, state, episode, inputs):
+    """``step_math`` on ``episode`` with the step's other inputs out of ``inputs``."""
+    return step_math(state, episode, **{k: inputs[k] for k in ("action", "default_joint_pos", "feet_on_edge")})
 
 
 def _step_math(compile: bool = False, dtype: torch.dtype = torch.float64) -> StepMath:
     return StepMath(R.PAPER_REWARD_TERMS, True, DT, compile=compile, dtype=dtype, max_episode_steps=MAX_STEPS,
-                    reach_radius=0.2, reach_delay_steps=2)
+                    goal_rule=GoalRule(0.2, 2))
 
 
-def _separate_calls(state, tracker, inputs):
+def _separate_calls(state, inputs):
     """The env's step path as separate calls, in its order (ParkourEnv._step and _observe)."""
     contact, filtered = O.foot_contact(state.foot_force, inputs["last_contact"])
-    finished = tracker.update(state.base_pos)
-    goal = tracker.current()
-    yaws = O.goal_yaws(state.base_pos, goal, tracker.next())
+    goals = inputs["goals"]
+    goal_index, reach_timer, finished = GoalRule(0.2, 2).advance(state.base_pos, goals, inputs["goal_index"],
+                                                                 inputs["reach_timer"])
+    goal = goal_at(goals, goal_index)
+    yaws = O.goal_yaws(state.base_pos, goal, goal_at(goals, goal_index + 1))
     ctx = R.RewardContext(
         state=state, action=inputs["action"], last_action=inputs["last_action"],
         last_joint_vel=inputs["last_joint_vel"], last_joint_torque=inputs["last_joint_torque"], dt=DT,
@@ -77,8 +85,8 @@ def _separate_calls(state, tracker, inputs):
     proprio = O.concat_proprio(O.proprio_components(state, inputs["command_vel"], inputs["default_joint_pos"],
                                                     inputs["action"], filtered))
     return dict(
-        contact=contact, contact_filtered=filtered, goal_index=tracker.goal_index.clone(),
-        reach_timer=tracker.reach_timer.clone(), finished=finished, target_yaw=yaws[0], next_target_yaw=yaws[1],
+        contact=contact, contact_filtered=filtered, goal_index=goal_index,
+        reach_timer=reach_timer, finished=finished, target_yaw=yaws[0], next_target_yaw=yaws[1],
         reward=reward, reward_terms=terms, failed=failed, timed_out=timed_out, proprio=proprio,
         heading=O.heading(state.yaw, *yaws), scandots=O.scandots_from_heights(state.base_pos, inputs["scan_heights"]),
         priv_robot=O.priv_robot(state),
@@ -87,19 +95,22 @@ def _separate_calls(state, tracker, inputs):
 
 
 def test_eager_step_math_equals_the_separate_calls_bitwise():
-    state, tracker, inputs = _random_step(64, seed=0)
-    _, expected_tracker, _ = _random_step(64, seed=0)
-    expected = _separate_calls(state, expected_tracker, inputs)
-    out = _step_math()(state, tracker, **inputs)
+    state, episode, inputs = _random_step(64, seed=0)
+    expected = _separate_calls(state, inputs)
+    out = _call(_step_math(), state, episode, inputs)
     assert set(out._fields) == set(expected)
     for name, value in out._asdict().items():
         assert value.dtype == expected[name].dtype, name
         assert torch.equal(value, expected[name]), name
-    assert torch.equal(tracker.goal_index, expected_tracker.goal_index)
-    assert torch.equal(tracker.reach_timer, expected_tracker.reach_timer)
+    # the episode state comes back carried forward: goals advanced, this step's as the last
+    assert torch.equal(episode.goal_index, expected["goal_index"])
+    assert torch.equal(episode.reach_timer, expected["reach_timer"])
+    assert torch.equal(episode.last_contact, expected["contact"])
+    assert episode.last_action is inputs["action"] and episode.last_joint_vel is state.joint_vel
+    assert episode.last_joint_torque is state.joint_torque
     # the inputs cover every branch: failures, time-outs, goal switches, finishes
     assert out.failed.any() and not out.failed.all() and out.timed_out.any() and not out.timed_out.all()
-    assert (out.goal_index != expected_tracker.goal_index.new_tensor(0)).any() and out.finished.any()
+    assert (out.goal_index != inputs["goal_index"]).any() and out.finished.any()
 
 
 def test_padded_command_and_priv_robot_equal_the_column_writes(make_state):
@@ -114,8 +125,8 @@ def test_padded_command_and_priv_robot_equal_the_column_writes(make_state):
 
 
 def test_step_math_follows_the_input_dtype():
-    state, tracker, inputs = _random_step(16, seed=1, dtype=torch.float32)
-    out = _step_math(dtype=torch.float32)(state, tracker, **inputs)
+    state, episode, inputs = _random_step(16, seed=1, dtype=torch.float32)
+    out = _call(_step_math(dtype=torch.float32), state, episode, inputs)
     for name in ("reward", "reward_terms", "proprio", "heading", "scandots", "priv_robot", "episode_distance"):
         assert getattr(out, name).dtype == torch.float32, name
     assert out.contact.dtype == out.failed.dtype == torch.bool and out.goal_index.dtype == torch.long
@@ -135,9 +146,10 @@ def test_compiled_step_math_matches_eager_and_compiles_once(dtype):
     tol = dict(rtol=1e-12, atol=1e-12) if dtype == torch.float64 else dict(rtol=1e-5, atol=1e-5)
     with torch._dynamo.config.patch(error_on_recompile=True):
         for seed in range(3):  # new values, same shapes: no recompile
-            state, tracker, inputs = _random_step(64, seed, dtype)
-            _, eager_tracker, _ = _random_step(64, seed, dtype)
-            out, ref = compiled(state, tracker, **inputs), eager(state, eager_tracker, **inputs)
+            state, episode, inputs = _random_step(64, seed, dtype)
+            _, eager_episode, _ = _random_step(64, seed, dtype)
+            out = _call(compiled, state, episode, inputs)
+            ref = _call(eager, state, eager_episode, inputs)
             for name, value in out._asdict().items():
                 expected = getattr(ref, name)
                 assert value.dtype == expected.dtype and value.shape == expected.shape, name
@@ -145,7 +157,7 @@ def test_compiled_step_math_matches_eager_and_compiles_once(dtype):
                     torch.testing.assert_close(value, expected, **tol, msg=name)
                 else:
                     assert torch.equal(value, expected), name
-            assert torch.equal(tracker.goal_index, eager_tracker.goal_index)
+            assert torch.equal(episode.goal_index, eager_episode.goal_index)
 
 
 @needs_inductor

@@ -7,7 +7,11 @@ import hashlib
 import pytest
 import torch
 
+from parkour_torchrl import layout
 from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.envs.episode import EpisodeState
+from parkour_torchrl.envs.events import EventContext, EventSchedule, EventTerm, push_base, resample_command
+from parkour_torchrl.errors import ConfigError
 
 # sha256 (first 16 hex digits) of every tensor a rollout hands out, recorded at 4138d18,
 # before the episode state was one tensorclass: the refactor changed no bit on CPU
@@ -67,3 +71,80 @@ def test_rollout_is_bit_for_bit_the_recorded_one(scenario):
 if __name__ == "__main__":
     for name in sorted(SCENARIOS):
         print(name, rollout_fingerprint(SCENARIOS[name]))
+
+
+def _small_env(**settings):
+    return ParkourEnv(**{"num_envs": 3, "terrain": {"num_rows": 2, "num_cols": 6}, "num_threads": 1, "seed": 0,
+                         **settings})
+
+
+def test_one_episode_state_flows_through_the_step_and_comes_back():
+    env = _small_env()
+    episode = env.episode
+    assert isinstance(episode, EpisodeState) and episode.batch_size == torch.Size([3])
+    action = torch.full((3, 12), 9.0)  # clipped to ACTION_CLIP
+    td = env.step(env.reset().set("action", action))
+    assert env.episode is episode  # the same state, carried forward in place
+    assert torch.equal(episode.last_action, torch.full((3, 12), 4.8))  # one buffer: the applied delayed action too
+    scale = layout.PROPRIO_SCALES["last_action"]
+    assert torch.equal(td["next", "proprio", "last_action"], (episode.last_action * scale).float())
+    assert episode.episode_step.tolist() == [1, 1, 1] and bool(episode.stepped.all())
+    assert torch.equal(episode.last_joint_vel, env._reader.read(env.sim).joint_vel)
+    env.reset(td["next"].set("_reset", torch.tensor([[False], [True], [False]])))
+    assert episode.episode_step.tolist() == [1, 0, 1]  # a new episode starts from zero there
+    assert episode.last_action[1].abs().sum() == 0 and episode.last_action[0].abs().sum() > 0
+
+
+def test_the_events_come_from_the_config_with_their_intervals():
+    env = _small_env(command_resample_s=0.1, randomization={"push_interval_s": 0.3, "push_vel_xy": 0.7})
+    command, push = env.events.terms["command"], env.events.terms["push"]
+    assert (command.func, command.per_env, command.when, command.interval_steps(env.dt)) == (
+        resample_command, True, "post_physics", 5)
+    assert (push.func, push.per_env, push.when, push.interval_steps(env.dt), push.params) == (
+        push_base, False, "post_step", 15, {"vel_xy": 0.7})
+    assert sorted(_small_env(command_resample_s=None, randomization={"push_interval_s": None}).events.terms) == []
+
+
+def test_an_event_term_runs_on_its_clock():
+    calls = []
+
+    def record(ctx, tag):
+        calls.append((tag, None if ctx.due is None else ctx.due.tolist()))
+
+    schedule = EventSchedule({"every_env": EventTerm(record, 0.04, per_env=True, params={"tag": "env"}),
+                              "global": EventTerm(record, 0.06, when="post_physics", params={"tag": "all"})}, 0.02)
+    episode = EpisodeState.zeros(2, num_goals=8)
+    ctx = EventContext(sim=None, indices=None, episode=episode, generator=torch.Generator())
+    for step in range(1, 5):
+        episode.episode_step += torch.tensor([1, 2])
+        schedule.run("post_physics", ctx, step)
+        schedule.run("post_step", ctx, step)
+    assert calls == [("env", [False, True]), ("env", [True, True]), ("all", None), ("env", [False, True]),
+                     ("env", [True, True])]
+
+
+def test_a_custom_event_term_acts_in_the_env():
+    env = _small_env(command_resample_s=None)
+
+    def fix_command(ctx, value):
+        ctx.episode.command_vel = torch.where(ctx.due, torch.full_like(ctx.episode.command_vel, value),
+                                              ctx.episode.command_vel)
+
+    env.events = EventSchedule({"fixed": EventTerm(fix_command, 0.04, per_env=True, when="post_physics",
+                                                   params={"value": 0.9})}, env.dt)
+    td = env.reset()
+    before = env.command_vel
+    for step in range(2):
+        td = env.step(td.set("action", torch.zeros(3, 12)))["next"]
+        expected = before if step == 0 else torch.full((3,), 0.9, dtype=before.dtype)
+        assert torch.equal(env.command_vel, expected)
+
+
+@pytest.mark.parametrize("settings, match", [
+    ({"interval_s": 0.0}, "EventTerm.interval_s must be"),
+    ({"interval_s": 1.0, "when": "later"}, "EventTerm.when must be one of"),
+    ({"interval_s": 1.0, "per_env": 1}, "EventTerm.per_env must be a bool"),
+])
+def test_a_bad_event_term_is_rejected_in_one_line(settings, match):
+    with pytest.raises(ConfigError, match=match):
+        EventTerm(push_base, **settings)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from parkour_torchrl.envs import terminations as T
-from parkour_torchrl.envs.goals import GoalTracker
+from parkour_torchrl.envs.goals import GoalRule, goal_at
 from parkour_torchrl.errors import ConfigError
 
 
@@ -12,27 +12,51 @@ def _goals(n):
     return torch.stack([torch.tensor([[float(i), 0.0, 0.0] for i in range(8)])] * n)
 
 
+def _advance(rule, pos, goals, steps):
+    """``steps`` applications of ``rule`` from the first goal: the index, timer and finished flags of each."""
+    index = torch.zeros(goals.shape[0], dtype=torch.long)
+    timer = torch.zeros_like(index)
+    finished = []
+    for _ in range(steps):
+        index, timer, done = rule.advance(pos, goals, index, timer)
+        finished.append(done.tolist())
+    return index, timer, finished
+
+
 def test_goals_advance_only_after_delay_when_base_is_on_them():
-    tracker = GoalTracker(2, reach_radius=0.2, reach_delay_steps=5)
-    tracker.reset(torch.arange(2), _goals(2))
+    rule = GoalRule(reach_radius=0.2, reach_delay_steps=5)
     pos = torch.tensor([[0.1, 0.0, 0.3], [0.5, 0.0, 0.3]], dtype=torch.float64)  # env 1 is 0.5 m away
-    for _ in range(5):
-        tracker.update(pos)
-    assert tracker.goal_index.tolist() == [0, 0]
-    tracker.update(pos)
-    assert tracker.goal_index.tolist() == [1, 0]
-    assert tracker.current()[0, 0].item() == 1.0 and tracker.next()[0, 0].item() == 2.0
+    assert _advance(rule, pos, _goals(2), 5)[0].tolist() == [0, 0]
+    index, timer, _ = _advance(rule, pos, _goals(2), 6)
+    assert index.tolist() == [1, 0] and timer.tolist() == [0, 0]
+    assert goal_at(_goals(2), index)[0, 0].item() == 1.0 and goal_at(_goals(2), index + 1)[0, 0].item() == 2.0
 
 
 def test_passing_last_goal_is_reported_once():
-    tracker = GoalTracker(1, reach_radius=0.2, reach_delay_steps=0)
-    tracker.reset(torch.arange(1), _goals(1))
-    finished = []
+    rule = GoalRule(reach_radius=0.2, reach_delay_steps=0)
+    goals = _goals(1)
+    index, timer, finished = torch.zeros(1, dtype=torch.long), torch.zeros(1, dtype=torch.long), []
     for g in range(8):
-        finished.append(bool(tracker.update(torch.tensor([[float(g), 0.0, 0.3]], dtype=torch.float64))[0]))
+        index, timer, done = rule.advance(torch.tensor([[float(g), 0.0, 0.3]], dtype=torch.float64), goals, index,
+                                          timer)
+        finished.append(bool(done[0]))
     assert finished == [False] * 7 + [True]
-    assert tracker.finished().tolist() == [True]
-    assert tracker.current()[0, 0].item() == 7.0  # stays on the last goal
+    assert index.tolist() == [8]
+    assert goal_at(goals, index)[0, 0].item() == 7.0  # stays on the last goal
+
+
+def test_goal_rule_rejects_a_bad_radius():
+    with pytest.raises(ValueError, match="goal_reach_radius"):
+        GoalRule(reach_radius=0.0)
+
+
+def test_the_env_reach_radius_lives_in_one_goal_rule():
+    from parkour_torchrl.envs import ParkourEnv
+
+    env = ParkourEnv(2, terrain={"num_rows": 2, "num_cols": 6}, goal_reach_radius=0.7, goal_reach_delay_s=0.06,
+                     num_threads=1, seed=0)
+    assert env.goal_rule == GoalRule(0.7, 3)
+    assert env._step_math.config.goal_rule is env.goal_rule
 
 
 def _ending(state, ground, episode_step=None, goals_passed=None):

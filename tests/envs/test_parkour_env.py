@@ -86,7 +86,7 @@ def test_standing_still_under_zero_actions_stays_alive_5s_on_flat_ground():
     for _ in range(int(5.0 / env.dt)):
         out = env.step(td)["next"]
         assert not out["done"].any()
-    z = env.sim.qpos[:, 2] - env._spawn[:, 2]
+    z = env.sim.qpos[:, 2] - env.episode.spawn[:, 2]
     assert ((z > 0.2) & (z < 0.36)).all()
     assert (out["episode_distance"] < 0.1).all()
     assert out["proprio", "foot_contact"].eq(0.5).all()
@@ -127,7 +127,7 @@ def test_curriculum_promotes_walkers_and_demotes_stayers():
     assert after[0] == before[0] + 1
     assert after[1] == max(before[1] - 1, 0)
     # the env was moved onto its new tile
-    assert torch.allclose(env._spawn[0, :2].float(), env.terrain.origins[after[0], env.terrain_cols[0], :2])
+    assert torch.allclose(env.episode.spawn[0, :2].float(), env.terrain.origins[after[0], env.terrain_cols[0], :2])
     state = env.curriculum_state_dict()
     other = _env(2, terrain={"num_rows": 4, "num_cols": 6}, randomization=NO_PUSH)
     other.load_curriculum_state_dict(state)
@@ -327,7 +327,7 @@ def test_subtree_masses_follow_the_randomised_base_mass_after_partial_resets():
     env.reset()
     env.reset(TensorDict({"_reset": torch.tensor([[True], [False], [True], [False]])}, batch_size=env.batch_size))
     subtree = subtree_masses(env.sim, env.indices.base_body)
-    added = env._priv_phys[:, 3].double().numpy()
+    added = env.episode.priv_phys[:, 3].double().numpy()
     np.testing.assert_allclose(subtree, go2.BASE_MASS + added + (subtree[0] - go2.BASE_MASS - added[0]), rtol=1e-6)
     fixed = _env(2, randomization={"added_mass": (1.0, 1.0), "com_offset": (0.0, 0.0)})
     fixed.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=fixed.batch_size))
@@ -422,7 +422,7 @@ def test_reset_joint_noise_is_eps_range_clipped_to_the_joint_limits():
     obs = env.reset()
     q = env.sim.qpos[:, env.indices.joint_qpos]
     offset = q - env._default_q
-    low, high = env._joint_range[:, 0], env._joint_range[:, 1]
+    low, high = env._spawner.joint_range[:, 0], env._spawner.joint_range[:, 1]
     assert (offset >= -1e-12).all() and (offset <= 0.9 + 1e-12).all()  # EP _reset_dofs: default + u[0, 0.9]
     assert ((q >= low - 1e-12) & (q <= high + 1e-12)).all()
     calf = [2, 5, 8, 11]
@@ -452,7 +452,7 @@ def test_scandots_follow_the_base_height_between_refreshes():
     for _ in range(2):  # steps 1 and 2: no refresh (the robot is still falling onto its feet)
         out = env.step(td)["next"]
     base_z = env.sim.qpos[:, 2:3]
-    heights = env._scan_heights
+    heights = env.episode.scan_heights
     expected = (base_z - 0.3 - heights).clamp(-1, 1).float()
     torch.testing.assert_close(out["scandots"], expected)
     assert not torch.allclose(out["scandots"], env.reset()["scandots"])  # the base moved since the refresh
@@ -482,7 +482,7 @@ def test_random_initial_episode_lengths_spread_the_first_time_outs():
               reset_joint_noise=None)
     env = _env(32, random_initial_episode_length=True, **kw)
     env.reset()
-    assert env._episode_step.unique().numel() > 5 and env._episode_step.max() < env.max_episode_steps
+    assert env.episode.episode_step.unique().numel() > 5 and env.episode.episode_step.max() < env.max_episode_steps
     first_done = torch.full((32,), -1)
     td = _zero_action(env)
     for t in range(env.max_episode_steps):
@@ -490,10 +490,10 @@ def test_random_initial_episode_lengths_spread_the_first_time_outs():
         first_done[(first_done < 0) & done] = t
     assert first_done.unique().numel() > 5  # not in lockstep
     env.reset()
-    assert (env._episode_step == 0).all()  # only the first episode starts part-way
+    assert (env.episode.episode_step == 0).all()  # only the first episode starts part-way
     lockstep = _env(8, **kw)
     lockstep.reset()
-    assert (lockstep._episode_step == 0).all()
+    assert (lockstep.episode.episode_step == 0).all()
 
 
 def test_action_delay_can_be_switched_between_steps():
