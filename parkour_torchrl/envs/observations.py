@@ -14,6 +14,7 @@ from typing import Callable
 import torch
 
 from parkour_torchrl import layout
+from parkour_torchrl.envs.goals import goal_at
 from parkour_torchrl.envs.state import RobotState
 from parkour_torchrl.robots import go2
 from parkour_torchrl.sim.ops import squared_norm, wrap_to_pi
@@ -195,3 +196,35 @@ def priv_phys(com_offset: torch.Tensor, added_mass: torch.Tensor, friction: torc
     parts = {"com_offset": com_offset, "added_mass": added_mass[:, None], "friction": friction[:, None],
              "kp_strength": kp_strength, "kd_strength": kd_strength}
     return torch.cat([parts[name] for name, _ in layout.PRIV_PHYS_LAYOUT], dim=-1)
+
+
+def placed_observation(state: RobotState, episode, sel: slice | torch.Tensor, default_joint_pos: torch.Tensor,
+                       offsets: torch.Tensor, height_at: Callable[[torch.Tensor], torch.Tensor],
+                       contact: torch.Tensor | None = None) -> tuple[dict[str, torch.Tensor | float], torch.Tensor]:
+    """The observation parts of robots just placed, and the ground under their scandots.
+
+    The reset path (its batch varies); a step's parts come from its step math. The
+    heading and the scandot heights are fresh, the reward terms zero.
+
+    Args:
+        state: the state of the envs ``sel`` selects.
+        episode: the env's :class:`~parkour_torchrl.envs.episode.EpisodeState` (all envs).
+        sel: the envs (``slice(None)``: all).
+        default_joint_pos, offsets, height_at: as for :func:`proprio_components` and :func:`scan_heights`.
+        contact: (k, 4) bool filtered contact (None: from the state and the last contact).
+
+    Returns:
+        ``(parts, heights)``: keyword arguments of ``PackedLayout.pack`` and (k, 132).
+    """
+    if contact is None:
+        contact = foot_contact(state.foot_force, episode.last_contact[sel])[1]
+    components = proprio_components(state, episode.command_vel[sel], default_joint_pos, episode.last_action[sel],
+                                    contact)
+    yaws = goal_yaws(state.base_pos, goal_at(episode.goals, episode.goal_index)[sel],
+                     goal_at(episode.goals, episode.goal_index + 1)[sel])
+    heights = scan_heights(state.base_pos, state.yaw, offsets, height_at)
+    parts = dict(proprio=concat_proprio(components), heading=heading(state.yaw, *yaws),
+                 scandots=scandots_from_heights(state.base_pos, heights), priv_phys=episode.priv_phys[sel],
+                 priv_robot=priv_robot(state), reward_terms=0.0,
+                 episode_distance=(state.base_pos[:, :2] - episode.spawn[sel, :2]).norm(dim=-1, keepdim=True))
+    return parts, heights

@@ -190,7 +190,8 @@ class TileResetCache:
 
     Valid only where every reset on a tile starts from the same state (no spawn jitter,
     no forward at reset): the row then differs between resets only in what the caller
-    patches in afterwards (the command, the reset joint noise, e_phys).
+    patches in afterwards (the command, the reset joint noise, e_phys). The reset joint
+    noise changes only the joint_pos columns: the feet are in the air, without contacts.
 
     Args:
         num_tiles: tiles of the grid (row * num_cols + col indexes them).

@@ -5,9 +5,8 @@ tile's pool of boxes, rewritten when the curriculum moves it), all stepped toget
 a :class:`~parkour_torchrl.sim.backends.base.SimBackend` (``mujoco.batch``: C threads,
 GIL released). The env composes separate parts, each in its own module:
 
-* robot model: :mod:`parkour_torchrl.robots.go2_model` (PD law as MuJoCo actuators);
-* terrain and curriculum: :mod:`parkour_torchrl.terrain`;
-* model, terrain and simulator: :mod:`.build`; specs: :mod:`.specs`; resets: :mod:`.spawn`;
+* robot: :mod:`parkour_torchrl.robots.go2_model`; terrain, curriculum: :mod:`parkour_torchrl.terrain`;
+* model and simulator: :mod:`.build`; specs: :mod:`.specs`; resets: :mod:`.spawn`;
 * per-env episode state: :mod:`.episode`; the step's math: :mod:`.step_math`;
 * robot state: :mod:`.state`; observations: :mod:`.observations`; rewards: :mod:`.rewards`;
   terminations: :mod:`.terminations`; goals: :mod:`.goals`; events (command
@@ -38,12 +37,12 @@ from parkour_torchrl.envs.build import PER_ENV_FIELDS, compose_model, fresh_seed
 from parkour_torchrl.envs.config import ParkourEnvConfig
 from parkour_torchrl.envs.episode import EpisodeState
 from parkour_torchrl.envs.events import EventContext, EventSchedule, default_event_terms
-from parkour_torchrl.envs.goals import GoalRule, goal_at
+from parkour_torchrl.envs.goals import GoalRule
 from parkour_torchrl.envs.packed_obs import PackedLayout, TileResetCache, merge_partial_reset
 from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
 from parkour_torchrl.envs.rewards import RewardTerm
 from parkour_torchrl.envs.spawn import Spawner, TileSlots
-from parkour_torchrl.envs.specs import DONE_KEYS, env_specs
+from parkour_torchrl.envs.specs import DONE_KEYS, checked_action, env_specs
 from parkour_torchrl.envs.state import StateReader
 from parkour_torchrl.envs.step_math import StepMath
 from parkour_torchrl.envs.terminations import TerminationTerm
@@ -199,12 +198,8 @@ class ParkourEnv(EnvBase):
         self._place(torch.arange(num_envs), update_levels=False)
         self._forward_on_reset = self._spawner.touches_ground()
         self._obs_buf = self._observe(None)
-        # Without spawn jitter and without a forward, every reset on a tile starts from
-        # the same state, so its observation row differs between resets only in the
-        # sampled command and e_phys: the row is computed once per tile and patched
-        # (measured at 256 envs, ~6 resets a step: 1.06 -> 0.20 ms a step).
-        # The reset joint noise is patched in like the command (only the joint_pos columns
-        # depend on it, the contacts being off in the air).
+        # a reset's row computed once per tile and patched (measured at 256 envs, ~6 resets
+        # a step: 1.06 -> 0.20 ms a step); the joint_pos columns are patched like the command
         self._tile_reset_cache: TileResetCache | None = None
         if self._spawner.deterministic and not self._forward_on_reset:
             self._tile_reset_cache = TileResetCache(self.terrain.num_rows * self.terrain.num_cols, self._obs_width,
@@ -486,28 +481,17 @@ class ParkourEnv(EnvBase):
         return out
 
     def _observe(self, env_ids: torch.Tensor | None, *, state=None, contact=None) -> torch.Tensor:
-        """Packed observation rows of ``env_ids`` (None: all) of robots just placed, from the current state.
+        """Packed observation rows of ``env_ids`` (None: all) of robots just placed (:func:`~.observations.placed_observation`).
 
-        The reset path (its batch varies); a step's rows come from :class:`StepMath`.
-        The heading and the scandot heights are refreshed, the reward terms are zero.
         ``state`` and ``contact`` are what the caller already read; None reads them.
         """
         if state is None:
             state = self._reader.read(self.sim, env_ids)
         sel = slice(None) if env_ids is None else env_ids
-        ep = self.episode
-        if contact is None:
-            contact = obs_fns.foot_contact(state.foot_force, ep.last_contact[sel])[1]
-        components = obs_fns.proprio_components(state, ep.command_vel[sel], self._default_q, ep.last_action[sel], contact)
-        goal_yaws = obs_fns.goal_yaws(state.base_pos, goal_at(ep.goals, ep.goal_index)[sel],
-                                      goal_at(ep.goals, ep.goal_index + 1)[sel])
-        heights = obs_fns.scan_heights(state.base_pos, state.yaw, self._scan_offsets, self.terrain.height_at)
-        ep.scan_heights[sel] = heights
-        return self._pack_observation(
-            proprio=obs_fns.concat_proprio(components), heading=obs_fns.heading(state.yaw, *goal_yaws),
-            scandots=obs_fns.scandots_from_heights(state.base_pos, heights), priv_phys=ep.priv_phys[sel],
-            priv_robot=obs_fns.priv_robot(state), reward_terms=0.0,
-            episode_distance=(state.base_pos[:, :2] - ep.spawn[sel, :2]).norm(dim=-1, keepdim=True))
+        parts, heights = obs_fns.placed_observation(state, self.episode, sel, self._default_q, self._scan_offsets,
+                                                    self.terrain.height_at, contact)
+        self.episode.scan_heights[sel] = heights
+        return self._pack_observation(**parts)
 
     def _pack_observation(self, **parts: torch.Tensor | float) -> torch.Tensor:
         """One (n, D) float32 buffer of observation rows (:meth:`PackedLayout.pack`)."""
@@ -517,28 +501,8 @@ class ParkourEnv(EnvBase):
         return td if self.device == self._sim_device else td.to(self.device, non_blocking=True)
 
     # ------------------------------------------------------------------ step
-    def _check_action(self, action: torch.Tensor | None) -> torch.Tensor:
-        spec = self.action_spec
-        if action is None:
-            raise ConfigError(
-                f"ParkourEnv.step needs an 'action' entry (shape {tuple(spec.shape)}, dtype {spec.dtype}); "
-                "the tensordict has none"
-            )
-        if action.shape != spec.shape or action.dtype != spec.dtype:
-            raise ConfigError(
-                f"action must match the action spec: shape {tuple(spec.shape)}, dtype {spec.dtype}; "
-                f"got shape {tuple(action.shape)}, dtype {action.dtype}"
-            )
-        return action.to(self._sim_device)
-
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self._check_action(tensordict.get("action"))
-        bad_action = ~torch.isfinite(action).all(dim=-1)
-        if self._sim_device.type != "cpu" or bad_action.any():  # no host sync per step on a GPU
-            # A non-finite action never reaches MuJoCo (it would zero the controls of
-            # that simulation mid-step): the env terminates as if it diverged.
-            action = torch.where(bad_action[:, None], torch.zeros_like(action), action)
-        action = action.clamp(-go2.ACTION_CLIP, go2.ACTION_CLIP)
+        action, bad_action = checked_action(self.action_spec, tensordict.get("action"), self._sim_device)
         episode = self.episode
         applied = episode.last_action if self.action_delay else action
         target = self._default_q + go2.ACTION_SCALE * applied.to(self._dtype)

@@ -1,4 +1,4 @@
-"""The TorchRL specs of a :class:`~parkour_torchrl.envs.parkour_env.ParkourEnv`: its observations, action, reward and dones."""
+"""The TorchRL specs of a :class:`~parkour_torchrl.envs.parkour_env.ParkourEnv` (observations, action, reward, dones) and the check of a step's action."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import torch
 from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 
 from parkour_torchrl import layout
+from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
 
 #: The done entries of every step, in the order the env writes them.
@@ -59,3 +60,32 @@ def env_specs(batch_size: torch.Size, device: torch.device | None, reward_names:
         "done_spec": Composite({k: Bounded(0, 1, shape=(*n, 1), dtype=torch.bool, device=device) for k in DONE_KEYS},
                                shape=n, device=device),
     }
+
+
+def checked_action(spec: TensorSpec, action: torch.Tensor | None,
+                   device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(action, bad)``: a step's action on ``device``, clipped to +-ACTION_CLIP, and (n,) bool, its non-finite rows.
+
+    A non-finite action never reaches MuJoCo (it would zero the controls of that
+    simulation mid-step): its row is zeroed here and the env terminates it as if it diverged.
+
+    Raises:
+        ConfigError: for a missing action, or one of another shape or dtype than ``spec``.
+
+    Examples:
+        >>> spec = env_specs(torch.Size([2]), None, [])["action_spec"]
+        >>> action, bad = checked_action(spec, torch.tensor([[9.0] * 12, [float("nan")] * 12]), torch.device("cpu"))
+        >>> action[:, 0].tolist(), bad.tolist()
+        ([4.800000190734863, 0.0], [False, True])
+    """
+    if action is None:
+        raise ConfigError(f"ParkourEnv.step needs an 'action' entry (shape {tuple(spec.shape)}, dtype {spec.dtype}); "
+                          "the tensordict has none")
+    if action.shape != spec.shape or action.dtype != spec.dtype:
+        raise ConfigError(f"action must match the action spec: shape {tuple(spec.shape)}, dtype {spec.dtype}; "
+                          f"got shape {tuple(action.shape)}, dtype {action.dtype}")
+    action = action.to(device)
+    bad = ~torch.isfinite(action).all(dim=-1)
+    if device.type != "cpu" or bad.any():  # no host sync per step on a GPU
+        action = torch.where(bad[:, None], torch.zeros_like(action), action)
+    return action.clamp(-go2.ACTION_CLIP, go2.ACTION_CLIP), bad
