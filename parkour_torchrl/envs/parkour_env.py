@@ -86,6 +86,10 @@ class ParkourEnv(EnvBase):
         reward_terms: name -> :class:`~parkour_torchrl.envs.rewards.RewardTerm`, in the order
             of ``("reward_terms", name)``; ``reward_scales``: name -> weight.
         termination_terms: name -> :class:`~parkour_torchrl.envs.terminations.TerminationTerm`.
+        events: the :class:`~parkour_torchrl.envs.events.EventSchedule` of its event terms
+            (``"command"``, ``"push"`` from the config; assign another to add your own).
+        episode: the per-env :class:`~parkour_torchrl.envs.episode.EpisodeState`.
+        goal_rule: the :class:`~parkour_torchrl.envs.goals.GoalRule` (reach radius and delay).
         num_diverged: count of diverged or non-finite simulations so far.
         initial_seed: the seed the env was built with (drawn from the OS for ``seed=None``;
             the workers of a ``ParallelEnv`` built without ``set_seed`` differ). An unseeded
