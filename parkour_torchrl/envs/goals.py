@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
-from parkour_torchrl.utils.config import non_negative_int, positive_number, require
+from parkour_torchrl.utils.config import non_negative_int, positive_int, positive_number, require
 
 
 def goal_at(goals: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
@@ -85,3 +85,50 @@ class GoalRule:
                 reach_timer: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """:func:`advance_goals` under this rule: ``(goal_index, reach_timer, finished)``."""
         return advance_goals(base_pos, goals, goal_index, reach_timer, self.reach_radius, self.reach_delay_steps)
+
+
+class GoalTracker:
+    """The goal state of robots stepped without an env's episode state (the sim2sim runner), under one :class:`GoalRule`.
+
+    Args:
+        num_envs: number of robots.
+        num_goals: goals per tile (8).
+        reach_radius, reach_delay_steps: the :class:`GoalRule`.
+
+    Examples:
+        >>> import torch
+        >>> tracker = GoalTracker(1, num_goals=2, reach_radius=0.2, reach_delay_steps=2)
+        >>> tracker.reset(torch.tensor([0]), torch.tensor([[[1.0, 0, 0], [2.0, 0, 0]]]))
+        >>> on_goal = torch.tensor([[1.0, 0.05, 0.3]])
+        >>> [tracker.update(on_goal).tolist() for _ in range(3)], tracker.goal_index.tolist()
+        ([[False], [False], [False]], [1])
+    """
+
+    def __init__(self, num_envs: int, num_goals: int = 8, reach_radius: float = 0.2, reach_delay_steps: int = 5,
+                 *, dtype: torch.dtype = torch.float64, device: torch.device | str | None = None):
+        require("num_goals", num_goals, positive_int)
+        self.rule = GoalRule(reach_radius, reach_delay_steps)
+        self.num_goals = num_goals
+        self.goals = torch.zeros(num_envs, num_goals, 3, dtype=dtype, device=device)
+        self.goal_index = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self.reach_timer = torch.zeros(num_envs, dtype=torch.long, device=device)
+
+    def reset(self, env_ids: torch.Tensor, goals: torch.Tensor) -> None:
+        """Start ``env_ids`` at their first goal, with their tile's ``goals`` (k, num_goals, 3)."""
+        self.goals[env_ids] = goals.to(self.goals)
+        self.goal_index[env_ids] = 0
+        self.reach_timer[env_ids] = 0
+
+    def current(self) -> torch.Tensor:
+        """(n, 3) the active goal (the last one once all are passed)."""
+        return goal_at(self.goals, self.goal_index)
+
+    def next(self) -> torch.Tensor:
+        """(n, 3) the goal after the active one (the last one at the end)."""
+        return goal_at(self.goals, self.goal_index + 1)
+
+    def update(self, base_pos: torch.Tensor) -> torch.Tensor:
+        """Advance the goals after a policy step; returns (n,) bool, the robots that have just passed their last goal."""
+        self.goal_index, self.reach_timer, finished = self.rule.advance(base_pos, self.goals, self.goal_index,
+                                                                        self.reach_timer)
+        return finished

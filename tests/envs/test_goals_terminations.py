@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from parkour_torchrl.envs import terminations as T
-from parkour_torchrl.envs.goals import GoalRule, goal_at
+from parkour_torchrl.envs.goals import GoalRule, GoalTracker, goal_at
 from parkour_torchrl.errors import ConfigError
 
 
@@ -43,6 +43,16 @@ def test_passing_last_goal_is_reported_once():
     assert finished == [False] * 7 + [True]
     assert index.tolist() == [8]
     assert goal_at(goals, index)[0, 0].item() == 7.0  # stays on the last goal
+
+
+def test_the_tracker_of_the_sim2sim_runner_applies_its_rule():
+    tracker = GoalTracker(2, reach_radius=0.2, reach_delay_steps=5)
+    tracker.reset(torch.arange(2), _goals(2))
+    pos = torch.tensor([[0.1, 0.0, 0.3], [0.5, 0.0, 0.3]], dtype=torch.float64)
+    for _ in range(6):
+        tracker.update(pos)
+    assert tracker.rule == GoalRule(0.2, 5) and tracker.goal_index.tolist() == [1, 0]
+    assert tracker.current()[0, 0].item() == 1.0 and tracker.next()[0, 0].item() == 2.0
 
 
 def test_goal_rule_rejects_a_bad_radius():
