@@ -31,6 +31,7 @@ rewards:                 # paper Table III, where small.yaml departs from it
   ang_vel_xy: -0.05
   dof_acc: -2.5e-7
   action_rate: -0.1
+  feet_edge: -1.0
 termination_penalty: 0.0
 goal_reach_radius: 0.2    # EP next_goal_threshold
 backend: mujoco_warp   # mujoco-warp: on device=cuda the paper's 6144 envs (on the CPU it runs, slowly)

@@ -25,6 +25,9 @@ rewards:               # paper Table III coefficients except these; override per
   ang_vel_xy: -0.0125       # EP -0.05
   dof_acc: -6.25e-8         # EP -2.5e-7
   action_rate: -0.025       # EP -0.1
+  # off, as it was in every run of rounds 1-7 until the env gated it by difficulty:
+  # EP's gate (terrain_levels > 3) never fired on 4 rows; on every row it did not help (round 7)
+  feet_edge: null           # EP -1.0 on rows of difficulty >= 4/9 (env.feet_edge_min_difficulty)
 termination_penalty: -3.0  # EP 0: with the reward clipped at 0 a fall cost nothing; over 4 seeds with the 0.4 m goal radius -3 fell in 17% of the episodes against -2's 26% (docs/cpu_training.md, rounds 3-6; -5 stood still)
 randomization:
   com_offset: [-0.05, 0.05]   # narrower than the paper's +-0.2 m for the short run
