@@ -41,6 +41,7 @@ import torch
 
 from parkour_torchrl import layout
 from parkour_torchrl.robots import go2
+from parkour_torchrl.sensors.ray_scene import FrustumBoxScene, unsupported_reason
 from parkour_torchrl.sim.backends.base import SimBackend
 from parkour_torchrl.sim.ops import quat_to_matrix
 from parkour_torchrl.transforms.depth import MAX_DEPTH_M
@@ -221,11 +222,18 @@ class DepthCamera:
             ``None``: a fresh one seeded from torch's global generator).
         max_rays_per_cast: rays per ray cast (:data:`MAX_RAYS_PER_CAST`): a capture casts
             blocks of whole image rows, each block for every env at once.
+        cull: cast each env's rays against only the geoms its frustum holds
+            (:class:`~parkour_torchrl.sensors.ray_scene.FrustumBoxScene`: the planes and
+            the boxes in view, the same image to rounding) where the backend and the
+            scene allow it (``mujoco_batch``, boxes and planes on static bodies);
+            ``False``, or another scene: against the whole model.
 
     Attributes:
         position: (n, 3) mount positions in the body frame (m).
         angles: (n, 3) mount roll, pitch (positive down) and yaw (rad).
         horizontal_fov: (n,) horizontal fields of view (rad).
+        ray_scene: the culled scene the captures cast into, or ``None`` (the whole model);
+            built at the first capture.
 
     Examples:
         >>> from parkour_torchrl.sim.backends import make_backend
@@ -241,7 +249,13 @@ class DepthCamera:
     """
 
     def __init__(self, sim: SimBackend, config: DepthCameraConfig | None = None, *,
-                 generator: torch.Generator | None = None, max_rays_per_cast: int = MAX_RAYS_PER_CAST):
+                 generator: torch.Generator | None = None, max_rays_per_cast: int = MAX_RAYS_PER_CAST,
+                 cull: bool = True):
+        if not isinstance(cull, bool):
+            raise ValueError(f"cull must be a bool, got {cull!r}")
+        self.cull = cull
+        self.ray_scene: FrustumBoxScene | None = None
+        self._scene_checked = False
         if isinstance(max_rays_per_cast, bool) or not isinstance(max_rays_per_cast, int) or max_rays_per_cast < 1:
             raise ValueError(f"max_rays_per_cast must be an integer >= 1, got {max_rays_per_cast!r}")
         self.max_rays_per_cast = max_rays_per_cast
@@ -339,6 +353,14 @@ class DepthCamera:
             self._scale[ids] = torch.tan(self.horizontal_fov[ids] / 2) / (self.config.width / 2)
 
     # ------------------------------------------------------------------ rays
+    def pose(self, env_ids: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(origins (k, 3), camera (k, 3, 3))``: the cameras' centres and camera-to-world rotations (columns forward, left, up)."""
+        sel = slice(None) if env_ids is None else env_ids.to(self.position.device)
+        base = self.sim.qpos[sel, self._qpos_adr : self._qpos_adr + 7]
+        quat = base[:, 3:]
+        rotation = quat_to_matrix(quat / quat.norm(dim=-1, keepdim=True))  # body -> world
+        return base[:, :3] + (rotation @ self.position[sel, :, None])[..., 0], rotation @ self._mount[sel]
+
     def world_rays(self, env_ids: torch.Tensor | None = None,
                    rows: slice | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The cameras' pixel rays in the world at the current state.
@@ -356,11 +378,7 @@ class DepthCamera:
         """
         sel = slice(None) if env_ids is None else env_ids.to(self.position.device)
         row_offsets = self._row_offsets if rows is None else self._row_offsets[rows]
-        base = self.sim.qpos[sel, self._qpos_adr : self._qpos_adr + 7]
-        quat = base[:, 3:]
-        rotation = quat_to_matrix(quat / quat.norm(dim=-1, keepdim=True))  # body -> world
-        origins = base[:, :3] + (rotation @ self.position[sel, :, None])[..., 0]
-        camera = rotation @ self._mount[sel]  # camera -> world; columns: forward, left, up
+        origins, camera = self.pose(env_ids)
         scale = self._scale[sel, None, None]
         # (forward + column offset * left) per column plus (row offset * up) per row: one
         # (k, H, W, 3) broadcast add; a batched 3 x 3 matmul of every pixel's camera-frame
@@ -389,19 +407,35 @@ class DepthCamera:
         """
         k = self.num_envs if env_ids is None else int(env_ids.numel())
         height, width = self.config.height, self.config.width
+        cast = self._cast_function(env_ids)
         block = self.rows_per_cast(k)
         if block >= height:
-            origins, directions = self.world_rays(env_ids)
             # the rays' axis component is 1: the cast's parameter is the z-depth itself
-            depth = self.sim.cast_rays(origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
-            return self.assemble(depth)
+            return self.assemble(cast(*self.world_rays(env_ids)))
         depth = torch.empty(k, height * width, dtype=torch.float32, device=self.position.device)
         for start in range(0, height, block):
             rows = slice(start, min(start + block, height))
-            origins, directions = self.world_rays(env_ids, rows)
-            depth[:, rows.start * width : rows.stop * width] = self.sim.cast_rays(
-                origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
+            depth[:, rows.start * width : rows.stop * width] = cast(*self.world_rays(env_ids, rows))
         return self.assemble(depth)
+
+    def _cast_function(self, env_ids: torch.Tensor | None):
+        """How this capture casts: into the culled scene, updated to the cameras' frusta now, or the whole model."""
+        if self.cull and not self._scene_checked:
+            self._scene_checked = True
+            if unsupported_reason(self.sim, self.body_id) is None:
+                self.ray_scene = FrustumBoxScene(self.sim, self.body_id)
+        if self.ray_scene is None:
+            return lambda origins, directions: self.sim.cast_rays(
+                origins, directions, exclude_tree=self.body_id, env_ids=env_ids)
+        sel = slice(None) if env_ids is None else env_ids.to(self.position.device)
+        origins, camera = self.pose(env_ids)
+        # the outer pixel edges: half a pixel beyond the outermost rays, so that rounding
+        # in the culling never drops a box a ray meets
+        half_width = self._scale[sel] * (self.config.width / 2)
+        half_height = self._scale[sel] * (self.config.height / 2)
+        self.ray_scene.update(self.ray_scene.visible(origins, camera, half_width, half_height, self.config.far,
+                                                     env_ids), env_ids)
+        return lambda origins, directions: self.ray_scene.cast(origins, directions, env_ids)
 
     def assemble(self, depth: torch.Tensor) -> torch.Tensor:
         """(k, 1, H, W) float32 image from per-pixel z-depths (k, R), -1 where nothing was hit."""
