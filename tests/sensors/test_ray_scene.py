@@ -88,7 +88,7 @@ def _kinematics(model: mujoco.MjModel) -> mujoco.MjData:
 
 
 def test_the_culled_image_is_the_whole_scenes_on_the_grid_through_steps_and_resets():
-    # every tile type (the pads are tilted boxes), robots walking, falling and reset to new tiles
+    # every tile type (the pads are tilted boxes), random actions, 0.4 s episodes: resets to new tiles
     env = ParkourEnv(6, terrain={"num_rows": 2, "num_cols": 6}, num_threads=1, seed=0, episode_length_s=0.4)
     culled, whole = _pair(sim=env.sim, config=DepthCameraConfig())
     gen = torch.Generator().manual_seed(0)
