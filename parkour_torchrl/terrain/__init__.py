@@ -68,7 +68,8 @@ from parkour_torchrl.terrain.course import BoxCourse, make_box_course
 from parkour_torchrl.terrain.curriculum import Curriculum
 from parkour_torchrl.terrain.generate import make_tile, roughness_field
 from parkour_torchrl.terrain.geometry import NUM_GOALS, NUM_OBSTACLES, Ramp, Range, TileGeometry, lerp
-from parkour_torchrl.terrain.grid import TILE_FIELDS, TerrainGrid
+from parkour_torchrl.terrain.grid import TerrainGrid
+from parkour_torchrl.terrain.pool import TILE_FIELDS
 from parkour_torchrl.terrain.terrain_type import (
     Footprint,
     TerrainType,

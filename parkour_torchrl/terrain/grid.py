@@ -1,17 +1,13 @@
-"""The grid of parkour tiles: MuJoCo geometry per tile, height map, edge mask, goals.
+"""The grid of parkour tiles: height map, edge mask, goals and spawn points, batched look-ups.
 
 All tiles share one world frame: tile ``(r, c)`` covers ``x`` in
 ``[r L, (r + 1) L]`` and ``y`` in ``[c W, (c + 1) W]``, so that spawn points,
-goals and the height map agree. A simulation carries only its own tile and the
-world within ``cfg.ring_width`` of it (its *ring*: the neighbours' boxes and EP's
-flat border), as the same fixed-size pool of ``P`` boxes, each in its own static
-body, which :meth:`TerrainGrid.write_tile_fields` rewrites when the simulation moves
-to another tile. Rough tiles (``cfg.uses_hfield``) are one MuJoCo height field per
-tile instead, switched per simulation by ``geom_dataid``; :meth:`TerrainGrid.height_at`
-interpolates on the triangles MuJoCo collides with.
-
-Why the pool, the ring and one body per box, and what each costs per substep:
-``docs/design.md`` (terrain) and ``docs/performance.md`` (terrain).
+goals and the height map agree. :class:`TerrainGrid` draws the tiles, rasterises
+them into one height map and answers torch look-ups on it (:meth:`TerrainGrid.height_at`,
+:meth:`TerrainGrid.edge_at`, :meth:`TerrainGrid.tile_of`); the MuJoCo side, each
+simulation's tile as a fixed pool of geoms and the writes that move it to another
+tile, is :mod:`parkour_torchrl.terrain.pool`, reached through the grid
+(:meth:`TerrainGrid.add_to_spec`, :meth:`TerrainGrid.write_tile_fields`).
 """
 
 from __future__ import annotations
@@ -26,30 +22,8 @@ import torch.nn.functional as F
 
 from parkour_torchrl.terrain.config import TerrainConfig
 from parkour_torchrl.terrain.generate import make_tile, roughness_field
-from parkour_torchrl.terrain.geometry import NUM_GOALS
+from parkour_torchrl.terrain.pool import BoxPool, HFieldPool, TilePool
 from parkour_torchrl.terrain.tiles import TileLayout
-
-POOL_GEOM_PREFIX = "terrain_"
-POOL_BODY_PREFIX = "terrain_body_"
-FLOOR_GEOM = "terrain_floor"
-HFIELD_PREFIX = "terrain_hfield_"
-# Fields that place a pool geom; written together, they move a simulation to a tile.
-# geom_sameframe matters: the compiler marks an unrotated geom as sharing its body's
-# orientation, and kinematics then ignores geom_quat (a tilted pad moved into such
-# a slot would lie flat).
-# geom_dataid: which height field a height-field geom shows. mujoco.batch shares the
-# height-field data between simulations, but this index (with the bounds above) can be
-# set per simulation, so a model holding every tile's height field moves a simulation to
-# a tile by pointing its one height-field geom at that tile's field. Boxes carry -1.
-TILE_GEOM_FIELDS: tuple[str, ...] = (
-    "geom_pos", "geom_quat", "geom_size", "geom_aabb", "geom_rbound", "geom_sameframe", "geom_dataid",
-)
-_SCALAR_GEOM_FIELDS = ("geom_rbound", "geom_sameframe", "geom_dataid")
-TILE_FIELDS: tuple[str, ...] = TILE_GEOM_FIELDS + ("bvh_aabb",)
-_PARK_DEPTH = 50.0  # parked pool boxes sit this far below the safety floor
-_PARK_HALF = 0.01
-_CATALOGUE_BODIES = 1000
-TERRAIN_RGBA = (0.55, 0.5, 0.45, 1.0)
 
 
 class TerrainGrid:
@@ -75,6 +49,8 @@ class TerrainGrid:
         map_origin: (2,) world xy of the centre of cell ``[0, 0]``.
         pool_size: P, the number of boxes every tile emits: its own, then its
             ring (the world within ``cfg.ring_width`` of it), then parked slots.
+        pool: the MuJoCo side (a :class:`~parkour_torchrl.terrain.pool.BoxPool`, or
+            with ``cfg.uses_hfield`` a :class:`~parkour_torchrl.terrain.pool.HFieldPool`).
 
     Examples:
         >>> import torch
@@ -184,122 +160,9 @@ class TerrainGrid:
         self.origins = torch.cat([spawn_xy, self.height_at(spawn_xy)[..., None]], -1)
         self.is_flat = torch.tensor([[tile.is_flat for tile in row] for row in self.layouts])
 
-        if self.uses_hfield:
-            self._build_hfields()
-        else:
-            self._build_pool(offsets)
-        self._tile_fields: dict[str, np.ndarray] | None = None
-        self._write_cache: dict = {}  # see _tile_writes
-
-    def _build_hfields(self) -> None:
-        """Each tile's height field: the height map over the tile and its ring.
-
-        The vertices are the map's cell centres from ``ring`` cells before the tile
-        to ``ring`` cells past it on every side, ``ring = ceil(ring_width / hs)``; off
-        the grid they are EP's flat border at 0 m, as :meth:`height_at` reads. MuJoCo
-        scales a height field's data to [0, 1] and puts it between the geom's
-        ``z`` and ``z + size[2]``, so each field gets its window's lowest height as
-        the geom's ``z`` and its range as ``size[2]``; ``size[3]``, the solid base
-        below the lowest vertex, is ``ground_thickness``.
-        """
-        cfg, hs = self.cfg, self.horizontal_scale
-        self.pool_size = 1
-        ring = int(np.ceil(cfg.ring_width / hs - 1e-9))
-        nx, ny = int(round(cfg.tile_length / hs)), int(round(cfg.tile_width / hs))
-        self._hfield_ring = ring
-        self._hfield_shape = (nx + 2 * ring, ny + 2 * ring)  # vertices along x, y
-        if min(self._hfield_shape) < 2:
-            raise ValueError("a height-field tile needs at least 2 x 2 cells with its ring;"
-                             f" got {self._hfield_shape} (tile_length, tile_width, ring_width)")
-        self._padded = np.pad(self.height_map.numpy().astype(np.float64), ring)
-        rows, cols = self.num_rows, self.num_cols
-        low = np.empty((rows, cols))
-        span = np.empty((rows, cols))
-        for r in range(rows):
-            for c in range(cols):
-                window = self._hfield_window(r, c)
-                low[r, c], span[r, c] = window.min(), window.max() - window.min()
-        self._hfield_low, self._hfield_span = low, span
-        pos = np.zeros((rows, cols, 3))
-        pos[..., 0] = (np.arange(rows)[:, None] + 0.5) * cfg.tile_length
-        pos[..., 1] = (np.arange(cols)[None, :] + 0.5) * cfg.tile_width
-        pos[..., 2] = low
-        self._hfield_pos = pos
-        sx, sy = self._hfield_shape
-        self._hfield_size = np.stack(np.broadcast_arrays(
-            (sx - 1) * hs / 2, (sy - 1) * hs / 2, np.maximum(span, 1e-4), cfg.ground_thickness), -1)
-
-    def _hfield_window(self, row: int, col: int) -> np.ndarray:
-        """(vertices along x, along y) heights of tile ``(row, col)``'s height field."""
-        sx, sy = self._hfield_shape
-        nx, ny = sx - 2 * self._hfield_ring, sy - 2 * self._hfield_ring
-        return self._padded[row * nx:row * nx + sx, col * ny:col * ny + sy]
-
-    def _hfield_userdata(self, row: int, col: int) -> np.ndarray:
-        """Tile ``(row, col)``'s field as MuJoCo stores it: rows along y, scaled to [0, 1]."""
-        window = self._hfield_window(row, col)
-        span = self._hfield_span[row, col]
-        scaled = (window - self._hfield_low[row, col]) / span if span > 0 else np.zeros_like(window)
-        return np.ascontiguousarray(scaled.T, dtype=np.float32).ravel()
-
-    def _build_pool(self, offsets: np.ndarray) -> None:
-        """Each tile's pool: its own boxes, then its ring, then parked slots.
-
-        The ring (``cfg.ring_width``) is every other tile's box that comes within
-        ``ring_width`` of the tile, taken whole, and past the grid's sides slabs of
-        EP's flat border (``height_at`` reads 0 m there too): so the world a
-        simulation holds is the height map's world within that distance. Whole
-        boxes rather than boxes clipped to the ring: what costs is the number of
-        boxes (each its own body), not their size, and a whole box is true further
-        out as well.
-        """
-        cfg, rows, cols = self.cfg, self.num_rows, self.num_cols
-        L, W, ring = cfg.tile_length, cfg.tile_width, cfg.ring_width
-        centers, halves, quats, lows, highs, owner = [], [], [], [], [], []
-        for r in range(rows):
-            for c in range(cols):
-                tile = self.layouts[r][c]
-                shift = np.array([*offsets[r, c], 0.0])
-                lo, hi = tile.box_bounds()
-                centers.append(tile.centers + shift)
-                halves.append(tile.half_sizes)
-                quats.append(tile.quats())
-                lows.append(lo + shift[:2])
-                highs.append(hi + shift[:2])
-                owner.append(np.full(tile.num_boxes, r * cols + c))
-        centers, halves, quats = np.concatenate(centers), np.concatenate(halves), np.concatenate(quats)
-        lows, highs, owner = np.concatenate(lows), np.concatenate(highs), np.concatenate(owner)
-        grid_hi = np.array([rows * L, cols * W])
-        flat = np.array([1.0, 0.0, 0.0, 0.0])
-        slots: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
-        for r in range(rows):
-            for c in range(cols):
-                own = owner == r * cols + c
-                boxes = [(centers[k], halves[k], quats[k]) for k in np.flatnonzero(own)]
-                if ring > 0:
-                    near_lo = offsets[r, c] - ring
-                    near_hi = offsets[r, c] + np.array([L, W]) + ring
-                    near = ~own & (lows < near_hi - 1e-9).all(-1) & (highs > near_lo + 1e-9).all(-1)
-                    boxes += [(centers[k], halves[k], quats[k]) for k in np.flatnonzero(near)]
-                    for lo, hi in _border_pieces(near_lo, near_hi, grid_hi):
-                        top, bottom = 0.0, -cfg.ground_thickness
-                        boxes.append((np.array([*(lo + hi) / 2, (top + bottom) / 2]),
-                                      np.array([*(hi - lo) / 2, (top - bottom) / 2]), flat))
-                slots.append(boxes)
-        self.pool_size = P = max(len(boxes) for boxes in slots)
-        pos = np.zeros((rows, cols, P, 3))
-        size = np.full((rows, cols, P, 3), _PARK_HALF)
-        quat = np.zeros((rows, cols, P, 4))
-        quat[..., 0] = 1.0
-        # parked boxes: far below the safety floor, under their own tile
-        pos[..., 0] = offsets[..., 0, None] + L / 2
-        pos[..., 1] = offsets[..., 1, None] + W / 2
-        pos[..., 2] = cfg.safety_floor_z - _PARK_DEPTH
-        for t, boxes in enumerate(slots):
-            r, c = divmod(t, cols)
-            for i, (center, half, q) in enumerate(boxes):
-                pos[r, c, i], size[r, c, i], quat[r, c, i] = center, half, q
-        self._pool_pos, self._pool_size, self._pool_quat = pos, size, quat
+        # the MuJoCo side: each simulation's tile as a fixed pool of geoms
+        self.pool: TilePool = (HFieldPool(cfg, self.height_map, rows, cols) if self.uses_hfield
+                               else BoxPool(cfg, self.layouts, offsets))
 
     # look-ups -----------------------------------------------------------------
     @property
@@ -416,23 +279,17 @@ class TerrainGrid:
     def to(self, device: torch.device | str) -> "TerrainGrid":
         """A copy whose tensors live on ``device`` (geometry arrays are shared)."""
         out = copy.copy(self)
-        out._write_cache = {}
+        out.pool = self.pool.without_cache()
         for name in ("height_map", "edge_mask", "map_origin", "difficulty", "goals", "origins", "is_flat",
                      "roughness_heights"):
             setattr(out, name, getattr(self, name).to(device))
         return out
 
-    # MuJoCo geometry ----------------------------------------------------------
-    def _tile_index(self, rows, cols) -> tuple[np.ndarray, np.ndarray]:
-        rows = np.asarray(rows.cpu() if isinstance(rows, torch.Tensor) else rows).astype(np.int64).reshape(-1)
-        cols = np.asarray(cols.cpu() if isinstance(cols, torch.Tensor) else cols).astype(np.int64).reshape(-1)
-        if rows.shape != cols.shape:
-            raise ValueError(f"rows {rows.shape} and cols {cols.shape} must have the same length")
-        if rows.size and (rows.min() < 0 or rows.max() >= self.num_rows):
-            raise ValueError(f"rows must be in [0, {self.num_rows}), got {rows.min()}..{rows.max()}")
-        if cols.size and (cols.min() < 0 or cols.max() >= self.num_cols):
-            raise ValueError(f"cols must be in [0, {self.num_cols}), got {cols.min()}..{cols.max()}")
-        return rows, cols
+    # MuJoCo geometry: the pool (parkour_torchrl.terrain.pool) -----------------
+    @property
+    def pool_size(self) -> int:
+        """P, the number of geoms every tile emits (boxes: its own, its ring, parked slots; height field: 1)."""
+        return self.pool.pool_size
 
     def tile_geoms(self, rows, cols) -> dict[str, np.ndarray]:
         """The pool boxes of tiles ``(rows[i], cols[i])``, world frame.
@@ -449,11 +306,7 @@ class TerrainGrid:
             >>> grid.tile_geoms([0, 1], [2, 2])["pos"].shape == (2, grid.pool_size, 3)
             True
         """
-        r, c = self._tile_index(rows, cols)
-        if self.uses_hfield:  # the one height-field geom of each tile
-            fields = self.tile_model_fields(r, c)
-            return {"pos": fields["geom_pos"], "size": fields["geom_size"], "quat": fields["geom_quat"]}
-        return {"pos": self._pool_pos[r, c], "size": self._pool_size[r, c], "quat": self._pool_quat[r, c]}
+        return self.pool.tile_geoms(rows, cols)
 
     def add_to_spec(self, spec: mujoco.MjSpec, row: int = 0, col: int = 0) -> list[str]:
         """Add tile ``(row, col)``'s P pool boxes and a safety floor to ``spec``'s world.
@@ -480,115 +333,7 @@ class TerrainGrid:
             >>> spec.compile().ngeom == grid.pool_size + 1
             True
         """
-        if spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE:
-            raise ValueError(
-                "spec.compiler.inertiafromgeom is TRUE: it would move the pool bodies' inertial"
-                " frames with their boxes and make per-simulation tile moves invalid"
-            )
-        if self.uses_hfield:
-            return self._add_hfields_to_spec(spec, row, col)
-        geoms = self.tile_geoms([row], [col])
-        names = []
-        for i in range(self.pool_size):
-            body = spec.worldbody.add_body(
-                name=f"{POOL_BODY_PREFIX}{i}", pos=[0, 0, 0], quat=[1, 0, 0, 0],
-                explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0],
-                inertia=[1.0, 1.0, 1.0],
-            )
-            name = f"{POOL_GEOM_PREFIX}{i}"
-            body.add_geom(
-                name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=geoms["size"][0, i],
-                pos=geoms["pos"][0, i], quat=geoms["quat"][0, i], rgba=TERRAIN_RGBA,
-            )
-            names.append(name)
-        spec.worldbody.add_geom(
-            name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
-            pos=[0, 0, self.cfg.safety_floor_z], rgba=(0.3, 0.3, 0.35, 1.0),
-        )
-        return names
-
-    def _hfield_name(self, row: int, col: int) -> str:
-        return f"{HFIELD_PREFIX}{row}_{col}"
-
-    def _add_hfields_to_spec(self, spec: mujoco.MjSpec, row: int, col: int) -> list[str]:
-        sx, sy = self._hfield_shape
-        for r in range(self.num_rows):
-            for c in range(self.num_cols):
-                field = spec.add_hfield(name=self._hfield_name(r, c), nrow=sy, ncol=sx,
-                                        size=self._hfield_size[r, c].tolist())
-                field.userdata = self._hfield_userdata(r, c)
-        body = spec.worldbody.add_body(
-            name=f"{POOL_BODY_PREFIX}0", pos=[0, 0, 0], quat=[1, 0, 0, 0],
-            explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0], inertia=[1.0, 1.0, 1.0],
-        )
-        body.add_geom(name=f"{POOL_GEOM_PREFIX}0", type=mujoco.mjtGeom.mjGEOM_HFIELD,
-                      hfieldname=self._hfield_name(row, col), pos=self._hfield_pos[row, col], rgba=TERRAIN_RGBA)
-        spec.worldbody.add_geom(
-            name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
-            pos=[0, 0, self.cfg.safety_floor_z], rgba=(0.3, 0.3, 0.35, 1.0),
-        )
-        return [f"{POOL_GEOM_PREFIX}0"]
-
-    def _add_catalogue_geoms(self, spec: mujoco.MjSpec, row: int, col: int) -> None:
-        """Tile ``(row, col)``'s pool, for the catalogue model (:meth:`_all_tile_fields`)."""
-        if self.uses_hfield:
-            # the geom's bounds follow the field's size, not its data: a 2 x 2 stand-in
-            # with the same size and range (flat or not) compiles to the same fields
-            name = self._hfield_name(row, col)
-            field = spec.add_hfield(name=name, nrow=2, ncol=2, size=self._hfield_size[row, col].tolist())
-            field.userdata = [0.0, 0.0, 0.0, 1.0 if self._hfield_span[row, col] > 0 else 0.0]
-            body = spec.worldbody.add_body(explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0],
-                                           inertia=[1.0, 1.0, 1.0])
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name, pos=self._hfield_pos[row, col])
-            return
-        for i in range(self.pool_size):
-            body = spec.worldbody.add_body(
-                explicitinertial=True, mass=1.0, ipos=[0, 0, 0], iquat=[1, 0, 0, 0],
-                inertia=[1.0, 1.0, 1.0],
-            )
-            body.add_geom(
-                type=mujoco.mjtGeom.mjGEOM_BOX, size=self._pool_size[row, col, i],
-                pos=self._pool_pos[row, col, i], quat=self._pool_quat[row, col, i],
-            )
-
-    def _all_tile_fields(self) -> dict[str, np.ndarray]:
-        """The model fields of every tile's pool, from compiled catalogue models.
-
-        Copying what MuJoCo's compiler computes (rather than recomputing AABBs by
-        hand) keeps the fields consistent with any compiler detail. The tiles
-        are compiled in chunks of about ``_CATALOGUE_BODIES`` bodies: adding a
-        body to an MjSpec costs time linear in its siblings, so one spec of a
-        whole rough grid (tens of thousands of bodies) would take minutes.
-        """
-        if self._tile_fields is not None:
-            return self._tile_fields
-        rows, cols, P = self.num_rows, self.num_cols, self.pool_size
-        tiles = [(r, c) for r in range(rows) for c in range(cols)]
-        per_chunk = max(1, _CATALOGUE_BODIES // P)
-        fields: dict[str, np.ndarray] = {}
-        for start in range(0, len(tiles), per_chunk):
-            chunk = tiles[start:start + per_chunk]
-            spec = mujoco.MjSpec()
-            for r, c in chunk:
-                self._add_catalogue_geoms(spec, r, c)
-            model = spec.compile()
-            bodies = np.arange(1, model.nbody)
-            if not (model.body_bvhnum[bodies] == 1).all():
-                raise RuntimeError("a pool body has more than one bounding volume; expected one geom per body")
-            values = {name: np.array(getattr(model, name)).reshape(len(chunk), P, -1) for name in TILE_GEOM_FIELDS}
-            values["bvh_aabb"] = np.array(model.bvh_aabb[model.body_bvhadr[bodies]]).reshape(len(chunk), P, 6)
-            if self.uses_hfield:  # the field's id in the env's model: tiles in row-major order
-                values["geom_dataid"] = np.array([[r * cols + c] for r, c in chunk], np.int32)[..., None]
-            for name, value in values.items():
-                if name not in fields:
-                    fields[name] = np.zeros((rows, cols, P, value.shape[-1]), value.dtype)
-                rr, cc = zip(*chunk)
-                fields[name][list(rr), list(cc)] = value
-        for name in _SCALAR_GEOM_FIELDS:
-            fields[name] = fields[name][..., 0]
-        fields["geom_dataid"] = fields["geom_dataid"].astype(np.int32)
-        self._tile_fields = fields
-        return fields
+        return self.pool.add_to_spec(spec, row, col)
 
     def tile_model_fields(self, rows, cols) -> dict[str, np.ndarray]:
         """Per-tile values of the model fields that place the pool boxes.
@@ -605,8 +350,7 @@ class TerrainGrid:
             >>> grid.tile_model_fields([1], [0])["bvh_aabb"].shape == (1, grid.pool_size, 6)
             True
         """
-        r, c = self._tile_index(rows, cols)
-        return {name: values[r, c] for name, values in self._all_tile_fields().items()}
+        return self.pool.tile_model_fields(rows, cols)
 
     def pool_ids(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
         """Geom ids and ``bvh_aabb`` rows of the pool in a model built by :meth:`add_to_spec`.
@@ -615,45 +359,7 @@ class TerrainGrid:
             ValueError: if the model lacks the pool or its bodies were changed so
                 that a copied bounding volume would be invalid.
         """
-        geom_ids, bvh_rows = [], []
-        for i in range(self.pool_size):
-            try:
-                geom = model.geom(f"{POOL_GEOM_PREFIX}{i}")
-                body = model.body(f"{POOL_BODY_PREFIX}{i}")
-            except KeyError as err:
-                raise ValueError(
-                    f"model has no pool geom/body {i}: build it with TerrainGrid.add_to_spec"
-                    f" (pool_size {self.pool_size})"
-                ) from err
-            b = body.id
-            static_at_origin = (
-                model.geom_bodyid[geom.id] == b and model.body_parentid[b] == 0
-                and model.body_jntnum[b] == 0 and model.body_bvhnum[b] == 1
-                and np.allclose(model.body_pos[b], 0) and np.allclose(model.body_ipos[b], 0)
-                and np.allclose(model.body_quat[b], [1, 0, 0, 0])
-                and np.allclose(model.body_iquat[b], [1, 0, 0, 0])
-            )
-            if not static_at_origin:
-                raise ValueError(
-                    f"pool body {POOL_BODY_PREFIX}{i} must be a jointless child of the world at the"
-                    " origin with one geom and an inertial frame at the origin"
-                )
-            geom_ids.append(geom.id)
-            bvh_rows.append(model.body_bvhadr[b])
-        if self.uses_hfield:
-            # the tile fields carry each tile's field id as add_to_spec numbers them
-            last = (self.num_rows - 1, self.num_cols - 1)
-            try:
-                ids_in_order = (model.hfield(self._hfield_name(0, 0)).id == 0
-                                and model.hfield(self._hfield_name(*last)).id == self.num_rows * self.num_cols - 1)
-            except KeyError:
-                ids_in_order = False
-            if not ids_in_order or model.geom_type[geom_ids[0]] != mujoco.mjtGeom.mjGEOM_HFIELD:
-                raise ValueError(
-                    "model lacks this grid's height fields as its first ones, or its pool geom is not"
-                    " a height field: build it with TerrainGrid.add_to_spec and add no height field before"
-                )
-        return np.asarray(geom_ids, np.int64), np.asarray(bvh_rows, np.int64)
+        return self.pool.pool_ids(model)
 
     def write_tile_fields(self, sim, sim_ids, rows, cols) -> None:
         """Move simulations ``sim_ids`` of a :class:`~parkour_torchrl.sim.backends.SimBackend` to tiles ``(rows, cols)``.
@@ -672,6 +378,7 @@ class TerrainGrid:
         Examples:
             >>> import mujoco
             >>> from parkour_torchrl.sim.backends import make_backend
+            >>> from parkour_torchrl.terrain import TILE_FIELDS
             >>> grid = TerrainGrid(TerrainConfig(num_rows=2, num_cols=6))
             >>> spec = mujoco.MjSpec()
             >>> _ = grid.add_to_spec(spec)
@@ -681,61 +388,11 @@ class TerrainGrid:
             >>> bool((moved == grid.tile_geoms([1], [0])["pos"][0, 0]).all())
             True
         """
-        r, c = self._tile_index(rows, cols)
-        device = sim.device
-        sim_ids = torch.as_tensor(sim_ids, dtype=torch.long).reshape(-1).to(device)
-        if sim_ids.numel() != len(r):
-            raise ValueError(f"sim_ids ({sim_ids.numel()}) and rows/cols ({len(r)}) differ in length")
-        if sim_ids.numel() == 0:
-            return
-        slots, values = self._tile_writes(sim)
-        tiles = torch.as_tensor(r * self.num_cols + c, device=device)
-        for name, (target, slot) in slots.items():
-            target[sim_ids[:, None], slot[None, :]] = values[name][tiles]
-
-    def _tile_writes(self, sim) -> tuple[dict, dict]:
-        """Per backend: ``{field: (its per-sim tensor, pool slots)}`` and ``{field: (tiles, P, ...)}`` values."""
-        cached = self._write_cache.get(id(sim))
-        if cached is not None and cached[0] is sim:
-            return cached[1], cached[2]
-        geom_ids, bvh_rows = self.pool_ids(sim.model)
-        device = sim.device
-        fields = self._all_tile_fields()
-        slots, values = {}, {}
-        for name in TILE_FIELDS:
-            if not sim.has_model_field(name):
-                continue
-            target = sim.model_field(name)
-            ids = bvh_rows if name == "bvh_aabb" else geom_ids
-            slots[name] = (target, torch.as_tensor(ids, device=device))
-            tiles = fields[name].reshape(self.num_rows * self.num_cols, len(ids), *target.shape[2:])
-            values[name] = torch.as_tensor(tiles, device=device).to(target.dtype)
-        # keyed by id and holding the backend: a new backend never reuses a dead one's entry
-        self._write_cache = {id(sim): (sim, slots, values)}
-        return slots, values
+        self.pool.write_tile_fields(sim, sim_ids, rows, cols)
 
     def __repr__(self) -> str:
         return (f"TerrainGrid(rows={self.num_rows}, cols={self.num_cols}, types={self.col_types},"
                 f" pool_size={self.pool_size}, device={self.device})")
-
-
-def _border_pieces(lo: np.ndarray, hi: np.ndarray, grid_hi: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The parts of the rectangle ``[lo, hi]`` (xy) outside the grid ``[0, grid_hi]``, as rectangles.
-
-    Up to four, not overlapping: the strips before and past the grid along x at
-    full height, then along y between them.
-    """
-    pieces = []
-    if lo[0] < 0:
-        pieces.append((np.array([lo[0], lo[1]]), np.array([0.0, hi[1]])))
-    if hi[0] > grid_hi[0]:
-        pieces.append((np.array([grid_hi[0], lo[1]]), np.array([hi[0], hi[1]])))
-    x0, x1 = max(lo[0], 0.0), min(hi[0], grid_hi[0])
-    if lo[1] < 0 and x1 > x0:
-        pieces.append((np.array([x0, lo[1]]), np.array([x1, 0.0])))
-    if hi[1] > grid_hi[1] and x1 > x0:
-        pieces.append((np.array([x0, grid_hi[1]]), np.array([x1, hi[1]])))
-    return pieces
 
 
 def _edge_mask(height_map: torch.Tensor, threshold: float, dilation: int) -> torch.Tensor:
@@ -752,5 +409,4 @@ def _edge_mask(height_map: torch.Tensor, threshold: float, dilation: int) -> tor
     return mask
 
 
-__all__ = ["TerrainGrid", "TILE_FIELDS", "POOL_GEOM_PREFIX", "POOL_BODY_PREFIX", "FLOOR_GEOM", "HFIELD_PREFIX",
-           "NUM_GOALS"]
+__all__ = ["TerrainGrid"]

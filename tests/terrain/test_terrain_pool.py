@@ -205,9 +205,9 @@ def test_small_grid_pool_is_per_grid():
 
 
 def test_tile_fields_from_chunked_catalogues(monkeypatch):
-    import parkour_torchrl.terrain.grid as grid_module
+    import parkour_torchrl.terrain.pool as pool_module
 
-    monkeypatch.setattr(grid_module, "_CATALOGUE_BODIES", 20)  # two tiles per catalogue model
+    monkeypatch.setattr(pool_module, "_CATALOGUE_BODIES", 20)  # two tiles per catalogue model
     grid = TerrainGrid(TerrainConfig(num_rows=3, num_cols=6), seed=3)
     for row, col in [(0, 0), (1, 3), (2, 4), (2, 5)]:
         model = compile_tile(grid, row, col)
