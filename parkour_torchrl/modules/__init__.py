@@ -44,7 +44,8 @@ from parkour_torchrl.modules.encoders import (
     VelocityEstimator,
     make_critic_net,
 )
-from parkour_torchrl.modules.moe import SparseMoE, SparseMoEModule
+from parkour_torchrl.modules.moe import SparseMoE
+from parkour_torchrl.modules.moe_module import SparseMoEModule
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.modules.student import StudentModel
 

@@ -37,7 +37,8 @@ from parkour_torchrl._attributes import set_attribute
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.layout import ACTION_DIM, ACTOR_INPUT_DIM
 from parkour_torchrl.modules.input_grad import limit_input_gradient
-from parkour_torchrl.modules.moe import SparseMoE, SparseMoEModule
+from parkour_torchrl.modules.moe import SparseMoE
+from parkour_torchrl.modules.moe_module import SparseMoEModule
 
 __all__ = [
     "ACTOR_NAMES",

@@ -9,23 +9,21 @@ on CPU float32 it runs the same per-group matmuls (timed equal to the loop here)
 ``torch.compile`` path accepts bf16 only, and it needs 16-byte aligned strides. The
 dispatch here is "sort tokens by expert, then one dense matmul per expert", which runs
 for any shape, dtype and device.
+
+This module is the layer and its gating; the dispatch (and its CPU threads) is
+:mod:`parkour_torchrl.modules.moe_dispatch`, the TensorDict module
+:mod:`parkour_torchrl.modules.moe_module`.
 """
 
 from __future__ import annotations
 
-import os
-import threading
-from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Sequence
-
 import torch
 import torch.nn.functional as F
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
-from tensordict.utils import NestedKey
 from torch import nn
 
-__all__ = ["SparseMoE", "SparseMoEModule", "cv_squared", "dense_moe_reference"]
+from parkour_torchrl.modules.moe_dispatch import ExpertWorkspace, experts_dispatch, experts_single
+
+__all__ = ["SparseMoE", "cv_squared", "dense_moe_reference"]
 
 
 _NOISE_ACTIVATIONS = ("softplus", "softmax")
@@ -56,80 +54,6 @@ def cv_squared(x: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
         return x.new_zeros(())
     x = x.float()
     return x.var(correction=0) / (x.mean() ** 2 + eps)
-
-
-# ------------------------------------------------------------- CPU expert threads
-# Why hand-written threads: every torch.mm is an OpenMP parallel region of its own,
-# and each region pays a wake-up of the sleeping OpenMP workers and a barrier (costly
-# with OMP_WAIT_POLICY=PASSIVE and on a CPU shared with other processes). Measured on
-# the 2-core machine: 16 expert matmuls of ~1500 x 256 x 256 took 27.8 ms in a loop
-# against 21.5 ms for one matmul of all their rows. Giving each of T threads a
-# contiguous share of the experts (balanced by rows), each gathering its experts'
-# input rows and running their matmuls single-threaded, makes one hand-off per call
-# instead of one region per kernel, and each expert's gathered block is still in the
-# core's cache when its matmul reads it (MoE actor at batch 6000: 0.81-0.97 of the
-# time of the per-expert loop, paired, under PASSIVE, default and ACTIVE wait policies).
-_MIN_THREADED_PAIRS = 4096  # not tuned: smaller calls keep the plain loop
-_expert_pool: ThreadPoolExecutor | None = None
-_expert_pool_key: tuple[int, int] | None = None  # (pid, workers): a forked child needs its own threads
-_expert_pool_lock = threading.Lock()
-
-
-def _single_thread_worker() -> None:
-    torch.set_num_threads(1)
-
-
-def _expert_workers(count: int) -> ThreadPoolExecutor:
-    global _expert_pool, _expert_pool_key
-    with _expert_pool_lock:
-        key = (os.getpid(), count)
-        if _expert_pool_key != key:
-            # a pool inherited through fork has no threads in the child: never reuse it
-            if _expert_pool is not None and _expert_pool_key[0] == key[0]:
-                _expert_pool.shutdown(wait=True)
-            _expert_pool = ThreadPoolExecutor(count, thread_name_prefix="sparse-moe", initializer=_single_thread_worker)
-            _expert_pool_key = key
-        return _expert_pool
-
-
-def _gather_and_multiply(x: torch.Tensor, token_of_row: torch.Tensor, weight: torch.Tensor,
-                         bounds: Sequence[int], experts: range, rows: torch.Tensor, out: torch.Tensor) -> None:
-    with torch.no_grad():  # grad mode is thread-local: a worker starts with it on
-        for expert in experts:
-            start, stop = bounds[expert], bounds[expert + 1]
-            if stop > start:
-                torch.index_select(x, 0, token_of_row[start:stop], out=rows[start:stop])
-                torch.mm(rows[start:stop], weight[expert], out=out[start:stop])
-
-
-def _experts_on_threads(x: torch.Tensor, token_of_row: torch.Tensor, weight: torch.Tensor,
-                        counts: Sequence[int], rows: torch.Tensor, out: torch.Tensor, threads: int) -> None:
-    """``out[block e] = x[token_of_row[block e]] @ weight[e]`` for every expert, on ``threads`` threads."""
-    bounds = [0]
-    for count in counts:
-        bounds.append(bounds[-1] + count)
-    groups, first = [], 0
-    for t in range(1, threads + 1):  # contiguous shares of the experts, cut nearest to equal rows
-        target = bounds[-1] * t / threads
-        last = first
-        while last < len(counts) and (t == threads or abs(bounds[last + 1] - target) <= abs(bounds[last] - target)):
-            last += 1
-        groups.append(range(first, last))
-        first = last
-    workers = _expert_workers(threads - 1)
-    futures: list[Future] = [
-        workers.submit(_gather_and_multiply, x, token_of_row, weight, bounds, group, rows, out)
-        for group in groups[1:] if len(group)
-    ]
-    torch.set_num_threads(1)
-    try:
-        _gather_and_multiply(x, token_of_row, weight, bounds, groups[0], rows, out)
-    finally:
-        torch.set_num_threads(threads)
-        for future in futures:  # every worker is done with the buffers before they are read or reused
-            future.exception()
-    for future in futures:
-        future.result()
 
 
 class SparseMoE(nn.Module):
@@ -168,7 +92,8 @@ class SparseMoE(nn.Module):
 
     Experts are initialised like ``nn.Linear`` (uniform in +-1/sqrt(in_features)).
 
-    Dispatch: the (token, selected expert) pairs are grouped by expert (a counting
+    Dispatch (:mod:`~parkour_torchrl.modules.moe_dispatch`): the (token, selected expert)
+    pairs are grouped by expert (a counting
     sort, stable: tokens keep their order within a group), their input rows gathered
     once, each expert runs one matmul on its contiguous block, and the gate-weighted
     sum per token, biases included, is one ``embedding_bag`` over the expert outputs.
@@ -193,7 +118,7 @@ class SparseMoE(nn.Module):
     is also kept in ``self.last_noise`` (``None`` when no noise was applied) for
     inspection; do not rely on it across calls.
 
-    In a TensorDict pipeline use :class:`SparseMoEModule` (configurable keys; the aux loss
+    In a TensorDict pipeline use :class:`~parkour_torchrl.modules.SparseMoEModule` (configurable keys; the aux loss
     broadcast to the batch shape, where TorchRL's losses and modules expect entries).
 
     Compilation and batching transforms (torch 2.13, CPU; ``tests/modules/test_moe_module.py``):
@@ -290,7 +215,7 @@ class SparseMoE(nn.Module):
         self.weight = nn.Parameter(torch.empty(num_experts, in_features, out_features))
         self.bias = nn.Parameter(torch.empty(num_experts, out_features))
         self.last_noise: torch.Tensor | None = None
-        self._workspaces: dict[str, torch.Tensor] = {}
+        self._workspace = ExpertWorkspace()  # CPU inference buffers (moe_dispatch)
         self.reset_expert_parameters()
 
     def reset_expert_parameters(self) -> None:
@@ -401,115 +326,9 @@ class SparseMoE(nn.Module):
         return torch.where(is_in, prob_if_in, prob_if_out).sum(0)
 
     # ---------------------------------------------------------------- dispatch
-    def _workspace(self, name: str, rows: int, cols: int, like: torch.Tensor) -> torch.Tensor:
-        # Why: on CPU a fresh (tokens * top_k, features) temporary is a fresh mmap'd
-        # block (glibc returns large blocks to the OS on free), and first-touch page
-        # faults cost more than the gather itself (profiled: 2x on the layer at batch
-        # 6000). CUDA's caching allocator already reuses memory, so this is CPU only,
-        # without autograd only. Not thread-safe: one module, one caller at a time.
-        needed = rows * cols
-        buffer = self._workspaces.get(name)
-        if buffer is None or buffer.numel() < needed or buffer.dtype != like.dtype or buffer.device != like.device:
-            with torch.inference_mode(False):  # a normal tensor: usable in and outside inference mode
-                buffer = torch.empty(needed, dtype=like.dtype, device=like.device)
-            self._workspaces[name] = buffer
-        return buffer[:needed].view(rows, cols)
-
     def release_workspace(self) -> None:
         """Free the CPU inference buffers kept between calls (they regrow on demand)."""
-        self._workspaces.clear()
-
-    def _experts_single(
-        self, x: torch.Tensor, top_gates: torch.Tensor, top_experts: torch.Tensor
-    ) -> torch.Tensor:
-        # One token: the k experts' weights are views (no copy), k small matmuls.
-        y = None
-        for slot, expert in enumerate(top_experts[0].tolist()):
-            contrib = torch.addmm(self.bias[expert : expert + 1], x, self.weight[expert])
-            contrib = contrib * top_gates[:, slot : slot + 1]
-            y = contrib if y is None else y + contrib
-        return y
-
-    def _dispatch_plan(self, top_experts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
-        """Where each (token, slot) pair goes when the pairs are grouped by expert.
-
-        Returns ``(position, token_of_row, counts)``: ``position[t, j]`` is the row of
-        pair ``(t, j)`` in the expert-grouped layout, ``token_of_row[r]`` the token
-        whose input fills row ``r``, ``counts[e]`` the block size of expert ``e``.
-        Within a block tokens keep their order, as a stable sort by expert would give
-        (so the sums are deterministic).
-        """
-        # Why not ``sort``: with 16 experts a counting sort (a running count per expert
-        # over a (experts, tokens) mask) is 2x cheaper than the comparison sort of the
-        # flattened pairs on CPU, and yields both index maps without a scatter of the
-        # sort's permutation (measured at batch 6000: 0.7 ms against 1.4 ms).
-        num_tokens, k = top_experts.shape
-        index_dtype = torch.int32 if num_tokens * k < 2**31 else torch.int64
-        selected = top_experts.new_zeros(self.num_experts, num_tokens, dtype=index_dtype)
-        selected.scatter_(0, top_experts.t(), 1)
-        running = selected.cumsum(1, dtype=index_dtype)
-        counts = running[:, -1].clone()  # a copy: running is shifted in place below
-        first_row = counts.cumsum(0, dtype=index_dtype) - counts
-        running += (first_row - 1).unsqueeze(1)
-        token = torch.arange(num_tokens, device=top_experts.device)
-        position = running.view(-1)[top_experts * num_tokens + token.unsqueeze(1)].long()
-        token_of_row = torch.empty(num_tokens * k, dtype=torch.long, device=top_experts.device)
-        token_of_row.scatter_(0, position.view(-1), token.repeat_interleave(k))
-        return position, token_of_row, counts.tolist()
-
-    def _experts_dispatch(
-        self,
-        x: torch.Tensor,
-        top_gates: torch.Tensor,
-        top_experts: torch.Tensor,
-    ) -> torch.Tensor:
-        num_tokens, k = top_experts.shape
-        num_pairs = num_tokens * k
-        position, token_of_row, counts = self._dispatch_plan(top_experts)
-        # Whole-batch kernels rather than per-expert ones: every parallel kernel ends in
-        # a thread barrier, and on a CPU shared with other processes each barrier can
-        # cost a scheduler time slice (measured there: 3x slower with per-expert
-        # gathers, equal on an idle core).
-        # The experts' biases ride along as num_experts extra rows after the expert
-        # outputs, so the combine below adds sum_j G_j b_j in the same pass instead of
-        # a separate (tokens, experts) @ (experts, features) matmul over the output.
-        use_workspace = not torch.is_grad_enabled() and x.device.type == "cpu"
-        if use_workspace:
-            rows = self._workspace("rows", num_pairs, self.in_features, x)
-            expert_out = self._workspace("expert_out", num_pairs + self.num_experts, self.out_features, x)
-            threads = torch.get_num_threads()
-            if threads > 1 and num_pairs >= _MIN_THREADED_PAIRS:
-                _experts_on_threads(x, token_of_row, self.weight, counts, rows, expert_out, threads)
-            else:
-                torch.index_select(x, 0, token_of_row, out=rows)
-                start = 0
-                for expert, count in enumerate(counts):
-                    if count:
-                        stop = start + count
-                        torch.mm(rows[start:stop], self.weight[expert], out=expert_out[start:stop])
-                        start = stop
-            expert_out[num_pairs:].copy_(self.bias)
-        else:
-            rows = x.index_select(0, token_of_row)
-            # split and unbind, not a slice and an index per expert: the backward of
-            # each ``weight[e]`` and ``rows[a:b]`` fills a zero tensor of the whole
-            # parameter (input) and adds it up, 16 of each per call; split and unbind
-            # put the pieces together once. Measured in the teacher's PPO update
-            # (768 tokens, 16 experts of 256 x 256): those fills and adds were 17% of
-            # its time. The gradients are the same numbers.
-            blocks = [
-                block @ weight
-                for block, weight, count in zip(rows.split(counts), self.weight.unbind(0), counts)
-                if count
-            ]
-            blocks.append(self.bias.to(rows.dtype))
-            expert_out = torch.cat(blocks)
-        # Combine: y[t] = sum_j G[t, j] * (expert_out[position of (t, j)] + b[e_tj]),
-        # exactly embedding_bag(sum, per_sample_weights): one pass that fuses the gate
-        # scaling, the gather and the sum, without the atomics of a scatter-add
-        # (measured 2x faster than mul_ + index_add_ on CPU).
-        bags = torch.cat((position, top_experts + num_pairs), dim=1)
-        return F.embedding_bag(bags, expert_out, per_sample_weights=top_gates.repeat(1, 2), mode="sum")
+        self._workspace.clear()
 
     def forward(
         self,
@@ -551,11 +370,11 @@ class SparseMoE(nn.Module):
         top_gates, top_experts, aux_loss, used_noise = self.route(x2, noise2)
         gates = x2.new_zeros(x2.shape[0], self.num_experts).scatter(1, top_experts, top_gates)
         if x2.shape[0] == 1:
-            y = self._experts_single(x2, top_gates, top_experts)
+            y = experts_single(x2, self.weight, self.bias, top_gates, top_experts)
         elif x2.shape[0] == 0:
             y = x2.new_zeros(0, self.out_features)
         else:
-            y = self._experts_dispatch(x2, top_gates, top_experts)
+            y = experts_dispatch(x2, self.weight, self.bias, top_gates, top_experts, self._workspace)
         y = y.reshape(*lead_shape, self.out_features)
         gates = gates.reshape(*lead_shape, self.num_experts)
         self.last_noise = None if used_noise is None else used_noise.reshape(*lead_shape, self.num_experts)
@@ -600,102 +419,3 @@ def dense_moe_reference(
         gates.reshape(*lead_shape, moe.num_experts),
         aux_loss,
     )
-
-
-class SparseMoEModule(TensorDictModuleBase):
-    """A :class:`SparseMoE` layer as a TensorDict module: configurable keys, composable aux losses.
-
-    Reads ``in_keys`` (concatenated along the last dim, in order) and writes four entries:
-
-    - ``out_keys[0]``: the mixture's output ``(*batch, out_features)``;
-    - the gates ``(*batch, num_experts)`` (``out_keys[1]``, default ``(prefix, "gates")``);
-    - the auxiliary (load-balancing) loss of this call (``out_keys[2]``, default
-      ``(prefix, "aux_loss")``): one scalar over the whole batch, broadcast to the
-      input's batch shape so that it fits the tensordict; ``.mean()`` recovers the
-      scalar and its gradient;
-    - the routing noise actually used (``out_keys[3]``, default ``(prefix, "noise")``):
-      N(0, 1) draws in training mode, zeros in eval mode (``.eval()`` is what turns the
-      noise off, not the exploration type: see :class:`SparseMoE`).
-
-    The module declares its loss under the name ``f"{prefix}_aux"`` and its noise as a
-    replay entry (``aux_loss_keys``, ``replay_keys``: the interface of
-    :mod:`parkour_torchrl.modules.auxiliary`), so that several layers in one
-    ``TensorDictSequential`` with different prefixes keep their losses apart
-    (``loss_<prefix>_aux`` in :class:`~parkour_torchrl.objectives.MoEPPOLoss`) or sum
-    them (:func:`~parkour_torchrl.modules.auxiliary.total_aux_loss`). Two layers with
-    the same prefix would overwrite each other's entries: that is refused when the
-    losses read the declarations.
-
-    With ``replay_noise`` set (:func:`~parkour_torchrl.modules.auxiliary.replay_recorded_noise`,
-    as the PPO losses do) the module reads its noise entry back instead of drawing, so a
-    recomputation reproduces the gates of collection exactly.
-
-    Args:
-        moe: the layer (its widths, experts, top k and loss weights).
-        in_keys: entries read and concatenated along the last dim.
-        out_keys: the output key, optionally followed by the gates, aux-loss and noise keys.
-
-    Keyword Args:
-        prefix: the root of the default gate, aux-loss and noise keys and the loss name.
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> from tensordict.nn import TensorDictSequential
-        >>> seq = TensorDictSequential(
-        ...     SparseMoEModule(SparseMoE(16, 16, 8, 2), in_keys=["h"], out_keys=["h1"], prefix="moe1"),
-        ...     SparseMoEModule(SparseMoE(16, 4, 8, 2), in_keys=["h1"], out_keys=["y"], prefix="moe2"),
-        ... )
-        >>> td = seq(TensorDict(h=torch.randn(5, 3, 16), batch_size=[5, 3]))
-        >>> td["y"].shape, td["moe1", "gates"].shape, td["moe2", "aux_loss"].shape
-        (torch.Size([5, 3, 4]), torch.Size([5, 3, 8]), torch.Size([5, 3]))
-        >>> from parkour_torchrl.modules.auxiliary import aux_loss_keys
-        >>> aux_loss_keys(seq)
-        {'moe1_aux': ('moe1', 'aux_loss'), 'moe2_aux': ('moe2', 'aux_loss')}
-    """
-
-    def __init__(
-        self,
-        moe: SparseMoE,
-        in_keys: Sequence[NestedKey],
-        out_keys: Sequence[NestedKey],
-        *,
-        prefix: str = "moe",
-    ) -> None:
-        super().__init__()
-        if not isinstance(moe, SparseMoE):
-            raise TypeError(f"moe must be a SparseMoE, got {type(moe).__name__}")
-        if not isinstance(prefix, str) or not prefix:
-            raise ValueError(f"prefix must be a non-empty string, got {prefix!r}")
-        in_keys, out_keys = list(in_keys), list(out_keys)
-        if not in_keys:
-            raise ValueError("in_keys must name at least one key")
-        if not 1 <= len(out_keys) <= 4:
-            raise ValueError(f"out_keys must be 1 to 4 keys (output, gates, aux loss, noise), got {out_keys}")
-        defaults = [None, (prefix, "gates"), (prefix, "aux_loss"), (prefix, "noise")]
-        out_keys = out_keys + defaults[len(out_keys):]
-        self.moe = moe
-        self.prefix = prefix
-        self.in_keys = in_keys
-        self.out_keys = out_keys
-        self.replay_noise = False
-        self.aux_loss_keys: dict[str, NestedKey] = {f"{prefix}_aux": out_keys[2]}
-        self.replay_keys: list[NestedKey] = [out_keys[3]]
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        pieces = [tensordict.get(key) for key in self.in_keys]
-        x = pieces[0] if len(pieces) == 1 else torch.cat(pieces, dim=-1)
-        out_key, gates_key, aux_key, noise_key = self.out_keys
-        noise = None
-        if self.replay_noise:
-            noise = tensordict.get(noise_key, None)
-            if noise is None:
-                raise ValueError(f"replay_noise is on but the input has no {noise_key!r} entry to replay")
-            if not self.moe.noisy_gating:
-                noise = None
-        y, gates, aux_loss, used_noise = self.moe(x, noise=noise, return_noise=True)
-        tensordict.set(out_key, y)
-        tensordict.set(gates_key, gates)
-        tensordict.set(aux_key, aux_loss.expand(x.shape[:-1]))
-        tensordict.set(noise_key, used_noise)
-        return tensordict

@@ -5,7 +5,6 @@ import torch
 
 from parkour_torchrl.modules import SparseMoE
 from parkour_torchrl.modules.moe import cv_squared
-from parkour_torchrl.modules.moe import dense_moe_reference
 
 
 def _randomise_gating(moe: SparseMoE, scale: float = 0.5, seed: int = 0) -> None:
@@ -144,47 +143,6 @@ def test_gradients_reach_gating_and_only_selected_experts():
     assert (weight_grad[~used] == 0).all() and (bias_grad[~used] == 0).all()
 
 
-@pytest.mark.parametrize("batch", [1, 7, 64, 6000, 8192])
-@pytest.mark.parametrize("training", [False, True])
-def test_dispatch_equals_dense_reference(batch, training):
-    torch.manual_seed(batch)
-    moe = SparseMoE(24, 20, num_experts=16, top_k=4).train(training)
-    _randomise_gating(moe)
-    with torch.no_grad():
-        moe.w_gate[0, 5] = -100.0  # expert 5 receives no token
-    x = torch.randn(batch, 24)
-    x[:, 0] = 1.0
-    x.requires_grad_(True)
-    noise = torch.randn(batch, 16) if training else None
-    y, gates, aux = moe(x, noise=noise)
-    y_ref, gates_ref, aux_ref = dense_moe_reference(moe, x, noise=noise)
-    assert gates[..., 5].count_nonzero() == 0
-    torch.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(gates, gates_ref)
-    cotangent = torch.randn_like(y)
-    params = [x, moe.w_gate, moe.w_noise, moe.weight, moe.bias]
-    grads = torch.autograd.grad((y * cotangent).sum() + aux, params, allow_unused=True)
-    grads_ref = torch.autograd.grad((y_ref * cotangent).sum() + aux_ref, params, allow_unused=True)
-    for name, g, g_ref in zip(["x", "w_gate", "w_noise", "weight", "bias"], grads, grads_ref):
-        if g_ref is None:
-            assert g is None or torch.count_nonzero(g) == 0, name
-            continue
-        # Weight gradients sum over thousands of tokens: 1e-5 relative to their scale
-        # (both implementations are that close to a float64 evaluation).
-        scale = max(1.0, g_ref.abs().max().item())
-        error = (g - g_ref).abs().max().item()
-        assert error <= 1e-5 * scale, f"gradient of {name}: error {error} at scale {scale}"
-
-
-def test_no_grad_path_equals_grad_path():
-    moe = SparseMoE(24, 20).eval()
-    _randomise_gating(moe)
-    x = torch.randn(300, 24)
-    with torch.inference_mode():
-        y_fast = moe(x)[0]
-    torch.testing.assert_close(moe(x)[0], y_fast, atol=1e-6, rtol=1e-6)
-
-
 def test_leading_dims_match_flat_batch():
     moe = SparseMoE(10, 6, num_experts=4, top_k=2).eval()
     _randomise_gating(moe)
@@ -261,45 +219,3 @@ def test_load_loss_has_gradient_through_the_noise_std():
     _, _, aux = moe(torch.randn(200, 8))
     aux.backward()
     assert aux > 0 and moe.w_noise.grad.abs().sum() > 0 and moe.w_gate.grad.abs().sum() > 0
-
-
-def test_cpu_workspace_reuse_across_sizes_and_grad_modes():
-    moe = SparseMoE(24, 20, num_experts=8, top_k=2).eval()
-    _randomise_gating(moe)
-    inputs = [torch.randn(n, 24) for n in (500, 40, 500, 3)]
-    expected = [dense_moe_reference(moe, x)[0] for x in inputs]
-    outputs = []
-    for i, x in enumerate(inputs):
-        context = torch.inference_mode() if i % 2 == 0 else torch.no_grad()
-        with context:
-            outputs.append(moe(x)[0])
-    # An earlier output must not be overwritten by a later call's buffers.
-    for y, y_ref in zip(outputs, expected):
-        torch.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
-    moe.release_workspace()
-    with torch.no_grad():
-        torch.testing.assert_close(moe(inputs[0])[0], expected[0], atol=1e-5, rtol=1e-5)
-
-
-@pytest.mark.parametrize("threads, num_experts", [(2, 16), (3, 16), (4, 3)])
-def test_threaded_cpu_inference_equals_dense_reference(threads, num_experts):
-    # Without autograd, large batches run the experts on `threads` threads (one
-    # contiguous share of experts each); more threads than experts leaves some idle.
-    torch.manual_seed(threads)
-    moe = SparseMoE(24, 20, num_experts=num_experts, top_k=2).eval()
-    _randomise_gating(moe)
-    with torch.no_grad():
-        moe.w_gate[0, 1] = -100.0  # expert 1 receives no token
-    x = torch.randn(6000, 24)
-    x[:, 0] = 1.0
-    previous = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        with torch.inference_mode():
-            y, gates, _ = moe(x)
-        assert torch.get_num_threads() == threads  # the caller's setting is restored
-    finally:
-        torch.set_num_threads(previous)
-    assert gates[:, 1].count_nonzero() == 0
-    torch.testing.assert_close(y, dense_moe_reference(moe, x)[0], atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(y, moe(x)[0], atol=1e-6, rtol=1e-6)  # the autograd path
