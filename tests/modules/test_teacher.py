@@ -1,7 +1,6 @@
 
 import pytest
 import torch
-from torchrl.envs import TransformedEnv
 
 from parkour_torchrl import layout
 from parkour_torchrl.modules import count_parameters
@@ -13,10 +12,7 @@ from parkour_torchrl.modules.teacher import (
     TeacherModel,
     example_teacher_observation,
     make_teacher_policy,
-    teacher_env_transforms,
 )
-from tests.objectives.parkour_env_double import ParkourEnvDouble
-
 
 
 def _slices():
@@ -66,33 +62,6 @@ def test_critic_reads_only_noise_free_observations():
     assert CRITIC_INPUT_DIM == 48 + 2 + 132 + 29 + 9
 
 
-def test_env_transforms_make_a_noisy_proprio_and_its_history():
-    torch.manual_seed(0)
-    env = TransformedEnv(ParkourEnvDouble(4, episode_length=50), teacher_env_transforms(noise=True))
-    td = env.rollout(12, break_when_any_done=False)
-    proprio = td[ACTOR_PROPRIO_KEY]
-    clean = td["critic", "proprio"]
-    assert proprio.shape == (4, 12, 48)
-    assert not torch.allclose(proprio, clean)  # noise on the actor's copy only
-    hist = td[PROPRIO_HISTORY_KEY].reshape(4, 12, layout.HISTORY_LEN, 48)
-    # o_{t-10} ... o_{t-1}: the newest entry is the previous frame, never the current one.
-    assert torch.equal(hist[:, 1:, -1], proprio[:, :-1])
-    assert torch.equal(hist[:, 11], proprio[:, 1:11])
-    assert torch.equal(hist[:, 0], proprio[:, :1].expand(4, layout.HISTORY_LEN, 48))  # padded with the reset frame
-    assert torch.equal(hist[:, 3, :7], proprio[:, :1].expand(4, 7, 48))
-    assert ("actor", "proprio_frames") not in td.keys(True)
-    # the contact components after the flips are still +-0.5
-    fc = proprio[..., layout.proprio_slice("foot_contact")]
-    assert set(fc.unique().tolist()) <= {-0.5, 0.5}
-    noiseless = TransformedEnv(ParkourEnvDouble(4), teacher_env_transforms(noise=False)).rollout(3)
-    assert torch.equal(noiseless[ACTOR_PROPRIO_KEY], noiseless["critic", "proprio"])
-
-
-def test_env_transforms_reject_bad_history():
-    with pytest.raises(ValueError, match="history_len"):
-        teacher_env_transforms(history_len=0)
-
-
 @pytest.mark.parametrize("name", ["moe", "mlp_large"])
 def test_from_config_rebuilds_the_same_networks(name):
     model = TeacherModel(name, init_action_std=0.8)
@@ -124,26 +93,10 @@ def test_from_checkpoint_restores_weights(tmp_path):
         assert torch.equal(a, b)
 
 
-def test_teacher_transforms_on_the_real_env_pass_torchrl_spec_checks():
-    from torchrl.envs.utils import check_env_specs
+def test_the_teacher_module_re_exports_what_the_teacher_sees():
+    # recipes, examples and users import the keys and transforms from modules.teacher
+    from parkour_torchrl.modules import teacher, teacher_inputs
 
-    from parkour_torchrl.envs import ParkourEnv
-
-    env = TransformedEnv(
-        ParkourEnv(num_envs=2, terrain={"num_rows": 2, "num_cols": 6}, num_threads=1, seed=0),
-        teacher_env_transforms(noise=True),
-    )
-    check_env_specs(env, seed=None)
-    td = env.rollout(2)
-    assert td["next", PROPRIO_HISTORY_KEY].shape == (2, 2, 480)
-
-
-def test_history_restarts_at_every_episode_start():
-    torch.manual_seed(0)
-    env = TransformedEnv(ParkourEnvDouble(3, episode_length=5), teacher_env_transforms(noise=False))
-    td = env.rollout(9, break_when_any_done=False)
-    proprio, hist = td[ACTOR_PROPRIO_KEY], td[PROPRIO_HISTORY_KEY].reshape(3, 9, layout.HISTORY_LEN, 48)
-    # Steps 0 and 5 start an episode: their history is the reset frame alone, the one before it never leaks in.
-    for start in (0, 5):
-        assert torch.equal(hist[:, start], proprio[:, start : start + 1].expand(3, layout.HISTORY_LEN, 48))
-    assert torch.equal(hist[:, 7, -2:], proprio[:, 5:7])
+    assert set(teacher_inputs.__all__) <= set(teacher.__all__)
+    for name in teacher_inputs.__all__:
+        assert getattr(teacher, name) is getattr(teacher_inputs, name), name
