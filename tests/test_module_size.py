@@ -10,7 +10,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1] / "parkour_torchrl"
 MAX_LINES = 600
 #: Modules still over the limit, each awaiting its own split (issue 27, item 6).
-STILL_LONG = {"envs/parkour_env.py", "deploy/sim2sim.py", "utils/runs.py"}
+STILL_LONG = {"envs/parkour_env.py", "utils/runs.py"}
 
 
 def _lengths() -> dict[str, int]:
