@@ -24,8 +24,8 @@ Definitions, as ParkourEnv's episodes end (``envs/parkour_env.py``, ``ParkourEnv
   still running at the end.
 * **edge violations**: the feet in contact standing on an edge cell of the terrain
   (``TerrainGrid.edge_at``), summed over the episode's steps: what the ``feet_edge``
-  reward term counts (EP ``_reward_feet_edge``), but on every row (the term itself is off
-  up to row 3, so it never fires on the small grid's four rows).
+  reward term counts (EP ``_reward_feet_edge``), but on every row (the term itself applies
+  from ``feet_edge_min_difficulty``, EP's rows above 3 of 10, and the small preset drops it).
 """
 
 from __future__ import annotations
