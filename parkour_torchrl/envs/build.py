@@ -73,19 +73,13 @@ def compose_model(terrain: TerrainGrid, robot_mjcf: str | None = None) -> mujoco
     return spec.compile()
 
 
-def make_terrain(terrain: TerrainGrid | Mapping | None, seed: int) -> TerrainGrid:
-    """``terrain`` as a :class:`TerrainGrid`: itself, or built from a dict of TerrainConfig fields (and ``seed``)."""
+def make_terrain(terrain: TerrainGrid | Mapping, seed: int) -> TerrainGrid:
+    """``terrain`` as a :class:`TerrainGrid`: itself, or built from ``ParkourEnvConfig.terrain``'s dict
+    (already checked and normalised there: every TerrainConfig field, sequences as tuples) and ``seed``."""
     if isinstance(terrain, TerrainGrid):
         return terrain
-    if terrain is None:
-        terrain = {}
-    if not isinstance(terrain, Mapping):
-        raise ConfigError(f"terrain must be a TerrainGrid, a dict of TerrainConfig fields or None, got {type(terrain).__name__}")
     cfg = dict(terrain)
     terrain_seed = cfg.pop("seed", seed)
-    for key in ("types", "weights"):
-        if key in cfg and cfg[key] is not None:
-            cfg[key] = tuple(cfg[key])
     try:
         config = TerrainConfig(**cfg)
     except (TypeError, ValueError) as error:

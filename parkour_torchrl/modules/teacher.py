@@ -39,6 +39,7 @@ from parkour_torchrl.modules.encoders import (
     VelocityEstimator,
     make_critic_net,
 )
+from parkour_torchrl.modules import teacher_inputs
 from parkour_torchrl.modules.teacher_inputs import (
     ACTOR_INPUT_KEY,
     ACTOR_PROPRIO_KEY,
@@ -67,25 +68,8 @@ __all__ = [
     "make_teacher_model",
     "make_teacher_policy",
     "make_velocity_estimator",
-    # the teacher's inputs (parkour_torchrl.modules.teacher_inputs), imported from here by recipes and users
-    "ACTOR_INPUT_KEY",
-    "ACTOR_PROPRIO_KEY",
-    "CRITIC_INPUT_DIM",
-    "CRITIC_INPUT_KEY",
-    "CRITIC_OBS_LAYOUT",
-    "HISTORY_LATENT_KEY",
-    "PERCEPTION_LATENT_KEY",
-    "PHASE1_ACTOR_INPUT_KEYS",
-    "PHYS_LATENT_KEY",
-    "PROPRIO_FRAMES_KEY",
-    "PROPRIO_HISTORY_KEY",
-    "SCANDOT_UNDER_BASE",
-    "TRAINED_INPUT_COLUMNS",
-    "VELOCITY_ESTIMATE_KEY",
-    "Concat",
-    "example_teacher_observation",
-    "flat_scandots_policy",
-    "teacher_env_transforms",
+    # the teacher's inputs, imported from here by recipes and users: teacher_inputs' own list
+    *teacher_inputs.__all__,
 ]
 
 
