@@ -26,6 +26,9 @@ class EpisodeState:
             with ``action_delay``).
         last_joint_vel, last_joint_torque: (n, 12) one policy step earlier.
         last_contact: (n, 4) bool, the previous step's raw foot contact.
+        feet_air_time: (n, 4) seconds each foot has been off the ground (filtered contact),
+            what the ``feet_air_time`` reward term reads; the step math advances it only
+            while that term is on, else it stays 0.
         episode_step: (n,) long, steps of the episode so far.
         stepped: (n,) bool, stepped since placed (the curriculum may judge the env).
         command_vel: (n,) forward-velocity command.
@@ -50,6 +53,7 @@ class EpisodeState:
     last_joint_vel: torch.Tensor
     last_joint_torque: torch.Tensor
     last_contact: torch.Tensor
+    feet_air_time: torch.Tensor
     episode_step: torch.Tensor
     stepped: torch.Tensor
     command_vel: torch.Tensor
@@ -64,8 +68,8 @@ class EpisodeState:
     reach_timer: torch.Tensor
 
     #: The fields an episode starts from zero (:meth:`start`).
-    PER_EPISODE = ("last_action", "last_joint_vel", "last_joint_torque", "last_contact", "episode_step", "stepped",
-                   "goal_index", "reach_timer")
+    PER_EPISODE = ("last_action", "last_joint_vel", "last_joint_torque", "last_contact", "feet_air_time",
+                   "episode_step", "stepped", "goal_index", "reach_timer")
 
     @classmethod
     def zeros(cls, num_envs: int, num_goals: int, dtype: torch.dtype = torch.float64,
@@ -79,7 +83,7 @@ class EpisodeState:
         long, flag = torch.long, torch.bool
         return cls(
             last_action=zeros(j, dtype=torch.float32), last_joint_vel=zeros(j), last_joint_torque=zeros(j),
-            last_contact=zeros(4, dtype=flag), episode_step=zeros(dtype=long), stepped=zeros(dtype=flag),
+            last_contact=zeros(4, dtype=flag), feet_air_time=zeros(4), episode_step=zeros(dtype=long), stepped=zeros(dtype=flag),
             command_vel=zeros(), spawn=zeros(3), scan_heights=zeros(layout.SCANDOTS_DIM),
             priv_phys=zeros(layout.PRIV_PHYS_DIM, dtype=torch.float32), is_flat=zeros(dtype=flag),
             terrain_level=zeros(dtype=long), tile_index=zeros(dtype=long), goals=zeros(num_goals, 3),

@@ -13,11 +13,28 @@ they add up to the total before clipping, and the env hands them out as
 A term that reads something the context lacks declares it in ``inputs``: a name and a
 function ``(env, state) -> (n,) tensor`` that the env evaluates after the physics of
 every step; the term reads the value as ``ctx.input(name)``.
+
+Terms outside Table III (:data:`OPTIONAL_REWARD_TERMS`), off unless a config gives
+them a weight, for the CPU preset's experiments rather than the paper:
+
+=================  ===================================================  =================================
+term               value                                                params (default)
+=================  ===================================================  =================================
+``alive``          1 per step (Isaac Lab ``is_alive``)                  -
+``feet_air_time``  sum over landing feet of (air time - threshold), 0   ``threshold`` (0.5 s, legged_gym
+                   under a forward command of at most 0.1 m/s           and Isaac Lab)
+                   (legged_gym ``_reward_feet_air_time``)
+=================  ===================================================  =================================
+
+A config sets a term's params with the dict spelling of :func:`resolve_reward_terms`:
+``rewards: {feet_air_time: {weight: 1.0, params: {threshold: 0.25}}}`` (on a recipe's
+command line ``+env.rewards.feet_air_time.weight=1.0 +env.rewards.feet_air_time.params.threshold=0.25``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -30,7 +47,7 @@ from parkour_torchrl.envs.terms import ContextInput, Term, TermContext
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.robots import go2
 from parkour_torchrl.sim.ops import index_as_slice, squared_norm, wrap_to_pi
-from parkour_torchrl.utils.config import finite_number, require
+from parkour_torchrl.utils.config import finite_number, non_negative_number, require
 
 @dataclass
 class RewardContext(TermContext):
@@ -52,6 +69,9 @@ class RewardContext(TermContext):
         feet_on_edge: (n, 4) bool, the foot stands on an edge cell of the terrain.
         terrain_level: (n,) long, the env's terrain row.
         feet_edge_min_level: feet_edge applies only above this row (EP: 3 of 10; :func:`feet_edge_min_level`).
+        feet_air_time: (n, 4) seconds each foot has been off the ground before this step
+            (EpisodeState.feet_air_time); the env advances it only while a ``feet_air_time``
+            term is computed, else it stays 0. ``None``: not given (a context built by hand).
         extras: the values of the terms' declared ``inputs``, by name (read with :meth:`input`).
     """
 
@@ -71,6 +91,7 @@ class RewardContext(TermContext):
     terrain_level: torch.Tensor
     feet_edge_min_level: int = 3
     extras: Mapping[str, torch.Tensor] = field(default_factory=dict)
+    feet_air_time: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
@@ -103,6 +124,9 @@ class RewardTerm(Term):
     def __post_init__(self):
         self._check_term("RewardContext")
         object.__setattr__(self, "weight", float(require("RewardTerm.weight", self.weight, finite_number)))
+        for name, rule in _PARAM_RULES.get(self.func, {}).items():
+            if name in self.params:  # a built-in's params, checked where the term is made, not at its first step
+                require(f"rewards.{self.func.__name__}.params.{name}", self.params[name], rule)
 
     def with_weight(self, weight: float) -> "RewardTerm":
         """The same term with another weight."""
@@ -210,15 +234,48 @@ def alive(ctx: RewardContext) -> torch.Tensor:
     return torch.ones_like(ctx.command_vel, dtype=ctx.state.base_pos.dtype)
 
 
+def feet_air_time(ctx: RewardContext, threshold: float = 0.5) -> torch.Tensor:
+    """Sum over the feet landing this step of (air time - ``threshold``), 0 unless the command exceeds 0.1 m/s.
+
+    legged_gym ``LeggedRobot._reward_feet_air_time`` (Isaac Lab ``mdp.feet_air_time``,
+    threshold 0.5 s both): a foot lands on the first step its filtered contact (contact
+    now or at the previous step) is on after a step off the ground; its air time counts
+    that step too. Steps longer than ``threshold`` pay, shorter ones cost, so a weight > 0
+    asks for a gait of long swings rather than shuffling. The filter hides a single step
+    off the ground: k >= 2 steps off give k * dt - threshold on landing. The env keeps
+    the counter (``EpisodeState.feet_air_time``, zeroed where an env is placed) and
+    advances it in its step math only while this term is among its reward terms.
+
+    Examples:
+        >>> import torch
+        >>> from types import SimpleNamespace
+        >>> ctx = SimpleNamespace(feet_air_time=torch.tensor([[0.3, 0.0, 0.0, 0.0]]), dt=0.02,
+        ...                       contact_filtered=torch.tensor([[True, True, False, False]]),
+        ...                       command_vel=torch.tensor([0.5]))
+        >>> round(float(feet_air_time(ctx, threshold=0.25)), 4)  # (0.3 + 0.02) - 0.25 for the landing foot
+        0.07
+    """
+    air = ctx.feet_air_time
+    landing = (air > 0) & ctx.contact_filtered
+    value = ((air + ctx.dt - threshold) * landing).sum(-1)
+    return value * (ctx.command_vel.abs() > 0.1)
+
+
 #: The built-in term functions by name.
 REWARD_TERMS: dict[str, Callable[[RewardContext], torch.Tensor]] = {
     f.__name__: f
     for f in (tracking_goal_vel, tracking_yaw, lin_vel_z, ang_vel_xy, orientation, dof_acc, collision,
-              action_rate, delta_torques, torques, hip_pos, dof_error, feet_stumble, feet_edge, alive)
+              action_rate, delta_torques, torques, hip_pos, dof_error, feet_stumble, feet_edge, alive,
+              feet_air_time)
 }
 
 #: Built-in terms outside paper Table III, off unless a config gives them a weight (``rewards: {alive: 0.5}``).
-OPTIONAL_REWARD_TERMS: tuple[str, ...] = ("alive",)
+OPTIONAL_REWARD_TERMS: tuple[str, ...] = ("alive", "feet_air_time")
+
+# What a built-in term's params must be, checked when a RewardTerm of that function is made.
+_PARAM_RULES: dict[Callable[..., torch.Tensor], dict[str, Callable[[Any], str | None]]] = {
+    feet_air_time: {"threshold": non_negative_number},
+}
 
 # Paper Table III (lin_vel_z: the paper's -1.5; EP uses -1.0).
 PAPER_REWARD_SCALES: dict[str, float] = {
@@ -248,19 +305,27 @@ def resolve_reward_terms(overrides: Mapping[str, "float | RewardTerm | None"] | 
                          base: Mapping[str, RewardTerm] = PAPER_REWARD_TERMS) -> dict[str, RewardTerm]:
     """The terms an env computes: ``base`` with ``overrides`` applied, in order.
 
+    A term of :data:`OPTIONAL_REWARD_TERMS` that ``base`` lacks is added (after the
+    others) by giving it a weight.
+
     Args:
         overrides: per name, a number (the weight of that term of ``base``), ``None``
-            (drop it) or a :class:`RewardTerm` (replace it, or add it after the others).
+            (drop it), a dict ``{"weight": w, "params": {...}}`` (either key may be left
+            out for a term of ``base``; its params are updated, not replaced) or a
+            :class:`RewardTerm` (replace it, or add it after the others).
         base: the term set to start from.
 
     Raises:
-        ConfigError: naming the term, for a weight of a term ``base`` lacks or a value of
-            another kind.
+        ConfigError: naming the term, for a weight of a term ``base`` lacks, a param its
+            function does not take or a value of another kind.
 
     Examples:
         >>> terms = resolve_reward_terms({"torques": -2e-5, "feet_edge": None})
         >>> terms["torques"].weight, "feet_edge" in terms, len(terms)
         (-2e-05, False, 13)
+        >>> terms = resolve_reward_terms({"feet_air_time": {"weight": 1.0, "params": {"threshold": 0.25}}})
+        >>> terms["feet_air_time"].weight, terms["feet_air_time"].params
+        (1.0, {'threshold': 0.25})
     """
     terms = dict(base)
     if overrides is None:
@@ -274,6 +339,8 @@ def resolve_reward_terms(overrides: Mapping[str, "float | RewardTerm | None"] | 
             terms.pop(name, None)
         elif isinstance(value, RewardTerm):
             terms[name] = value
+        elif isinstance(value, Mapping):
+            terms[name] = _term_from_dict(name, value, terms.get(name))
         elif name not in terms and name in OPTIONAL_REWARD_TERMS:
             terms[name] = RewardTerm(REWARD_TERMS[name], require(f"rewards.{name}", value, finite_number))
         elif name not in terms:
@@ -282,6 +349,29 @@ def resolve_reward_terms(overrides: Mapping[str, "float | RewardTerm | None"] | 
         else:
             terms[name] = terms[name].with_weight(require(f"rewards.{name}", value, finite_number))
     return terms
+
+
+def _term_from_dict(name: str, value: Mapping[str, Any], current: RewardTerm | None) -> RewardTerm:
+    """The term ``{"weight": w, "params": {...}}`` makes of ``current`` (or of the optional built-in ``name``)."""
+    if set(value) - {"weight", "params"}:
+        raise ConfigError(f"rewards.{name}: expected the keys weight and params, got {sorted(value)}")
+    if current is None:
+        if name not in OPTIONAL_REWARD_TERMS:
+            raise ConfigError(f"rewards: unknown term {name!r}; expected some of {sorted(OPTIONAL_REWARD_TERMS)} "
+                              f"or a term of the base set to change, or a RewardTerm to add one")
+        if "weight" not in value:
+            raise ConfigError(f"rewards.{name}.weight is missing: {name} is off unless given a weight")
+        current = RewardTerm(REWARD_TERMS[name], 0.0)
+    params = value.get("params") or {}
+    if not isinstance(params, Mapping):
+        raise ConfigError(f"rewards.{name}.params must be a dict of keyword arguments, got {params!r}")
+    signature = list(inspect.signature(current.func).parameters.values())[1:]  # after the context
+    accepted = [p.name for p in signature]
+    unknown = sorted(set(params) - set(accepted))
+    if unknown and not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature):
+        raise ConfigError(f"rewards.{name}.params: unknown {unknown}; {current.func.__name__} takes {accepted}")
+    weight = require(f"rewards.{name}.weight", value.get("weight", current.weight), finite_number)
+    return dataclasses.replace(current, weight=weight, params={**current.params, **params})
 
 
 def reward_coefficients(terms: Sequence[RewardTerm], dt: float, dtype: torch.dtype = torch.float64,

@@ -32,7 +32,7 @@ from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs import terminations as term_fns
 from parkour_torchrl.envs.episode import EpisodeState
 from parkour_torchrl.envs.goals import GoalRule, goal_at
-from parkour_torchrl.envs.rewards import RewardContext, RewardTerm, reward_coefficients, reward_matrix
+from parkour_torchrl.envs.rewards import RewardContext, RewardTerm, feet_air_time, reward_coefficients, reward_matrix
 from parkour_torchrl.envs.state import RobotState
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils.config import boolean, positive_number, require
@@ -52,6 +52,9 @@ class StepMathConfig:
         goal_rule: when a goal counts as reached (:class:`~parkour_torchrl.envs.goals.GoalRule`).
         feet_edge_min_level: ``feet_edge`` applies only above this terrain level.
         termination_penalty: added to the (clipped) reward of a step that ends in a failure.
+        track_feet_air_time: advance ``EpisodeState.feet_air_time`` (on while a
+            ``feet_air_time`` reward term is computed; off, the counter stays as it is and
+            the step costs nothing more).
     """
 
     reward_names: tuple[str, ...]
@@ -63,6 +66,7 @@ class StepMathConfig:
     goal_rule: GoalRule = GoalRule()
     feet_edge_min_level: int = 3
     termination_penalty: float = 0.0
+    track_feet_air_time: bool = False
 
 
 class StepMathOutput(NamedTuple):
@@ -85,6 +89,8 @@ class StepMathOutput(NamedTuple):
         scandots: (n, 132) from this step's base height and ``scan_heights``.
         priv_robot: (n, 9).
         episode_distance: (n, 1) xy distance from the spawn point.
+        feet_air_time: (n, 4) the next step's ``EpisodeState.feet_air_time`` (the one
+            given, unchanged, unless ``track_feet_air_time``).
     """
 
     contact: torch.Tensor
@@ -103,6 +109,7 @@ class StepMathOutput(NamedTuple):
     scandots: torch.Tensor
     priv_robot: torch.Tensor
     episode_distance: torch.Tensor
+    feet_air_time: torch.Tensor
 
 
 def post_physics_math(
@@ -148,7 +155,7 @@ def post_physics_math(
         last_joint_torque=ep.last_joint_torque, dt=config.dt, default_joint_pos=default_joint_pos,
         is_flat=ep.is_flat, command_vel=command_vel, goal_pos=goal, target_yaw=target_yaw,
         contact_filtered=contact_filtered, feet_on_edge=feet_on_edge, terrain_level=ep.terrain_level,
-        feet_edge_min_level=config.feet_edge_min_level, extras=extras,
+        feet_edge_min_level=config.feet_edge_min_level, extras=extras, feet_air_time=ep.feet_air_time,
     )
     reward, terms = reward_matrix(ctx, config.reward_terms, reward_coefficients, config.clip_reward_at_zero)
     ending = term_fns.TerminationContext(state=state, spawn=ep.spawn, episode_step=ep.episode_step,
@@ -157,6 +164,9 @@ def post_physics_math(
     failed, timed_out = term_fns.termination_flags(ending, config.termination_terms)
     if config.termination_penalty:  # after the clip, so that a fall costs something where the clipped reward is 0
         reward = reward + config.termination_penalty * failed.to(reward.dtype)
+    air_time = ep.feet_air_time
+    if config.track_feet_air_time:  # legged_gym: += dt every step, zeroed while the (filtered) foot is down
+        air_time = (air_time + config.dt).masked_fill(contact_filtered, 0.0)
     components = obs_fns.proprio_components(state, command_vel, default_joint_pos, action, contact_filtered)
     return StepMathOutput(
         contact=contact, contact_filtered=contact_filtered, goal_index=goal_index, reach_timer=reach_timer,
@@ -166,6 +176,7 @@ def post_physics_math(
         scandots=obs_fns.scandots_from_heights(state.base_pos, ep.scan_heights),
         priv_robot=obs_fns.priv_robot(state),
         episode_distance=(state.base_pos[:, :2] - ep.spawn[:, :2]).norm(dim=-1, keepdim=True),
+        feet_air_time=air_time,
     )
 
 
@@ -204,7 +215,9 @@ class StepMath:
             on-disk cache makes later processes faster); each further call with the same
             shapes, dtypes and devices reuses it.
         dtype, device: of the state the math will see (the reward coefficients are built there).
-        **constants: the remaining :class:`StepMathConfig` fields (``goal_rule``, ...).
+        **constants: the remaining :class:`StepMathConfig` fields (``goal_rule``, ...);
+            ``track_feet_air_time`` defaults to whether a term's function is
+            :func:`~parkour_torchrl.envs.rewards.feet_air_time`.
 
     Examples:
         >>> import torch
@@ -224,6 +237,7 @@ class StepMath:
             if not isinstance(term, RewardTerm):  # a weight alone is a config's shorthand, resolved before the env
                 raise ConfigError(f"reward_terms[{name!r}] must be a RewardTerm, got {term!r}")
         endings = term_fns.EP_TERMINATION_TERMS if termination_terms is None else termination_terms
+        constants.setdefault("track_feet_air_time", any(term.func is feet_air_time for term in terms.values()))
         self.config = StepMathConfig(reward_names=tuple(terms), reward_terms=tuple(terms.values()),
                                      clip_reward_at_zero=clip_reward_at_zero, dt=float(dt),
                                      termination_terms=tuple(endings.values()), **constants)
@@ -243,7 +257,7 @@ class StepMath:
 
         The episode state comes back in place: its goal index and reach timer advanced,
         this step's action, joint velocities, torques and raw contact as the next step's
-        ``last_*``.
+        ``last_*``, its feet's air time advanced (while ``track_feet_air_time``).
 
         Args:
             state: the state read after the step.
@@ -260,5 +274,7 @@ class StepMath:
             inputs = {name: _contiguous(value) for name, value in inputs.items()}
         out = self._fn(self.config, state, view, reward_coefficients=self.reward_coefficients, **inputs)
         episode.goal_index, episode.reach_timer, episode.last_contact = out.goal_index, out.reach_timer, out.contact
+        if self.config.track_feet_air_time:
+            episode.feet_air_time = out.feet_air_time
         episode.last_action, episode.last_joint_vel, episode.last_joint_torque = action, state.joint_vel, state.joint_torque
         return out

@@ -39,7 +39,7 @@ def _random_step(n: int, seed: int, dtype: torch.dtype = torch.float64):
     inputs = dict(
         action=r(n, 12, scale=2.0).float(), last_action=r(n, 12, scale=2.0).float(),
         last_joint_vel=r(n, 12, scale=5.0), last_joint_torque=r(n, 12, scale=10.0),
-        last_contact=torch.rand(n, 4, generator=g) < 0.5,
+        last_contact=torch.rand(n, 4, generator=g) < 0.5, feet_air_time=r(n, 4).abs(),
         default_joint_pos=torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=dtype),
         is_flat=torch.rand(n, generator=g) < 0.5, command_vel=r(n).abs(),
         terrain_level=torch.randint(0, 10, (n,), generator=g), feet_on_edge=torch.rand(n, 4, generator=g) < 0.3,
@@ -91,6 +91,7 @@ def _separate_calls(state, inputs):
         heading=O.heading(state.yaw, *yaws), scandots=O.scandots_from_heights(state.base_pos, inputs["scan_heights"]),
         priv_robot=O.priv_robot(state),
         episode_distance=(state.base_pos[:, :2] - inputs["spawn"][:, :2]).norm(dim=-1, keepdim=True),
+        feet_air_time=inputs["feet_air_time"],  # the paper's terms leave the counter as it is
     )
 
 
