@@ -101,9 +101,11 @@ class ParkourEnvConfig:
             :func:`parkour_torchrl.robots.go2_model.go2_spec`).
         rewards: changes to the reward terms of paper Table III
             (:data:`~parkour_torchrl.envs.rewards.PAPER_REWARD_TERMS`), per name: a number
-            sets that term's weight, ``None`` drops it, a
-            :class:`~parkour_torchrl.envs.rewards.RewardTerm` replaces it or adds a term
-            (logged as ``("reward_terms", name)`` like the others).
+            sets that term's weight, ``None`` drops it, ``{"weight": w, "params": {...}}``
+            sets either, a :class:`~parkour_torchrl.envs.rewards.RewardTerm` replaces it or
+            adds a term (logged as ``("reward_terms", name)`` like the others); a weight
+            turns on an optional built-in
+            (:data:`~parkour_torchrl.envs.rewards.OPTIONAL_REWARD_TERMS`: ``alive``, ``feet_air_time``).
         terminations: changes to EP's termination terms
             (:func:`~parkour_torchrl.envs.terminations.ep_termination_terms` with this
             config's ``max_roll``, ``max_pitch``, ``min_base_height``), per name: ``None``
@@ -208,7 +210,7 @@ class ParkourEnvConfig:
     num_envs: int = field(default=16, metadata=rule(positive_int))
     terrain: TerrainGrid | Mapping | None = None
     robot_mjcf: str | None = None
-    rewards: Mapping[str, "float | RewardTerm | None"] | None = field(default_factory=dict)
+    rewards: Mapping[str, "float | Mapping[str, Any] | RewardTerm | None"] | None = field(default_factory=dict)
     terminations: Mapping[str, "term_fns.TerminationTerm | None"] | None = field(default_factory=dict)
     clip_reward_at_zero: bool = field(default=True, metadata=rule(boolean))
     termination_penalty: float = field(default=0.0, metadata=rule(finite_number))

@@ -21,9 +21,9 @@ them a weight, for the CPU preset's experiments rather than the paper:
 term               value                                                params (default)
 =================  ===================================================  =================================
 ``alive``          1 per step (Isaac Lab ``is_alive``)                  -
-``feet_air_time``  sum over landing feet of (air time - threshold), 0   ``threshold`` (0.5 s, legged_gym
-                   under a forward command of at most 0.1 m/s           and Isaac Lab)
-                   (legged_gym ``_reward_feet_air_time``)
+``feet_air_time``  sum over landing feet of (air time - threshold);     ``threshold`` (0.5 s, legged_gym
+                   0 while the command is at most 0.1 m/s (legged_gym   and Isaac Lab)
+                   ``_reward_feet_air_time``)
 =================  ===================================================  =================================
 
 A config sets a term's params with the dict spelling of :func:`resolve_reward_terms`:
@@ -301,7 +301,7 @@ PAPER_REWARD_TERMS: dict[str, RewardTerm] = {
 }
 
 
-def resolve_reward_terms(overrides: Mapping[str, "float | RewardTerm | None"] | None = None,
+def resolve_reward_terms(overrides: Mapping[str, "float | Mapping[str, Any] | RewardTerm | None"] | None = None,
                          base: Mapping[str, RewardTerm] = PAPER_REWARD_TERMS) -> dict[str, RewardTerm]:
     """The terms an env computes: ``base`` with ``overrides`` applied, in order.
 
