@@ -4,6 +4,9 @@
 (:func:`dispatch_plan`, a stable counting sort), gathers their input rows once, runs
 each expert's matmul on its contiguous block and sums the gate-weighted outputs, biases
 included, in one ``embedding_bag``; :func:`experts_single` is the one-token fast path.
+With autograd the expert blocks are one :class:`torch.autograd.Function` that writes
+every block in place (no concatenation forward, no stack backward) and, on CPU, shares
+the experts among the helper threads forward and backward as inference does.
 Without autograd on CPU the blocks live in an :class:`ExpertWorkspace` kept between
 calls and, for large calls, run on a few helper threads (:func:`experts_on_threads`).
 :class:`~parkour_torchrl.modules.moe.SparseMoE` routes the tokens and calls these.
@@ -18,6 +21,7 @@ from typing import Sequence
 
 import torch
 import torch.nn.functional as F
+from torch.autograd.function import once_differentiable
 
 __all__ = ["ExpertWorkspace", "dispatch_plan", "experts_dispatch", "experts_on_threads", "experts_single"]
 
@@ -117,7 +121,8 @@ def experts_dispatch(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, 
     nothing and gets no gradient. The block sizes are read on the host: one device
     synchronisation per call on CUDA. Without autograd on CPU the blocks live in
     ``workspace``, and from 4096 pairs on, with more than one intra-op thread, run on
-    :func:`experts_on_threads`.
+    :func:`experts_on_threads`; with autograd on CPU the same threshold shares the
+    experts' forward and backward matmuls among those threads (:class:`_ExpertBlocks`).
     """
     num_tokens, k = top_experts.shape
     num_experts, in_features, out_features = weight.shape
@@ -147,26 +152,87 @@ def experts_dispatch(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, 
                     start = stop
         expert_out[num_pairs:].copy_(bias)
     else:
-        rows = x.index_select(0, token_of_row)
-        # split and unbind, not a slice and an index per expert: the backward of
-        # each ``weight[e]`` and ``rows[a:b]`` fills a zero tensor of the whole
-        # parameter (input) and adds it up, 16 of each per call; split and unbind
-        # put the pieces together once. Measured in the teacher's PPO update
-        # (768 tokens, 16 experts of 256 x 256): those fills and adds were 17% of
-        # its time. The gradients are the same numbers.
-        blocks = [
-            block @ expert_weight
-            for block, expert_weight, count in zip(rows.split(counts), weight.unbind(0), counts)
-            if count
-        ]
-        blocks.append(bias.to(rows.dtype))
-        expert_out = torch.cat(blocks)
+        expert_out = _ExpertBlocks.apply(x, weight, bias, token_of_row, counts)
     # Combine: y[t] = sum_j G[t, j] * (expert_out[position of (t, j)] + b[e_tj]),
     # exactly embedding_bag(sum, per_sample_weights): one pass that fuses the gate
     # scaling, the gather and the sum, without the atomics of a scatter-add
     # (measured 2x faster than mul_ + index_add_ on CPU).
     bags = torch.cat((position, top_experts + num_pairs), dim=1)
     return F.embedding_bag(bags, expert_out, per_sample_weights=top_gates.repeat(1, 2), mode="sum")
+
+
+class _ExpertBlocks(torch.autograd.Function):
+    """``out[block e] = x[token_of_row[block e]] @ weight[e]``, then the biases as ``num_experts`` more rows.
+
+    What ``torch.cat([rows.split(counts)[e] @ weight[e] ...] + [bias])`` computes, with
+    the same matmuls forward and backward (so the same numbers: checked bit for bit in
+    tests/modules/test_moe_dispatch.py), but each block written in place: autograd's
+    version concatenates the blocks forward (6160 x 256 floats in the teacher's PPO
+    minibatch), and its backward concatenates the row gradients (split) and stacks the
+    weight gradients (unbind): 17 MB of copies per minibatch, 12% of the MoE layer's
+    forward and backward on one CPU thread (measured 2026-12-24). From
+    ``_MIN_THREADED_PAIRS`` pairs on CPU with more than one intra-op thread the experts
+    are shared among threads as in :func:`experts_on_threads`, one hand-off per pass
+    instead of one OpenMP region per matmul (single-threaded MKL gives these shapes the
+    same bits as two threads).
+    """
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, token_of_row, counts):
+        num_pairs = token_of_row.numel()
+        num_experts, _, out_features = weight.shape
+        rows = x.new_empty(num_pairs, x.shape[1])
+        out = x.new_empty(num_pairs + num_experts, out_features)
+        threads = _expert_threads(x, num_pairs)
+        if threads > 1:
+            experts_on_threads(x, token_of_row, weight, counts, rows, out, threads)
+        else:
+            torch.index_select(x, 0, token_of_row, out=rows)
+            bounds = _bounds(counts)
+            for expert in range(num_experts):
+                start, stop = bounds[expert], bounds[expert + 1]
+                if stop > start:
+                    torch.mm(rows[start:stop], weight[expert], out=out[start:stop])
+        out[num_pairs:].copy_(bias)
+        ctx.save_for_backward(rows, weight, token_of_row)
+        ctx.counts, ctx.x_shape, ctx.bias_dtype = counts, x.shape, bias.dtype
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out):
+        rows, weight, token_of_row = ctx.saved_tensors
+        need_x, need_weight, need_bias = ctx.needs_input_grad[:3]
+        num_pairs = rows.shape[0]
+        grad_out = grad_out.contiguous()
+        grad_rows = rows.new_empty(rows.shape) if need_x else None
+        grad_weight = weight.new_empty(weight.shape) if need_weight else None
+        bounds = _bounds(ctx.counts)
+        threads = _expert_threads(rows, num_pairs)
+        groups = _expert_groups(bounds, threads) if threads > 1 else [range(len(ctx.counts))]
+        _share_experts(_expert_grads, groups, threads, grad_out, rows, weight, bounds, grad_rows, grad_weight)
+        grad_x = grad_bias = None
+        if need_x:  # what autograd does for index_select (index_select_backward)
+            grad_x = grad_rows.new_zeros(ctx.x_shape).index_add_(0, token_of_row, grad_rows)
+        if need_bias:
+            grad_bias = grad_out[num_pairs:].to(ctx.bias_dtype, copy=True)
+        return grad_x, grad_weight, grad_bias, None, None
+
+
+def _expert_grads(grad_out: torch.Tensor, rows: torch.Tensor, weight: torch.Tensor, bounds: Sequence[int],
+                  experts: range, grad_rows: torch.Tensor | None, grad_weight: torch.Tensor | None) -> None:
+    # autograd's MmBackward for row-major operands: grad @ W.T and rows.T @ grad
+    for expert in experts:
+        start, stop = bounds[expert], bounds[expert + 1]
+        if stop == start:
+            if grad_weight is not None:
+                grad_weight[expert].zero_()  # no token: a zero gradient, as unbind's backward gives
+            continue
+        block = grad_out[start:stop]
+        if grad_rows is not None:
+            torch.mm(block, weight[expert].t(), out=grad_rows[start:stop])
+        if grad_weight is not None:
+            torch.mm(rows[start:stop].t(), block, out=grad_weight[expert])
 
 
 # ------------------------------------------------------------- CPU expert threads
@@ -205,7 +271,7 @@ def _expert_workers(count: int) -> ThreadPoolExecutor:
 
 def _gather_and_multiply(x: torch.Tensor, token_of_row: torch.Tensor, weight: torch.Tensor,
                          bounds: Sequence[int], experts: range, rows: torch.Tensor, out: torch.Tensor) -> None:
-    with torch.no_grad():  # grad mode is thread-local: a worker starts with it on
+    with torch.no_grad():  # also on the caller's thread, where autograd may be on
         for expert in experts:
             start, stop = bounds[expert], bounds[expert + 1]
             if stop > start:
@@ -221,28 +287,57 @@ def experts_on_threads(x: torch.Tensor, token_of_row: torch.Tensor, weight: torc
     rows, single-threaded (helper threads shared by every layer of this process,
     rebuilt in a forked child); the caller's thread count is restored.
     """
+    bounds = _bounds(counts)
+    _share_experts(_gather_and_multiply, _expert_groups(bounds, threads), threads,
+                   x, token_of_row, weight, bounds, rows, out)
+
+
+def _bounds(counts: Sequence[int]) -> list[int]:
     bounds = [0]
     for count in counts:
         bounds.append(bounds[-1] + count)
-    groups, first = [], 0
-    for t in range(1, threads + 1):  # contiguous shares of the experts, cut nearest to equal rows
+    return bounds
+
+
+def _expert_threads(like: torch.Tensor, num_pairs: int) -> int:
+    """The threads to share the experts among: the intra-op count on CPU for large calls, else 1."""
+    threads = torch.get_num_threads()
+    return threads if like.device.type == "cpu" and threads > 1 and num_pairs >= _MIN_THREADED_PAIRS else 1
+
+
+def _expert_groups(bounds: Sequence[int], threads: int) -> list[range]:
+    """Contiguous shares of the experts, one per thread, cut nearest to equal rows."""
+    groups, first, experts = [], 0, len(bounds) - 1
+    for t in range(1, threads + 1):
         target = bounds[-1] * t / threads
         last = first
-        while last < len(counts) and (t == threads or abs(bounds[last + 1] - target) <= abs(bounds[last] - target)):
+        while last < experts and (t == threads or abs(bounds[last + 1] - target) <= abs(bounds[last] - target)):
             last += 1
         groups.append(range(first, last))
         first = last
+    return groups
+
+
+def _share_experts(work, groups: Sequence[range], threads: int, *args) -> None:
+    """``work(*args[:4], group, *args[4:])`` for every group: the first on this thread, the others on helpers."""
+    if len(groups) == 1:
+        work(*args[:4], groups[0], *args[4:])
+        return
     workers = _expert_workers(threads - 1)
     futures: list[Future] = [
-        workers.submit(_gather_and_multiply, x, token_of_row, weight, bounds, group, rows, out)
-        for group in groups[1:] if len(group)
+        workers.submit(_no_grad, work, *args[:4], group, *args[4:]) for group in groups[1:] if len(group)
     ]
     torch.set_num_threads(1)
     try:
-        _gather_and_multiply(x, token_of_row, weight, bounds, groups[0], rows, out)
+        work(*args[:4], groups[0], *args[4:])
     finally:
         torch.set_num_threads(threads)
         for future in futures:  # every worker is done with the buffers before they are read or reused
             future.exception()
     for future in futures:
         future.result()
+
+
+def _no_grad(work, *args) -> None:
+    with torch.no_grad():  # grad mode is thread-local: a worker starts with it on
+        work(*args)

@@ -115,3 +115,69 @@ def test_threaded_cpu_inference_equals_dense_reference(threads, num_experts):
     assert gates[:, 1].count_nonzero() == 0
     torch.testing.assert_close(y, dense_moe_reference(moe, x)[0], atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(y, moe(x)[0], atol=1e-6, rtol=1e-6)  # the autograd path
+
+
+def _autograd_blocks_dispatch(x, weight, bias, top_gates, top_experts):
+    # The autograd path as it was (3d77769): per-expert matmuls concatenated, then the combine.
+    num_pairs = top_experts.numel()
+    position, token_of_row, counts = dispatch_plan(top_experts, weight.shape[0])
+    rows = x.index_select(0, token_of_row)
+    blocks = [b @ w for b, w, c in zip(rows.split(counts), weight.unbind(0), counts) if c]
+    expert_out = torch.cat([*blocks, bias])
+    bags = torch.cat((position, top_experts + num_pairs), dim=1)
+    return torch.nn.functional.embedding_bag(bags, expert_out, per_sample_weights=top_gates.repeat(1, 2), mode="sum")
+
+
+def _teacher_sized_call(tokens=1536, num_experts=16, k=4, width=256):
+    # the teacher's PPO minibatch through its MoE: 1536 tokens, top 4 of 16 experts of 256 x 256
+    torch.manual_seed(tokens)
+    x = torch.randn(tokens, width, requires_grad=True)
+    weight = (torch.randn(num_experts, width, width) / width**0.5).requires_grad_()
+    bias = torch.randn(num_experts, width, requires_grad=True)
+    logits = torch.randn(tokens, num_experts)
+    logits[:, 3] = -100.0  # expert 3 receives no token: a zero weight gradient
+    top_logits, top_experts = logits.topk(k, dim=-1)
+    top_gates = top_logits.softmax(-1).requires_grad_()
+    return x, weight, bias, top_gates, top_experts
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_autograd_path_gives_the_bits_of_autograds_concatenated_blocks(threads):
+    # 6144 pairs: from _MIN_THREADED_PAIRS on, two threads share the experts forward and backward
+    x, weight, bias, top_gates, top_experts = _teacher_sized_call()
+    cotangent = torch.randn(x.shape[0], weight.shape[2])
+    inputs = [x, weight, bias, top_gates]
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        results = []
+        for dispatch in (_autograd_blocks_dispatch, lambda *a: experts_dispatch(*a, ExpertWorkspace())):
+            y = dispatch(x, weight, bias, top_gates, top_experts)
+            results.append((y, *torch.autograd.grad((y * cotangent).sum(), inputs)))
+        assert torch.get_num_threads() == threads
+    finally:
+        torch.set_num_threads(previous)
+    for name, old, new in zip(["y", "x", "weight", "bias", "gates"], *results):
+        assert torch.equal(old, new), f"{name}: max difference {(old - new).abs().max().item()}"
+    assert torch.count_nonzero(results[1][2][3]) == 0  # the expert without tokens
+
+
+def test_autograd_path_copies_no_block_of_expert_rows():
+    # The expert outputs (6160 x 256 floats here) and their gradients are written in
+    # place: no concatenation forward, none (nor a stack of the weight gradients) backward.
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    x, weight, bias, top_gates, top_experts = _teacher_sized_call()
+    copies = []
+
+    class _Copies(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            out = func(*args, **(kwargs or {}))
+            if func in (torch.ops.aten.cat.default, torch.ops.aten.stack.default) and out.numel() >= weight[0].numel():
+                copies.append((str(func), tuple(out.shape)))
+            return out
+
+    with _Copies():
+        y = experts_dispatch(x, weight, bias, top_gates, top_experts, ExpertWorkspace())
+        y.sum().backward()
+    assert copies == []
