@@ -77,14 +77,12 @@ from parkour_torchrl.utils.distributed import (
 )
 from parkour_torchrl.utils.imports import import_modules
 from parkour_torchrl.utils.threads import intra_op_threads
-from parkour_torchrl.utils.runs import (
-    apply_changed_learning_rates,
+from parkour_torchrl.utils.recipe_main import hydra_overrides_for_rank
+from parkour_torchrl.utils.resume import apply_changed_learning_rates, check_resume_checkpoint, resume_on_ranks
+from parkour_torchrl.utils.training_loop import (
     check_finite_training,
-    check_resume_checkpoint,
     claims_run_dir,
-    hydra_overrides_for_rank,
     reduce_over_ranks,
-    resume_on_ranks,
     save_on_main_rank,
 )
 

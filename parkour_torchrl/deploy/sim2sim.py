@@ -168,7 +168,7 @@ def check_artifact_source(artifact: Any, student: torch.nn.Module, checkpoint: s
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (the module docstring); returns the exit status."""
     from parkour_torchrl.deploy.export import load_artifact
-    from parkour_torchrl.utils.runs import exit_on_config_error
+    from parkour_torchrl.utils.recipe_main import exit_on_config_error
 
     argv = sys.argv[1:] if argv is None else list(argv)
     with exit_on_config_error("sim2sim"):

@@ -18,19 +18,15 @@ from parkour_torchrl.utils.checkpoint import (
 from parkour_torchrl.utils.config import check_positive, config_for_resume, resolve_device, validate_config
 from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA, check_ppo_teacher_config, check_student_config
 from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, keep_scalars_through, log_metrics, make_loggers
-from parkour_torchrl.utils.runs import (
-    exit_on_config_error,
+from parkour_torchrl.utils.recipe_main import exit_on_config_error, register_resolvers, run_recipe
+from parkour_torchrl.utils.resume import (
     REFERENCE_TEACHER,
     newest_teacher_checkpoint,
     prepare_run_dir,
-    register_resolvers,
     resume_config,
     resume_is_complete,
-    run_recipe,
-    save_iteration_checkpoint,
-    stop_report,
-    time_budget_spent,
 )
+from parkour_torchrl.utils.training_loop import save_iteration_checkpoint, stop_report, time_budget_spent
 from parkour_torchrl.utils.metrics import (
     curriculum_metrics,
     expert_utilisation,

@@ -1,7 +1,7 @@
 """The recipes as Hydra apps: sweeps that go on past a bad point, and a ``--help`` that describes the fields.
 
 * :func:`sweep_job` (under ``@hydra.main``): a recipe refuses bad input with one line and
-  exit status 2 (:func:`~parkour_torchrl.utils.runs.exit_on_config_error`). In a single
+  exit status 2 (:func:`~parkour_torchrl.utils.recipe_main.exit_on_config_error`). In a single
   run that ends the process; in a multirun (``-m algo.lr=-1,0.001``) it would end the
   whole sweep, since ``SystemExit`` is not an ``Exception`` and Hydra's launcher lets it
   through. Under ``-m`` the job's line is printed as before and the job returns a

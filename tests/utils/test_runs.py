@@ -35,7 +35,7 @@ def test_time_budget_spent():
 
 
 def test_ranks_other_than_0_get_no_run_folder_of_their_own():
-    from parkour_torchrl.utils.runs import hydra_overrides_for_rank
+    from parkour_torchrl.utils.recipe_main import hydra_overrides_for_rank
 
     assert hydra_overrides_for_rank({}) == [] and hydra_overrides_for_rank({"RANK": "0", "WORLD_SIZE": "4"}) == []
     overrides = hydra_overrides_for_rank({"RANK": "3", "WORLD_SIZE": "4"})
@@ -50,7 +50,7 @@ def test_a_failed_collective_is_one_line_and_exit_status_1(capsys, monkeypatch):
     from omegaconf import OmegaConf
 
     from parkour_torchrl.utils.distributed import DistributedError
-    from parkour_torchrl.utils.runs import run_recipe
+    from parkour_torchrl.utils.recipe_main import run_recipe
 
     def train(cfg, run_dir):
         raise DistributedError("rank 1 of 2: all-reduce of the gradients failed (Connection closed by peer)")
@@ -65,7 +65,7 @@ def test_a_failed_collective_is_one_line_and_exit_status_1(capsys, monkeypatch):
 
 
 def test_the_student_falls_back_to_the_committed_reference_teacher_only_when_no_run_wrote_one(tmp_path):
-    from parkour_torchrl.utils.runs import REFERENCE_TEACHER, newest_teacher_checkpoint
+    from parkour_torchrl.utils.resume import REFERENCE_TEACHER, newest_teacher_checkpoint
 
     reference = tmp_path / REFERENCE_TEACHER
     reference.parent.mkdir(parents=True)

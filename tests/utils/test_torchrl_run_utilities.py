@@ -2,7 +2,7 @@
 
 Each test shows, on the installed TorchRL, the behaviour that the library's counterpart
 does not have (and that its own tests pin); the docstrings of ``utils/checkpoint.py``,
-``utils/signals.py`` and ``utils/runs.resume_config`` cite them. A TorchRL release that
+``utils/signals.py`` and ``utils/resume.resume_config`` cite them. A TorchRL release that
 changes one of these fails its test here: the reason to revisit the choice.
 """
 
