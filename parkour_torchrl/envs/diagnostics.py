@@ -28,11 +28,18 @@ like any observation.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
 
-__all__ = ["DIAGNOSTICS_KEY", "DIAGNOSTIC_ENTRIES", "diagnostics_spec", "diagnostics_tensordict"]
+from parkour_torchrl.envs.observations import foot_contact
+from parkour_torchrl.errors import ConfigError
+
+__all__ = ["DIAGNOSTICS_KEY", "DIAGNOSTIC_ENTRIES", "diagnostics_spec", "diagnostics_tensordict", "reset_diagnostics",
+           "switch_diagnostics"]
 
 #: The output key of the diagnostics sub-tensordict.
 DIAGNOSTICS_KEY = "diagnostics"
@@ -95,3 +102,54 @@ def diagnostics_tensordict(qpos: torch.Tensor, base_pos: torch.Tensor, foot_pos:
         batch_size=[n],
         device=qpos.device,
     )
+
+
+def switch_diagnostics(env: EnvBase, enabled: bool, nq: int, dtype: torch.dtype) -> None:
+    """Adds the ``"diagnostics"`` entry to ``env``'s observation spec (``enabled``) or removes it; what
+    ``ParkourEnv.diagnostics = enabled`` does.
+
+    A locked spec is unlocked for the change and locked again; ``env``'s own spec cache
+    is emptied. A ``TransformedEnv`` around the env caches its specs: call its
+    ``empty_cache()`` after switching (:func:`parkour_torchrl.eval.rollout.diagnostics_on`
+    does both).
+
+    Raises:
+        ConfigError: ``enabled`` is not a bool.
+
+    Examples:
+        >>> from parkour_torchrl.envs import ParkourEnv
+        >>> env = ParkourEnv(2, terrain={"num_rows": 1, "num_cols": 2}, num_threads=1, seed=0, diagnostics=True)
+        >>> env.reset()["diagnostics", "base_pos"].shape, "diagnostics" in env.observation_spec.keys()
+        (torch.Size([2, 3]), True)
+        >>> env.diagnostics = False
+        >>> "diagnostics" in env.reset().keys(), "diagnostics" in env.observation_spec.keys()
+        (False, False)
+    """
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"diagnostics must be true or false, got {enabled!r}")
+    locked = env.is_spec_locked
+    if locked:
+        env.set_spec_lock_(False)
+    try:
+        if enabled:
+            env.observation_spec[DIAGNOSTICS_KEY] = diagnostics_spec(env.batch_size, nq, dtype, env.device)
+        else:
+            del env.observation_spec[DIAGNOSTICS_KEY]
+    finally:
+        if locked:
+            env.set_spec_lock_(True)
+    env.empty_cache()
+
+
+def reset_diagnostics(reader: Any, sim: Any, terrain: Any, episode: Any, forwarded: bool) -> TensorDict:
+    """The ``"diagnostics"`` entries of a reset's output, read from the simulator (``reader``: the env's
+    :class:`~parkour_torchrl.envs.state.StateReader`).
+
+    ``forwarded``: whether the reset ran a forward of the simulation; without one the
+    simulator has no foot positions or forces yet, and the derived entries are zeros.
+    """
+    state = reader.read(sim, derived=forwarded)
+    contact = foot_contact(state.foot_force, episode.last_contact.new_zeros(sim.num_envs, 4))[0]
+    on_edge = terrain.edge_at(state.foot_pos[..., :2].float()) & forwarded
+    return diagnostics_tensordict(sim.qpos, state.base_pos, state.foot_pos, contact, contact, on_edge,
+                                  episode.goal_index)

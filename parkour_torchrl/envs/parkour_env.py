@@ -6,11 +6,13 @@ a :class:`~parkour_torchrl.sim.backends.base.SimBackend` (``mujoco.batch``: C th
 GIL released). The env composes separate parts, each in its own module:
 
 * robot: :mod:`parkour_torchrl.robots.go2_model`; terrain, curriculum: :mod:`parkour_torchrl.terrain`;
-* model and simulator: :mod:`.build`; specs: :mod:`.specs`; resets: :mod:`.spawn`;
+* model and simulator: :mod:`.build`; specs: :mod:`.specs`; resets: :mod:`.spawn`; each env's
+  tile and its curriculum moves: :mod:`.levels`; a reset's observation rows: :mod:`.reset_obs`;
 * per-env episode state: :mod:`.episode`; the step's math: :mod:`.step_math`;
-* robot state: :mod:`.state`; observations: :mod:`.observations`; rewards: :mod:`.rewards`;
-  terminations: :mod:`.terminations`; goals: :mod:`.goals`; events (command
-  resampling, pushes): :mod:`.events`; randomisation: :mod:`.randomization`.
+* robot state: :mod:`.state`; observations: :mod:`.observations`, packed: :mod:`.packed_obs`;
+  rewards: :mod:`.rewards`; terminations: :mod:`.terminations`; goals: :mod:`.goals`; events
+  (command resampling, pushes): :mod:`.events`; randomisation: :mod:`.randomization`;
+  diagnostics: :mod:`.diagnostics`; the chase camera of ``render``: :mod:`.render`.
 
 Observation keys (batch ``[num_envs]``, float32), widths from :mod:`parkour_torchrl.layout`:
 ``("proprio", c)`` for each proprio component, ``"heading"`` (2), ``"scandots"`` (132),
@@ -36,12 +38,19 @@ from parkour_torchrl import layout
 from parkour_torchrl.envs import observations as obs_fns
 from parkour_torchrl.envs.build import PER_ENV_FIELDS, compose_model, fresh_seed, make_sim, make_terrain, torch_threads
 from parkour_torchrl.envs.config import ParkourEnvConfig
-from parkour_torchrl.envs.diagnostics import DIAGNOSTICS_KEY, diagnostics_spec, diagnostics_tensordict
+from parkour_torchrl.envs.diagnostics import (
+    DIAGNOSTICS_KEY,
+    diagnostics_tensordict,
+    reset_diagnostics,
+    switch_diagnostics,
+)
 from parkour_torchrl.envs.episode import EpisodeState
 from parkour_torchrl.envs.events import EventContext, EventSchedule, default_event_terms
 from parkour_torchrl.envs.goals import GoalRule
+from parkour_torchrl.envs.levels import TerrainLevels
 from parkour_torchrl.envs.packed_obs import PackedLayout, TileResetCache, merge_partial_reset
 from parkour_torchrl.envs.randomization import RandomizationWriter, sample_randomization
+from parkour_torchrl.envs.reset_obs import ResetObserver
 from parkour_torchrl.envs.rewards import RewardTerm, feet_edge_min_level
 from parkour_torchrl.envs.spawn import Spawner, TileSlots
 from parkour_torchrl.envs.specs import DONE_KEYS, checked_action, env_specs
@@ -54,7 +63,7 @@ from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices
 from parkour_torchrl.sensors.depth_camera import DepthCamera
 from parkour_torchrl.sim.backends import SimBackend
-from parkour_torchrl.sim.ops import index_as_slice, yaw_to_quat
+from parkour_torchrl.sim.ops import index_as_slice
 from parkour_torchrl.terrain import NUM_GOALS, Curriculum
 
 __all__ = ["PER_ENV_FIELDS", "ParkourEnv", "compose_model"]
@@ -168,9 +177,7 @@ class ParkourEnv(EnvBase):
         self.curriculum_enabled = cfg.curriculum is not False
         self.curriculum = Curriculum(self.terrain.num_rows, self.terrain.num_cols,
                                      episode_length_s=float(cfg.episode_length_s), **(cfg.curriculum or {}))
-        rows, cols = self.curriculum.initial_levels(num_envs, self._generator)
-        self._levels_from_constructor = True  # set_seed may draw them again; loaded levels it keeps
-        self._rows, self._cols = rows.long(), cols.long()
+        self._levels = TerrainLevels(self.curriculum, num_envs, self._generator)
 
         # --- the episode state and the step's math --------------------------------------
         self.episode = EpisodeState.zeros(num_envs, NUM_GOALS, f64, dev)
@@ -178,7 +185,6 @@ class ParkourEnv(EnvBase):
         self._scan_offsets = obs_fns.scandot_offsets(f64).to(dev)
         self._act_idx = torch.as_tensor(self.indices.actuators, dtype=torch.long, device=dev)
         self._act_slice = index_as_slice(self.indices.actuators)
-        self._jnt_slice = index_as_slice(self.indices.joint_qpos)
         self.goal_rule = GoalRule(cfg.goal_reach_radius, int(round(cfg.goal_reach_delay_s / self.dt)))
         self._step_math_kwargs = dict(
             termination_terms=self.termination_terms, dtype=f64, device=dev, max_episode_steps=self.max_episode_steps,
@@ -204,12 +210,18 @@ class ParkourEnv(EnvBase):
             setattr(self, name, spec)
         self._diagnostics = False
         self.diagnostics = diagnostics
-        self._make_obs_layout()
+        # every observation entry is a column slice of one (num_envs, D) float32 buffer
+        self._packed = PackedLayout(tuple(self.reward_scales))
+        self._obs_slices, self._obs_width = self._packed.slices, self._packed.width
+        # the keys _reset_proc_data merges itself (built once, it runs every partial reset)
+        self._merged_keys = set(self._obs_slices) | {(k,) for k in self._done_keys} | {("_reset",)}
+        self._observer = ResetObserver(self._packed, self._reader, self.sim, self.indices, self.episode,
+                                       self._spawner, self.terrain, self._scan_offsets)
         # --- the first episodes -----------------------------------------------------------
         self._forward_on_reset = True
         self._place(torch.arange(num_envs), update_levels=False)
         self._forward_on_reset = self._spawner.touches_ground()
-        self._obs_buf = self._observe(None)
+        self._obs_buf = self._observer.observe(None)
         # a reset's row computed once per tile and patched (measured at 256 envs, ~6 resets
         # a step: 1.06 -> 0.20 ms a step); the joint_pos columns are patched like the command
         self._tile_reset_cache: TileResetCache | None = None
@@ -246,12 +258,12 @@ class ParkourEnv(EnvBase):
     @property
     def terrain_levels(self) -> torch.Tensor:
         """(num_envs,) long, the terrain row (difficulty level) of each env."""
-        return self._rows.clone()
+        return self._levels.rows.clone()
 
     @property
     def terrain_cols(self) -> torch.Tensor:
         """(num_envs,) long, the terrain column (type) of each env."""
-        return self._cols.clone()
+        return self._levels.cols.clone()
 
     @property
     def goal_index(self) -> torch.Tensor:
@@ -265,8 +277,7 @@ class ParkourEnv(EnvBase):
 
     def curriculum_state_dict(self) -> dict:
         """Levels and curriculum counters, to resume training where it stopped."""
-        return {"rows": self._rows.clone(), "cols": self._cols.clone(), "curriculum": self.curriculum.state_dict(),
-                "num_diverged": self.num_diverged}
+        return {**self._levels.state_dict(), "num_diverged": self.num_diverged}
 
     def load_curriculum_state_dict(self, state: Mapping) -> None:
         """Restore :meth:`curriculum_state_dict`; every env is re-placed on its restored tile.
@@ -274,14 +285,7 @@ class ParkourEnv(EnvBase):
         Raises:
             ValueError: if the number of envs or the grid size differ.
         """
-        rows, cols = torch.as_tensor(state["rows"]).long(), torch.as_tensor(state["cols"]).long()
-        if rows.shape != (self.num_envs,) or cols.shape != (self.num_envs,):
-            raise ConfigError(f"curriculum state holds {tuple(rows.shape)} levels; this env has num_envs={self.num_envs}")
-        self.curriculum.load_state_dict(state["curriculum"])
-        if rows.max() >= self.terrain.num_rows or cols.max() >= self.terrain.num_cols:
-            raise ConfigError("curriculum state levels lie outside this env's terrain grid")
-        self._rows, self._cols = rows.clone(), cols.clone()
-        self._levels_from_constructor = False
+        self._levels.load_state_dict(state)
         self.num_diverged = int(state.get("num_diverged", self.num_diverged))
         self._place(torch.arange(self.num_envs), update_levels=False)
         self._obs_buf = self._observe_placed(torch.arange(self.num_envs, device=self._sim_device))
@@ -297,15 +301,8 @@ class ParkourEnv(EnvBase):
         # bookkeeping); ids index the per-env tensors where the simulation lives.
         ids = env_ids.to(self._sim_device)
         if update_levels and self.curriculum_enabled:
-            walked = episode.stepped[ids].cpu()  # envs reset before moving keep their level
-            if walked.any():
-                moved = env_ids[walked]
-                on_sim = ids[walked.to(self._sim_device)]
-                distance = (self.sim.qpos[on_sim, :2] - episode.spawn[on_sim, :2]).norm(dim=-1)
-                distance = torch.nan_to_num(distance, nan=0.0)
-                self._rows[moved] = self.curriculum.update(self._rows[moved], distance.float().cpu(),
-                                                           episode.command_vel[on_sim].float().cpu(), gen)
-        rows, cols = self._rows[env_ids], self._cols[env_ids]
+            self._levels.update(env_ids, ids, episode, self.sim.qpos, gen)
+        rows, cols = self._levels.rows[env_ids], self._levels.cols[env_ids]
         self._tiles.write(env_ids, rows, cols)
         episode.tile_index[ids] = (rows * self.terrain.num_cols + cols).to(self._sim_device)
         params = sample_randomization(k, self.randomization, gen)
@@ -316,21 +313,7 @@ class ParkourEnv(EnvBase):
         episode.terrain_level[ids] = rows.to(self._sim_device)
 
         self.sim.reset(ids)
-        spawn, yaw = self._spawner.pose(rows, cols, gen)
-        i = self.indices
-        qpos = self.sim.qpos
-        qpos[ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT]).to(spawn)
-        qpos[ids, i.base_qpos + 3 : i.base_qpos + 7] = yaw_to_quat(yaw)
-        joints = self._spawner.joint_positions(k, gen)
-        if self._jnt_slice is not None:
-            qpos[ids, self._jnt_slice] = joints
-        else:
-            qpos[ids[:, None], torch.as_tensor(i.joint_qpos, dtype=torch.long, device=self._sim_device)] = joints
-        # sim.reset zeroed the velocities
-        if self._act_slice is not None:
-            self.sim.ctrl[ids, self._act_slice] = self._default_q
-        else:
-            self.sim.ctrl[ids[:, None], self._act_idx] = self._default_q
+        spawn = self._spawner.place(self.sim, ids, rows, cols, gen)
         # set_const here, right before the forward when there is one: the simulation
         # threads sleep between calls and each wake-up costs ~0.3 ms (measured: forward
         # of 6 sims 0.08 ms right after another call, 0.4 ms after 1 ms of Python).
@@ -373,43 +356,15 @@ class ParkourEnv(EnvBase):
 
     def render(self, env_ids: int | Sequence[int] = 0, *, width: int = 480, height: int = 360,
                distance: float = 2.0, azimuth: float = 20.0, elevation: float = -20.0) -> np.ndarray:
-        """An RGB frame of the chosen envs from a chase camera, side by side (:class:`~parkour_torchrl.envs.render.ChaseCamera`).
+        """An RGB frame of the chosen envs from a chase camera, side by side (:func:`~parkour_torchrl.envs.render.render_chase`).
 
         What TorchRL's ``PixelRenderTransform`` calls (its keyword arguments reach this
         method), so that ``VideoRecorder`` and the loggers can record the env.
-
-        Args:
-            env_ids: the env, or envs, to film.
-            width, height: the frame of one env in pixels.
-            distance, azimuth, elevation: the camera, as for ``ChaseCamera``.
-
-        Returns:
-            ``(height, width * len(env_ids), 3)`` uint8.
-
-        Examples:
-            >>> import glob, tempfile, torch
-            >>> from torchrl.envs import Compose, TransformedEnv
-            >>> from torchrl.record import PixelRenderTransform, VideoRecorder
-            >>> from torchrl.record.loggers import CSVLogger
-            >>> flat = {"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
-            >>> logger = CSVLogger("demo", log_dir=tempfile.mkdtemp(), video_format="pt")
-            >>> env = TransformedEnv(ParkourEnv(2, terrain=flat, num_threads=1, seed=0), Compose(
-            ...     PixelRenderTransform(env_ids=[0, 1], width=32, height=24), VideoRecorder(logger, tag="chase")))
-            >>> _ = env.rollout(3)
-            >>> env.transform[-1].dump()
-            >>> torch.load(glob.glob(f"{logger.log_dir}/demo/videos/chase_0.pt")[0]).shape  # reset + 3 steps
-            torch.Size([1, 4, 3, 24, 64])
         """
-        from parkour_torchrl.envs.render import ChaseCamera
+        from parkour_torchrl.envs.render import render_chase
 
-        settings = (width, height, distance, azimuth, elevation)
-        camera = self.__dict__.get("_chase_camera")
-        if camera is None or self.__dict__.get("_chase_settings") != settings:
-            if camera is not None:
-                camera.close()
-            camera = ChaseCamera(width, height, distance=distance, azimuth=azimuth, elevation=elevation)
-            self.__dict__["_chase_camera"], self.__dict__["_chase_settings"] = camera, settings
-        return camera.render(self, env_ids)
+        return render_chase(self, env_ids, width=width, height=height, distance=distance, azimuth=azimuth,
+                            elevation=elevation)
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
         # the views handed out before this reset: the rows it keeps are their values
@@ -434,37 +389,13 @@ class ParkourEnv(EnvBase):
             self._obs_buf = out
         out = self._obs_tensordict(self._obs_buf)
         if self._diagnostics:
-            out.set(DIAGNOSTICS_KEY, self._reset_diagnostics())
+            out.set(DIAGNOSTICS_KEY, reset_diagnostics(self._reader, self.sim, self.terrain, self.episode,
+                                                       self._forward_on_reset))
         return self._to_device(out)
 
     def _observe_placed(self, env_ids: torch.Tensor) -> torch.Tensor:
-        """Observation rows of ``env_ids`` right after :meth:`_place`."""
-        if self._tile_reset_cache is None or self._forward_on_reset:
-            return self._observe_fresh(env_ids)
-        episode = self.episode
-        rows = self._tile_reset_cache.lookup(episode.tile_index[env_ids], env_ids, self._observe_fresh,
-                                             episode.scan_heights)
-        command = obs_fns.command(episode.command_vel[env_ids]).to(rows.dtype)
-        for columns in self._packed.command_columns:
-            rows[:, columns] = command
-        if self._spawner.reset_joint_noise is not None:
-            joint_pos = self.sim.qpos[env_ids][:, self.indices.joint_qpos] - self._default_q
-            joint_pos = (joint_pos * layout.PROPRIO_SCALES["joint_pos"]).to(rows.dtype)
-            for columns in self._packed.joint_pos_columns:
-                rows[:, columns] = joint_pos
-        rows[:, self._obs_slices[(layout.PRIV_PHYS_KEY,)]] = episode.priv_phys[env_ids]
-        return rows
-
-    def _observe_fresh(self, env_ids: torch.Tensor) -> torch.Tensor:
-        """:meth:`_observe_placed` computed from the simulation state."""
-        everyone = env_ids.numel() == self.num_envs
-        if self._forward_on_reset:
-            return self._observe(None if everyone else env_ids)
-        # a robot spawned in the air has no contact; without a forward the sensors still
-        # hold the previous episode's values (see Spawner.touches_ground)
-        state = self._reader.read(self.sim, None if everyone else env_ids, derived=False)
-        contact = self.episode.last_contact.new_zeros(env_ids.numel(), 4)
-        return self._observe(None if everyone else env_ids, state=state, contact=contact)
+        """Observation rows of ``env_ids`` right after :meth:`_place` (:meth:`.reset_obs.ResetObserver.placed`)."""
+        return self._observer.placed(env_ids, self._tile_reset_cache, self._forward_on_reset)
 
     def _reset_proc_data(self, tensordict: TensorDictBase | None, tensordict_reset: TensorDictBase) -> TensorDictBase:
         """Merge a partial reset's output into ``tensordict`` without a masked copy of every leaf.
@@ -477,13 +408,6 @@ class ParkourEnv(EnvBase):
         return super()._reset_proc_data(tensordict, tensordict_reset) if merged is None else merged
 
     # ------------------------------------------------------------------ observations
-    def _make_obs_layout(self) -> None:
-        """Every observation entry is a column slice of one (num_envs, D) float32 buffer (:class:`PackedLayout`)."""
-        self._packed = PackedLayout(tuple(self.reward_scales))
-        self._obs_slices, self._obs_width = self._packed.slices, self._packed.width
-        # the keys _reset_proc_data merges itself (built once, it runs every partial reset)
-        self._merged_keys = set(self._obs_slices) | {(k,) for k in self._done_keys} | {("_reset",)}
-
     def _obs_tensordict(self, buffer: torch.Tensor, extra: Mapping[str, torch.Tensor] | None = None) -> TensorDict:
         """The nested observation TensorDict whose entries are views of ``buffer`` (:meth:`PackedLayout.tensordict`)."""
         depth = None if self._depth_shown is None else self._depth_shown.clone()  # held over steps: a copy each
@@ -494,23 +418,6 @@ class ParkourEnv(EnvBase):
             if depth is not None:
                 self._handed_out[(layout.DEPTH_KEY,)] = depth
         return out
-
-    def _observe(self, env_ids: torch.Tensor | None, *, state=None, contact=None) -> torch.Tensor:
-        """Packed observation rows of ``env_ids`` (None: all) of robots just placed (:func:`~.observations.placed_observation`).
-
-        ``state`` and ``contact`` are what the caller already read; None reads them.
-        """
-        if state is None:
-            state = self._reader.read(self.sim, env_ids)
-        sel = slice(None) if env_ids is None else env_ids
-        parts, heights = obs_fns.placed_observation(state, self.episode, sel, self._default_q, self._scan_offsets,
-                                                    self.terrain.height_at, contact)
-        self.episode.scan_heights[sel] = heights
-        return self._pack_observation(**parts)
-
-    def _pack_observation(self, **parts: torch.Tensor | float) -> torch.Tensor:
-        """One (n, D) float32 buffer of observation rows (:meth:`PackedLayout.pack`)."""
-        return self._packed.pack(**parts, device=self._sim_device)
 
     def _to_device(self, td: TensorDict) -> TensorDict:
         return td if self.device == self._sim_device else td.to(self.device, non_blocking=True)
@@ -549,9 +456,9 @@ class ParkourEnv(EnvBase):
         # (legged_robot.py: measured_heights in _post_physics_step_callback, the scan
         # in compute_observations).
         heading = m.heading if refresh else self._obs_buf[:, self._obs_slices[(layout.HEADING_KEY,)]]
-        buf = self._pack_observation(proprio=m.proprio, heading=heading, scandots=m.scandots,
-                                     priv_phys=episode.priv_phys, priv_robot=m.priv_robot,
-                                     reward_terms=m.reward_terms, episode_distance=m.episode_distance)
+        buf = self._packed.pack(proprio=m.proprio, heading=heading, scandots=m.scandots, priv_phys=episode.priv_phys,
+                                priv_robot=m.priv_robot, reward_terms=m.reward_terms,
+                                episode_distance=m.episode_distance, device=self._sim_device)
         if self._sim_device.type != "cpu" or diverged.any():  # no host sync per step on a GPU
             self._diverged_count += diverged.sum()
             reward = torch.where(diverged, torch.zeros_like(reward), reward)
@@ -571,53 +478,17 @@ class ParkourEnv(EnvBase):
                                                             m.contact_filtered, feet_on_edge, episode.goal_index))
         return self._to_device(out)
 
-    # ------------------------------------------------------------------ diagnostics (opt-in)
     @property
     def diagnostics(self) -> bool:
-        """Whether outputs hold the ``"diagnostics"`` entries (:mod:`.diagnostics`); settable between steps.
-
-        Setting it adds the entries to the observation spec or removes them. A
-        ``TransformedEnv`` around the env caches its specs: call its ``empty_cache()``
-        after switching (:func:`parkour_torchrl.eval.rollout.diagnostics_on` does both).
-
-        Examples:
-            >>> env = ParkourEnv(2, terrain={"num_rows": 1, "num_cols": 2}, num_threads=1, seed=0, diagnostics=True)
-            >>> env.reset()["diagnostics", "base_pos"].shape, "diagnostics" in env.observation_spec.keys()
-            (torch.Size([2, 3]), True)
-            >>> env.diagnostics = False
-            >>> "diagnostics" in env.reset().keys(), "diagnostics" in env.observation_spec.keys()
-            (False, False)
-        """
+        """Whether outputs hold the ``"diagnostics"`` entries (:mod:`.diagnostics`); settable between steps,
+        which adds the entries to the observation spec or removes them (:func:`.diagnostics.switch_diagnostics`)."""
         return self._diagnostics
 
     @diagnostics.setter
     def diagnostics(self, enabled: bool) -> None:
-        if not isinstance(enabled, bool):
-            raise ConfigError(f"diagnostics must be true or false, got {enabled!r}")
-        if enabled == self._diagnostics:
-            return
-        locked = self.is_spec_locked
-        if locked:
-            self.set_spec_lock_(False)
-        try:
-            if enabled:
-                self.observation_spec[DIAGNOSTICS_KEY] = diagnostics_spec(self.batch_size, self.mj_model.nq,
-                                                                          self._dtype, self.device)
-            else:
-                del self.observation_spec[DIAGNOSTICS_KEY]
-        finally:
-            if locked:
-                self.set_spec_lock_(True)
-        self.empty_cache()
-        self._diagnostics = enabled
-
-    def _reset_diagnostics(self) -> TensorDict:
-        # without a forward at reset the simulator has no foot positions or forces yet (zeros then)
-        state = self._reader.read(self.sim, derived=self._forward_on_reset)
-        contact = obs_fns.foot_contact(state.foot_force, self.episode.last_contact.new_zeros(self.num_envs, 4))[0]
-        on_edge = self.terrain.edge_at(state.foot_pos[..., :2].float()) & self._forward_on_reset
-        return diagnostics_tensordict(self.sim.qpos, state.base_pos, state.foot_pos, contact, contact, on_edge,
-                                      self.episode.goal_index)
+        if enabled is not self._diagnostics:  # a value that is not a bool reaches the check there
+            switch_diagnostics(self, enabled, self.mj_model.nq, self._dtype)
+            self._diagnostics = enabled
 
     def _make_step_math(self, compiled: bool) -> StepMath:
         return StepMath(self.reward_terms, self.clip_reward_at_zero, self.dt, compile=compiled,
@@ -657,10 +528,9 @@ class ParkourEnv(EnvBase):
         self._step_generator.manual_seed(seed + 1)
         if self.depth_camera is not None:
             self.depth_camera.generator.manual_seed(seed + 2)
-        if self._global_step == 0 and self._levels_from_constructor:
+        if self._global_step == 0 and self._levels.drawn:
             # Not stepped yet, levels not loaded: the initial levels, drawn at construction from the constructor's
             # seed (the OS's for seed=None), are drawn again from this one, as the constructor
             # draws them (its first draw of a generator so seeded): the same levels as
             # ParkourEnv(seed=seed), and the env's generator left as set_seed always left it.
-            rows, cols = self.curriculum.initial_levels(self.num_envs, torch.Generator().manual_seed(seed))
-            self._rows, self._cols = rows.long(), cols.long()
+            self._levels.redraw(seed)

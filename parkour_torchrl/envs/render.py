@@ -1,4 +1,4 @@
-"""A chase camera over chosen environments of a ``ParkourEnv``: what ``ParkourEnv.render`` draws.
+"""A chase camera over chosen environments of a ``ParkourEnv``: what ``ParkourEnv.render`` draws (:func:`render_chase`).
 
 Each environment is rendered with MuJoCo's :class:`mujoco.Renderer` (offscreen:
 ``MUJOCO_GL=egl`` on a machine without a display) on that environment's own model
@@ -17,7 +17,7 @@ import numpy as np
 
 from parkour_torchrl.errors import ConfigError
 
-__all__ = ["ChaseCamera"]
+__all__ = ["ChaseCamera", "render_chase"]
 
 
 class ChaseCamera:
@@ -94,3 +94,44 @@ class ChaseCamera:
         for view in self._views.values():
             view[3].close()
         self._views.clear()
+
+
+def render_chase(env: Any, env_ids: int | Sequence[int] = 0, *, width: int = 480, height: int = 360,
+                 distance: float = 2.0, azimuth: float = 20.0, elevation: float = -20.0) -> np.ndarray:
+    """An RGB frame of ``env``'s chosen envs from its chase camera, side by side: ``ParkourEnv.render``.
+
+    The env keeps one :class:`ChaseCamera` between calls (its renderers are rebuilt only
+    when a filmed env moves to another tile) and makes a new one when the settings change.
+
+    Args:
+        env: the ``ParkourEnv``.
+        env_ids: the env, or envs, to film.
+        width, height: the frame of one env in pixels.
+        distance, azimuth, elevation: the camera, as for ``ChaseCamera``.
+
+    Returns:
+        ``(height, width * len(env_ids), 3)`` uint8.
+
+    Examples:
+        >>> import glob, tempfile, torch
+        >>> from parkour_torchrl.envs import ParkourEnv
+        >>> from torchrl.envs import Compose, TransformedEnv
+        >>> from torchrl.record import PixelRenderTransform, VideoRecorder
+        >>> from torchrl.record.loggers import CSVLogger
+        >>> flat = {"num_rows": 1, "num_cols": 1, "types": ["flat"], "weights": [1.0]}
+        >>> logger = CSVLogger("demo", log_dir=tempfile.mkdtemp(), video_format="pt")
+        >>> env = TransformedEnv(ParkourEnv(2, terrain=flat, num_threads=1, seed=0), Compose(
+        ...     PixelRenderTransform(env_ids=[0, 1], width=32, height=24), VideoRecorder(logger, tag="chase")))
+        >>> _ = env.rollout(3)
+        >>> env.transform[-1].dump()
+        >>> torch.load(glob.glob(f"{logger.log_dir}/demo/videos/chase_0.pt")[0]).shape  # reset + 3 steps
+        torch.Size([1, 4, 3, 24, 64])
+    """
+    settings = (width, height, distance, azimuth, elevation)
+    camera = env.__dict__.get("_chase_camera")
+    if camera is None or env.__dict__.get("_chase_settings") != settings:
+        if camera is not None:
+            camera.close()
+        camera = ChaseCamera(width, height, distance=distance, azimuth=azimuth, elevation=elevation)
+        env.__dict__["_chase_camera"], env.__dict__["_chase_settings"] = camera, settings
+    return camera.render(env, env_ids)

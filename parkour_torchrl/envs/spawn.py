@@ -1,7 +1,7 @@
 """Where robots being reset start (EP ``legged_robot.py``: ``_reset_root_states``, ``_reset_dofs``) and the tile each simulation holds.
 
 :class:`Spawner` draws the spawn pose and the joint positions of the robots a reset
-places, and decides once whether a reset needs ``mj_forward`` (only a robot that may
+places, writes them into the simulation, and decides once whether a reset needs ``mj_forward`` (only a robot that may
 touch the ground at spawn does); :class:`TileSlots` rewrites a simulation's pool of
 boxes when its env moves to another tile.
 """
@@ -16,6 +16,7 @@ import torch
 from parkour_torchrl.robots import go2
 from parkour_torchrl.robots.go2_model import Go2Indices
 from parkour_torchrl.sim.backends.base import SimBackend
+from parkour_torchrl.sim.ops import index_as_slice, yaw_to_quat
 from parkour_torchrl.terrain import TerrainGrid
 
 
@@ -44,6 +45,10 @@ class Spawner:
         self.default_q = torch.tensor(go2.DEFAULT_JOINT_POS_VEC, dtype=dtype, device=device)
         joint_ids = [model.jnt_qposadr.tolist().index(int(a)) for a in indices.joint_qpos]
         self.joint_range = torch.as_tensor(model.jnt_range[joint_ids], dtype=dtype, device=device)
+        # contiguous columns are written through a slice, in place (an index gathers and scatters)
+        self._jnt_slice, self._act_slice = index_as_slice(indices.joint_qpos), index_as_slice(indices.actuators)
+        self._jnt_idx = torch.as_tensor(indices.joint_qpos, dtype=torch.long, device=device)
+        self._act_idx = torch.as_tensor(indices.actuators, dtype=torch.long, device=device)
 
     @property
     def deterministic(self) -> bool:
@@ -68,6 +73,29 @@ class Spawner:
         low, high = self.reset_joint_noise
         noise = torch.rand(k, go2.NUM_JOINTS, generator=generator, dtype=torch.float64) * (high - low) + low
         return (self.default_q + noise.to(self.default_q)).clamp(self.joint_range[:, 0], self.joint_range[:, 1])
+
+    def place(self, sim: SimBackend, ids: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor,
+              generator: torch.Generator) -> torch.Tensor:
+        """Writes the start of simulations ``ids`` on tiles ``(rows, cols)``; returns their spawn points ``(k, 3)``.
+
+        The base at :data:`~parkour_torchrl.robots.go2.SPAWN_HEIGHT` above the spawn point
+        (:meth:`pose`), the joints at :meth:`joint_positions`, the PD targets at the
+        default pose. Called after ``sim.reset(ids)``, which zeroed the velocities.
+        """
+        spawn, yaw = self.pose(rows, cols, generator)
+        i, qpos = self.indices, sim.qpos
+        qpos[ids, i.base_qpos : i.base_qpos + 3] = spawn + torch.tensor([0.0, 0.0, go2.SPAWN_HEIGHT]).to(spawn)
+        qpos[ids, i.base_qpos + 3 : i.base_qpos + 7] = yaw_to_quat(yaw)
+        joints = self.joint_positions(ids.numel(), generator)
+        if self._jnt_slice is not None:
+            qpos[ids, self._jnt_slice] = joints
+        else:
+            qpos[ids[:, None], self._jnt_idx] = joints
+        if self._act_slice is not None:
+            sim.ctrl[ids, self._act_slice] = self.default_q
+        else:
+            sim.ctrl[ids[:, None], self._act_idx] = self.default_q
+        return spawn
 
     def lowest_foot_below_base(self) -> float:
         """How far the lowest foot centre can sit below the base at spawn (m), over the reset joint noise.

@@ -56,6 +56,22 @@ class EvalStep:
         return self.td.get(("next", DIAGNOSTICS_KEY))
 
 
+def _env_chain(env: EnvBase) -> list[EnvBase]:
+    """``env`` and each env it wraps (``base_env``, through every ``TransformedEnv``), outermost first.
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from parkour_torchrl.envs import ParkourEnv
+        >>> base = ParkourEnv(num_envs=2, terrain={"num_rows": 1, "num_cols": 2}, num_threads=1, seed=0)
+        >>> [type(e).__name__ for e in _env_chain(TransformedEnv(base))]
+        ['TransformedEnv', 'ParkourEnv']
+    """
+    chain = [env]
+    while hasattr(chain[-1], "base_env"):
+        chain.append(chain[-1].base_env)
+    return chain
+
+
 def parkour_base_env(env: EnvBase) -> Any:
     """The :class:`~parkour_torchrl.envs.ParkourEnv` inside ``env`` (through any ``TransformedEnv``).
 
@@ -74,21 +90,12 @@ def parkour_base_env(env: EnvBase) -> Any:
     """
     from parkour_torchrl.envs import ParkourEnv
 
-    base = env
-    while not isinstance(base, ParkourEnv) and hasattr(base, "base_env"):
-        base = base.base_env
-    if not isinstance(base, ParkourEnv):
+    base = next((inner for inner in _env_chain(env) if isinstance(inner, ParkourEnv)), None)
+    if base is None:
         raise ConfigError(
             f"evaluation needs a ParkourEnv, or a TransformedEnv around one, in this process; got {type(env).__name__}"
         )
     return base
-
-
-def _spec_owners(env: EnvBase) -> list[EnvBase]:
-    owners = [env]
-    while hasattr(owners[-1], "base_env"):
-        owners.append(owners[-1].base_env)
-    return owners
 
 
 @contextlib.contextmanager
@@ -110,7 +117,7 @@ def diagnostics_on(env: EnvBase) -> Iterator[None]:
         >>> "diagnostics" in env.observation_spec.keys()
         False
     """
-    base, owners = parkour_base_env(env), _spec_owners(env)
+    base, owners = parkour_base_env(env), _env_chain(env)
 
     def renew() -> None:
         for owner in owners:

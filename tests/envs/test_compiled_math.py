@@ -64,7 +64,7 @@ def _step_math(compile: bool = False, dtype: torch.dtype = torch.float64) -> Ste
 
 
 def _separate_calls(state, inputs):
-    """The env's step path as separate calls, in its order (ParkourEnv._step and _observe)."""
+    """The env's step path as separate calls, in its order (ParkourEnv._step and ResetObserver.observe)."""
     contact, filtered = O.foot_contact(state.foot_force, inputs["last_contact"])
     goals = inputs["goals"]
     goal_index, reach_timer, finished = GoalRule(0.2, 2).advance(state.base_pos, goals, inputs["goal_index"],
