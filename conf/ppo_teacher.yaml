@@ -1,31 +1,17 @@
 # Phase 1: the privileged PPO teacher (EP's hyperparameters: legged_robot_config.py, LeggedRobotCfgPPO).
 # `python recipes/ppo_teacher.py model=moe` is the small CPU run; `env=paper device=cuda`
 # is paper scale (6144 envs x 24 steps per iteration).
+# Its own fields (seed, device, resume, ..., distributed, checkpoint) are TeacherRunConfig's,
+# DistributedConfig's and CheckpointConfig's defaults (base_ppo_teacher: parkour_torchrl/configs.py),
+# where each is described (--help shows them); this file lists what differs.
 defaults:
+  - base_ppo_teacher
   - model: moe
   - env: small
   - algo: ${env}      # the env's own PPO settings: algo/small.yaml (the CPU preset) or algo/paper.yaml (EP's); algo=<name> picks another
   - logger: wandb
   - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
   - _self_
-
-imports: []          # your modules or .py files, imported first: e.g. a terrain type registered by name (examples/custom_terrain_type.py)
-seed: 0
-device: cpu
-exp_name: ppo_teacher_${model.name}
-resume: null          # a checkpoint (.../checkpoints/last.pt) to continue from: its config, these overrides on top, in its run folder
-noise: true           # paper Table II noise and contact flips on the actor's observations
-torch_threads: 1      # intra-op threads of torch on CPU (the simulation has its own); null: torch's default
-update_threads: 2     # intra-op threads during the PPO update on CPU, while the simulation is idle (2,660 -> 3,210 env steps/s on 2 idle cores; on a loaded machine use 1); null: torch_threads
-
-distributed:
-  # Read under torchrun only (`torchrun --nproc_per_node=N recipes/ppo_teacher.py ...`): every rank
-  # steps its own env.num_envs envs (the setting is per rank), rank 0 logs and checkpoints.
-  timeout_s: 600        # how long a collective waits for the other ranks before the job ends with an error
-  verify_every: 10      # log dist/parameter_spread (max |param - rank 0's|, 0 when in sync) every this many iterations; null never
-
-checkpoint:
-  every: 50             # also writes checkpoints/iter_<n>.pt; last.pt is refreshed every iteration
 
 hydra:
   callbacks:

@@ -43,6 +43,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import TransformedEnv
 
 from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.configs import AnalyzeExpertsConfig, RECIPE_SECTIONS, register_configs
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.eval.expert_reports import (
     attribution_markdown,
@@ -61,28 +62,14 @@ from parkour_torchrl.eval.experts import (
     utilisation_report,
 )
 from parkour_torchrl.eval.box_benchmark import FACE_MARGIN, TrialRecord, box_trial_outcome
-from parkour_torchrl.eval.locomotion import LEVELS, spread_levels, training_env_kwargs
+from parkour_torchrl.eval.locomotion import spread_levels, training_env_kwargs
 from parkour_torchrl.modules.student import StudentModel, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, teacher_env_transforms
 from parkour_torchrl.terrain import NUM_GOALS, make_box_course
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
-from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
-from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
+from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device
 
 PROGRAM = "analyze_experts"
-CONFIG = Path(__file__).parents[1] / "conf" / "analyze_experts.yaml"
-
-
-def _checkpoint_path(value: Any) -> str | None:
-    if isinstance(value, str) and value:
-        return None
-    return "a checkpoint path (outputs/ppo_teacher/moe/<time>/checkpoints/last.pt)"
-
-
-SCHEMA = {"checkpoint": _checkpoint_path, "seconds": positive_number, "num_envs": optional(positive_int),
-          "levels": one_of(*LEVELS), "seed": non_negative_int, "box_height": positive_number,
-          "box_envs": positive_int, "box_seconds": positive_number, "attribution_tokens": optional(positive_int),
-          "dead_fraction": positive_number, "noise": boolean, "torch_threads": optional(positive_int)}
 
 
 def check_options(overrides: list[str], allowed: list[str]) -> None:
@@ -136,7 +123,7 @@ def _first_time(reached: torch.Tensor, dt: float) -> float | None:
 
 def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Analyses ``cfg.checkpoint``: writes the PNGs and ``experts.json`` to ``run_dir``, returns the JSON's dict."""
-    validate_config(cfg, SCHEMA)  # before anything is loaded or built
+    AnalyzeExpertsConfig.from_config(cfg)  # every check, before anything is loaded or built
     device = resolve_device(cfg.device)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
@@ -278,7 +265,8 @@ def analyze(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return report
 
 
-register_recipe_help(__doc__, SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+register_configs()  # base_analyze_experts, AnalyzeExpertsConfig's defaults, which conf/analyze_experts.yaml builds on
+register_recipe_help(__doc__, RECIPE_SECTIONS["analyze_experts"])  # its --help (conf/hydra/help/recipe.yaml)
 
 
 @hydra.main(config_path="../conf", config_name="analyze_experts", version_base="1.3")
@@ -290,5 +278,5 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     with exit_on_config_error(PROGRAM):  # before Hydra, whose message for an unknown key takes five lines
-        check_options(sys.argv[1:], [k for k in OmegaConf.load(CONFIG) if k not in ("hydra", "defaults")])
+        check_options(sys.argv[1:], list(AnalyzeExpertsConfig.__dataclass_fields__))
     main()

@@ -49,13 +49,13 @@ from typing import Any
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import DictConfig
 from torchrl.envs import TransformedEnv
 
 from parkour_torchrl.envs import ParkourEnv
+from parkour_torchrl.configs import EvaluateConfig, RECIPE_SECTIONS, register_configs, unknown_override
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.eval import (
-    LEVELS,
     box_env_kwargs,
     box_table,
     evaluate_locomotion,
@@ -74,58 +74,21 @@ from parkour_torchrl.eval.video import ChaseVideo
 from parkour_torchrl.modules.student import StudentModel, constant_depth_policy, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, flat_scandots_policy, teacher_env_transforms
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
-from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device, validate_config
-from parkour_torchrl.utils.config import boolean, non_negative_int, one_of, optional, positive_int, positive_number
+from parkour_torchrl.utils import exit_on_config_error, load_checkpoint, resolve_device
 from parkour_torchrl.utils.signals import interrupted_exit_status, stop_on_signals
 
-#: The evaluations ``suite`` may list, in the order they run.
-SUITES: tuple[str, ...] = ("locomotion", "parkour", "box")
 #: Command-line flags accepted besides Hydra's ``key=value``: each sets the option to true.
 FLAGS: dict[str, str] = {"--video": "video", "--disable_noise": "disable_noise", "--disable-noise": "disable_noise"}
+#: Every option of ``conf/evaluate.yaml``: :class:`~parkour_torchrl.configs.EvaluateConfig`'s fields.
+OPTIONS: tuple[str, ...] = tuple(EvaluateConfig.__dataclass_fields__)
 
 
-def _checkpoint_path(value: Any) -> str | None:
-    return None if isinstance(value, str) and value else "a checkpoint path (outputs/ppo_teacher/<model>/<time>/checkpoints/last.pt)"
-
-
-def _suite(value: Any) -> str | None:
-    allowed = f"a non-empty list of {SUITES} without repeats"
-    if not isinstance(value, (list, tuple, ListConfig)) or not value:
-        return allowed
-    items = list(value)
-    return None if all(v in SUITES for v in items) and len(set(items)) == len(items) else allowed
-
-
-#: The smallest video frame side: below it the MP4 writer cannot open (1 px) and nothing is visible anyway.
-MIN_VIDEO_SIDE = 16
-
-
-def _video_size(value: Any) -> str | None:
-    ok = isinstance(value, (list, tuple, ListConfig)) and len(value) == 2 \
-        and all(positive_int(v) is None and v >= MIN_VIDEO_SIDE for v in value)
-    return None if ok else f"[width, height] in pixels, two integers >= {MIN_VIDEO_SIDE}"
-
-
-SCHEMA = {"checkpoint": _checkpoint_path, "suite": _suite, "seconds": positive_number, "seed": non_negative_int,
-          "num_envs": optional(positive_int), "levels": one_of(*LEVELS), "noise": boolean,
-          "per_tile": positive_int, "trials": positive_int, "box_height": positive_number,
-          "box_time_limit": positive_number, "disable_noise": boolean, "video": boolean, "video_trial": non_negative_int,
-          "video_size": _video_size,
-          "torch_threads": optional(positive_int)}
-#: Every option of ``conf/evaluate.yaml`` (``device`` is checked by ``resolve_device``).
-OPTIONS: tuple[str, ...] = (*SCHEMA, "device")
-
-
-def check_options(cfg: DictConfig) -> None:
-    """Every option known (:data:`SCHEMA`) and valid; ``video`` needs the box suite."""
+def check_options(cfg: DictConfig) -> EvaluateConfig:
+    """Every option known and valid (:class:`~parkour_torchrl.configs.EvaluateConfig`); ``video`` needs the box suite."""
     unknown = sorted(set(cfg.keys()) - set(OPTIONS) - {"hydra"})
     if unknown:
         raise ConfigError(f"unknown option {unknown[0]!r}; the options are {', '.join(OPTIONS)}")
-    validate_config(cfg, SCHEMA)
-    if cfg.video and "box" not in cfg.suite:
-        raise ConfigError(f"video=true films a box trial: suite must include box, got {list(cfg.suite)}")
-    if cfg.video and cfg.video_trial >= cfg.trials:
-        raise ConfigError(f"video_trial must be below trials={cfg.trials}, got {cfg.video_trial}")
+    return EvaluateConfig.from_config({k: v for k, v in cfg.items() if k != "hydra"})
 
 
 def _policies(cfg: DictConfig, device: torch.device
@@ -280,21 +243,18 @@ def _flags_as_overrides(argv: list[str]) -> list[str]:
 
 def _check_override_keys(argv: list[str]) -> None:
     """An override of a key ``conf/evaluate.yaml`` lacks gets one line here, not Hydra's multi-line error."""
-    known = set(OmegaConf.load(Path(__file__).parents[1] / "conf" / "evaluate.yaml").keys()) - {"defaults"}
     for arg in argv:
-        if arg.startswith("-") or "=" not in arg:
-            if arg.startswith("--") and arg not in FLAGS and not arg.startswith(("--config", "--multirun", "--help",
-                                                                                    "--cfg", "--info", "--package",
-                                                                                    "--resolve", "--hydra-help",
-                                                                                    "--version", "--run")):
-                raise ConfigError(f"unknown flag {arg!r}; the flags are {', '.join(FLAGS)} (or any option=value)")
-            continue
-        key = arg.split("=", 1)[0].lstrip("+~").split(".", 1)[0]
-        if key not in known and key != "hydra":
-            raise ConfigError(f"unknown option {key!r}; the options are {', '.join(OPTIONS)}")
+        if arg.startswith("--") and arg not in FLAGS and \
+                not arg.startswith(("--config", "--multirun", "--help", "--cfg", "--info", "--package", "--resolve",
+                                    "--hydra-help", "--version", "--run")):
+            raise ConfigError(f"unknown flag {arg!r}; the flags are {', '.join(FLAGS)} (or any option=value)")
+    key = unknown_override(argv, EvaluateConfig)
+    if key is not None:
+        raise ConfigError(f"unknown option {key!r}; the options are {', '.join(OPTIONS)}")
 
 
-register_recipe_help(__doc__, SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+register_configs()  # base_evaluate, EvaluateConfig's defaults, which conf/evaluate.yaml builds on
+register_recipe_help(__doc__, RECIPE_SECTIONS["evaluate"])  # its --help (conf/hydra/help/recipe.yaml)
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")

@@ -30,7 +30,7 @@ from typing import Any
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from parkour_torchrl.deploy import (
     ARTIFACT_SUFFIXES,
@@ -42,28 +42,10 @@ from parkour_torchrl.deploy import (
     load_artifact,
     round_trip_error,
 )
+from parkour_torchrl.configs import ExportConfig, RECIPE_SECTIONS, register_configs, unknown_override
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
-from parkour_torchrl.utils import exit_on_config_error, validate_config
-from parkour_torchrl.utils.config import non_negative_int, one_of, optional, positive_int, positive_number
-
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
-
-
-def _checkpoint_path(value: Any) -> str | None:
-    return None if isinstance(value, str) and value else "a checkpoint path (outputs/student/<time>/checkpoints/last.pt)"
-
-
-def _formats(value: Any) -> str | None:
-    ok = (isinstance(value, (list, tuple)) or OmegaConf.is_list(value)) and len(value) > 0 \
-        and all(v in EXPORT_FORMATS for v in value)
-    return None if ok else f"a non-empty list of {EXPORT_FORMATS}"
-
-
-SCHEMA = {"checkpoint": _checkpoint_path, "policy": one_of("auto", "student", "teacher"), "formats": _formats,
-          "check_steps": positive_int, "tolerance": positive_number, "seed": non_negative_int,
-          "torch_threads": optional(positive_int)}
-
+from parkour_torchrl.utils import exit_on_config_error
 
 def record_inputs(policy: torch.nn.Module, steps: int, seed: int) -> list[tuple[torch.Tensor, ...]]:
     """``steps`` input tuples of ``policy`` as it runs: a student in the plain-MuJoCo box run, a teacher in the env."""
@@ -116,7 +98,7 @@ def _teacher_inputs(policy: torch.nn.Module, steps: int, seed: int) -> list[tupl
 
 def export(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Exports ``cfg.checkpoint``'s policy in ``cfg.formats``; returns what ``export.json`` holds."""
-    validate_config(cfg, SCHEMA)  # before anything is loaded
+    ExportConfig.from_config(cfg)  # every check, before anything is loaded
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
@@ -165,18 +147,15 @@ def check_options(argv: list[str]) -> None:
     """Refuses an override of a key ``conf/export.yaml`` does not have, in one line (Hydra's own message is several).
 
     Raises:
-        ConfigError: naming the key and the allowed ones.
+        ConfigError: naming the key and the allowed ones (:class:`~parkour_torchrl.configs.ExportConfig`'s fields).
     """
-    allowed = [key for key in OmegaConf.load(CONFIG_DIR / "export.yaml") if key not in ("hydra", "defaults")]
-    for argument in argv:
-        if argument.startswith("-") or "=" not in argument:
-            continue
-        key = argument.split("=", 1)[0].lstrip("+~")
-        if key.split(".")[0] not in (*allowed, "hydra"):
-            raise ConfigError(f"unknown option {key!r}; allowed: {', '.join(allowed)}")
+    key = unknown_override(argv, ExportConfig)
+    if key is not None:
+        raise ConfigError(f"unknown option {key!r}; allowed: {', '.join(ExportConfig.__dataclass_fields__)}")
 
 
-register_recipe_help(__doc__, SCHEMA)  # its --help (conf/hydra/help/recipe.yaml)
+register_configs()  # base_export, ExportConfig's defaults, which conf/export.yaml builds on
+register_recipe_help(__doc__, RECIPE_SECTIONS["export"])  # its --help (conf/hydra/help/recipe.yaml)
 
 
 @hydra.main(config_path="../conf", config_name="export", version_base="1.3")

@@ -48,7 +48,6 @@ from parkour_torchrl.objectives import (
     ppo_update,
 )
 from parkour_torchrl.configs import TEACHER_SECTIONS, register_configs
-from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import (
     check_ppo_teacher_config,
@@ -260,7 +259,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return {"history": history, "run_dir": run_dir, "start_iteration": start, "stopped": stopped}
 
 
-register_recipe_help(__doc__, PPO_TEACHER_SCHEMA, TEACHER_SECTIONS)  # its --help (conf/hydra/help/recipe.yaml)
+register_recipe_help(__doc__, TEACHER_SECTIONS)  # its --help (conf/hydra/help/recipe.yaml)
 
 
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")

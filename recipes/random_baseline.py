@@ -25,7 +25,6 @@ from parkour_torchrl.envs import ParkourEnv
 from parkour_torchrl.eval.baseline import random_policy_metrics
 from parkour_torchrl.modules.teacher import teacher_env_transforms
 from parkour_torchrl.configs import TEACHER_SECTIONS, register_configs
-from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import exit_on_config_error, register_resolvers
 
@@ -33,7 +32,7 @@ register_resolvers()  # the teacher's config names its run folder through them
 register_configs()  # the dataclass defaults conf/'s YAML builds on (parkour_torchrl/configs.py)
 
 
-register_recipe_help(__doc__, PPO_TEACHER_SCHEMA, TEACHER_SECTIONS)  # its --help (conf/hydra/help/recipe.yaml)
+register_recipe_help(__doc__, TEACHER_SECTIONS)  # its --help (conf/hydra/help/recipe.yaml)
 
 
 @hydra.main(config_path="../conf", config_name="ppo_teacher", version_base="1.3")

@@ -64,7 +64,6 @@ from parkour_torchrl.modules.student import (
 from parkour_torchrl.modules.teacher import TeacherModel
 from parkour_torchrl.objectives import DAggerLoss, dagger_update
 from parkour_torchrl.configs import STUDENT_SECTIONS, register_configs
-from parkour_torchrl.utils.recipe_config import STUDENT_SCHEMA
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import (
     check_student_config,
@@ -295,7 +294,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             "teacher": cfg.teacher}
 
 
-register_recipe_help(__doc__, STUDENT_SCHEMA, STUDENT_SECTIONS)  # its --help (conf/hydra/help/recipe.yaml)
+register_recipe_help(__doc__, STUDENT_SECTIONS)  # its --help (conf/hydra/help/recipe.yaml)
 
 
 @hydra.main(config_path="../conf", config_name="student", version_base="1.3")

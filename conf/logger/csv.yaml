@@ -1,4 +1,5 @@
 # CSV only: run_dir/csv/<exp_name>/scalars/<metric>.csv, one "iteration,value" line each.
-kind: csv
-mode: disabled
-project: null
+# LoggerConfig's defaults (base_logger: parkour_torchrl/utils/recipe_config.py).
+defaults:
+  - base_logger
+  - _self_

@@ -15,8 +15,8 @@ from parkour_torchrl.utils.checkpoint import (
     weights_only,
     save_checkpoint,
 )
-from parkour_torchrl.utils.config import check_positive, config_for_resume, resolve_device, validate_config
-from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA, check_ppo_teacher_config, check_student_config
+from parkour_torchrl.utils.config import config_for_resume, resolve_device
+from parkour_torchrl.utils.recipe_config import check_ppo_teacher_config, check_student_config
 from parkour_torchrl.utils.loggers import close_loggers, csv_scalars_dir, keep_scalars_through, log_metrics, make_loggers
 from parkour_torchrl.utils.runs import (
     exit_on_config_error,
@@ -40,9 +40,7 @@ from parkour_torchrl.utils.metrics import (
 )
 
 __all__ = [
-    "PPO_TEACHER_SCHEMA",
     "check_model_matches",
-    "check_positive",
     "check_ppo_teacher_config",
     "check_student_config",
     "config_for_resume",
@@ -58,7 +56,6 @@ __all__ = [
     "save_iteration_checkpoint",
     "stop_report",
     "time_budget_spent",
-    "validate_config",
     "close_loggers",
     "csv_scalars_dir",
     "curriculum_metrics",

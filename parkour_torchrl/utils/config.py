@@ -7,8 +7,7 @@ the value. A config section is a frozen dataclass (:class:`Section`, and
 :class:`~parkour_torchrl.envs.ParkourEnvConfig`) whose fields carry their rule
 (:func:`rule`), default and description (its docstring's ``Args:``): checked when it is
 made, stored in Hydra's ``ConfigStore`` as the recipes' defaults
-(:mod:`parkour_torchrl.configs`), and read by their ``--help``. The recipes' remaining
-top-level fields are a dotted-name schema (:func:`validate_config`).
+(:mod:`parkour_torchrl.configs`), and read by their ``--help``.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ import dataclasses
 import inspect
 import math
 import re
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
@@ -32,7 +31,6 @@ __all__ = [
     "boolean",
     "check_camera_fits_depth_pipeline",
     "check_fields",
-    "check_positive",
     "config_for_resume",
     "field_defaults",
     "field_docs",
@@ -52,7 +50,6 @@ __all__ = [
     "run_dir_of_checkpoint",
     "text",
     "unit_interval",
-    "validate_config",
 ]
 
 Rule = Callable[[Any], "str | None"]
@@ -147,8 +144,8 @@ def optional(rule: Rule) -> Rule:
 def require(name: str, value: Any, rule: Rule) -> Any:
     """``value`` if ``rule`` accepts it, else a :class:`ConfigError` naming ``name``, what is allowed and the value.
 
-    The one check of a single setting (the env's arguments, a term's weight): the same
-    rules and the same message as :func:`validate_config`.
+    The one check of a setting: a config dataclass's fields (:func:`check_fields`), the
+    env's arguments, a term's weight.
 
     Examples:
         >>> require("num_envs", 4, positive_int)
@@ -172,42 +169,6 @@ def lookup(cfg: Mapping[str, Any], dotted: str) -> Any:
             return MISSING
         node = node[part]
     return node
-
-
-def validate_config(cfg: Mapping[str, Any], schema: Mapping[str, Rule]) -> None:
-    """Raises :class:`ConfigError` naming the first field of ``cfg`` that breaks its rule.
-
-    Absent fields are skipped: they belong to a config group that does not use them
-    (``model.top_k`` for an MLP actor).
-
-    Args:
-        cfg: a (nested) mapping, e.g. a Hydra ``DictConfig``.
-        schema: dotted field name -> rule.
-
-    Examples:
-        >>> validate_config({"algo": {"gamma": 0.99}}, {"algo.gamma": unit_interval, "model.top_k": positive_int})
-        >>> validate_config({"algo": {"gamma": 2.0}}, {"algo.gamma": unit_interval})
-        Traceback (most recent call last):
-        ...
-        parkour_torchrl.errors.ConfigError: algo.gamma must be a number in (0, 1], got 2.0
-    """
-    for field, rule in schema.items():
-        value = lookup(cfg, field)
-        if value is MISSING:
-            continue
-        require(field, value, rule)
-
-
-def check_positive(cfg: Mapping[str, Any], fields: Iterable[str], *, integer: bool = True) -> None:
-    """:func:`validate_config` with one rule, positive integers (or numbers), for every field in ``fields``.
-
-    Examples:
-        >>> check_positive({"env": {"num_envs": 0}}, ["env.num_envs"])
-        Traceback (most recent call last):
-        ...
-        parkour_torchrl.errors.ConfigError: env.num_envs must be an integer >= 1, got 0
-    """
-    validate_config(cfg, {field: positive_int if integer else positive_number for field in fields})
 
 
 def resolve_device(value: Any, *, name: str = "device") -> torch.device:
@@ -349,21 +310,22 @@ SectionT = TypeVar("SectionT", bound="Section")
 class Section:
     """Base of a recipe config section (``algo``, ``student``, ...): a frozen dataclass checked when made.
 
-    A subclass sets :attr:`name` (the section's key in the recipe's config), gives each
+    A subclass sets :attr:`key` (the section's key in the recipe's config; ``""`` for
+    the recipe's top-level fields), gives each
     field a default, a rule (:func:`rule`) and a line in its docstring's ``Args:``; the
     defaults are the section's config in Hydra's ``ConfigStore``
     (:mod:`parkour_torchrl.configs`), so its YAML lists only what differs, and the
     rules and descriptions are its ``--help``. A bad value fails with the one line
-    :func:`require` writes, naming ``<name>.<field>``.
+    :func:`require` writes, naming ``<key>.<field>``.
 
     Examples:
         >>> import dataclasses
         >>> @dataclasses.dataclass(frozen=True)
         ... class Checkpointing(Section):
         ...     __doc__ = "Checkpoints.\\n\\n    Args:\\n        every: a checkpoint every this many ``iterations``."
-        ...     name = "checkpoint"
+        ...     key = "checkpoint"
         ...     every: int = dataclasses.field(default=50, metadata=rule(positive_int))
-        >>> field_defaults(Checkpointing), field_docs(Checkpointing), Checkpointing.schema()["checkpoint.every"](0)
+        >>> field_defaults(Checkpointing), field_docs(Checkpointing), field_rules(Checkpointing)["every"](0)
         ({'every': 50}, {'every': 'a checkpoint every this many iterations.'}, 'an integer >= 1')
         >>> Checkpointing.from_config({"every": 0})
         Traceback (most recent call last):
@@ -375,11 +337,11 @@ class Section:
         parkour_torchrl.errors.ConfigError: checkpoint has no setting 'evrey'; expected some of ['every']
     """
 
-    #: the section's key in the recipe's config: errors name ``<name>.<field>``
-    name: ClassVar[str] = ""
+    #: the section's key in the recipe's config: errors name ``<key>.<field>`` (``""``: the top level, ``<field>``)
+    key: ClassVar[str] = ""
 
     def __post_init__(self) -> None:
-        check_fields(self, f"{self.name}." if self.name else "")
+        check_fields(self, f"{self.key}." if self.key else "")
 
     @classmethod
     def from_config(cls: type[SectionT], values: Mapping[str, Any]) -> SectionT:
@@ -389,12 +351,16 @@ class Section:
             from omegaconf import OmegaConf
 
             values = OmegaConf.to_container(values, resolve=True)
-        if not isinstance(values, Mapping):
-            raise ConfigError(f"{cls.name} must be a mapping of {sorted(field_defaults(cls))}, got {values!r}")
         known = {f.name for f in dataclasses.fields(cls) if f.init}
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"{cls.key} must be a mapping of {sorted(known)}, got {values!r}")
         for key in values:
             if key not in known:
-                raise ConfigError(f"{cls.name} has no setting {key!r}; expected some of {sorted(known)}")
+                raise ConfigError(f"{cls.key or 'the config'} has no setting {key!r}; expected some of {sorted(known)}")
+        missing = sorted(name for name in known - set(values) if _required(cls, name))
+        if missing:
+            prefix = f"{cls.key}." if cls.key else ""
+            raise ConfigError(f"{prefix}{missing[0]} must be set: {field_docs(cls).get(missing[0], 'it has no default')}")
         return cls(**values)
 
     @classmethod
@@ -402,10 +368,11 @@ class Section:
         """The fields' defaults as YAML holds them: the section's node in Hydra's ``ConfigStore``."""
         return field_defaults(cls)
 
-    @classmethod
-    def schema(cls) -> dict[str, Rule]:
-        """The section's rules by dotted name (``algo.lr``), as :func:`validate_config` and ``--help`` take them."""
-        return {f"{cls.name}.{field}": check for field, check in field_rules(cls).items()}
+
+def _required(cls: type, name: str) -> bool:
+    # a field without a default (the model group's ``name``): its YAML option sets it
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
 
 
 def check_camera_fits_depth_pipeline(camera: Mapping[str, Any], name: str = "env.depth_camera") -> None:

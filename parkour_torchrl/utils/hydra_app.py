@@ -14,7 +14,7 @@
   the recipe's ``--help``: what it does (its module docstring's summary and example
   commands), the config groups it composes (only those) with their options, and every
   field with its value, the comment the YAML gives it (else its config dataclass's
-  description), and the values its rule allows.
+  description), and the values its dataclass's rule allows.
 """
 
 from __future__ import annotations
@@ -171,41 +171,45 @@ class SweepReport(_Callback):
 
 # --- --help ---------------------------------------------------------------------------------
 
-#: What :func:`register_recipe_help` was given: the recipe's docstring, its schema and its sections.
-_help: dict[str, Any] = {"doc": None, "schema": {}, "sections": {}}
+#: What :func:`register_recipe_help` was given: the recipe's docstring and its sections.
+_help: dict[str, Any] = {"doc": None, "sections": {}}
 
 
-def register_recipe_help(doc: str | None, schema: Mapping[str, Callable[[Any], str | None]] | None = None,
-                         sections: Mapping[str, type] | None = None) -> None:
+def register_recipe_help(doc: str | None, sections: Mapping[str, Any] | None = None) -> None:
     """Registers the ``${recipe_help:}`` resolver, with what this recipe's ``--help`` says.
 
     Args:
         doc: the recipe's module docstring: its first paragraph and its example commands
             open the help.
-        schema: the recipe's schema (field -> rule,
-            :func:`~parkour_torchrl.utils.config.validate_config`): each rule's phrase
-            (``an integer >= 1``) is shown as the field's allowed values.
-        sections: dotted prefix -> the config dataclass of the fields under it
-            (``{"algo": PPOConfig, "env": ParkourEnvConfig}``,
-            :data:`~parkour_torchrl.configs.TEACHER_SECTIONS`): each field's description
-            (its docstring's ``Args:``, :func:`~parkour_torchrl.utils.config.field_docs`) and
-            rule (:func:`~parkour_torchrl.utils.config.field_rules`), where the YAML gives none.
+        sections: dotted prefix (``""``: the top level) -> the config dataclass of the
+            fields under it, or a tuple of them (a group's options: ``model``)
+            (``{"": TeacherRunConfig, "algo": PPOConfig, "env": ParkourEnvConfig}``,
+            :data:`~parkour_torchrl.configs.RECIPE_SECTIONS`): each field's description
+            (its docstring's ``Args:``, :func:`~parkour_torchrl.utils.config.field_docs`),
+            where the YAML gives none, and the phrase of its rule
+            (:func:`~parkour_torchrl.utils.config.field_rules`: ``an integer >= 1``) as its
+            allowed values.
     """
     from omegaconf import OmegaConf
 
-    _help["doc"], _help["schema"], _help["sections"] = doc, dict(schema or {}), dict(sections or {})
+    _help["doc"], _help["sections"] = doc, dict(sections or {})
     if not OmegaConf.has_resolver("recipe_help"):
         OmegaConf.register_new_resolver("recipe_help", lambda *, _root_: recipe_help(_root_))
 
 
-def _section_help(sections: Mapping[str, type]) -> tuple[dict[str, str], dict[str, Callable[[Any], str | None]]]:
-    # dotted field -> its description and its rule, from each section's dataclass
+def _section_help(sections: Mapping[str, Any]) -> tuple[dict[str, str], dict[str, Callable[[Any], str | None]]]:
+    # dotted field -> its description and its rule, from each section's dataclass (the first that has one)
     docs: dict[str, str] = {}
     rules: dict[str, Callable[[Any], str | None]] = {}
-    for prefix, cls in sections.items():
-        docs.update({f"{prefix}.{name}": text for name, text in field_docs(cls).items() if text})
-        if dataclasses.is_dataclass(cls):
-            rules.update({f"{prefix}.{name}": check for name, check in field_rules(cls).items()})
+    for prefix, classes in sections.items():
+        dot = f"{prefix}." if prefix else ""
+        for cls in classes if isinstance(classes, tuple) else (classes,):
+            for name, text in field_docs(cls).items():
+                if text:
+                    docs.setdefault(dot + name, text)
+            if dataclasses.is_dataclass(cls):
+                for name, check in field_rules(cls).items():
+                    rules.setdefault(dot + name, check)
     return docs, rules
 
 
@@ -215,7 +219,7 @@ class _Bad:  # a value that every rule refuses, so that the rule says what it al
 
 
 def allowed_values(rule: Callable[[Any], str | None]) -> str | None:
-    """The phrase a schema rule uses for what it allows (``positive_int`` -> ``an integer >= 1``).
+    """The phrase a rule uses for what it allows (``positive_int`` -> ``an integer >= 1``).
 
     Examples:
         >>> from parkour_torchrl.utils.config import one_of, optional, positive_int
@@ -397,7 +401,6 @@ def recipe_help(root: Any, width: int = 110) -> str:
                 else:
                     comments.pop(key, None)
     docs, rules = _section_help(_help["sections"])
-    schema = {**rules, **_help["schema"]}
     job = {k: v for k, v in root.items() if k != "hydra"}
     try:
         values = OmegaConf.to_container(OmegaConf.create(job), resolve=True)
@@ -414,7 +417,7 @@ def recipe_help(root: Any, width: int = 110) -> str:
     undescribed = []
     for name, value in _leaves(values):
         words = comments.get(name) or docs.get(name)  # the YAML says why a value departs, the dataclass what it is
-        rule = schema.get(name)
+        rule = rules.get(name)
         allowed = allowed_values(rule) if rule is not None else None
         if words is None and allowed is None:
             undescribed.append(name)

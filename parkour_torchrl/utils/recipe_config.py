@@ -1,13 +1,16 @@
-"""The training recipes' ``algo`` and ``student`` sections as dataclasses, and their checks before anything is built.
+"""The training recipes' configs as dataclasses, and their checks before anything is built.
 
-:class:`PPOConfig` is ``recipes/ppo_teacher.py``'s ``algo`` (its defaults are EP's,
-``conf/algo/paper.yaml``; ``conf/algo/small.yaml`` lists the CPU preset's departures),
-:class:`DAggerConfig` and :class:`StudentNetConfig` are ``recipes/student.py``'s ``algo``
-and ``student``. Each is the one source of its fields' defaults, rules and descriptions
+:class:`TeacherRunConfig` and :class:`PPOConfig` are ``recipes/ppo_teacher.py``'s top level
+and ``algo`` (its defaults are EP's, ``conf/algo/paper.yaml``; ``conf/algo/small.yaml``
+lists the CPU preset's departures); :class:`StudentRunConfig`, :class:`DAggerConfig` and
+:class:`StudentNetConfig` are ``recipes/student.py``'s top level, ``algo`` and
+``student``; both share :class:`LoggerConfig` (``conf/logger/*.yaml``),
+:class:`DistributedConfig` and :class:`CheckpointConfig`, and the teacher's ``model``
+group is one of :data:`MODEL_CONFIGS` (``conf/model/*.yaml``). Each is the one source of
+its fields' defaults, rules and descriptions
 (:class:`~parkour_torchrl.utils.config.Section`); :mod:`parkour_torchrl.configs` stores
-the defaults in Hydra's ``ConfigStore``. The recipes' top-level, ``logger``, ``model``
-and ``checkpoint`` fields are still checked by a dotted-name schema
-(:data:`PPO_TEACHER_SCHEMA`, :data:`STUDENT_SCHEMA`).
+the defaults in Hydra's ``ConfigStore``, and :func:`check_ppo_teacher_config` and
+:func:`check_student_config` build them from the composed config.
 """
 
 from __future__ import annotations
@@ -18,12 +21,9 @@ from typing import Any, ClassVar
 
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils.config import (
-    MISSING,
-    Rule,
     Section,
     boolean,
     check_camera_fits_depth_pipeline,
-    lookup,
     non_negative_int,
     non_negative_number,
     one_of,
@@ -31,20 +31,29 @@ from parkour_torchrl.utils.config import (
     optional,
     positive_int,
     positive_number,
+    require,
     rule,
     text,
     unit_interval,
-    validate_config,
 )
 
 __all__ = [
+    "CheckpointConfig",
+    "CustomModelConfig",
     "DAggerConfig",
+    "DistributedConfig",
+    "LoggerConfig",
+    "MLPModelConfig",
+    "MODEL_CONFIGS",
+    "MoEModelConfig",
     "PPOConfig",
-    "PPO_TEACHER_SCHEMA",
-    "STUDENT_SCHEMA",
     "StudentNetConfig",
+    "StudentRunConfig",
+    "TeacherRunConfig",
+    "build_sections",
     "check_ppo_teacher_config",
     "check_student_config",
+    "model_config_class",
 ]
 
 
@@ -86,7 +95,7 @@ class PPOConfig(Section):
         velocity_lr: EP: the estimator has its own Adam at 1e-4 and its own gradient clip.
     """
 
-    name: ClassVar[str] = "algo"
+    key: ClassVar[str] = "algo"
     max_iterations: int = field(default=100, metadata=rule(positive_int))
     max_minutes: float | None = field(default=None, metadata=rule(optional(positive_number)))
     steps_per_env: int = field(default=24, metadata=rule(positive_int))
@@ -144,7 +153,7 @@ class DAggerConfig(Section):
             per-step Euclidean norm.
     """
 
-    name: ClassVar[str] = "algo"
+    key: ClassVar[str] = "algo"
     max_iterations: int = field(default=60, metadata=rule(positive_int))
     max_minutes: float | None = field(default=None, metadata=rule(optional(positive_number)))
     steps_per_env: int = field(default=24, metadata=rule(positive_int))
@@ -166,48 +175,283 @@ class StudentNetConfig(Section):
         yaw_threshold: the estimated yaw replaces the oracle heading where |delta_yaw| < this (EP: 0.6).
     """
 
-    name: ClassVar[str] = "student"
+    key: ClassVar[str] = "student"
     hidden_size: int = field(default=512, metadata=rule(positive_int))
     yaw_threshold: float = field(default=0.6, metadata=rule(positive_number))
 
 
-_LOGGER: dict[str, Rule] = {
-    "logger.kind": one_of("csv", "wandb", "tensorboard"),
-    "logger.mode": one_of("offline", "online", "disabled"),
-    "logger.project": optional(text),
+def _module_list(value: Any) -> str | None:
+    # the user's modules, as utils.imports.import_modules takes them
+    ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) and v for v in value)
+    return None if ok else "a list of modules or Python files"
+
+
+@dataclass(frozen=True)
+class TeacherRunConfig(Section):
+    """``recipes/ppo_teacher.py``'s own fields (the top level of ``conf/ppo_teacher.yaml``).
+
+    Args:
+        imports: your modules or .py files, imported first: e.g. a terrain type registered by
+            name (examples/custom_terrain_type.py).
+        seed: the seed of torch and of the envs (rank ``r`` of a distributed run adds ``r``).
+        device: ``cpu``, ``cuda`` or ``cuda:<index>``.
+        exp_name: the run's name in its loggers.
+        resume: a checkpoint (.../checkpoints/last.pt) to continue from: its config, these
+            overrides on top, in its run folder.
+        noise: paper Table II noise and contact flips on the actor's observations.
+        torch_threads: intra-op threads of torch on CPU (the simulation has its own); null: torch's default.
+        update_threads: intra-op threads during the PPO update on CPU, while the simulation is idle
+            (2,660 -> 3,210 env steps/s on 2 idle cores; on a loaded machine use 1); null: torch_threads.
+    """
+
+    key: ClassVar[str] = ""
+    imports: list[str] = field(default_factory=list, metadata=rule(_module_list))
+    seed: int = field(default=0, metadata=rule(non_negative_int))
+    device: str = field(default="cpu", metadata=rule(text))
+    exp_name: str = field(default="ppo_teacher_${model.name}", metadata=rule(text))
+    resume: str | None = field(default=None, metadata=rule(optional(text)))
+    noise: bool = field(default=True, metadata=rule(boolean))
+    torch_threads: int | None = field(default=1, metadata=rule(optional(positive_int)))
+    update_threads: int | None = field(default=2, metadata=rule(optional(positive_int)))
+
+
+@dataclass(frozen=True)
+class StudentRunConfig(Section):
+    """``recipes/student.py``'s own fields (the top level of ``conf/student.yaml``).
+
+    Args:
+        imports: your modules or .py files, imported first: e.g. a terrain type registered by
+            name (examples/custom_terrain_type.py).
+        seed: the seed of torch and of the envs (rank ``r`` of a distributed run adds ``r``).
+        device: ``cpu``, ``cuda`` or ``cuda:<index>``.
+        exp_name: the run's name in its loggers.
+        teacher: a teacher checkpoint (recipes/ppo_teacher.py's checkpoints/last.pt or a weights-only
+            copy); null: the newest under outputs/ppo_teacher.
+        teacher_physics: the labelling teacher's physics latent: privileged (priv_phys, how it was
+            trained to act) or history (its ROA history encoder, as EP labels; sound once ROA has
+            run, EP's 2000 iterations on).
+        resume: a student checkpoint to continue from: its config (and its teacher, stored in it),
+            these overrides on top, in its run folder.
+        noise: paper Table II noise and contact flips on the proprio the student reads.
+        depth_mode: the depth pipeline's mode: train (EP's noisy depth for DAgger) or deploy.
+        torch_threads: intra-op threads of torch on CPU (the simulation has its own); null: torch's default.
+        update_threads: intra-op threads during the DAgger update on CPU, while the simulation is idle
+            (the teacher's default is 2); null: torch_threads. 2 ran the update 2.3-3.5x slower than 1
+            beside two training runs on 2 cores (2026-12-24).
+    """
+
+    key: ClassVar[str] = ""
+    imports: list[str] = field(default_factory=list, metadata=rule(_module_list))
+    seed: int = field(default=0, metadata=rule(non_negative_int))
+    device: str = field(default="cpu", metadata=rule(text))
+    exp_name: str = field(default="student", metadata=rule(text))
+    teacher: str | None = field(default=None, metadata=rule(optional(text)))
+    teacher_physics: str = field(default="privileged", metadata=rule(one_of("privileged", "history")))
+    resume: str | None = field(default=None, metadata=rule(optional(text)))
+    noise: bool = field(default=True, metadata=rule(boolean))
+    depth_mode: str = field(default="train", metadata=rule(one_of("train", "deploy")))
+    torch_threads: int | None = field(default=1, metadata=rule(optional(positive_int)))
+    update_threads: int | None = field(default=None, metadata=rule(optional(positive_int)))
+
+
+@dataclass(frozen=True)
+class DistributedConfig(Section):
+    """``distributed``: read under ``torchrun`` only; every rank steps its own ``env.num_envs`` envs, rank 0 logs and checkpoints.
+
+    Args:
+        timeout_s: how long a collective waits for the other ranks before the job ends with an error.
+        verify_every: log dist/parameter_spread (max |param - rank 0's|, 0 when in sync) every this
+            many iterations; null never.
+    """
+
+    key: ClassVar[str] = "distributed"
+    timeout_s: float = field(default=600, metadata=rule(positive_number))
+    verify_every: int | None = field(default=10, metadata=rule(optional(positive_int)))
+
+
+@dataclass(frozen=True)
+class CheckpointConfig(Section):
+    """``checkpoint``: how often a training run writes its checkpoints.
+
+    Args:
+        every: also writes checkpoints/iter_<n>.pt every this many iterations; last.pt is refreshed
+            every iteration.
+    """
+
+    key: ClassVar[str] = "checkpoint"
+    every: int = field(default=50, metadata=rule(positive_int))
+
+
+@dataclass(frozen=True)
+class LoggerConfig(Section):
+    """``logger`` (``conf/logger/*.yaml``): where a training run's scalars go; the CSV log is always written.
+
+    Args:
+        kind: csv (run_dir/csv/<exp_name>/scalars/<metric>.csv), tensorboard (run_dir/tensorboard/<exp_name>;
+            needs ``pip install -e .[tensorboard]``) or wandb (Weights & Biases, next to the CSV log).
+        mode: W&B's mode: offline (no network), online (synced) or disabled.
+        project: the W&B project.
+    """
+
+    key: ClassVar[str] = "logger"
+    kind: str = field(default="csv", metadata=rule(one_of("csv", "wandb", "tensorboard")))
+    mode: str = field(default="disabled", metadata=rule(one_of("offline", "online", "disabled")))
+    project: str | None = field(default=None, metadata=rule(optional(text)))
+
+
+@dataclass(frozen=True)
+class MLPModelConfig(Section):
+    """``model`` of a sequential MLP actor, a baseline of paper Table I (``conf/model/mlp_*.yaml``).
+
+    Args:
+        name: the actor of the model zoo: mlp_small, mlp_medium, mlp_large or mlp_xl (their
+            layouts in parkour_torchrl.modules.MLP_HIDDEN), moe, or custom.
+    """
+
+    key: ClassVar[str] = "model"
+    name: str = field(metadata=rule(text))
+
+
+@dataclass(frozen=True)
+class MoEModelConfig(Section):
+    """``model=moe``: the sparse MoE actor of paper Table I, Linear 512, Linear 256, MoE 256->256 (top 4 of 16), Linear 256.
+
+    Args:
+        name: the actor of the model zoo: mlp_small, mlp_medium, mlp_large or mlp_xl (their
+            layouts in parkour_torchrl.modules.MLP_HIDDEN), moe, or custom.
+        num_experts: experts of the MoE layer.
+        top_k: experts each token is routed to; at most ``num_experts``.
+        importance_weight: weight of the importance loss that balances the experts' gate mass
+            (Shazeer et al. 2017).
+        load_weight: weight of the load loss that balances the experts' token counts.
+        noisy_gating: the router's learned noise on its logits while training (Shazeer et al. 2017).
+        noise_activation: what makes the router's noise scale positive: softplus or exp.
+    """
+
+    key: ClassVar[str] = "model"
+    name: str = field(default="moe", metadata=rule(text))
+    num_experts: int = field(default=16, metadata=rule(positive_int))
+    top_k: int = field(default=4, metadata=rule(positive_int))
+    importance_weight: float = field(default=0.1, metadata=rule(non_negative_number))
+    load_weight: float = field(default=0.0, metadata=rule(non_negative_number))
+    noisy_gating: bool = field(default=True, metadata=rule(boolean))
+    noise_activation: str = field(default="softplus", metadata=rule(text))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.top_k > self.num_experts:
+            raise ConfigError(f"model.top_k must be <= model.num_experts = {self.num_experts}, got {self.top_k}")
+
+
+@dataclass(frozen=True)
+class CustomModelConfig(Section):
+    """``model=custom``: your own actor network, defined outside the package (examples/custom_actor.py).
+
+    Its spec is saved in the checkpoints, so evaluation, export and the student rebuild it
+    (:meth:`~parkour_torchrl.modules.teacher.TeacherModel.from_actor_spec` checks it).
+
+    Args:
+        name: the actor of the model zoo: mlp_small, mlp_medium, mlp_large or mlp_xl (their
+            layouts in parkour_torchrl.modules.MLP_HIDDEN), moe, or custom.
+        network: "<module or file.py>:<class>": an nn.Module from the 591-wide actor input to the
+            12 action means.
+        network_kwargs: its keyword arguments, e.g. model.network_kwargs="{width: 128, blocks: 2}".
+    """
+
+    key: ClassVar[str] = "model"
+    name: str = field(default="custom", metadata=rule(text))
+    network: str | None = None
+    network_kwargs: dict[str, Any] | None = None
+
+
+#: The ``model`` group's dataclasses: MLP options, the MoE and your own network.
+MODEL_CONFIGS: tuple[type[Section], ...] = (MLPModelConfig, MoEModelConfig, CustomModelConfig)
+
+
+def model_config_class(values: Mapping[str, Any]) -> type[Section]:
+    """The dataclass of a ``model`` group's values, by its ``name``: ``moe``, ``custom``, else an MLP.
+
+    Examples:
+        >>> model_config_class({"name": "moe"}).__name__, model_config_class({"name": "mlp_small"}).__name__
+        ('MoEModelConfig', 'MLPModelConfig')
+    """
+    name = values.get("name") if isinstance(values, Mapping) else None
+    return {"moe": MoEModelConfig, "custom": CustomModelConfig}.get(name, MLPModelConfig)
+
+
+def build_sections(cfg: Mapping[str, Any], top: type[Section],
+                   sections: Mapping[str, Any], *, skip: tuple[str, ...] = ("env", "hydra")) -> dict[str, Section]:
+    """The dataclasses of a composed recipe config: its top level (``top``) and each section it has.
+
+    A section's class may be a function of its values (:func:`model_config_class`). An
+    absent section is skipped, absent fields keep their defaults, an unknown top-level
+    field or section field fails; ``skip``'s sections are checked elsewhere (``env`` by
+    :class:`~parkour_torchrl.envs.ParkourEnvConfig`, when the env is built).
+
+    Returns:
+        Section key (``""`` for the top level) -> its dataclass.
+
+    Raises:
+        ConfigError: naming the first bad field.
+
+    Examples:
+        >>> built = build_sections({"seed": 3, "checkpoint": {"every": 5}}, TeacherRunConfig,
+        ...                        {"checkpoint": CheckpointConfig})
+        >>> built[""].seed, built["checkpoint"].every
+        (3, 5)
+        >>> build_sections({"sede": 3}, TeacherRunConfig, {})
+        Traceback (most recent call last):
+        ...
+        parkour_torchrl.errors.ConfigError: no setting 'sede'; expected some of ['device', 'exp_name', 'imports', 'noise', 'resume', 'seed', 'torch_threads', 'update_threads'] or a section of ['env', 'hydra']
+    """
+    if hasattr(cfg, "_metadata"):  # an OmegaConf node: its plain values, interpolations resolved
+        from omegaconf import OmegaConf
+
+        cfg = OmegaConf.to_container(cfg, resolve=True)
+    own = {key: value for key, value in cfg.items() if key not in sections and key not in skip}
+    known = {f.name for f in _init_fields(top)}
+    for key in own:
+        if key not in known:
+            raise ConfigError(f"no setting {key!r}; expected some of {sorted(known)} "
+                              f"or a section of {sorted({*sections, *skip})}")
+    built: dict[str, Section] = {"": top.from_config(own)}
+    for key, cls in sections.items():
+        if key in cfg:
+            section = cls if isinstance(cls, type) else cls(cfg[key])
+            built[key] = section.from_config(cfg[key])
+    return built
+
+
+def _init_fields(cls: type) -> list[Any]:
+    import dataclasses
+
+    return [f for f in dataclasses.fields(cls) if f.init]
+
+
+def _check_num_envs(cfg: Mapping[str, Any]) -> int | None:
+    env = cfg.get("env")
+    if not isinstance(env, Mapping) or "num_envs" not in env:
+        return None
+    return require("env.num_envs", env["num_envs"], positive_int)
+
+
+#: ``recipes/ppo_teacher.py``'s sections besides ``env`` (section key -> its dataclass, or the function that picks it).
+TEACHER_RECIPE_SECTIONS: dict[str, Any] = {
+    "model": model_config_class, "algo": PPOConfig, "logger": LoggerConfig, "distributed": DistributedConfig,
+    "checkpoint": CheckpointConfig,
+}
+#: ``recipes/student.py``'s sections besides ``env``.
+STUDENT_RECIPE_SECTIONS: dict[str, Any] = {
+    "algo": DAggerConfig, "student": StudentNetConfig, "logger": LoggerConfig, "distributed": DistributedConfig,
+    "checkpoint": CheckpointConfig,
 }
 
-# The PPO teacher recipe's fields outside its sections (conf/ppo_teacher.yaml and the
-# model and logger groups), then the algo section's rules (for --help). The env group's
-# fields beyond num_envs are checked by ParkourEnvConfig, before any simulation is built.
-PPO_TEACHER_SCHEMA: dict[str, Rule] = {
-    "seed": non_negative_int,
-    "device": text,
-    "exp_name": text,
-    "resume": optional(text),
-    "noise": boolean,
-    "torch_threads": optional(positive_int),
-    "update_threads": optional(positive_int),
-    "env.num_envs": positive_int,
-    "checkpoint.every": positive_int,
-    **_LOGGER,
-    "model.name": text,
-    "model.num_experts": positive_int,
-    "model.top_k": positive_int,
-    "model.importance_weight": non_negative_number,
-    "model.load_weight": non_negative_number,
-    "model.noisy_gating": boolean,
-    **PPOConfig.schema(),
-}
 
+def check_ppo_teacher_config(cfg: Mapping[str, Any]) -> dict[str, Section]:
+    """Every check of the PPO teacher's settings that needs no env: its dataclasses, then across fields.
 
-def _section(cfg: Mapping[str, Any], section: type[Section]) -> Section | None:
-    values = lookup(cfg, section.name)
-    return None if values is MISSING else section.from_config(values)
-
-
-def check_ppo_teacher_config(cfg: Mapping[str, Any]) -> None:
-    """Every check of the PPO teacher's settings that needs no env: the schema, the ``algo`` section, across fields.
+    Returns:
+        The built dataclasses (:func:`build_sections`).
 
     Raises:
         ConfigError: naming the first bad field.
@@ -219,41 +463,20 @@ def check_ppo_teacher_config(cfg: Mapping[str, Any]) -> None:
         ...
         parkour_torchrl.errors.ConfigError: algo.num_minibatches must divide env.num_envs * algo.steps_per_env = 8, got 3
     """
-    validate_config(cfg, {k: v for k, v in PPO_TEACHER_SCHEMA.items() if not k.startswith("algo.")})
-    algo = _section(cfg, PPOConfig)
-    num_envs = lookup(cfg, "env.num_envs")
-    if algo is not None and num_envs is not MISSING and (num_envs * algo.steps_per_env) % algo.num_minibatches:
+    num_envs = _check_num_envs(cfg)
+    built = build_sections(cfg, TeacherRunConfig, TEACHER_RECIPE_SECTIONS)
+    algo = built.get("algo")
+    if algo is not None and num_envs is not None and (num_envs * algo.steps_per_env) % algo.num_minibatches:
         raise ConfigError(f"algo.num_minibatches must divide env.num_envs * algo.steps_per_env = "
                           f"{num_envs * algo.steps_per_env}, got {algo.num_minibatches}")
-    experts, top_k = lookup(cfg, "model.num_experts"), lookup(cfg, "model.top_k")
-    if MISSING not in (experts, top_k) and top_k > experts:
-        raise ConfigError(f"model.top_k must be <= model.num_experts = {experts}, got {top_k}")
+    return built
 
 
-# The depth student recipe's fields outside its sections (conf/student.yaml), then the
-# algo and student sections' rules (for --help). The model is the teacher checkpoint's;
-# the env group's fields are checked by ParkourEnvConfig, as for the teacher.
-STUDENT_SCHEMA: dict[str, Rule] = {
-    "seed": non_negative_int,
-    "device": text,
-    "exp_name": text,
-    "teacher": optional(text),
-    "teacher_physics": one_of("privileged", "history"),
-    "resume": optional(text),
-    "noise": boolean,
-    "depth_mode": one_of("train", "deploy"),
-    "torch_threads": optional(positive_int),
-    "update_threads": optional(positive_int),
-    "env.num_envs": positive_int,
-    "checkpoint.every": positive_int,
-    **_LOGGER,
-    **StudentNetConfig.schema(),
-    **DAggerConfig.schema(),
-}
-
-
-def check_student_config(cfg: Mapping[str, Any]) -> None:
+def check_student_config(cfg: Mapping[str, Any]) -> dict[str, Section]:
     """Every check of the student recipe's settings that needs no env and no checkpoint.
+
+    Returns:
+        The built dataclasses (:func:`build_sections`).
 
     Raises:
         ConfigError: naming the first bad field.
@@ -264,13 +487,13 @@ def check_student_config(cfg: Mapping[str, Any]) -> None:
         ...
         parkour_torchrl.errors.ConfigError: algo.lr must be a finite number > 0, got 0
     """
-    sections = (StudentNetConfig, DAggerConfig)
-    prefixes = tuple(f"{section.name}." for section in sections)
-    validate_config(cfg, {k: v for k, v in STUDENT_SCHEMA.items() if not k.startswith(prefixes)})
-    for section in sections:
-        _section(cfg, section)
-    camera = lookup(cfg, "env.depth_camera")
-    if camera is not MISSING and camera in (None, False):
-        raise ConfigError(f"env.depth_camera must be true or a camera config (the student sees depth), got {camera!r}")
-    if isinstance(camera, Mapping):
-        check_camera_fits_depth_pipeline(camera)
+    _check_num_envs(cfg)
+    built = build_sections(cfg, StudentRunConfig, STUDENT_RECIPE_SECTIONS)
+    env = cfg.get("env")
+    camera = env.get("depth_camera", False) if isinstance(env, Mapping) and "depth_camera" in env else None
+    if isinstance(env, Mapping) and "depth_camera" in env:
+        if camera in (None, False):
+            raise ConfigError(f"env.depth_camera must be true or a camera config (the student sees depth), got {camera!r}")
+        if isinstance(camera, Mapping):
+            check_camera_fits_depth_pipeline(camera)
+    return built

@@ -8,12 +8,10 @@ from omegaconf import OmegaConf
 
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils import (
-    check_positive,
     check_ppo_teacher_config,
     config_for_resume,
     register_resolvers,
     resolve_device,
-    validate_config,
 )
 from parkour_torchrl.utils.config import (
     boolean,
@@ -29,9 +27,9 @@ from parkour_torchrl.utils.config import (
 
 
 @pytest.mark.parametrize("value", [0, -3, 1.5, "4", True])
-def test_check_positive_names_the_field(value):
-    with pytest.raises(ConfigError, match=r"env\.num_envs must be an integer >= 1, got"):
-        check_positive({"env": {"num_envs": value}}, ["env.num_envs"])
+def test_the_env_count_is_checked_with_the_teachers_sections(value):
+    with pytest.raises(ConfigError, match=r"^env\.num_envs must be an integer >= 1, got"):
+        check_ppo_teacher_config({"env": {"num_envs": value}})
 
 
 @pytest.mark.parametrize("rule, good, bad", [
@@ -47,8 +45,9 @@ def test_require_returns_good_values_and_names_the_setting_of_bad_ones(rule, goo
             require("x", value, rule)
 
 
-def test_absent_fields_are_skipped():
-    validate_config({"model": {"name": "mlp_small"}}, {"model.top_k": positive_int})
+def test_absent_sections_are_skipped_and_an_mlp_model_has_no_moe_fields():
+    built = check_ppo_teacher_config({"model": {"name": "mlp_small"}})
+    assert set(built) == {"", "model"} and built["model"].name == "mlp_small"
 
 
 @pytest.mark.parametrize("field, value, allowed", [
@@ -76,7 +75,7 @@ def test_teacher_schema_rejects_values_out_of_range(field, value, allowed):
 @pytest.mark.parametrize("cfg, match", [
     ({"env": {"num_envs": 4}, "algo": {"steps_per_env": 8, "num_minibatches": 1000}}, "must divide .* = 32, got 1000"),
     ({"algo": {"min_lr": 1e-2, "max_lr": 1e-3}}, r"algo\.min_lr must be <= algo\.max_lr"),
-    ({"model": {"num_experts": 4, "top_k": 5}}, r"model\.top_k must be <= model\.num_experts = 4"),
+    ({"model": {"name": "moe", "num_experts": 4, "top_k": 5}}, r"model\.top_k must be <= model\.num_experts = 4"),
 ])
 def test_teacher_cross_field_checks(cfg, match):
     with pytest.raises(ConfigError, match=match):

@@ -3,15 +3,15 @@
 import pytest
 from hydra import compose, initialize_config_dir
 
-from parkour_torchrl.configs import STUDENT_SECTIONS, TEACHER_SECTIONS
+from parkour_torchrl.configs import RECIPE_SECTIONS, register_configs
 from parkour_torchrl.utils import hydra_app
-from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA, STUDENT_SCHEMA
 from parkour_torchrl.utils.hydra_app import FailedJob, SweepReport, recipe_help, register_recipe_help, sweep_job
 from tests.recipes.recipe_helpers import ROOT
 
 
-def _help(config_name, schema, doc=None, *overrides):
-    register_recipe_help(doc, schema, {"ppo_teacher": TEACHER_SECTIONS, "student": STUDENT_SECTIONS}.get(config_name))
+def _help(config_name, doc=None, *overrides):
+    register_configs()
+    register_recipe_help(doc, RECIPE_SECTIONS[config_name])
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3", job_name=config_name):
         cfg = compose(config_name=config_name, overrides=list(overrides), return_hydra_config=True)
     return recipe_help(cfg)
@@ -31,41 +31,41 @@ def _groups(text):
 
 
 def test_the_student_help_lists_only_its_groups_and_describes_its_fields():
-    text = _help("student", STUDENT_SCHEMA, "Phase 2: distil the depth student.\n\n    python recipes/student.py\n")
+    text = _help("student", "Phase 2: distil the depth student.\n\n    python recipes/student.py\n")
     assert text.startswith("Phase 2: distil the depth student.\n\n  python recipes/student.py")
     assert _groups(text) == {"env", "logger"}  # conf/model is the teacher's
     assert "  env: paper, small  (selected: small)" in text
     teacher = _entry(text, "teacher")
     assert "a teacher checkpoint" in teacher and "[a non-empty string or null]" in teacher
-    assert "[one of ('l2', 'l1', 'smooth_l1')]" in text  # algo.loss_function, from the schema
+    assert "[one of ('l2', 'l1', 'smooth_l1')]" in text  # algo.loss_function, from DAggerConfig
     assert "$" not in text.replace("$$", "")  # Hydra reads the text as a string.Template
 
 
 def test_the_teacher_help_follows_the_chosen_groups_and_the_merge_order():
-    text = _help("ppo_teacher", PPO_TEACHER_SCHEMA)
+    text = _help("ppo_teacher")
     assert _groups(text) == {"env", "model", "algo", "logger"}
     assert "model: custom, mlp_large, mlp_medium, mlp_small, mlp_xl, moe  (selected: moe)" in text
     line = _entry(text, "algo.velocity_lr")
     assert "its own Adam" in line and "[a finite number > 0]" in line  # PPOConfig's, under algo/small.yaml
-    paper = _help("ppo_teacher", PPO_TEACHER_SCHEMA, None, "env=paper", "algo=paper")
+    paper = _help("ppo_teacher", None, "env=paper", "algo=paper")
     assert "  algo: paper, small  (selected: paper)" in paper
     # env/small.yaml's reason for its num_envs is not shown for env/paper.yaml's value
     assert "EP 6144" not in _entry(paper, "env.num_envs")
 
 
 def test_fields_the_yaml_leaves_to_the_dataclasses_are_described_by_them():
-    text = _help("ppo_teacher", PPO_TEACHER_SCHEMA)
+    text = _help("ppo_teacher")
     delay = _entry(text, "env.goal_reach_delay_s")  # no YAML sets it: ParkourEnvConfig's docstring and rule
     assert "the next goal activates after the goal has been reached this long" in delay and "[a finite number >= 0]" in delay
     assert "EP 6144" in _entry(text, "env.num_envs")  # a YAML comment (why small departs) comes first
     assert "sliding friction coefficient" in _entry(text, "env.randomization.friction")
-    student = _help("student", STUDENT_SCHEMA)
+    student = _help("student")
     assert "the depth GRU's hidden size" in _entry(student, "student.hidden_size")
 
 
 @pytest.mark.parametrize("name", ["evaluate", "export", "analyze_experts"])
 def test_every_recipe_config_has_the_described_help(name):
-    text = _help(name, {})
+    text = _help(name)
     assert "== Config groups" not in text  # these compose no group
     assert _entry(text, "checkpoint").split(None, 1)[1].startswith("required:")
 

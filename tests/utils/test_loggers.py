@@ -63,14 +63,15 @@ def test_both_recipes_accept_logger_tensorboard():
     from hydra import compose, initialize_config_dir
     from pathlib import Path
 
-    from parkour_torchrl.utils.recipe_config import PPO_TEACHER_SCHEMA, STUDENT_SCHEMA
+    from parkour_torchrl.configs import register_configs
+    from parkour_torchrl.utils.recipe_config import LoggerConfig
 
+    register_configs()
     conf = str(Path(__file__).resolve().parents[2] / "conf")
     with initialize_config_dir(config_dir=conf, version_base=None):
         cfg = compose(config_name="ppo_teacher", overrides=["logger=tensorboard"])
     assert cfg.logger.kind == "tensorboard"  # the group exists (conf/logger/tensorboard.yaml)
-    for schema in (PPO_TEACHER_SCHEMA, STUDENT_SCHEMA):
-        assert schema["logger.kind"](cfg.logger.kind) is None
+    assert LoggerConfig.from_config(cfg.logger).kind == "tensorboard"  # both recipes' logger section
 
 
 def test_every_logger_comes_from_torchrls_get_logger(tmp_path, monkeypatch):
