@@ -5,11 +5,11 @@
 # DistributedConfig's and CheckpointConfig's defaults (base_ppo_teacher: parkour_torchrl/configs.py),
 # where each is described (--help shows them); this file lists what differs.
 defaults:
-  - base_ppo_teacher
   - model: moe
   - env: small
   - algo: ${env}      # the env's own PPO settings: algo/small.yaml (the CPU preset) or algo/paper.yaml (EP's); algo=<name> picks another
   - logger: wandb
+  - base_ppo_teacher  # after the groups: the composed config keeps their order (model, env, algo, logger, then these)
   - override hydra/help: recipe  # --help describes the fields (conf/hydra/help/recipe.yaml)
   - _self_
 

@@ -31,6 +31,7 @@ Examples:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -77,6 +78,7 @@ __all__ = [
     "STUDENT_SECTIONS",
     "TEACHER_SECTIONS",
     "env_defaults",
+    "field_names",
     "register_configs",
     "unknown_override",
 ]
@@ -255,6 +257,16 @@ RECIPE_SECTIONS: dict[str, dict[str, Any]] = {
 }
 
 
+def field_names(config: type) -> tuple[str, ...]:
+    """The init fields of dataclass ``config``, in order: a recipe's options.
+
+    Examples:
+        >>> field_names(ExportConfig)[:3]
+        ('checkpoint', 'policy', 'formats')
+    """
+    return tuple(f.name for f in dataclasses.fields(config) if f.init)
+
+
 def unknown_override(argv: list[str], config: type) -> str | None:
     """The first command-line override of a key that the top-level dataclass ``config`` lacks, else ``None``.
 
@@ -267,7 +279,7 @@ def unknown_override(argv: list[str], config: type) -> str | None:
         >>> unknown_override(["+secs=2"], AnalyzeExpertsConfig)
         'secs'
     """
-    known = {f for f in config.__dataclass_fields__}
+    known = set(field_names(config))
     for override in argv:
         if override.startswith("-") or "=" not in override:
             continue

@@ -43,7 +43,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import TransformedEnv
 
 from parkour_torchrl.envs import ParkourEnv
-from parkour_torchrl.configs import AnalyzeExpertsConfig, RECIPE_SECTIONS, register_configs
+from parkour_torchrl.configs import RECIPE_SECTIONS, AnalyzeExpertsConfig, field_names, register_configs
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.eval.expert_reports import (
     attribution_markdown,
@@ -278,5 +278,5 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     with exit_on_config_error(PROGRAM):  # before Hydra, whose message for an unknown key takes five lines
-        check_options(sys.argv[1:], list(AnalyzeExpertsConfig.__dataclass_fields__))
+        check_options(sys.argv[1:], list(field_names(AnalyzeExpertsConfig)))
     main()

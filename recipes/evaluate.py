@@ -49,11 +49,11 @@ from typing import Any
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import TransformedEnv
 
 from parkour_torchrl.envs import ParkourEnv
-from parkour_torchrl.configs import EvaluateConfig, RECIPE_SECTIONS, register_configs, unknown_override
+from parkour_torchrl.configs import RECIPE_SECTIONS, EvaluateConfig, field_names, register_configs, unknown_override
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.eval import (
     box_env_kwargs,
@@ -80,7 +80,7 @@ from parkour_torchrl.utils.signals import interrupted_exit_status, stop_on_signa
 #: Command-line flags accepted besides Hydra's ``key=value``: each sets the option to true.
 FLAGS: dict[str, str] = {"--video": "video", "--disable_noise": "disable_noise", "--disable-noise": "disable_noise"}
 #: Every option of ``conf/evaluate.yaml``: :class:`~parkour_torchrl.configs.EvaluateConfig`'s fields.
-OPTIONS: tuple[str, ...] = tuple(EvaluateConfig.__dataclass_fields__)
+OPTIONS: tuple[str, ...] = tuple(field_names(EvaluateConfig))
 
 
 def check_options(cfg: DictConfig) -> EvaluateConfig:
@@ -88,7 +88,9 @@ def check_options(cfg: DictConfig) -> EvaluateConfig:
     unknown = sorted(set(cfg.keys()) - set(OPTIONS) - {"hydra"})
     if unknown:
         raise ConfigError(f"unknown option {unknown[0]!r}; the options are {', '.join(OPTIONS)}")
-    return EvaluateConfig.from_config({k: v for k, v in cfg.items() if k != "hydra"})
+    values = OmegaConf.to_container(cfg, resolve=True)
+    values.pop("hydra", None)
+    return EvaluateConfig.from_config(values)
 
 
 def _policies(cfg: DictConfig, device: torch.device

@@ -42,7 +42,7 @@ from parkour_torchrl.deploy import (
     load_artifact,
     round_trip_error,
 )
-from parkour_torchrl.configs import ExportConfig, RECIPE_SECTIONS, register_configs, unknown_override
+from parkour_torchrl.configs import RECIPE_SECTIONS, ExportConfig, field_names, register_configs, unknown_override
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import exit_on_config_error
@@ -151,7 +151,7 @@ def check_options(argv: list[str]) -> None:
     """
     key = unknown_override(argv, ExportConfig)
     if key is not None:
-        raise ConfigError(f"unknown option {key!r}; allowed: {', '.join(ExportConfig.__dataclass_fields__)}")
+        raise ConfigError(f"unknown option {key!r}; allowed: {', '.join(field_names(ExportConfig))}")
 
 
 register_configs()  # base_export, ExportConfig's defaults, which conf/export.yaml builds on

@@ -15,6 +15,7 @@ the defaults in Hydra's ``ConfigStore``, and :func:`check_ppo_teacher_config` an
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -409,7 +410,7 @@ def build_sections(cfg: Mapping[str, Any], top: type[Section],
 
         cfg = OmegaConf.to_container(cfg, resolve=True)
     own = {key: value for key, value in cfg.items() if key not in sections and key not in skip}
-    known = {f.name for f in _init_fields(top)}
+    known = {f.name for f in dataclasses.fields(top) if f.init}
     for key in own:
         if key not in known:
             raise ConfigError(f"no setting {key!r}; expected some of {sorted(known)} "
@@ -420,12 +421,6 @@ def build_sections(cfg: Mapping[str, Any], top: type[Section],
             section = cls if isinstance(cls, type) else cls(cfg[key])
             built[key] = section.from_config(cfg[key])
     return built
-
-
-def _init_fields(cls: type) -> list[Any]:
-    import dataclasses
-
-    return [f for f in dataclasses.fields(cls) if f.init]
 
 
 def _check_num_envs(cfg: Mapping[str, Any]) -> int | None:
@@ -490,8 +485,8 @@ def check_student_config(cfg: Mapping[str, Any]) -> dict[str, Section]:
     _check_num_envs(cfg)
     built = build_sections(cfg, StudentRunConfig, STUDENT_RECIPE_SECTIONS)
     env = cfg.get("env")
-    camera = env.get("depth_camera", False) if isinstance(env, Mapping) and "depth_camera" in env else None
     if isinstance(env, Mapping) and "depth_camera" in env:
+        camera = env["depth_camera"]
         if camera in (None, False):
             raise ConfigError(f"env.depth_camera must be true or a camera config (the student sees depth), got {camera!r}")
         if isinstance(camera, Mapping):
