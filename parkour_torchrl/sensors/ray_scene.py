@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from mujoco import batch as mjbatch
 
+from parkour_torchrl.sim.backends.mujoco_batch import batch_ray_distances
 from parkour_torchrl.sim.ops import quat_multiply, quat_rotate
 
 __all__ = ["FrustumBoxScene", "unsupported_reason"]
@@ -246,11 +247,4 @@ class FrustumBoxScene:
 
     def cast(self, origins: torch.Tensor, directions: torch.Tensor, env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """(k, R) ``mj_ray`` distances of the rays (as :meth:`SimBackend.cast_rays`) against the scene of the last :meth:`update`."""
-        ids = None if env_ids is None else env_ids.to(device="cpu", dtype=torch.int32).numpy()
-        pnt = origins.detach().to(device="cpu", dtype=torch.float64).numpy()
-        vec = directions.detach().to(device="cpu", dtype=torch.float64).numpy()
-        try:
-            dist, _ = self._batch.ray(pnt, vec, geomgroup=_RAY_MASK, flg_static=True, ids=ids)
-        except mjbatch.SimulationError as error:
-            raise RuntimeError(f"ray casting failed in simulations {list(error.ids)}: {error}") from None
-        return torch.from_numpy(dist)
+        return batch_ray_distances(self._batch, origins, directions, _RAY_MASK, env_ids)

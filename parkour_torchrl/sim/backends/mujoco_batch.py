@@ -25,6 +25,19 @@ def _ids(env_ids: torch.Tensor) -> np.ndarray:
     return env_ids.to(device="cpu", dtype=torch.int32).numpy()
 
 
+def batch_ray_distances(batch: "mjbatch.Batch", origins: torch.Tensor, directions: torch.Tensor,
+                        geomgroup: np.ndarray, env_ids: torch.Tensor | None = None) -> torch.Tensor:
+    """(k, R) ``mj_ray`` distances of ``batch``'s simulations ``env_ids`` (all: None), static geoms included."""
+    ids = None if env_ids is None else _ids(env_ids)
+    pnt = origins.detach().to(device="cpu", dtype=torch.float64).numpy()
+    vec = directions.detach().to(device="cpu", dtype=torch.float64).numpy()
+    try:
+        dist, _ = batch.ray(pnt, vec, geomgroup=geomgroup, flg_static=True, ids=ids)
+    except mjbatch.SimulationError as error:
+        raise RuntimeError(f"ray casting failed in simulations {list(error.ids)}: {error}") from None
+    return torch.from_numpy(dist)
+
+
 class MujocoBatchBackend(SimBackend):
     """``num_envs`` simulations of ``model`` in one :class:`mujoco.batch.Batch`.
 
@@ -152,15 +165,7 @@ class MujocoBatchBackend(SimBackend):
         excludes a tree gives the simulations their own ``geom_group`` (see
         :meth:`SimBackend._ray_groups`).
         """
-        mask = self._ray_mask(exclude_tree)
-        ids = None if env_ids is None else _ids(env_ids)
-        pnt = origins.detach().to(device="cpu", dtype=torch.float64).numpy()
-        vec = directions.detach().to(device="cpu", dtype=torch.float64).numpy()
-        try:
-            dist, _ = self._batch.ray(pnt, vec, geomgroup=mask, flg_static=True, ids=ids)
-        except mjbatch.SimulationError as error:
-            raise RuntimeError(f"ray casting failed in simulations {list(error.ids)}: {error}") from None
-        return torch.from_numpy(dist)
+        return batch_ray_distances(self._batch, origins, directions, self._ray_mask(exclude_tree), env_ids)
 
     def _ray_mask(self, exclude_tree: int | None) -> np.ndarray:
         cache = self.__dict__.setdefault("_ray_masks", {})
