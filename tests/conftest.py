@@ -8,3 +8,20 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from parkour_torchrl.configs import register_configs  # noqa: E402
 
 register_configs()
+
+
+import signal  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def ctrl_c_raises():
+    """SIGINT raises KeyboardInterrupt, as in a foreground shell, for the test's duration.
+
+    A suite started with ``&`` (or by a tool that does) inherits SIGINT ignored, and the
+    library leaves an ignored signal ignored; the tests that press Ctrl-C need it live.
+    """
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)

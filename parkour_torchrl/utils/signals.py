@@ -12,6 +12,9 @@
   ``RuntimeError`` (``unexpected pos``), with a traceback, instead of the interrupt.
 
 Both act in the main thread only (Python delivers signals there); elsewhere they do nothing.
+A signal ignored when the block begins stays ignored, as Python leaves SIGINT at start-up
+and as POSIX shells leave it for a job started with ``&``: ``python recipes/ppo_teacher.py &``
+is not stopped by a Ctrl-C meant for the foreground (``kill`` sends SIGTERM, which stops it).
 
 TorchRL 0.15's :class:`~torchrl.checkpoint.StopOnSignal` is not used: its first signal
 sets a flag for the loop to poll at an iteration's end (the recipes stop at once, and
@@ -89,7 +92,7 @@ def _install(handler) -> dict[int, object]:
     previous = {}
     for sig in STOP_SIGNALS:
         current = signal.getsignal(sig)
-        if current is None:  # installed outside Python: leave it
+        if current is None or current == signal.SIG_IGN:  # installed outside Python, or ignored on purpose
             continue
         signal.signal(sig, handler)
         previous[sig] = current
@@ -108,15 +111,16 @@ def signals_deferred() -> Iterator[None]:
     Examples:
         >>> import os, signal
         >>> done = []
-        >>> try:
-        ...     with signals_deferred():
-        ...         os.kill(os.getpid(), signal.SIGINT)
-        ...         for _ in range(10 ** 5): pass
-        ...         done.append("the save finished")
-        ... except KeyboardInterrupt:
-        ...     done.append("then the interrupt")
+        >>> with stop_on_signals():  # a run, and a save inside it
+        ...     try:
+        ...         with signals_deferred():
+        ...             os.kill(os.getpid(), signal.SIGTERM)
+        ...             for _ in range(10 ** 5): pass  # the handler runs between bytecodes
+        ...             done.append("the save finished")
+        ...     except KeyboardInterrupt:
+        ...         done.append("then the stop")
         >>> done
-        ['the save finished', 'then the interrupt']
+        ['the save finished', 'then the stop']
     """
     if not _in_main_thread():
         yield

@@ -214,7 +214,7 @@ def test_a_checkpoint_with_bytes_overwritten_inside_a_tensor_is_refused(tmp_path
         load_checkpoint(path)
 
 
-def test_an_interrupt_during_a_save_waits_until_the_file_is_written(tmp_path, monkeypatch):
+def test_an_interrupt_during_a_save_waits_until_the_file_is_written(tmp_path, monkeypatch, ctrl_c_raises):
     import signal
 
     import parkour_torchrl.utils.checkpoint as checkpoint_module

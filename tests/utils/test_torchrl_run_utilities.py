@@ -96,7 +96,7 @@ def _spin():
         pass
 
 
-def test_stop_on_signal_interrupts_the_wind_down_at_the_second_signal_and_the_librarys_does_not(capsys):
+def test_stop_on_signal_interrupts_the_wind_down_at_the_second_signal_and_the_librarys_does_not(capsys, ctrl_c_raises):
     with StopOnSignal() as stop:
         os.kill(os.getpid(), signal.SIGINT)
         _spin()
