@@ -9,6 +9,9 @@ torch height-map look-up that replaces them::
 
     python -m parkour_torchrl.benchmarks.terrain [--nsim 64] [--nthread 2]
 
+Then the time to build EP's whole roughened grid (10 x 40 tiles, 400 height fields of
+440 x 160 vertices) into one MuJoCo model, as ``env=paper`` does at start-up.
+
 Terrains: ``pool`` (the tile's P boxes, what the env uses when smooth: its own and
 its ring of neighbours), ``pool, no ring`` (its own boxes only, ``ring_width=0``),
 ``grid`` (every box of the grid in every simulation), ``hfield`` (the tile and its
@@ -133,6 +136,16 @@ def main() -> None:
     pts = torch.as_tensor(np.broadcast_to(scan, (args.nsim, len(scan), 2)) + origin[:2], dtype=torch.float32)
     lookup = med([_timed(lambda: grid.height_at(pts))[0] for _ in range(20)])
     print(f"torch height_at for the same {args.nsim} x {len(scan)} scandots: {lookup * 1e3:.2f} ms")
+    wall, cpu = _timed(_paper_grid_model)
+    print(f"EP's roughened 10 x 40 grid as one model (400 height fields): {wall:.1f} s wall, {cpu:.1f} s CPU")
+
+
+def _paper_grid_model() -> mujoco.MjModel:
+    cfg = TerrainConfig.paper(types=("pads", "hurdle", "flat", "step", "gap"), weights=(0.2,) * 5,
+                              roughness=(0.02, 0.06))
+    spec = mujoco.MjSpec()
+    TerrainGrid(cfg, seed=0).add_to_spec(spec)
+    return spec.compile()
 
 
 if __name__ == "__main__":

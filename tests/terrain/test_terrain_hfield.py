@@ -149,18 +149,16 @@ def test_pool_ids_refuses_a_height_field_added_before_the_grids(rough):
         rough.pool_ids(spec.compile())
 
 
-def test_grid_with_roughness_is_built_quickly_at_paper_scale():
-    """EP's 10 x 40 grid, roughened: 400 fields of 440 x 160 vertices, one model."""
-    import time
+def test_paper_scale_grid_with_roughness_is_one_model_of_400_fields():
+    """EP's 10 x 40 grid, roughened: 400 fields of 440 x 160 vertices, one model.
 
+    Its build time is a figure of ``python -m parkour_torchrl.benchmarks.terrain``, not of a test.
+    """
     cfg = TerrainConfig.paper(types=("pads", "hurdle", "flat", "step", "gap"), weights=(0.2,) * 5, roughness=ROUGH)
-    start = time.perf_counter()
     grid = TerrainGrid(cfg, seed=0)
     spec = mujoco.MjSpec()
     grid.add_to_spec(spec)
     model = spec.compile()
     fields = grid.tile_model_fields([9], [39])
-    elapsed = time.perf_counter() - start
     assert model.nhfield == 400 and model.nhfielddata == 400 * 440 * 160
     assert fields["geom_dataid"][0, 0] == 399
-    assert elapsed < 30  # ~4 s here on a loaded 2-core machine
