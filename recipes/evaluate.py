@@ -154,7 +154,7 @@ def evaluate(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             if suite == "locomotion":
                 report["locomotion"] = _locomotion(cfg, env_kwargs, env_factory, policies, report, run_dir)
             elif suite == "parkour":
-                report["parkour"] = _parkour(cfg, env_kwargs, env_factory, policies, run_dir)
+                report["parkour"] = _parkour(cfg, env_kwargs, env_factory, policies, run_dir, teacher=student is None)
             else:
                 report["box"] = _box(cfg, env_kwargs, env_factory, policies, run_dir)
             report["completed"].append(suite)
@@ -192,10 +192,10 @@ def _locomotion(cfg, env_kwargs, env_factory, policies, report, run_dir: Path) -
     return section
 
 
-def _parkour(cfg, env_kwargs, env_factory, policies, run_dir: Path) -> dict[str, Any]:
+def _parkour(cfg, env_kwargs, env_factory, policies, run_dir: Path, *, teacher: bool) -> dict[str, Any]:
     kwargs = parkour_env_kwargs(env_kwargs, per_tile=cfg.per_tile, seconds=cfg.seconds)
     make_env = env_factory(kwargs, noise=cfg.noise)
-    if policies[0][0] == "policy":  # a teacher: does it use its scandots? (the same teacher shown flat ground)
+    if teacher:  # does it use its scandots? (the same teacher shown flat ground)
         policies = [policies[0], ("policy, flat scandots", flat_scandots_policy(policies[0][1])), *policies[1:]]
     results = {label: evaluate_parkour(make_env, policy, seconds=cfg.seconds, seed=cfg.seed, noise=cfg.noise,
                                        progress=True, desc=f"parkour: {label}")
