@@ -64,6 +64,7 @@ from parkour_torchrl.utils import (
     rollout_metrics,
     run_recipe,
     stop_report,
+    time_budget_left,
     time_budget_spent,
 )
 from parkour_torchrl.utils.distributed import (
@@ -228,7 +229,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             history.append(metrics)
             bar.set_postfix(steps_s=f"{metrics['time/steps_per_s']:.0f}",
                             ret=f"{metrics.get('episode/return', float('nan')):.2f}",
-                            level=f"{metrics.get('terrain/mean_level', float('nan')):.2f}")
+                            level=f"{metrics.get('terrain/mean_level', float('nan')):.2f}",
+                            **time_budget_left(t_start, algo.get("max_minutes")))
 
             save_on_main_rank(ctx, env, it, ckpt_dir, cfg.checkpoint.every, model=model, optimizers=optimizers,
                               config=plain_cfg)

@@ -83,6 +83,7 @@ from parkour_torchrl.utils import (
     run_recipe,
     save_checkpoint,
     stop_report,
+    time_budget_left,
     time_budget_spent,
     weights_only,
 )
@@ -259,7 +260,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             log_metrics(loggers, metrics, step=it)
             history.append(metrics)
             bar.set_postfix(action=f"{metrics['train/loss_action']:.4f}", yaw=f"{metrics['train/loss_yaw']:.4f}",
-                            steps_s=f"{metrics['time/steps_per_s']:.0f}")
+                            steps_s=f"{metrics['time/steps_per_s']:.0f}",
+                            **time_budget_left(t_start, algo.get("max_minutes")))
 
             out_of_time = main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes")))  # one clock for all ranks
             if (it + 1) % cfg.checkpoint.every == 0 or it + 1 == algo.max_iterations or out_of_time:

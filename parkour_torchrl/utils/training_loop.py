@@ -30,6 +30,7 @@ __all__ = [
     "reduce_over_ranks",
     "save_iteration_checkpoint",
     "save_on_main_rank",
+    "time_budget_left",
     "stop_report",
     "time_budget_spent",
 ]
@@ -115,6 +116,23 @@ def check_finite_training(metrics: Mapping[str, Any], iteration: int) -> None:
 def time_budget_spent(start: float, max_minutes: float | None) -> bool:
     """Whether ``max_minutes`` (None: no budget) have passed since ``start`` (``time.perf_counter()``)."""
     return max_minutes is not None and time.perf_counter() - start >= 60 * max_minutes
+
+
+def time_budget_left(start: float, max_minutes: float | None) -> dict[str, str]:
+    """The progress bar's ``left`` field under ``algo.max_minutes`` (``{}`` without a budget).
+
+    A budgeted run's bar counts toward ``algo.max_iterations``, which a time budget usually
+    ends long before: this says when the run will actually stop.
+
+    Examples:
+        >>> import time
+        >>> time_budget_left(time.perf_counter(), 75), time_budget_left(0.0, None)
+        ({'left': '75.0 min'}, {})
+    """
+    if max_minutes is None:
+        return {}
+    left = max(60 * max_minutes - (time.perf_counter() - start), 0.0) / 60
+    return {"left": f"{left:.1f} min"}
 
 
 def stop_report(recipe: str, stopped: str, *, completed: int, this_run: int, checkpoint_dir: Path,

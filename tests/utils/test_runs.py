@@ -3,7 +3,7 @@ from pathlib import Path
 import pytest
 
 from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.utils import load_checkpoint, save_iteration_checkpoint, stop_report, time_budget_spent
+from parkour_torchrl.utils import load_checkpoint, save_iteration_checkpoint, stop_report, time_budget_left, time_budget_spent
 
 
 def test_save_iteration_checkpoint_refreshes_last_and_keeps_every_nth(tmp_path):
@@ -32,6 +32,14 @@ def test_stop_report_names_the_command_that_continues_the_run():
 def test_time_budget_spent():
     assert not time_budget_spent(0.0, None)
     assert time_budget_spent(0.0, 1e-9)
+
+
+def test_the_bar_says_how_much_of_the_time_budget_is_left():
+    import time
+
+    assert time_budget_left(time.perf_counter() - 90, 2) == {"left": "0.5 min"}
+    assert time_budget_left(time.perf_counter() - 600, 2) == {"left": "0.0 min"}  # over: never negative
+    assert time_budget_left(0.0, None) == {}
 
 
 def test_ranks_other_than_0_get_no_run_folder_of_their_own():
