@@ -235,10 +235,12 @@ class StudentRunConfig(Section):
             these overrides on top, in its run folder.
         noise: paper Table II noise and contact flips on the proprio the student reads.
         depth_mode: the depth pipeline's mode: train (EP's noisy depth for DAgger) or deploy.
-        torch_threads: intra-op threads of torch on CPU (the simulation has its own); null: torch's default.
-        update_threads: intra-op threads during the DAgger update on CPU, while the simulation is idle
-            (the teacher's default is 2); null: torch_threads. 2 ran the update 2.3-3.5x slower than 1
-            beside two training runs on 2 cores (2026-12-24).
+        torch_threads: intra-op threads of torch on CPU, the student's CNN in the collection (the
+            simulation has its own); null: torch's default.
+        update_threads: intra-op threads during the DAgger update on CPU, while the simulation is idle;
+            null: torch_threads. 2 and 2 against 1 and null on 2 idle cores: 307-397 against 246-293 env
+            steps/s (docs/student.md); on a machine shared with other jobs use 1 and 1 (2 ran the update
+            2.3-3.5x slower there).
     """
 
     key: ClassVar[str] = ""
@@ -251,8 +253,8 @@ class StudentRunConfig(Section):
     resume: str | None = field(default=None, metadata=rule(optional(text)))
     noise: bool = field(default=True, metadata=rule(boolean))
     depth_mode: str = field(default="train", metadata=rule(one_of("train", "deploy")))
-    torch_threads: int | None = field(default=1, metadata=rule(optional(positive_int)))
-    update_threads: int | None = field(default=None, metadata=rule(optional(positive_int)))
+    torch_threads: int | None = field(default=2, metadata=rule(optional(positive_int)))
+    update_threads: int | None = field(default=2, metadata=rule(optional(positive_int)))
 
 
 @dataclass(frozen=True)
