@@ -15,6 +15,12 @@ import signal  # noqa: E402
 import pytest  # noqa: E402
 
 
+def _sigint_for_the_test(handler):
+    previous = signal.signal(signal.SIGINT, handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 @pytest.fixture
 def ctrl_c_raises():
     """SIGINT raises KeyboardInterrupt, as in a foreground shell, for the test's duration.
@@ -22,6 +28,10 @@ def ctrl_c_raises():
     A suite started with ``&`` (or by a tool that does) inherits SIGINT ignored, and the
     library leaves an ignored signal ignored; the tests that press Ctrl-C need it live.
     """
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    yield
-    signal.signal(signal.SIGINT, previous)
+    yield from _sigint_for_the_test(signal.default_int_handler)
+
+
+@pytest.fixture
+def sigint_ignored():
+    """SIGINT ignored for the test's duration, as a job started with ``&`` inherits it."""
+    yield from _sigint_for_the_test(signal.SIG_IGN)

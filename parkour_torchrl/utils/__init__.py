@@ -26,7 +26,12 @@ from parkour_torchrl.utils.resume import (
     resume_config,
     resume_is_complete,
 )
-from parkour_torchrl.utils.training_loop import save_iteration_checkpoint, stop_report, time_budget_left, time_budget_spent
+from parkour_torchrl.utils.training_loop import (
+    save_iteration_checkpoint,
+    stop_report,
+    time_budget_left,
+    time_budget_spent,
+)
 from parkour_torchrl.utils.metrics import (
     curriculum_metrics,
     expert_utilisation,

@@ -30,8 +30,8 @@ __all__ = [
     "reduce_over_ranks",
     "save_iteration_checkpoint",
     "save_on_main_rank",
-    "time_budget_left",
     "stop_report",
+    "time_budget_left",
     "time_budget_spent",
 ]
 

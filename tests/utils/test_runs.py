@@ -3,7 +3,13 @@ from pathlib import Path
 import pytest
 
 from parkour_torchrl.errors import ConfigError
-from parkour_torchrl.utils import load_checkpoint, save_iteration_checkpoint, stop_report, time_budget_left, time_budget_spent
+from parkour_torchrl.utils import (
+    load_checkpoint,
+    save_iteration_checkpoint,
+    stop_report,
+    time_budget_left,
+    time_budget_spent,
+)
 
 
 def test_save_iteration_checkpoint_refreshes_last_and_keeps_every_nth(tmp_path):

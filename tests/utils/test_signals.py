@@ -2,21 +2,9 @@ import os
 import signal
 
 import pytest
+from tests.utils.signal_helpers import spin_until_handled as _spin
 
 from parkour_torchrl.utils.signals import received_stop_signal, signals_deferred, stop_on_signals
-
-
-def _spin():
-    for _ in range(10 ** 6):  # the handler runs between bytecodes
-        pass
-
-
-@pytest.fixture
-def sigint_ignored():
-    """SIGINT as a job started with ``&`` inherits it: ignored."""
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    yield
-    signal.signal(signal.SIGINT, previous)
 
 
 def test_a_run_started_in_the_background_is_not_stopped_by_a_ctrl_c_and_is_by_sigterm(sigint_ignored):

@@ -12,6 +12,7 @@ import signal
 import pytest
 import torch
 from omegaconf import OmegaConf
+from tests.utils.signal_helpers import spin_until_handled as _spin
 from torchrl.checkpoint import Checkpoint, StopOnSignal, resolve_checkpoint_path, resume_config
 
 from parkour_torchrl.errors import CheckpointError
@@ -89,11 +90,6 @@ def test_torchrls_resume_reads_no_existing_checkpoint_and_drops_a_group_choice(t
     saved = Checkpoint(config={"model": {"name": "moe", "num_experts": 16}, "seed": 0}).save(tmp_path / "ck")
     resumed = resume_config(OmegaConf.create({}), saved, overrides=["model=mlp_small"])
     assert resumed.model == "mlp_small"  # the group's whole config replaced by its option's name
-
-
-def _spin():
-    for _ in range(10 ** 6):  # the handler runs between bytecodes
-        pass
 
 
 def test_stop_on_signal_interrupts_the_wind_down_at_the_second_signal_and_the_librarys_does_not(capsys, ctrl_c_raises):
