@@ -69,7 +69,7 @@ from parkour_torchrl.eval import (
     training_env_kwargs,
     zero_action_policy,
 )
-from parkour_torchrl.eval.terrain_eval import obstacle_table
+from parkour_torchrl.eval.terrain_eval import obstacle_table, type_table
 from parkour_torchrl.eval.video import ChaseVideo
 from parkour_torchrl.modules.student import StudentModel, constant_depth_policy, student_env_transforms
 from parkour_torchrl.modules.teacher import TeacherModel, flat_scandots_policy, teacher_env_transforms
@@ -207,6 +207,8 @@ def _parkour(cfg, env_kwargs, env_factory, policies, run_dir: Path, *, teacher: 
     if all("obstacles" in result for result in results.values()):
         print(f"### obstacle tiles ({', '.join(next(iter(results.values()))['obstacles']['types'])})\n")
         print(obstacle_table(results) + "\n")
+    print("### each terrain type over its rows\n")
+    print(type_table(results) + "\n")
     print(f"wrote {plot}\n")
     return {"env": kwargs, "results": results}
 

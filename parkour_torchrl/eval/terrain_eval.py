@@ -23,7 +23,8 @@ from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.eval.figures import save_figure
 
 __all__ = ["OBSTACLE_TYPES", "PARKOUR_METRICS", "evaluate_parkour", "obstacle_table", "parkour_env_kwargs",
-           "parkour_table", "plot_parkour", "summarize_by_tile", "summarize_obstacles"]
+           "parkour_table", "plot_parkour", "summarize_by_tile", "summarize_by_type", "summarize_obstacles",
+           "type_table"]
 
 #: The built-in terrain types with one obstacle to perceive at a time (``flat`` has none, ``pads`` are a course of pits).
 OBSTACLE_TYPES: tuple[str, ...] = ("box", "step", "hurdle", "gap")
@@ -95,7 +96,9 @@ def evaluate_parkour(
 
     Returns:
         :func:`~parkour_torchrl.eval.evaluate_locomotion`'s result (``levels="spread"``)
-        with ``by_tile``: :func:`summarize_by_tile` of its ``per_env``.
+        with ``by_tile``: :func:`summarize_by_tile` of its ``per_env``; ``by_type``:
+        :func:`summarize_by_type` (each terrain type over its rows, with 95% intervals); and,
+        where the grid has one, ``obstacles``: :func:`summarize_obstacles`.
 
     Examples:
         >>> from parkour_torchrl.envs import ParkourEnv
@@ -111,6 +114,7 @@ def evaluate_parkour(
     result = evaluate_locomotion(env, policy, seconds=seconds, seed=seed, levels="spread", noise=noise,
                                  progress=progress, desc=desc)
     result["by_tile"] = summarize_by_tile(result["per_env"])
+    result["by_type"] = summarize_by_type(result["per_env"])
     if any(kind in OBSTACLE_TYPES for kind in result["per_env"]["terrain_type"]):
         result["obstacles"] = summarize_obstacles(result["per_env"])
     return result
@@ -184,6 +188,48 @@ def summarize_obstacles(per_env: Mapping[str, Sequence], types: Sequence[str] = 
             "fall_fraction": falls / n, "fall_interval": success_interval(falls, n, confidence)}
 
 
+def summarize_by_type(per_env: Mapping[str, Sequence], confidence: float = 0.95) -> dict[str, dict[str, Any]]:
+    """:func:`summarize_obstacles` of each terrain type alone, over all its rows, types in order of appearance.
+
+    Where a perception ablation shows is often one type, not the obstacle tiles pooled: a
+    teacher shown flat scandots may fall twice as often on the pads and no more elsewhere.
+
+    Examples:
+        >>> per_env = {"terrain_type": ["pads", "pads", "flat"], "goals_reached": [2, 1, 3],
+        ...            "fell": [True, False, False]}
+        >>> s = summarize_by_type(per_env)
+        >>> list(s), s["pads"]["num_envs"], s["pads"]["fall_fraction"], s["flat"]["goals_reached"]
+        (['pads', 'flat'], 2, 0.5, 3.0)
+    """
+    return {kind: summarize_obstacles(per_env, (kind,), confidence) for kind in dict.fromkeys(per_env["terrain_type"])}
+
+
+def type_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """A Markdown table of :func:`summarize_by_type` per terrain type and policy (``results[label]["by_type"]``).
+
+    Examples:
+        >>> s = {"types": ["pads"], "num_envs": 80, "goals_reached": 2.0, "goals_interval": (1.8, 2.2),
+        ...      "fall_fraction": 0.31, "fall_interval": (0.22, 0.42)}
+        >>> print(type_table({"policy": {"by_type": {"pads": s}}}))
+        | terrain | actions | envs | goals reached (of 8), 95% | falls, 95% |
+        |---|---|---:|---:|---:|
+        | pads | policy | 80 | 2.00 (1.80-2.20) | 31% (22-42%) |
+    """
+    lines = ["| terrain | actions | envs | goals reached (of 8), 95% | falls, 95% |", "|---|---|---:|---:|---:|"]
+    kinds = dict.fromkeys(kind for result in results.values() for kind in result["by_type"])
+    for kind in kinds:
+        for label, result in results.items():
+            if kind in result["by_type"]:
+                lines.append(f"| {kind} | {label} | {_interval_cells(result['by_type'][kind])} |")
+    return "\n".join(lines)
+
+
+def _interval_cells(s: Mapping[str, Any]) -> str:
+    (glo, ghi), (flo, fhi) = s["goals_interval"], s["fall_interval"]
+    return (f"{s['num_envs']} | {s['goals_reached']:.2f} ({glo:.2f}-{ghi:.2f}) | "
+            f"{100 * s['fall_fraction']:.0f}% ({100 * flo:.0f}-{100 * fhi:.0f}%)")
+
+
 def obstacle_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     """A Markdown table of :func:`summarize_obstacles` per policy (``results[label]["obstacles"]``).
 
@@ -197,10 +243,7 @@ def obstacle_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     """
     lines = ["| actions | envs on obstacle tiles | goals reached (of 8), 95% | falls, 95% |", "|---|---:|---:|---:|"]
     for label, result in results.items():
-        s = result["obstacles"]
-        (glo, ghi), (flo, fhi) = s["goals_interval"], s["fall_interval"]
-        lines.append(f"| {label} | {s['num_envs']} | {s['goals_reached']:.2f} ({glo:.2f}-{ghi:.2f}) | "
-                     f"{100 * s['fall_fraction']:.0f}% ({100 * flo:.0f}-{100 * fhi:.0f}%) |")
+        lines.append(f"| {label} | {_interval_cells(result['obstacles'])} |")
     return "\n".join(lines)
 
 

@@ -14,7 +14,7 @@ from parkour_torchrl.eval import (
     plot_parkour,
     zero_action_policy,
 )
-from parkour_torchrl.eval.terrain_eval import summarize_by_tile
+from parkour_torchrl.eval.terrain_eval import summarize_by_tile, summarize_by_type, type_table
 from parkour_torchrl.modules.teacher import teacher_env_transforms
 
 GRID = {"num_rows": 2, "num_cols": 6}
@@ -39,6 +39,24 @@ def test_every_tile_of_the_grid_is_evaluated_with_per_tile_envs(tmp_path):
     table = parkour_table({"zero actions": result})
     assert table.count("\n") == 2 + 12 - 1 and "| pads | 1 | zero actions | 2 | 0.00 | 0% |" in table
     assert plot_parkour({"zero actions": result, "again": result}, tmp_path / "p.png").stat().st_size > 0
+    # each type over its rows, with intervals a user can compare between policies
+    assert list(result["by_type"]) == ["box", "step", "gap", "hurdle", "pads", "flat"]
+    assert all(s["num_envs"] == 4 and s["fall_interval"][0] == 0 for s in result["by_type"].values())
+
+
+def test_per_type_summaries_pool_the_rows_and_separate_an_ablation_only_where_it_differs():
+    pads = ["pads"] * 40
+    per_env = {"terrain_type": pads + ["box"] * 40, "goals_reached": [2] * 40 + [1] * 40,
+               "fell": [i < 12 for i in range(40)] + [i < 2 for i in range(40)]}
+    ablated = dict(per_env, fell=[i < 28 for i in range(40)] + [i < 3 for i in range(40)])
+    seen, blind = summarize_by_type(per_env), summarize_by_type(ablated)
+    assert seen["pads"]["fall_fraction"] == 0.3 and blind["pads"]["fall_fraction"] == 0.7
+    # 12/40 against 28/40: the Wilson intervals part; 2/40 against 3/40 on the box: they overlap
+    assert seen["pads"]["fall_interval"][1] < blind["pads"]["fall_interval"][0]
+    assert seen["box"]["fall_interval"][1] > blind["box"]["fall_interval"][0]
+    table = type_table({"policy": {"by_type": seen}, "policy, flat scandots": {"by_type": blind}})
+    assert table.splitlines()[2].startswith("| pads | policy | 40 | 2.00 (2.00-2.00) | 30% (")
+    assert table.splitlines()[3].startswith("| pads | policy, flat scandots | 40 |")
 
 
 def test_summaries_per_tile_average_each_tile_alone():
