@@ -21,7 +21,8 @@ env:
   depth_camera: true
 
 checkpoint:
-  every: 10             # last.pt (resumable, ~4x the weights: Adam's state) and the weights-only student.pt every this many iterations and at the run's end; iter_<n>.pt too
+  every: 10             # last.pt (resumable, ~4x the weights: Adam's state) and the weights-only student.pt every this many iterations and at the run's end
+  snapshot_every: 500   # iter_<n>.pt (133 MB each): at every 10 a 55-minute run kept 183 of them, 23 GB
 
 hydra:
   callbacks:

@@ -62,7 +62,7 @@ from parkour_torchrl.modules.student import (
     student_env_transforms,
 )
 from parkour_torchrl.modules.teacher import TeacherModel
-from parkour_torchrl.objectives import DAggerLoss, dagger_update
+from parkour_torchrl.objectives import DAggerLoss, dagger_update, depth_code_metrics
 from parkour_torchrl.configs import STUDENT_SECTIONS, register_configs
 from parkour_torchrl.utils.hydra_app import register_recipe_help, sweep_job
 from parkour_torchrl.utils import (
@@ -137,9 +137,10 @@ def heldout_yaw_metrics(batch: Any) -> dict[str, float]:
             "yaw_heldout/zero_mse": float(heading.pow(2).mean())}
 
 
-def save_student_checkpoints(ctx: Any, env: Any, iteration: int, ckpt_dir: Path, every: int, **checkpoint: Any) -> None:
-    """``last.pt`` (resumable; ``iter_<n>.pt`` too on the cadence) and beside it the weights-only ``student.pt``."""
-    save_on_main_rank(ctx, env, iteration, ckpt_dir, every, **checkpoint)
+def save_student_checkpoints(ctx: Any, env: Any, iteration: int, ckpt_dir: Path, snapshot_every: int,
+                             **checkpoint: Any) -> None:
+    """``last.pt`` (resumable; ``iter_<n>.pt`` every ``snapshot_every``) and the weights-only ``student.pt``."""
+    save_on_main_rank(ctx, env, iteration, ckpt_dir, snapshot_every, **checkpoint)
     if ctx.is_main:
         light = make_training_checkpoint(iteration=iteration, model=checkpoint["model"], optimizers={},
                                          config=checkpoint.get("config"), extra=checkpoint.get("extra"))
@@ -150,7 +151,7 @@ def save_student_checkpoints(ctx: Any, env: Any, iteration: int, ckpt_dir: Path,
 def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Runs the DAgger student described by ``cfg``; returns the per-iteration metrics and how the run ended."""
     import_modules(cfg.get("imports"))  # the user's terrain types register themselves on import
-    check_student_config(cfg)  # before anything is built
+    snapshot_every = check_student_config(cfg)["checkpoint"].snapshot_cadence  # checked before anything is built
     distributed = cfg.get("distributed") or {}
     ctx, device = init_distributed(resolve_device(cfg.device), distributed.get("timeout_s", DEFAULT_TIMEOUT_S))
     verify_every = distributed.get("verify_every")
@@ -166,6 +167,11 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         if checkpoint.get("model_config", {}).get("kind") != "student":
             raise CheckpointError(f"{cfg.resume} is not a student checkpoint of recipes/student.py")
         check_resume_checkpoint(checkpoint, cfg.resume, cfg, "student", ("student.hidden_size", "noise", "depth_mode"))
+        saved_image_lr = ((checkpoint.get("config") or {}).get("algo") or {}).get("image_lr")
+        if (saved_image_lr is None) != (algo.get("image_lr") is None):  # one optimizer group or two
+            raise ConfigError(f"{cfg.resume} was trained with algo.image_lr={saved_image_lr}, not "
+                              f"algo.image_lr={algo.get('image_lr')}: a resumed run keeps one learning rate for the "
+                              f"whole student or a second one for its CNN (change the value, not whether it is set)")
         saved_teacher = (checkpoint.get("config") or {}).get("teacher")
         if cfg.teacher != saved_teacher:
             raise ConfigError(f"teacher={cfg.teacher} but {cfg.resume} was distilled from {saved_teacher}, which "
@@ -207,13 +213,15 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     loss = DAggerLoss(student.policy, labeler, action_coeff=algo.action_coeff, yaw_coeff=algo.yaw_coeff,
                       aux_coeff=algo.aux_coeff, loss_function=algo.loss_function)
     # fused: one kernel for all parameters (see recipes/ppo_teacher.py, make_optimizers)
-    optimizers = {"dagger": torch.optim.Adam(student.trainable_parameters(), lr=algo.lr, fused=True)}
+    optimizers = {"dagger": torch.optim.Adam(student.parameter_groups(algo.get("image_lr")), lr=algo.lr,
+                                             fused=True)}
 
     start = 0
     if checkpoint is not None:
         start = restore_training_checkpoint(checkpoint, model=student, optimizers=optimizers, env=env,
                                             path=cfg.resume)
-        for line in apply_changed_learning_rates(optimizers, checkpoint, cfg, {"dagger": "algo.lr"}):
+        for line in apply_changed_learning_rates(optimizers, checkpoint, cfg,
+                                                 {"dagger": "algo.lr", "dagger/image": "algo.image_lr"}):
             if ctx.is_main:
                 print(line)
     frames_per_batch = cfg.env.num_envs * algo.steps_per_env
@@ -249,6 +257,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             train_s = time.perf_counter() - t_train
             metrics["train/teacher_acts"] = float(acting.teacher_acts)
             metrics.update(heldout)
+            metrics.update(depth_code_metrics(batch))
             metrics.update(rollout_metrics(batch))
             metrics.update(curriculum_metrics(env))
             metrics["time/collect_steps_per_s"] = frames_per_batch / collect_s
@@ -265,7 +274,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
             out_of_time = main_rank_decides(time_budget_spent(t_start, algo.get("max_minutes")))  # one clock for all ranks
             if (it + 1) % cfg.checkpoint.every == 0 or it + 1 == algo.max_iterations or out_of_time:
-                save_student_checkpoints(ctx, env, it, ckpt_dir, cfg.checkpoint.every, model=student,
+                save_student_checkpoints(ctx, env, it, ckpt_dir, snapshot_every, model=student,
                                          optimizers=optimizers, config=plain_cfg, extra=teacher_extra)
             if out_of_time:
                 stopped = "time_limit"

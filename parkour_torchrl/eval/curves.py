@@ -25,6 +25,7 @@ STUDENT_PANELS: tuple[tuple[str, str, str], ...] = (
     ("train/yaw_error_where_used", "yaw MSE where the estimate is used", "MSE"),
     ("train/yaw_ok_fraction", "share of steps on the estimated yaw", "fraction of steps"),
     ("yaw_heldout/", "held-out yaw MSE: the student's head vs predicting zero", "MSE"),
+    ("depth_code/", "the CNN's image code: spread over the frames, share at the ELU floor", "std; fraction"),
     ("episode/return", "mean episode return (the acting policy: the teacher for algo.teacher_act_iterations)", "return"),
 )
 
@@ -37,6 +38,8 @@ COMPARISON_METRICS: tuple[tuple[str, str, str], ...] = (
 
 # Below this many points a curve also draws its points: a run of one iteration is a point.
 _MARKER_BELOW = 10
+# Above this many points a curve gets a moving average over it (smoothing_width).
+_SMOOTH_ABOVE = 200
 
 
 def _panel(spec: Sequence[str]) -> tuple[str, str, str]:
@@ -130,7 +133,8 @@ def plot_learning_curves(
 
     A panel key ending with ``/`` plots every scalar under that prefix (e.g. each
     reward term) on one axis, with its legend right of the axis. The x axis counts whole
-    iterations; a short run draws its points (one iteration: one point). Missing metrics
+    iterations; a short run draws its points (one iteration: one point), a long one its
+    moving average over the faint raw curve (:func:`smoothing_width`). Missing metrics
     give an empty panel saying so.
 
     Args:
@@ -158,6 +162,19 @@ def plot_learning_curves(
     return _save_figure(fig, axes, len(panels), out_path, title)
 
 
+def smoothing_width(points: int) -> int:
+    """The trailing moving average a learning-curve panel draws over a curve of ``points`` iterations.
+
+    1 (the raw curve alone) up to 200 points; above, a 50th of the run (a 1,800-iteration
+    DAgger run: 36), drawn over the raw curve, which stays in the panel, faint.
+
+    Examples:
+        >>> smoothing_width(150), smoothing_width(1834)
+        (1, 36)
+    """
+    return 1 if points <= _SMOOTH_ABOVE else points // 50
+
+
 def _draw_learning_curves(plt, scalars: Mapping[str, np.ndarray], panels: Sequence[Sequence[str]]):
     panels = [_panel(p) for p in panels]
     many = [key for key, _, _ in panels if key.endswith("/") and sum(k.startswith(key) for k in scalars) > 1]
@@ -169,8 +186,16 @@ def _draw_learning_curves(plt, scalars: Mapping[str, np.ndarray], panels: Sequen
         for i, name in enumerate(names):
             arr = scalars[name]
             label = name.removeprefix(key) if key.endswith("/") else None
-            ax.plot(arr[:, 0], arr[:, 1], label=label, color=colours[i % len(colours)],
-                    marker="o" if len(arr) < _MARKER_BELOW else None, markersize=3)
+            # tab20 pairs a dark and a light shade of each hue: up to 10 curves, one hue each
+            colour = colours[(2 * i if len(names) <= 10 else i) % len(colours)]
+            width = smoothing_width(len(arr))
+            if width > 1:  # a long run's per-iteration noise hid its trend: the raw curve faint, its mean over it
+                ax.plot(arr[:, 0], arr[:, 1], color=colour, alpha=0.25, linewidth=0.8)
+                mean = np.convolve(arr[:, 1], np.ones(width) / width, mode="valid")
+                ax.plot(arr[width - 1:, 0], mean, label=label, color=colour, linewidth=1.6)
+            else:
+                ax.plot(arr[:, 0], arr[:, 1], label=label, color=colour,
+                        marker="o" if len(arr) < _MARKER_BELOW else None, markersize=3)
         if not names:
             ax.text(0.5, 0.5, f"no data for {key!r}", ha="center", va="center", transform=ax.transAxes)
         elif key in many:

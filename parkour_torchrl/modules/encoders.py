@@ -51,6 +51,7 @@ __all__ = [
     "DepthBackbone",
     "DepthEncoder",
     "HeldFrameBackbone",
+    "MaxPool2x2",
     "DEPTH_YAW_SCALE",
 ]
 
@@ -246,6 +247,35 @@ def make_critic_net(in_features: int, hidden: Sequence[int] = (512, 256, 128)) -
     return MLP(in_features=in_features, out_features=1, num_cells=list(hidden), activation_class=nn.ELU)
 
 
+class MaxPool2x2(nn.MaxPool2d):
+    """``nn.MaxPool2d(2, 2)``, with a faster forward where no gradient flows (the same values).
+
+    Why: on CPU, torch's NCHW ``max_pool2d`` took 34-59 ms for the 16 images of one capture
+    (32 x 54 x 83 each, one thread), as long as the convolution before it; the maximum of the
+    four strided views of each 2 x 2 window took 7-9 ms and gives the same tensor (a max
+    rounds nothing). The collection and a deployed student run without gradients; with them
+    (the DAgger update) the forward is ``max_pool2d``'s, whose backward was 2-3x faster than
+    that of the views' maximum. NaN propagates in both.
+
+    Examples:
+        >>> import torch
+        >>> x = torch.randn(2, 3, 9, 8)
+        >>> with torch.no_grad():
+        ...     torch.equal(MaxPool2x2()(x), nn.MaxPool2d(2, 2)(x))
+        True
+    """
+
+    def __init__(self) -> None:
+        super().__init__(kernel_size=2, stride=2)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.is_grad_enabled() and x.requires_grad:
+            return super().forward(x)
+        h, w = x.shape[-2] // 2 * 2, x.shape[-1] // 2 * 2  # floor mode: an odd last row or column is dropped
+        return torch.maximum(torch.maximum(x[..., 0:h:2, 0:w:2], x[..., 0:h:2, 1:w:2]),
+                             torch.maximum(x[..., 1:h:2, 0:w:2], x[..., 1:h:2, 1:w:2]))
+
+
 class DepthBackbone(nn.Module):
     """EP's depth CNN plus the proprio combination MLP, one frame to a 32-vector.
 
@@ -272,7 +302,7 @@ class DepthBackbone(nn.Module):
         conv_h, conv_w = (height - 4) // 2 - 2, (width - 4) // 2 - 2  # 25, 39
         self.image = nn.Sequential(
             nn.Conv2d(1, 32, kernel_size=5),
-            nn.MaxPool2d(kernel_size=2, stride=2),
+            MaxPool2x2(),
             nn.ELU(),
             nn.Conv2d(32, 64, kernel_size=3),
             nn.ELU(),

@@ -50,7 +50,7 @@ from parkour_torchrl import layout
 from parkour_torchrl.errors import CheckpointError, ConfigError
 from parkour_torchrl.modules.actors import MoEActor
 from parkour_torchrl.modules.auxiliary import NetworkActor
-from parkour_torchrl.modules.encoders import DepthEncoder
+from parkour_torchrl.modules.encoders import DepthBackbone, DepthEncoder
 from parkour_torchrl.modules.teacher import (
     ACTOR_PROPRIO_KEY,
     PROPRIO_HISTORY_KEY,
@@ -415,6 +415,24 @@ class StudentModel(nn.Module):
     def trainable_parameters(self) -> list[nn.Parameter]:
         """What DAgger trains (EP's ``depth_actor_optimizer``): depth encoder, history encoder and actor."""
         return [p for p in self.parameters() if p.requires_grad]
+
+    def parameter_groups(self, image_lr: float | None = None) -> list[dict[str, Any]]:
+        """:meth:`trainable_parameters` as optimizer groups: the CNN's, ``"image"``, at ``image_lr`` (None: one, EP).
+
+        Examples:
+            >>> from parkour_torchrl.modules.teacher import TeacherModel
+            >>> groups = StudentModel(TeacherModel("mlp_small")).parameter_groups(1e-4)
+            >>> [(g.get("name"), g.get("lr")) for g in groups]
+            [('image', 0.0001), (None, None)]
+            >>> sum(p.numel() for p in groups[0]["params"])  # the CNN: Linear(62400, 128) is 8.0M of it
+            8010784
+        """
+        if image_lr is None:
+            return [{"params": self.trainable_parameters()}]
+        params = self.trainable_parameters()
+        image = {id(p) for m in self.modules() if isinstance(m, DepthBackbone) for p in m.image.parameters()}
+        return [{"params": [p for p in params if id(p) in image], "lr": float(image_lr), "name": "image"},
+                {"params": [p for p in params if id(p) not in image]}]
 
     def deploy(self) -> StudentModel:
         """Switches the heading to the estimate everywhere (no oracle on the robot) and to eval mode."""

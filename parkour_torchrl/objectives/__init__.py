@@ -19,7 +19,7 @@ Both read an actor's auxiliary losses through :mod:`parkour_torchrl.modules.auxi
 """
 
 from parkour_torchrl.objectives.adaptive_kl import AdaptiveKLLearningRate
-from parkour_torchrl.objectives.dagger import DAggerLoss, dagger_update
+from parkour_torchrl.objectives.dagger import DAggerLoss, dagger_update, depth_code_metrics
 from parkour_torchrl.objectives.moe_ppo import MoEPPOLoss
 from parkour_torchrl.objectives.ppo import TeacherPPOLoss, total_loss
 from parkour_torchrl.objectives.update import annealed_lr, history_encoder_update, normalize_advantage, ppo_update
@@ -36,6 +36,7 @@ __all__ = [
     "DAggerLoss",
     "annealed_lr",
     "dagger_update",
+    "depth_code_metrics",
     "HistoryEncoderLoss",
     "MoEPPOLoss",
     "ROA_MAX_COEFF",

@@ -23,10 +23,10 @@ from torchrl.objectives.utils import distance_loss
 from parkour_torchrl import layout
 from parkour_torchrl.errors import ConfigError
 from parkour_torchrl.modules.auxiliary import aux_loss_keys, aux_loss_terms
-from parkour_torchrl.modules.student import STUDENT_ACTION_KEY, YAW_ESTIMATE_KEY, YAW_OK_KEY
+from parkour_torchrl.modules.student import DEPTH_CODE_KEY, STUDENT_ACTION_KEY, YAW_ESTIMATE_KEY, YAW_OK_KEY
 from parkour_torchrl.objectives.update import gradient_step
 
-__all__ = ["DAggerLoss", "dagger_update"]
+__all__ = ["DAggerLoss", "dagger_update", "depth_code_metrics"]
 
 
 def _restart_states_at_episode_starts(tensordict: TensorDictBase, module: TensorDictModuleBase) -> None:
@@ -281,3 +281,34 @@ def dagger_update(
     metrics["loss"] = float(total.detach())
     metrics["grad_norm"] = float(norm)
     return metrics
+
+
+def depth_code_metrics(batch: TensorDictBase, code_key: NestedKey = ("next", DEPTH_CODE_KEY)) -> dict[str, float]:
+    """Whether the student's CNN still tells its images apart: its image codes over a collected batch.
+
+    The code is the CNN's last ELU (EP's ``DepthOnlyFCBackbone58x87``). When the depth
+    is of no use to the loss, its pre-activations can drift far below zero, where the
+    ELU is flat at -1 and passes no gradient back: every image then gets the same code
+    and the student is blind for good. A student distilled from a teacher that ignores
+    its scandots did that between DAgger iterations 500 and 1,000 (``docs/student.md``).
+
+    Args:
+        batch: a collected ``(envs, time)`` batch holding the code each step used.
+        code_key: that code's entry.
+
+    Returns:
+        ``depth_code/spread``: each code channel's standard deviation over the batch's
+        steps, averaged over the channels (0: one code for every image);
+        ``depth_code/saturated``: the share of code entries at the ELU's floor (< -0.99).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> dead = TensorDict({("next", "depth_code"): -torch.ones(4, 6, 32)}, batch_size=[4, 6])
+        >>> depth_code_metrics(dead)
+        {'depth_code/spread': 0.0, 'depth_code/saturated': 1.0}
+    """
+    code = batch.get(code_key).float()
+    code = code.reshape(-1, code.shape[-1])
+    spread = code.std(0).mean() if code.shape[0] > 1 else code.new_zeros(())
+    return {"depth_code/spread": float(spread), "depth_code/saturated": float((code < -0.99).float().mean())}

@@ -145,6 +145,10 @@ class DAggerConfig(Section):
             iterations (EP learn_vision: ``num_pretrain_iter``, 0 in its committed runner): the
             robots stay on course and the headings within the yaw head's reach while the student is new.
         lr: EP's depth actor Adam.
+        image_lr: the depth CNN's own Adam learning rate (its ``Linear(62400, 128)`` is 8.0M of the
+            student's 10.5M weights); null: ``lr`` for everything (EP). At EP's 1e-3 the CNN's codes
+            went to the ELU floor within 400 iterations on CPU and stayed there, the student blind
+            for good; at 1e-4 they stayed apart (docs/student.md, "The camera").
         max_grad_norm: EP clips the depth actor's and encoder's gradient norm; ``null``: no clip.
         action_coeff: weight of the action loss.
         yaw_coeff: weight of the yaw loss.
@@ -160,6 +164,7 @@ class DAggerConfig(Section):
     steps_per_env: int = field(default=24, metadata=rule(positive_int))
     teacher_act_iterations: int = field(default=10, metadata=rule(non_negative_int))
     lr: float = field(default=1.0e-3, metadata=rule(positive_number))
+    image_lr: float | None = field(default=1.0e-4, metadata=rule(optional(positive_number)))
     max_grad_norm: float | None = field(default=1.0, metadata=rule(optional(positive_number)))
     action_coeff: float = field(default=1.0, metadata=rule(non_negative_number))
     yaw_coeff: float = field(default=1.0, metadata=rule(non_negative_number))
@@ -277,12 +282,26 @@ class CheckpointConfig(Section):
     """``checkpoint``: how often a training run writes its checkpoints.
 
     Args:
-        every: also writes checkpoints/iter_<n>.pt every this many iterations; last.pt is refreshed
-            every iteration.
+        every: the teacher: checkpoints/iter_<n>.pt every this many iterations (last.pt after every
+            iteration); the student: last.pt and student.pt every this many iterations.
+        snapshot_every: iter_<n>.pt every this many iterations, a multiple of ``every``; null:
+            ``every``. The student's resumable checkpoint is 133 MB: at its ``every`` (10) a
+            55-minute run kept 183 of them, 23 GB.
     """
 
     key: ClassVar[str] = "checkpoint"
     every: int = field(default=50, metadata=rule(positive_int))
+    snapshot_every: int | None = field(default=None, metadata=rule(optional(positive_int)))
+
+    @property
+    def snapshot_cadence(self) -> int:
+        """The iterations between two ``iter_<n>.pt``.
+
+        Examples:
+            >>> CheckpointConfig(every=10, snapshot_every=500).snapshot_cadence, CheckpointConfig().snapshot_cadence
+            (500, 50)
+        """
+        return self.snapshot_every or self.every
 
 
 @dataclass(frozen=True)
@@ -487,6 +506,10 @@ def check_student_config(cfg: Mapping[str, Any]) -> dict[str, Section]:
     _check_num_envs(cfg)
     built = build_sections(cfg, StudentRunConfig, STUDENT_RECIPE_SECTIONS)
     env = cfg.get("env")
+    checkpoint = built.get("checkpoint", CheckpointConfig())
+    if checkpoint.snapshot_cadence % checkpoint.every:  # the student saves only every `every` iterations
+        raise ConfigError(f"checkpoint.snapshot_every must be a multiple of checkpoint.every ({checkpoint.every}), "
+                          f"got {checkpoint.snapshot_every}")
     if isinstance(env, Mapping) and "depth_camera" in env:
         camera = env["depth_camera"]
         if camera in (None, False):

@@ -181,7 +181,9 @@ def apply_changed_learning_rates(optimizers: Mapping[str, Any], checkpoint: Mapp
     A restored optimizer keeps the checkpoint's learning rate (the one the adaptive KL
     rule reached, for the teacher's), which is right unless the user asked for another:
     a setting of ``settings`` (optimizer name -> dotted setting) whose value differs from
-    the checkpoint's saved one replaces every parameter group's rate.
+    the checkpoint's saved one replaces the rate of the optimizer's unnamed parameter
+    groups; ``"<optimizer>/<group>"`` names the groups whose ``"name"`` is ``<group>``
+    (the student's ``"dagger/image"``: its CNN's ``algo.image_lr``).
 
     Returns:
         One line per changed rate (the recipes print them).
@@ -201,8 +203,10 @@ def apply_changed_learning_rates(optimizers: Mapping[str, Any], checkpoint: Mapp
         new, old = lookup(cfg, key), lookup(saved, key)
         if new is MISSING or old is MISSING or new is None or float(new) == float(old):
             continue
-        for group in optimizers[name].param_groups:
-            group["lr"] = float(new)
+        optimizer, _, group_name = name.partition("/")
+        for group in optimizers[optimizer].param_groups:
+            if group.get("name", "") == group_name:
+                group["lr"] = float(new)
         lines.append(f"{key}={new} (the checkpoint was trained with {old}): optimizer {name} steps with it from now on")
     return lines
 

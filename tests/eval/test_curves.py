@@ -100,3 +100,21 @@ def test_a_one_iteration_run_draws_points(tmp_path):
         plt.close(fig)
     out = plot_learning_curves(_terms_run(tmp_path, 1), tmp_path / "one.png")
     assert out.stat().st_size > 0
+
+
+def test_a_long_run_draws_its_moving_average_over_the_faint_raw_curve(tmp_path):
+    from parkour_torchrl.eval.curves import smoothing_width
+
+    plt, fig, axes = _figure(_terms_run(tmp_path, 500))
+    try:
+        raw, mean = axes[0].get_lines()[:2]
+        width = smoothing_width(500)
+        assert width == 10 and len(raw.get_xdata()) == 500 and len(mean.get_xdata()) == 500 - width + 1
+        assert raw.get_alpha() < 1 and mean.get_alpha() is None
+        # a trailing mean: its first point is the mean of the first `width` iterations, at the last of them
+        y = raw.get_ydata()
+        assert mean.get_xdata()[0] == width - 1 and mean.get_ydata()[0] == pytest.approx(np.mean(y[:width]))
+        # the legend names each term once, by its mean curve
+        assert len(axes[3].get_legend().get_texts()) == 14
+    finally:
+        plt.close(fig)

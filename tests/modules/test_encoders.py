@@ -12,7 +12,7 @@ from parkour_torchrl.modules import (
     VelocityEstimator,
     make_critic_net,
 )
-from parkour_torchrl.modules.encoders import DepthBackbone
+from parkour_torchrl.modules.encoders import DepthBackbone, MaxPool2x2
 
 
 def _linear_widths(module):
@@ -110,3 +110,27 @@ def test_depth_encoder_recurrent_mode_equals_step_by_step_with_resets():
         latents.append(step["depth_latent"])
         state = step["next", "depth_gru_state"]
     torch.testing.assert_close(full["depth_latent"], torch.stack(latents, 1), atol=1e-5, rtol=1e-5)
+
+
+def test_the_student_cnn_pool_gives_max_pool2d_values_without_gradients_and_its_gradients_with_them():
+    reference, pool = torch.nn.MaxPool2d(2, 2), MaxPool2x2()
+    # ties (rounded values) and an odd height and width, as the 54 x 83 conv output has
+    x = (torch.randn(3, 4, 11, 9) * 3).round()
+    x[0, 0, 2, 2] = float("nan")
+    with torch.no_grad():
+        fast = pool(x)
+    assert torch.equal(fast.nan_to_num(7.5), reference(x).nan_to_num(7.5)) and fast.shape == (3, 4, 5, 4)
+    # with a gradient it is max_pool2d itself: the same gradient, ties to one input
+    a, b = x.nan_to_num(0.0).requires_grad_(), x.nan_to_num(0.0).requires_grad_()
+    grad_out = torch.randn(3, 4, 5, 4)
+    pool(a).backward(grad_out)
+    reference(b).backward(grad_out)
+    assert torch.equal(a.grad, b.grad)
+
+
+def test_depth_backbone_codes_the_same_with_and_without_gradients():
+    backbone = DepthBackbone()
+    depth, proprio = torch.rand(4, 1, 58, 87), torch.randn(4, 48)
+    with torch.no_grad():
+        inference = backbone(depth, proprio)
+    assert torch.equal(inference, backbone(depth, proprio).detach())

@@ -2,11 +2,12 @@
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from parkour_torchrl import layout
 from parkour_torchrl.modules.student import DEPTH_GRU_STATE_KEY, StudentModel, make_teacher_labeler
 from parkour_torchrl.modules.teacher import TeacherModel, example_teacher_observation
-from parkour_torchrl.objectives.dagger import DAggerLoss
+from parkour_torchrl.objectives.dagger import DAggerLoss, depth_code_metrics
 
 ENVS, STEPS, HIDDEN = 3, 5, 16
 
@@ -166,3 +167,11 @@ def test_aux_coeff_weights_the_students_aux_losses():
     torch.testing.assert_close(half, 0.5 * one)
     with pytest.raises(TypeError, match="moe_aux_coeff"):  # the former name is gone
         DAggerLoss(student.policy, teacher.policy, moe_aux_coeff=0.5)
+
+
+def test_depth_code_metrics_tell_a_seeing_cnn_from_a_saturated_one():
+    seeing = TensorDict({("next", "depth_code"): torch.rand(4, 6, 32) * 2 - 0.5}, batch_size=[4, 6])
+    dead = TensorDict({("next", "depth_code"): torch.full((4, 6, 32), -1.0 + 1e-6)}, batch_size=[4, 6])
+    alive, blind = depth_code_metrics(seeing), depth_code_metrics(dead)
+    assert alive["depth_code/spread"] == pytest.approx(2 / 12 ** 0.5, abs=0.1) and alive["depth_code/saturated"] == 0.0
+    assert blind["depth_code/spread"] == 0.0 and blind["depth_code/saturated"] == 1.0

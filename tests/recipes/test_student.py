@@ -12,6 +12,7 @@ import torch
 from parkour_torchrl.errors import CheckpointError, CheckpointNotFoundError, ConfigError
 from parkour_torchrl.modules.student import StudentModel
 from parkour_torchrl.utils import load_checkpoint, newest_teacher_checkpoint, resume_config
+from parkour_torchrl.utils.recipe_config import check_student_config
 from tests.recipes.recipe_helpers import ROOT, compose_config, interrupted_on_call, load_recipe, train_tiny_teacher
 
 TINY = ["env.num_envs=4", "algo.steps_per_env=6", "student.hidden_size=32", "seed=0", "logger=csv"]
@@ -235,19 +236,28 @@ def test_the_resumable_checkpoint_is_written_on_the_cadence_with_a_weights_only_
 
     monkeypatch.setattr(recipe, "save_on_main_rank", record)
     run = tmp_path / "run"
-    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=3", "checkpoint.every=2"), run)
-    assert saved == [1, 2]  # the cadence and the run's end, not every iteration
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=5", "checkpoint.every=2",
+                      "checkpoint.snapshot_every=4"), run)
+    assert saved == [1, 3, 4]  # the cadence and the run's end, not every iteration
     ckpts = run / "checkpoints"
-    assert sorted(p.name for p in ckpts.glob("*.pt")) == ["iter_000002.pt", "last.pt", "student.pt"]
+    # the 133 MB snapshots on their own, sparser cadence
+    assert sorted(p.name for p in ckpts.glob("*.pt")) == ["iter_000004.pt", "last.pt", "student.pt"]
     heavy, light = load_checkpoint(ckpts / "last.pt"), load_checkpoint(ckpts / "student.pt")
-    assert heavy["iteration"] == light["iteration"] == 2 and light["weights_only"] and "optimizers" not in light
+    assert heavy["iteration"] == light["iteration"] == 4 and light["weights_only"] and "optimizers" not in light
     assert (ckpts / "student.pt").stat().st_size < 0.5 * (ckpts / "last.pt").stat().st_size
     student = StudentModel.from_checkpoint(ckpts / "student.pt")
     for key, value in student.state_dict().items():
         assert torch.equal(value, heavy["model"][key]), key
-    resumed = _resume(run, f"resume={ckpts / 'last.pt'}", "algo.max_iterations=4")
-    assert resumed["start_iteration"] == 3 and len(resumed["history"]) == 1
-    assert load_checkpoint(ckpts / "student.pt")["iteration"] == 3
+    resumed = _resume(run, f"resume={ckpts / 'last.pt'}", "algo.max_iterations=6")
+    assert resumed["start_iteration"] == 5 and len(resumed["history"]) == 1
+    assert load_checkpoint(ckpts / "student.pt")["iteration"] == 5
+
+
+def test_a_snapshot_cadence_that_the_saves_never_reach_is_refused():
+    with pytest.raises(ConfigError, match=r"snapshot_every must be a multiple of checkpoint.every \(10\), got 25"):
+        check_student_config({"checkpoint": {"every": 10, "snapshot_every": 25}})
+    built = check_student_config({"checkpoint": {"every": 10, "snapshot_every": 500}})
+    assert built["checkpoint"].snapshot_cadence == 500
 
 
 def test_the_teacher_acts_first_and_the_heldout_yaw_error_is_logged_beside_predicting_zero(teacher, tmp_path,
@@ -273,3 +283,33 @@ def test_the_teacher_acts_first_and_the_heldout_yaw_error_is_logged_beside_predi
         assert row["yaw_heldout/zero_mse"] == pytest.approx(float(heading.pow(2).mean()), rel=1e-5)
     scalars = tmp_path / "csv" / "student" / "scalars" / "yaw_heldout"
     assert {p.stem for p in scalars.glob("*.csv")} == {"student_mse", "zero_mse"}
+    # and whether the CNN still tells its images apart: a fresh student's codes differ between frames
+    assert all(row["depth_code/spread"] > 0 and 0 <= row["depth_code/saturated"] < 1 for row in history)
+    assert (tmp_path / "csv" / "student" / "scalars" / "depth_code" / "spread.csv").is_file()
+
+
+def test_the_cnn_trains_at_its_own_learning_rate_and_a_resume_keeps_whether_it_has_one(teacher, tmp_path, monkeypatch,
+                                                                                      capsys):
+    built = []
+    real_adam = recipe.torch.optim.Adam
+
+    def record(*args, **kwargs):
+        built.append(real_adam(*args, **kwargs))
+        return built[-1]
+
+    monkeypatch.setattr(recipe.torch.optim, "Adam", record)
+    run = tmp_path / "run"
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=1", "algo.image_lr=1e-4"), run)
+    image, rest = built[-1].param_groups
+    assert (image["name"], image["lr"], rest["lr"]) == ("image", 1e-4, 1e-3)  # the preset's CNN rate, EP's elsewhere
+    assert sum(p.numel() for p in image["params"]) == 8010784  # EP's CNN, Linear(62400, 128) most of it
+    last = run / "checkpoints" / "last.pt"
+    _resume(run, f"resume={last}", "algo.max_iterations=2", "algo.image_lr=3e-5")
+    assert [g["lr"] for g in built[-1].param_groups] == [3e-5, 1e-3]
+    assert "algo.image_lr=3e-05 (the checkpoint was trained with 0.0001)" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match=r"was trained with algo.image_lr=3e-05, not algo.image_lr=None"):
+        _resume(run, f"resume={last}", "algo.max_iterations=3", "algo.image_lr=null")
+    # EP's one rate for everything, where it is asked for
+    recipe.train(_cfg("student", f"teacher={teacher}", *TINY, "algo.max_iterations=1", "algo.image_lr=null"),
+                 tmp_path / "ep")
+    assert len(built[-1].param_groups) == 1
