@@ -286,11 +286,11 @@ def dagger_update(
 def depth_code_metrics(batch: TensorDictBase, code_key: NestedKey = ("next", DEPTH_CODE_KEY)) -> dict[str, float]:
     """Whether the student's CNN still tells its images apart: its image codes over a collected batch.
 
-    The code is the CNN's last ELU (EP's ``DepthOnlyFCBackbone58x87``). When the depth
-    is of no use to the loss, its pre-activations can drift far below zero, where the
-    ELU is flat at -1 and passes no gradient back: every image then gets the same code
-    and the student is blind for good. A student distilled from a teacher that ignores
-    its scandots did that between DAgger iterations 500 and 1,000 (``docs/student.md``).
+    The code is the CNN's last ELU (EP's ``DepthOnlyFCBackbone58x87``). Its
+    pre-activations can drift far below zero, where the ELU is flat at -1 and passes
+    almost no gradient back: every image then gets the same code and the student is
+    blind for good. At EP's learning rate (1e-3 for the whole student) two CPU students
+    did that, within 400 and 500-1,000 DAgger iterations (``docs/student.md``).
 
     Args:
         batch: a collected ``(envs, time)`` batch holding the code each step used.
