@@ -1,8 +1,10 @@
 # Phase 2: the depth student distilled from a teacher checkpoint by DAgger (EP: rsl_rl
 # on_policy_runner.py, learn_vision; ppo.py, update_depth_actor). The student's networks
 # are the teacher checkpoint's (its actor, ROA history encoder and velocity estimator),
-# so there is no model group. `python recipes/student.py` is the small CPU run from the
-# newest outputs/ppo_teacher/*/*/checkpoints/last.pt; `teacher=<checkpoint>` picks one.
+# so there is no model group. `python recipes/student.py` is the small CPU run (55 minutes:
+# algo.max_minutes) from the newest outputs/ppo_teacher/*/*/checkpoints/last.pt, else the
+# committed pretrained/teacher_moe_cpu.pt; `teacher=<checkpoint>` picks one. EP's scale:
+# env=paper env.num_envs=192 device=cuda algo.max_minutes=null algo.max_iterations=<n>.
 # Its own fields, algo and student are StudentRunConfig's, DAggerConfig's and StudentNetConfig's
 # defaults (base_student: parkour_torchrl/configs.py), where each is described (--help shows
 # them); this file lists what differs.

@@ -76,6 +76,7 @@ from parkour_torchrl.utils.distributed import (
     rank_seed,
 )
 from parkour_torchrl.utils.imports import import_modules
+from parkour_torchrl.utils.allocator import keep_freed_memory
 from parkour_torchrl.utils.threads import intra_op_threads
 from parkour_torchrl.utils.recipe_main import hydra_overrides_for_rank
 from parkour_torchrl.utils.resume import apply_changed_learning_rates, check_resume_checkpoint, resume_on_ranks
@@ -127,6 +128,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)  # small CPU matmuls lose to thread contention
+    keep_freed_memory()  # the iteration's large tensors reuse freed memory, without page faults
     update_threads = cfg.get("update_threads") if device.type == "cpu" else None
     torch.manual_seed(cfg.seed)
     algo = cfg.algo

@@ -1,15 +1,16 @@
 """Phase 2: distil the depth student from a teacher checkpoint by DAgger.
 
-    python recipes/student.py                                   # small CPU run, newest teacher under outputs/ppo_teacher
+    python recipes/student.py                                   # 55 min on CPU: the newest teacher under outputs/ppo_teacher, else pretrained/
     python recipes/student.py teacher=outputs/ppo_teacher/moe/<time>/checkpoints/last.pt
     python recipes/student.py teacher=<ckpt> env.num_envs=8 algo.max_iterations=2 seed=0 logger=csv   # smoke run
-    python recipes/student.py resume=outputs/student/<time>/checkpoints/last.pt algo.max_iterations=200
+    python recipes/student.py resume=outputs/student/<time>/checkpoints/last.pt algo.max_minutes=30   # 30 more minutes
     torchrun --nproc_per_node=2 recipes/student.py teacher=<ckpt>    # 2 ranks, each its own env.num_envs camera envs
 
 As Extreme Parkour (EP, ``rsl_rl/runners/on_policy_runner.py``, ``learn_vision``): the
 student acts on the camera envs (noisy depth from the train-mode pipeline, noisy
 proprio), the frozen teacher labels the same states deterministically from its
-privileged observations, and each iteration takes one Adam step (lr 1e-3) on action
+privileged observations, and each iteration takes one Adam step (lr 1e-3; the depth CNN
+1e-4, ``algo.image_lr``) on action
 MSE + yaw MSE (+ the MoE load-balancing loss) over the iteration's segment, the GRU
 unrolled over it from the state the collector carried over, restarting at episode
 starts. For its first ``algo.teacher_act_iterations`` iterations the teacher's action
@@ -26,7 +27,7 @@ and random state, and the teacher's weights, so that a resumed run needs no teac
 file), and beside it ``checkpoints/student.pt``, the weights-only student (the
 deployable part, :func:`~parkour_torchrl.utils.weights_only`: 49 of 133 MB at the defaults),
 both every ``checkpoint.every`` iterations and at the run's end, plus
-``checkpoints/iter_<n>.pt`` at that cadence; the CSV scalars, the W&B offline run and
+``checkpoints/iter_<n>.pt`` every ``checkpoint.snapshot_every``; the CSV scalars, the W&B offline run and
 ``learning_curves.png``. Resume and bad input behave as in ``recipes/ppo_teacher.py``;
 Ctrl-C keeps the last checkpoint written. A missing, corrupt or non-teacher teacher
 checkpoint is refused, naming it, before any env is built.
@@ -97,6 +98,7 @@ from parkour_torchrl.utils.distributed import (
     rank_seed,
 )
 from parkour_torchrl.utils.imports import import_modules
+from parkour_torchrl.utils.allocator import keep_freed_memory
 from parkour_torchrl.utils.threads import intra_op_threads
 from parkour_torchrl.utils.recipe_main import hydra_overrides_for_rank
 from parkour_torchrl.utils.resume import apply_changed_learning_rates, check_resume_checkpoint, resume_on_ranks
@@ -158,6 +160,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
+    keep_freed_memory()  # the iteration's large tensors reuse freed memory, without page faults
     # the update's CNN and GRU matmuls are the iteration while the simulation is idle (as recipes/ppo_teacher.py)
     update_threads = cfg.get("update_threads") if device.type == "cpu" else None
     torch.manual_seed(cfg.seed)

@@ -125,7 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.iterations < 1 or args.warmup < 1:
         parser.error(f"--iterations ({args.iterations}) and --warmup ({args.warmup}) must be >= 1")
     from parkour_torchrl.utils import REFERENCE_TEACHER
+    from parkour_torchrl.utils.allocator import keep_freed_memory
 
+    keep_freed_memory()  # as the recipe does: the camera env alone gets the same allocator as the iteration
     overrides = [o for o in args.overrides if not o.startswith("teacher=")]
     teacher = next((o.split("=", 1)[1] for o in args.overrides if o.startswith("teacher=")), str(REFERENCE_TEACHER))
     fixed = [f"teacher={teacher}", "logger=csv", "algo.max_minutes=null",

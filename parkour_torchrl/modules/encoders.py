@@ -51,6 +51,7 @@ __all__ = [
     "DepthBackbone",
     "DepthEncoder",
     "HeldFrameBackbone",
+    "ImageConv2d",
     "MaxPool2x2",
     "DEPTH_YAW_SCALE",
 ]
@@ -276,6 +277,63 @@ class MaxPool2x2(nn.MaxPool2d):
                              torch.maximum(x[..., 1:h:2, 0:w:2], x[..., 1:h:2, 1:w:2]))
 
 
+class _ImageConvWeightGrad(torch.autograd.Function):
+    # conv2d forward; backward: the weight's and bias's gradients only, as a batched matmul
+    # of the output gradient with the image's patches (the image has no gradient)
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+        ctx.save_for_backward(x)
+        ctx.kernel, ctx.has_bias = tuple(weight.shape[-2:]), bias is not None
+        return nn.functional.conv2d(x, weight, bias)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (x,) = ctx.saved_tensors
+        kh, kw = ctx.kernel
+        patches = nn.functional.unfold(x, (kh, kw))  # (N, kh * kw, H_out * W_out)
+        grad = grad.reshape(*grad.shape[:2], -1)  # (N, C, H_out * W_out)
+        grad_weight = torch.bmm(grad, patches.transpose(1, 2)).sum(0).view(grad.shape[1], 1, kh, kw)
+        return None, grad_weight, grad.sum((0, 2)) if ctx.has_bias else None
+
+
+class ImageConv2d(nn.Conv2d):
+    """``nn.Conv2d(1, out_channels, kernel_size)`` on an image that needs no gradient, with a faster weight gradient.
+
+    Why: on CPU, oneDNN's weight gradient of a convolution with one input channel ran at
+    ~7 GFLOP/s: for the DAgger update's ~77 new frames, ``Conv2d(1, 32, 5)``'s backward
+    took ~80 ms against 8 ms for its forward. The same gradient as one contraction of the
+    output gradient with the image's 5 x 5 patches is a batched matmul, ~2.5x faster
+    (docs/student.md). Where the image needs a gradient, under ``torch.jit`` or
+    ``torch.compile``, or without autograd, it is ``nn.Conv2d``'s own forward; the
+    parameters and the state dict are ``nn.Conv2d``'s.
+
+    Examples:
+        >>> import torch
+        >>> conv, ref = ImageConv2d(1, 4, 5), nn.Conv2d(1, 4, 5)
+        >>> ref.load_state_dict(conv.state_dict())
+        <All keys matched successfully>
+        >>> x = torch.rand(3, 1, 12, 10)
+        >>> conv(x).square().sum().backward(); ref(x).square().sum().backward()
+        >>> torch.allclose(conv.weight.grad, ref.weight.grad, rtol=1e-4, atol=1e-5)
+        True
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.jit.is_scripting() or torch.jit.is_tracing() or not self._weight_grad_only(x):
+            return self._conv_forward(x, self.weight, self.bias)
+        return self._conv_weight_grad(x)
+
+    @torch.jit.unused
+    def _weight_grad_only(self, x: torch.Tensor) -> bool:
+        return (torch.is_grad_enabled() and self.weight.requires_grad and not x.requires_grad and x.dim() == 4
+                and self.in_channels == 1 and self.groups == 1 and self.stride == (1, 1)
+                and self.padding == (0, 0) and self.dilation == (1, 1) and not torch.compiler.is_compiling())
+
+    @torch.jit.unused
+    def _conv_weight_grad(self, x: torch.Tensor) -> torch.Tensor:
+        return _ImageConvWeightGrad.apply(x, self.weight, self.bias)
+
+
 class DepthBackbone(nn.Module):
     """EP's depth CNN plus the proprio combination MLP, one frame to a 32-vector.
 
@@ -301,7 +359,7 @@ class DepthBackbone(nn.Module):
         self.proprio_features = proprio_features
         conv_h, conv_w = (height - 4) // 2 - 2, (width - 4) // 2 - 2  # 25, 39
         self.image = nn.Sequential(
-            nn.Conv2d(1, 32, kernel_size=5),
+            ImageConv2d(1, 32, kernel_size=5),
             MaxPool2x2(),
             nn.ELU(),
             nn.Conv2d(32, 64, kernel_size=3),

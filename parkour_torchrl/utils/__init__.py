@@ -5,6 +5,7 @@ The generators' state is saved and restored with a checkpoint
 behind them, ``rng_state`` and ``set_rng_state``, stay in :mod:`parkour_torchrl.utils.checkpoint`.
 """
 
+from parkour_torchrl.utils.allocator import keep_freed_memory
 from parkour_torchrl.utils.checkpoint import (
     check_model_matches,
     load_checkpoint,
@@ -46,6 +47,7 @@ __all__ = [
     "check_student_config",
     "config_for_resume",
     "exit_on_config_error",
+    "keep_freed_memory",
     "newest_teacher_checkpoint",
     "keep_scalars_through",
     "prepare_run_dir",

@@ -277,13 +277,22 @@ def field_docs(cls: type) -> dict[str, str]:
 
     The one place a setting is described: the class's documentation and the recipes'
     ``--help`` (:func:`~parkour_torchrl.utils.hydra_app.recipe_help`) read it. An entry
-    may describe several fields (``max_roll, max_pitch: ...``).
+    may describe several fields (``max_roll, max_pitch: ...``). A subclass's docstring
+    describes the fields it adds or words anew; the others keep its bases' descriptions.
     """
+    described: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):  # the base first: a subclass's words win
+        if "__doc__" in vars(klass) and klass.__doc__:
+            described.update(_own_field_docs(klass.__doc__))
+    return described
+
+
+def _own_field_docs(doc: str) -> dict[str, str]:
     docs: dict[str, list[str]] = {}
     names: list[str] = []
     indent = None
     in_args = False
-    for line in (inspect.getdoc(cls) or "").splitlines():
+    for line in inspect.cleandoc(doc).splitlines():
         if line.strip() in ("Args:", "Attributes:") and not docs:  # a dataclass's fields are either
             in_args = True
             continue

@@ -49,6 +49,7 @@ __all__ = [
     "MoEModelConfig",
     "PPOConfig",
     "StudentNetConfig",
+    "RunConfig",
     "StudentRunConfig",
     "TeacherRunConfig",
     "build_sections",
@@ -137,9 +138,12 @@ class DAggerConfig(Section):
     """The depth student's ``algo``: DAgger against the teacher's labels (EP ``learn_vision``, ``update_depth_actor``).
 
     Args:
-        max_iterations: DAgger iterations of the run.
+        max_iterations: DAgger iterations of the run at most (by default a bound the budget
+            below reaches first: some 3,000 iterations fit in 55 minutes on 2 CPU cores).
         max_minutes: wall-clock budget: stop after the iteration that passes it (checkpoint and
-            plot as for a finished run); ``null``: none.
+            plot as for a finished run); ``null``: none. 55 by default: a student's CNN
+            needs thousands of iterations to tell the terrain apart (docs/student.md), and
+            the 60 iterations of a fixed count (10 minutes) left it blind.
         steps_per_env: policy steps per env per iteration: the segment the GRU is unrolled over.
         teacher_act_iterations: the teacher's action steps the envs for the first this many
             iterations (EP learn_vision: ``num_pretrain_iter``, 0 in its committed runner): the
@@ -159,8 +163,8 @@ class DAggerConfig(Section):
     """
 
     key: ClassVar[str] = "algo"
-    max_iterations: int = field(default=60, metadata=rule(positive_int))
-    max_minutes: float | None = field(default=None, metadata=rule(optional(positive_number)))
+    max_iterations: int = field(default=100_000, metadata=rule(positive_int))
+    max_minutes: float | None = field(default=55.0, metadata=rule(optional(positive_number)))
     steps_per_env: int = field(default=24, metadata=rule(positive_int))
     teacher_act_iterations: int = field(default=10, metadata=rule(non_negative_int))
     lr: float = field(default=1.0e-3, metadata=rule(positive_number))
@@ -193,8 +197,8 @@ def _module_list(value: Any) -> str | None:
 
 
 @dataclass(frozen=True)
-class TeacherRunConfig(Section):
-    """``recipes/ppo_teacher.py``'s own fields (the top level of ``conf/ppo_teacher.yaml``).
+class RunConfig(Section):
+    """The top-level fields every training recipe has (:class:`TeacherRunConfig`, :class:`StudentRunConfig`).
 
     Args:
         imports: your modules or .py files, imported first: e.g. a terrain type registered by
@@ -206,15 +210,15 @@ class TeacherRunConfig(Section):
             overrides on top, in its run folder.
         noise: paper Table II noise and contact flips on the actor's observations.
         torch_threads: intra-op threads of torch on CPU (the simulation has its own); null: torch's default.
-        update_threads: intra-op threads during the PPO update on CPU, while the simulation is idle
-            (2,660 -> 3,210 env steps/s on 2 idle cores; on a loaded machine use 1); null: torch_threads.
+        update_threads: intra-op threads during the update on CPU, while the simulation is idle;
+            null: torch_threads.
     """
 
     key: ClassVar[str] = ""
     imports: list[str] = field(default_factory=list, metadata=rule(_module_list))
     seed: int = field(default=0, metadata=rule(non_negative_int))
     device: str = field(default="cpu", metadata=rule(text))
-    exp_name: str = field(default="ppo_teacher_${model.name}", metadata=rule(text))
+    exp_name: str = field(default="run", metadata=rule(text))
     resume: str | None = field(default=None, metadata=rule(optional(text)))
     noise: bool = field(default=True, metadata=rule(boolean))
     torch_threads: int | None = field(default=1, metadata=rule(optional(positive_int)))
@@ -222,17 +226,25 @@ class TeacherRunConfig(Section):
 
 
 @dataclass(frozen=True)
-class StudentRunConfig(Section):
-    """``recipes/student.py``'s own fields (the top level of ``conf/student.yaml``).
+class TeacherRunConfig(RunConfig):
+    """``recipes/ppo_teacher.py``'s own fields (the top level of ``conf/ppo_teacher.yaml``): :class:`RunConfig`'s.
 
     Args:
-        imports: your modules or .py files, imported first: e.g. a terrain type registered by
-            name (examples/custom_terrain_type.py).
-        seed: the seed of torch and of the envs (rank ``r`` of a distributed run adds ``r``).
-        device: ``cpu``, ``cuda`` or ``cuda:<index>``.
         exp_name: the run's name in its loggers.
+        update_threads: intra-op threads during the PPO update on CPU, while the simulation is idle
+            (2,660 -> 3,210 env steps/s on 2 idle cores; on a loaded machine use 1); null: torch_threads.
+    """
+
+    exp_name: str = field(default="ppo_teacher_${model.name}", metadata=rule(text))
+
+
+@dataclass(frozen=True)
+class StudentRunConfig(RunConfig):
+    """``recipes/student.py``'s own fields (the top level of ``conf/student.yaml``): :class:`RunConfig`'s and the teacher's.
+
+    Args:
         teacher: a teacher checkpoint (recipes/ppo_teacher.py's checkpoints/last.pt or a weights-only
-            copy); null: the newest under outputs/ppo_teacher.
+            copy); null: the newest under outputs/ppo_teacher, else pretrained/teacher_moe_cpu.pt.
         teacher_physics: the labelling teacher's physics latent: privileged (priv_phys, how it was
             trained to act) or history (its ROA history encoder, as EP labels; sound once ROA has
             run, EP's 2000 iterations on).
@@ -248,18 +260,11 @@ class StudentRunConfig(Section):
             2.3-3.5x slower there).
     """
 
-    key: ClassVar[str] = ""
-    imports: list[str] = field(default_factory=list, metadata=rule(_module_list))
-    seed: int = field(default=0, metadata=rule(non_negative_int))
-    device: str = field(default="cpu", metadata=rule(text))
     exp_name: str = field(default="student", metadata=rule(text))
     teacher: str | None = field(default=None, metadata=rule(optional(text)))
     teacher_physics: str = field(default="privileged", metadata=rule(one_of("privileged", "history")))
-    resume: str | None = field(default=None, metadata=rule(optional(text)))
-    noise: bool = field(default=True, metadata=rule(boolean))
     depth_mode: str = field(default="train", metadata=rule(one_of("train", "deploy")))
     torch_threads: int | None = field(default=2, metadata=rule(optional(positive_int)))
-    update_threads: int | None = field(default=2, metadata=rule(optional(positive_int)))
 
 
 @dataclass(frozen=True)

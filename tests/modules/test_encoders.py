@@ -12,7 +12,7 @@ from parkour_torchrl.modules import (
     VelocityEstimator,
     make_critic_net,
 )
-from parkour_torchrl.modules.encoders import DepthBackbone, MaxPool2x2
+from parkour_torchrl.modules.encoders import DepthBackbone, ImageConv2d, MaxPool2x2
 
 
 def _linear_widths(module):
@@ -126,6 +126,30 @@ def test_the_student_cnn_pool_gives_max_pool2d_values_without_gradients_and_its_
     pool(a).backward(grad_out)
     reference(b).backward(grad_out)
     assert torch.equal(a.grad, b.grad)
+
+
+def test_the_student_cnn_first_conv_gives_conv2d_values_and_weight_gradients():
+    torch.manual_seed(0)
+    conv, reference = ImageConv2d(1, 8, 5), torch.nn.Conv2d(1, 8, 5)
+    reference.load_state_dict(conv.state_dict())
+    assert list(conv.state_dict()) == ["weight", "bias"]  # checkpoints of nn.Conv2d load as they are
+    x = torch.rand(6, 1, 20, 17)
+    out, expected = conv(x), reference(x)
+    assert torch.equal(out, expected)  # the same conv2d forward
+    grad_out = torch.randn_like(out)
+    out.backward(grad_out)
+    expected.backward(grad_out)
+    torch.testing.assert_close(conv.weight.grad, reference.weight.grad, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(conv.bias.grad, reference.bias.grad, rtol=1e-4, atol=1e-5)
+    # an image that needs its own gradient takes nn.Conv2d's path: that gradient too
+    a, b = x.clone().requires_grad_(), x.clone().requires_grad_()
+    conv(a).sum().backward()
+    reference(b).sum().backward()
+    torch.testing.assert_close(a.grad, b.grad)
+    # the export traces it (deploy/export.py): the trace is nn.Conv2d's conv2d, no Python Function
+    traced = torch.jit.trace(conv, x, check_trace=False)
+    assert "ImageConvWeightGrad" not in str(traced.graph)
+    torch.testing.assert_close(traced(x), expected.detach())
 
 
 def test_depth_backbone_codes_the_same_with_and_without_gradients():

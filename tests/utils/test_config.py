@@ -127,3 +127,42 @@ def test_resolvers_put_a_resumed_run_in_its_folder(tmp_path, monkeypatch):
     cfg.resume = "outputs/old/checkpoints/iter_000050.pt"
     assert (cfg.dir, cfg.sub) == ("outputs/old", ".hydra/resume_t0")
     assert run_dir_of_checkpoint("elsewhere/teacher.pt") is None
+
+
+def test_field_docs_keep_a_base_classs_descriptions_and_take_a_subclasss_rewording():
+    import dataclasses
+
+    from parkour_torchrl.utils.config import Section, field_docs
+    from parkour_torchrl.utils.recipe_config import RunConfig, StudentRunConfig, TeacherRunConfig
+
+    @dataclasses.dataclass(frozen=True)
+    class Base(Section):
+        """Base.
+
+        Args:
+            seed: the seed.
+            device: where it runs.
+        """
+
+        seed: int = 0
+        device: str = "cpu"
+
+    @dataclasses.dataclass(frozen=True)
+    class Derived(Base):
+        """Derived.
+
+        Args:
+            device: where the student runs.
+            extra: its own field.
+        """
+
+        extra: int = 1
+
+    assert field_docs(Derived) == {"seed": "the seed.", "device": "where the student runs.", "extra": "its own field."}
+    assert field_docs(Base) == {"seed": "the seed.", "device": "where it runs."}
+    # every field of both recipes' top level is described, once, in the words that fit it
+    for cls in (TeacherRunConfig, StudentRunConfig):
+        fields = {f.name for f in dataclasses.fields(cls)}
+        assert fields <= set(field_docs(cls)), fields - set(field_docs(cls))
+    assert field_docs(StudentRunConfig)["resume"].startswith("a student checkpoint")
+    assert field_docs(TeacherRunConfig)["resume"] == field_docs(RunConfig)["resume"]
