@@ -230,7 +230,6 @@ class TeacherRunConfig(RunConfig):
     """``recipes/ppo_teacher.py``'s own fields (the top level of ``conf/ppo_teacher.yaml``): :class:`RunConfig`'s.
 
     Args:
-        exp_name: the run's name in its loggers.
         update_threads: intra-op threads during the PPO update on CPU, while the simulation is idle
             (2,660 -> 3,210 env steps/s on 2 idle cores; on a loaded machine use 1); null: torch_threads.
     """
