@@ -142,6 +142,9 @@ class EvaluateConfig(Section):
             spawn (at the slowest command, 0.3 m/s, 21.7 s).
         disable_noise: box: false: the deployment's observation noise and contact flips on (as on the
             robot); true: noise-free.
+        baselines: false: leave out zero actions and, for a student, its teacher: they are the same
+            for every checkpoint of a run at the same seed, so a run's snapshots need them once
+            (the checkpoint's own ablation, constant depth or flat scandots, stays).
         video: box_trial.mp4: the first policy's trial video_trial to its end, chase camera
             (MUJOCO_GL=egl); or --video.
         video_trial: which box trial the video films.
@@ -163,6 +166,7 @@ class EvaluateConfig(Section):
     box_height: float = field(default=0.32, metadata=rule(positive_number))
     box_time_limit: float = field(default=30.0, metadata=rule(positive_number))
     disable_noise: bool = field(default=False, metadata=rule(boolean))
+    baselines: bool = field(default=True, metadata=rule(boolean))
     video: bool = field(default=False, metadata=rule(boolean))
     video_trial: int = field(default=0, metadata=rule(non_negative_int))
     video_size: list[int] = field(default_factory=lambda: [480, 360], metadata=rule(_video_size))

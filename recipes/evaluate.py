@@ -23,7 +23,10 @@ envs (same seed: same physics, commands, pushes and noise), with the policy's me
 
 A student checkpoint (``recipes/student.py``) is evaluated on its camera env (deploy-mode
 depth pipeline) together with the teacher it stores, the same student with a constant
-depth image (does it use its camera?) and zero actions.
+depth image (does it use its camera?) and zero actions. ``baselines=false`` leaves out the
+teacher and zero actions, which are the same for every snapshot of a run at one seed:
+
+    python recipes/evaluate.py checkpoint=<run>/checkpoints/iter_001000.pt suite=[parkour] baselines=false
 
 Prints a Markdown table per evaluation (with tqdm bars while it runs) and writes to the
 run directory ``evaluation.json`` (everything), ``locomotion.json`` (the locomotion
@@ -113,6 +116,8 @@ def _policies(cfg: DictConfig, device: torch.device
     else:
         model = TeacherModel.from_checkpoint(cfg.checkpoint, map_location=device)
         policies = [("policy", model.policy), ("zero actions", zero_action_policy())]
+    if not cfg.baselines:
+        policies = [(label, policy) for label, policy in policies if label not in ("teacher", "zero actions")]
     return checkpoint, model, student, policies
 
 

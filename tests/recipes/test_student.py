@@ -186,6 +186,12 @@ def test_evaluate_a_student_checkpoint_against_its_teacher_constant_depth_and_ze
     for result in results.values():
         assert result["num_envs"] == 4 and {"forward_distance", "fall_fraction"} <= result["mean"].keys()
     assert results["student"]["per_env"]["terrain_col"] == results["teacher"]["per_env"]["terrain_col"]
+    # a run's snapshots: the student and its ablation only, on the same envs
+    report = load_recipe("evaluate").evaluate(_cfg("evaluate", f"checkpoint={run}/checkpoints/last.pt", "seconds=0.2",
+                                                   "suite=[locomotion]", "baselines=false"), tmp_path / "eval2")
+    again = report["locomotion"]["results"]
+    assert list(again) == ["student", "student, constant depth"]
+    assert again["student"]["per_env"] == results["student"]["per_env"]
 
 
 # ------------------------------------------------------------------ issue 24: a resume names the setting it cannot change
